@@ -1,0 +1,210 @@
+"""Odometry motion model, Probabilistic Robotics section 5.4 (Tables 5.5 and 5.6), ROS-free.
+
+The control ``u_t = (odom_prev, odom_now)`` is two consecutive poses in the odometry frame; only
+their relative motion is used, as rotate (``delta_rot1``), translate (``delta_trans``), rotate
+(``delta_rot2``).
+
+Two refinements from real stacks (Nav2 AMCL, ROS 1 amcl, Beluga) are keyword options of every
+function here, on by default:
+
+* ``min_translation`` (m, default 0.01): below this translation ``delta_rot1 = atan2(noise)`` is
+  meaningless, so it is taken as 0 and the whole turn goes into ``delta_rot2`` (rotation in
+  place).
+* ``fold_reverse`` (default True): when driving backwards ``delta_rot1`` is near ``+-pi`` and
+  ``alpha1 delta_rot1^2`` would explode; the rotation noise is taken from
+  ``min(|delta_rot|, pi - |delta_rot|)`` instead (for ``delta_rot1`` and ``delta_rot2``).
+
+With ``min_translation=0.0, fold_reverse=False`` the functions are exactly the book's tables.
+"""
+
+import math
+from typing import Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from ._particle_arrays import (add_to_column, combine_log_terms, output_array,
+                               particle_array)
+from .alphas import OdometryAlphas
+from .angles import wrap_angle
+from .noise import check_distribution, log_prob, standard_noise
+
+DEFAULT_MIN_TRANSLATION = 0.01
+AlphasLike = Union[OdometryAlphas, Sequence[float]]
+
+
+def odometry_deltas(pose_prev, pose_now, min_translation: float = DEFAULT_MIN_TRANSLATION):
+    """Decompose the motion ``pose_prev -> pose_now`` into ``(rot1, trans, rot2)``.
+
+    Lines 2 to 4 of Table 5.5 (and 2 to 4 of Table 5.6). Poses are ``(..., 3)`` arrays
+    ``(x, y, theta)`` in metres and radians; the result broadcasts over their leading axes.
+    Rotations are wrapped into ``[-pi, pi)``; a translation below ``min_translation`` metres
+    counts as rotation in place (``rot1 = 0``).
+
+    :return: ``(delta_rot1, delta_trans, delta_rot2)`` as float arrays (rad, m, rad).
+    """
+    pose_prev = np.asarray(pose_prev, dtype=np.float64)
+    pose_now = np.asarray(pose_now, dtype=np.float64)
+    dx = pose_now[..., 0] - pose_prev[..., 0]
+    dy = pose_now[..., 1] - pose_prev[..., 1]
+    delta_trans = np.hypot(dx, dy)
+    delta_rot1 = wrap_angle(np.arctan2(dy, dx) - pose_prev[..., 2])
+    delta_rot1 = np.where(delta_trans < min_translation, 0.0, delta_rot1)
+    delta_rot2 = wrap_angle(pose_now[..., 2] - pose_prev[..., 2] - delta_rot1)
+    return np.asarray(delta_rot1), delta_trans, np.asarray(delta_rot2)
+
+
+def rotation_noise_magnitude(delta_rot, fold_reverse: bool = True):
+    """Return the rotation (rad) that scales the rotation noise.
+
+    ``|delta_rot|`` as in the book, or with ``fold_reverse`` AMCL's
+    ``min(|delta_rot|, pi - |delta_rot|)``, so that driving backwards is as noisy as forwards.
+    """
+    magnitude = np.abs(wrap_angle(delta_rot))
+    if fold_reverse:
+        magnitude = np.minimum(magnitude, math.pi - magnitude)
+    return magnitude
+
+
+def odometry_variances(delta_rot1, delta_trans, delta_rot2, alphas: AlphasLike,
+                       fold_reverse: bool = True):
+    """Variances of the three error variables of Tables 5.5/5.6 for the given deltas.
+
+    :return: ``(var_rot1, var_trans, var_rot2)`` in rad^2, m^2, rad^2.
+    """
+    a1, a2, a3, a4 = OdometryAlphas.coerce(alphas).as_tuple()
+    rot1 = rotation_noise_magnitude(delta_rot1, fold_reverse)
+    rot2 = rotation_noise_magnitude(delta_rot2, fold_reverse)
+    trans2 = np.square(delta_trans)
+    rot1_2 = np.square(rot1)
+    rot2_2 = np.square(rot2)
+    return (a1 * rot1_2 + a2 * trans2,
+            a3 * trans2 + a4 * rot1_2 + a4 * rot2_2,
+            a1 * rot2_2 + a2 * trans2)
+
+
+def _control(u_t) -> Tuple[np.ndarray, np.ndarray]:
+    u_t = np.asarray(u_t, dtype=np.float64)
+    if u_t.shape[-2:] != (2, 3):
+        raise ValueError(f'u_t must have shape (..., 2, 3) = (odom_prev, odom_now), '
+                         f'got {u_t.shape}')
+    if not np.all(np.isfinite(u_t)):
+        raise ValueError('u_t (odometry poses) must be finite')
+    return u_t[..., 0, :], u_t[..., 1, :]
+
+
+def sample_motion_model_odometry(u_t, x_prev, alphas: AlphasLike,
+                                 rng: np.random.Generator, distribution: str = 'normal', *,
+                                 min_translation: float = DEFAULT_MIN_TRANSLATION,
+                                 fold_reverse: bool = True,
+                                 out: Optional[np.ndarray] = None,
+                                 check_finite: bool = True) -> np.ndarray:
+    """Sample ``x_t ~ p(x_t | u_t, x_prev)`` for every particle (Table 5.6), whole-array.
+
+    ``rot1_hat = delta_rot1 - sample(alpha1 rot1^2 + alpha2 trans^2)``,
+    ``trans_hat = delta_trans - sample(alpha3 trans^2 + alpha4 rot1^2 + alpha4 rot2^2)``,
+    ``rot2_hat = delta_rot2 - sample(alpha1 rot2^2 + alpha2 trans^2)``, then
+    ``x' = x + trans_hat cos(theta + rot1_hat)``, ``y' = y + trans_hat sin(theta + rot1_hat)``,
+    ``theta' = wrap(theta + rot1_hat + rot2_hat)``.
+
+    :param u_t: ``(odom_prev, odom_now)``, shape ``(2, 3)`` (or ``(N, 2, 3)``, one control per
+        particle), metres and radians in the odometry frame. Must be finite.
+    :param x_prev: particles, shape ``(N, 3)``, metres and radians.
+    :param alphas: :class:`OdometryAlphas` or 4 numbers.
+    :param rng: the random generator (seed it for reproducible runs).
+    :param distribution: ``'normal'``, ``'normal_12'`` or ``'triangular'``.
+    :param out: ``(N, 3)`` float64 array for the result; may be ``x_prev`` itself (in place).
+    :param check_finite: reject non-finite particles (the node's particles are always finite).
+    :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.
+    """
+    check_distribution(distribution)
+    odom_prev, odom_now = _control(u_t)
+    x_prev = particle_array(x_prev, check_finite)
+    n = x_prev.shape[0]
+    out = output_array(x_prev, out)
+
+    rot1, trans, rot2 = odometry_deltas(odom_prev, odom_now, min_translation)
+    var_rot1, var_trans, var_rot2 = odometry_variances(rot1, trans, rot2, alphas, fold_reverse)
+
+    noise = standard_noise(rng, distribution, (3, n))
+    rot1_hat, trans_hat, rot2_hat = noise  # views, filled in place below
+    rot1_hat *= -np.sqrt(var_rot1)
+    rot1_hat += rot1
+    trans_hat *= -np.sqrt(var_trans)
+    trans_hat += trans
+    rot2_hat *= -np.sqrt(var_rot2)
+    rot2_hat += rot2
+
+    heading = rot1_hat  # theta + rot1_hat, reusing the buffer
+    heading += x_prev[:, 2]
+    rot2_hat += heading  # final heading before wrapping
+    step = np.cos(heading)
+    step *= trans_hat
+    add_to_column(x_prev, out, 0, step)
+    np.sin(heading, out=step)
+    step *= trans_hat
+    add_to_column(x_prev, out, 1, step)
+    out[:, 2] = wrap_angle(rot2_hat, out=rot2_hat)
+    return out
+
+
+def _log_density(x_t, u_t, x_prev, alphas, distribution, min_translation, fold_reverse,
+                 variance_from, jacobian):
+    check_distribution(distribution)
+    if variance_from not in ('hypothesis', 'control'):
+        raise ValueError("variance_from must be 'hypothesis' or 'control'")
+    u_t = np.asarray(u_t, dtype=np.float64)
+    if u_t.shape[-2:] != (2, 3):
+        raise ValueError(f'u_t must have shape (..., 2, 3), got {u_t.shape}')
+    rot1, trans, rot2 = odometry_deltas(u_t[..., 0, :], u_t[..., 1, :], min_translation)
+    rot1_hat, trans_hat, rot2_hat = odometry_deltas(x_prev, x_t, min_translation)
+    if variance_from == 'hypothesis':  # the book's Table 5.5, lines 8 to 10
+        variances = odometry_variances(rot1_hat, trans_hat, rot2_hat, alphas, fold_reverse)
+    else:  # the variances Table 5.6 samples with: the exact density of the sampler
+        variances = odometry_variances(rot1, trans, rot2, alphas, fold_reverse)
+    terms = (log_prob(wrap_angle(rot1 - rot1_hat), variances[0], distribution),
+             log_prob(trans - trans_hat, variances[1], distribution),
+             log_prob(wrap_angle(rot2 - rot2_hat), variances[2], distribution))
+    total = combine_log_terms(terms)
+    if jacobian:
+        with np.errstate(divide='ignore'):
+            total = total - np.log(trans_hat)
+    return float(total) if np.ndim(total) == 0 else total
+
+
+def log_motion_model_odometry(x_t, u_t, x_prev, alphas: AlphasLike,
+                              distribution: str = 'normal', *,
+                              min_translation: float = DEFAULT_MIN_TRANSLATION,
+                              fold_reverse: bool = True,
+                              variance_from: str = 'hypothesis',
+                              jacobian: bool = False):
+    """Natural log of :func:`motion_model_odometry` (no underflow for unlikely poses)."""
+    return _log_density(x_t, u_t, x_prev, alphas, distribution, min_translation, fold_reverse,
+                        variance_from, jacobian)
+
+
+def motion_model_odometry(x_t, u_t, x_prev, alphas: AlphasLike, distribution: str = 'normal',
+                          *, min_translation: float = DEFAULT_MIN_TRANSLATION,
+                          fold_reverse: bool = True, variance_from: str = 'hypothesis',
+                          jacobian: bool = False):
+    """Density ``p(x_t | u_t, x_prev)`` of the odometry motion model (Table 5.5).
+
+    The deltas of the odometry ``u_t`` are compared with those of the hypothesised motion
+    ``x_prev -> x_t``: ``p1 p2 p3`` with
+    ``p1 = prob(wrap(delta_rot1 - rot1_hat), alpha1 rot1_hat^2 + alpha2 trans_hat^2)`` etc.
+
+    :param x_t: hypothesised poses, ``(..., 3)``; broadcasts against ``x_prev``.
+    :param u_t: ``(odom_prev, odom_now)``, ``(..., 2, 3)``.
+    :param x_prev: previous poses, ``(..., 3)``.
+    :param distribution: ``'normal'`` (also used for ``'normal_12'``) or ``'triangular'``.
+    :param variance_from: ``'hypothesis'`` (the book: variances from the hypothesised deltas)
+        or ``'control'`` (variances from the odometry deltas, as Table 5.6 samples them; then
+        the density is exactly that of the sampler).
+    :param jacobian: divide by ``|trans_hat|``, the Jacobian of ``(rot1, trans, rot2) ->
+        (x, y, theta)``, so the result is a density over poses that integrates to 1 (units
+        1/(m^2 rad)). The book's table returns the density over the three error variables
+        (``jacobian=False``, units 1/(rad^2 m)).
+    :return: one density per broadcast pose. NaN inputs give NaN.
+    """
+    log_density = _log_density(x_t, u_t, x_prev, alphas, distribution, min_translation,
+                               fold_reverse, variance_from, jacobian)
+    return float(np.exp(log_density)) if np.ndim(log_density) == 0 else np.exp(log_density)

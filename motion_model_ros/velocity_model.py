@@ -1,0 +1,215 @@
+"""Velocity motion model, Probabilistic Robotics section 5.3 (Tables 5.1 and 5.3), ROS-free.
+
+The control ``u_t = (v, omega)`` (m/s, rad/s) is held for ``dt`` seconds. Two departures from
+the book's literal formulas make the model exact everywhere, without changing its values where
+the book's formulas are defined:
+
+* Sampling uses the closed form ``x' = x + v dt S cos(theta + phi/2)``,
+  ``y' = y + v dt S sin(theta + phi/2)`` with ``phi = omega_hat dt`` and
+  ``S = sin(phi/2) / (phi/2)`` (``S = 1`` at 0), which equals Table 5.3's
+  ``x - v/omega sin(theta) + v/omega sin(theta + omega dt)`` and stays exact as
+  ``omega_hat -> 0`` (a straight line, not a division by zero).
+* The density inverts the motion with the **signed** radius (the centre's offset along the
+  robot's left normal), so that driving forward on a clockwise arc gets ``v_hat > 0`` and the
+  model is mirror-symmetric; straight-line motion (centre at infinity) is the limit, not a
+  special case. See :func:`velocity_inverse`.
+"""
+
+from typing import Optional, Sequence, Union
+
+import numpy as np
+
+from ._particle_arrays import (add_to_column, combine_log_terms, output_array,
+                               particle_array)
+from .alphas import VelocityAlphas
+from .angles import wrap_angle
+from .noise import check_distribution, log_prob, standard_noise
+
+AlphasLike = Union[VelocityAlphas, Sequence[float]]
+
+
+def _check_dt(dt: float, allow_zero: bool) -> float:
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise ValueError(f'dt must be a number of seconds, got {dt!r}') from None
+    if not np.isfinite(dt) or dt < 0.0 or (dt == 0.0 and not allow_zero):
+        raise ValueError(f'dt must be finite and {">=" if allow_zero else ">"} 0, got {dt}')
+    return dt
+
+
+def velocity_variances(v, omega, alphas: AlphasLike):
+    """Variances of the errors of ``v``, ``omega`` and ``gamma`` (Tables 5.1 and 5.3).
+
+    :return: ``(alpha1 v^2 + alpha2 omega^2, alpha3 v^2 + alpha4 omega^2,
+        alpha5 v^2 + alpha6 omega^2)`` in (m/s)^2, (rad/s)^2, (rad/s)^2.
+    """
+    a1, a2, a3, a4, a5, a6 = VelocityAlphas.coerce(alphas).as_tuple()
+    v2 = np.square(v)
+    omega2 = np.square(omega)
+    return a1 * v2 + a2 * omega2, a3 * v2 + a4 * omega2, a5 * v2 + a6 * omega2
+
+
+def sample_motion_model_velocity(u_t, x_prev, dt: float, alphas: AlphasLike,
+                                 rng: np.random.Generator, distribution: str = 'normal', *,
+                                 out: Optional[np.ndarray] = None,
+                                 check_finite: bool = True) -> np.ndarray:
+    """Sample ``x_t ~ p(x_t | u_t, x_prev)`` for every particle (Table 5.3), whole-array.
+
+    ``v_hat = v + sample(alpha1 v^2 + alpha2 omega^2)``,
+    ``omega_hat = omega + sample(alpha3 v^2 + alpha4 omega^2)``,
+    ``gamma_hat = sample(alpha5 v^2 + alpha6 omega^2)``; the pose moves along the arc of
+    ``(v_hat, omega_hat)`` for ``dt`` and then turns by ``gamma_hat dt``.
+
+    :param u_t: ``(v, omega)`` in m/s and rad/s, shape ``(2,)`` (or ``(N, 2)``). Must be finite.
+    :param x_prev: particles, shape ``(N, 3)``, metres and radians.
+    :param dt: seconds the control is held, ``>= 0``; ``dt = 0`` leaves the poses unchanged
+        (theta wrapped) and draws no random numbers.
+    :param alphas: :class:`VelocityAlphas` or 6 numbers.
+    :param rng: the random generator.
+    :param distribution: ``'normal'``, ``'normal_12'`` or ``'triangular'``.
+    :param out: ``(N, 3)`` float64 array for the result; may be ``x_prev`` itself (in place).
+    :param check_finite: reject non-finite particles.
+    :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.
+    """
+    check_distribution(distribution)
+    u_t = np.asarray(u_t, dtype=np.float64)
+    if u_t.shape[-1:] != (2,):
+        raise ValueError(f'u_t must have shape (..., 2) = (v, omega), got {u_t.shape}')
+    if not np.all(np.isfinite(u_t)):
+        raise ValueError('u_t (v, omega) must be finite')
+    dt = _check_dt(dt, allow_zero=True)
+    x_prev = particle_array(x_prev, check_finite)
+    out = output_array(x_prev, out)
+    if dt == 0.0:
+        if out is not x_prev:
+            out[...] = x_prev
+        wrap_angle(out[:, 2], out=out[:, 2])
+        return out
+
+    v, omega = u_t[..., 0], u_t[..., 1]
+    var_v, var_omega, var_gamma = velocity_variances(v, omega, alphas)
+    noise = standard_noise(rng, distribution, (3, x_prev.shape[0]))
+    v_hat, half_turn, turn = noise  # views, filled in place below
+    v_hat *= np.sqrt(var_v)
+    v_hat += v
+    v_hat *= dt  # now the arc length v_hat dt
+    half_turn *= np.sqrt(var_omega)
+    half_turn += omega
+    half_turn *= 0.5 * dt  # phi / 2 = omega_hat dt / 2
+    turn *= np.sqrt(var_gamma) * dt  # gamma_hat dt
+
+    # chord = v_hat dt S, with S = sin(phi/2) / (phi/2) and S = 1 at phi = 0
+    chord = np.sin(half_turn)
+    np.divide(chord, half_turn, out=chord, where=half_turn != 0.0)
+    chord[half_turn == 0.0] = 1.0
+    chord *= v_hat
+    heading = v_hat  # theta + phi/2, reusing the buffer
+    np.add(x_prev[:, 2], half_turn, out=heading)
+    turn += heading
+    turn += half_turn  # theta + phi + gamma_hat dt
+    step = np.cos(heading)
+    step *= chord
+    add_to_column(x_prev, out, 0, step)
+    np.sin(heading, out=step)
+    step *= chord
+    add_to_column(x_prev, out, 1, step)
+    out[:, 2] = wrap_angle(turn, out=turn)
+    return out
+
+
+def velocity_inverse(x_t, x_prev, dt: float):
+    """Invert the motion ``x_prev -> x_t`` into ``(v_hat, omega_hat, gamma_hat)`` (Table 5.1).
+
+    Lines 2 to 9 of Table 5.1 with the signed radius: the circle through both positions,
+    tangent to the start heading, has its centre at signed offset ``r`` along the robot's left
+    normal. In the start pose's frame, with ``(a, b)`` the displacement (forward, left), the
+    chord angle ``atan2(b, a)`` is half the turn (tangent-chord angle), so
+    ``omega_hat dt = wrap(2 atan2(b, a))`` and ``v_hat dt`` is the signed arc length
+    ``sign(a) |chord| / S`` with ``S = sin(phi/2) / (phi/2)``. This equals the book's
+    ``omega_hat r*`` with ``r*`` signed, and is exact for straight lines (``b = 0``) where the
+    book's ``mu`` divides by zero. A pose that did not move (``a = b = 0``) has an undefined
+    circle; its rotation is taken as ``omega_hat`` (so ``gamma_hat = 0``).
+
+    :param x_t: poses after the motion, ``(..., 3)``.
+    :param x_prev: poses before the motion, ``(..., 3)`` (broadcasts against ``x_t``).
+    :param dt: seconds, ``> 0``.
+    :return: ``(v_hat, omega_hat, gamma_hat)`` in m/s, rad/s, rad/s.
+    """
+    dt = _check_dt(dt, allow_zero=False)
+    x_t = np.asarray(x_t, dtype=np.float64)
+    x_prev = np.asarray(x_prev, dtype=np.float64)
+    dx = x_t[..., 0] - x_prev[..., 0]
+    dy = x_t[..., 1] - x_prev[..., 1]
+    cos_theta = np.cos(x_prev[..., 2])
+    sin_theta = np.sin(x_prev[..., 2])
+    forward = dx * cos_theta + dy * sin_theta
+    left = dy * cos_theta - dx * sin_theta
+    chord = np.hypot(forward, left)
+    total_turn = wrap_angle(x_t[..., 2] - x_prev[..., 2])
+    half_turn = 0.5 * np.asarray(wrap_angle(2.0 * np.arctan2(left, forward)))
+    half_turn = np.where(chord == 0.0, 0.5 * total_turn, half_turn)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        sinc = np.where(half_turn == 0.0, 1.0, np.sin(half_turn) / half_turn)
+    arc = np.where(forward < 0.0, -chord, chord) / sinc
+    omega_hat = 2.0 * half_turn / dt
+    gamma_hat = np.asarray(wrap_angle(total_turn - 2.0 * half_turn)) / dt
+    return arc / dt, omega_hat, gamma_hat
+
+
+def velocity_jacobian(v_hat, omega_hat, dt: float):
+    """``|det d(x', y', theta') / d(v_hat, omega_hat, gamma_hat)|`` of Table 5.3's motion.
+
+    ``dt^3 |v_hat| S^2 / 2`` with ``S = sin(phi/2) / (phi/2)``, ``phi = omega_hat dt``.
+    Dividing the density over the noise variables by it gives the density over poses.
+    """
+    dt = _check_dt(dt, allow_zero=False)
+    half_turn = 0.5 * np.asarray(omega_hat, dtype=np.float64) * dt
+    with np.errstate(invalid='ignore', divide='ignore'):
+        sinc = np.where(half_turn == 0.0, 1.0, np.sin(half_turn) / half_turn)
+    return 0.5 * dt ** 3 * np.abs(v_hat) * sinc * sinc
+
+
+def _log_density(x_t, u_t, x_prev, dt, alphas, distribution, jacobian):
+    check_distribution(distribution)
+    u_t = np.asarray(u_t, dtype=np.float64)
+    if u_t.shape[-1:] != (2,):
+        raise ValueError(f'u_t must have shape (..., 2) = (v, omega), got {u_t.shape}')
+    v, omega = u_t[..., 0], u_t[..., 1]
+    v_hat, omega_hat, gamma_hat = velocity_inverse(x_t, x_prev, dt)
+    var_v, var_omega, var_gamma = velocity_variances(v, omega, alphas)
+    total = combine_log_terms((log_prob(v - v_hat, var_v, distribution),
+                               log_prob(omega - omega_hat, var_omega, distribution),
+                               log_prob(gamma_hat, var_gamma, distribution)))
+    if jacobian:
+        with np.errstate(divide='ignore'):
+            total = total - np.log(velocity_jacobian(v_hat, omega_hat, dt))
+    return float(total) if np.ndim(total) == 0 else total
+
+
+def log_motion_model_velocity(x_t, u_t, x_prev, dt: float, alphas: AlphasLike,
+                              distribution: str = 'normal', *, jacobian: bool = False):
+    """Natural log of :func:`motion_model_velocity` (no underflow for unlikely poses)."""
+    return _log_density(x_t, u_t, x_prev, dt, alphas, distribution, jacobian)
+
+
+def motion_model_velocity(x_t, u_t, x_prev, dt: float, alphas: AlphasLike,
+                          distribution: str = 'normal', *, jacobian: bool = False):
+    """Density ``p(x_t | u_t, x_prev)`` of the velocity motion model (Table 5.1).
+
+    ``prob(v - v_hat, alpha1 v^2 + alpha2 omega^2) prob(omega - omega_hat, alpha3 v^2 +
+    alpha4 omega^2) prob(gamma_hat, alpha5 v^2 + alpha6 omega^2)`` with
+    ``(v_hat, omega_hat, gamma_hat)`` from :func:`velocity_inverse`.
+
+    :param x_t: hypothesised poses ``(..., 3)``; broadcasts against ``x_prev`` and ``u_t``.
+    :param u_t: ``(v, omega)``, ``(..., 2)``, m/s and rad/s.
+    :param x_prev: previous poses ``(..., 3)``.
+    :param dt: seconds, ``> 0`` (``ValueError`` otherwise).
+    :param distribution: ``'normal'`` (also for ``'normal_12'``) or ``'triangular'``.
+    :param jacobian: divide by :func:`velocity_jacobian` so that the result is the density of
+        Table 5.3's samples over poses (1/(m^2 rad)), which integrates to 1. The book's table
+        (``jacobian=False``) is the density over the three noise variables.
+    :return: one density per broadcast pose. NaN inputs give NaN.
+    """
+    log_density = _log_density(x_t, u_t, x_prev, dt, alphas, distribution, jacobian)
+    return float(np.exp(log_density)) if np.ndim(log_density) == 0 else np.exp(log_density)
