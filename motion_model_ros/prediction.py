@@ -1,0 +1,333 @@
+"""The prediction engine shared by the ROS node and the offline bag processor (ROS-free).
+
+:class:`MotionPredictor` owns the particle set and turns a stream of timestamped odometry and
+velocity commands into motion updates, with the gating, timing and fault handling that a real
+robot needs. The node and the offline mode feed it the same events in the same order, so for
+the same seed they compute bit-identical clouds. Times are float seconds on one clock (message
+stamps, or the node clock for unstamped commands).
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import List, Optional, Tuple
+
+import numpy as np
+
+from .alphas import OdometryAlphas, VelocityAlphas
+from .angles import wrap_angle
+from .noise import check_distribution
+from .odometry_model import sample_motion_model_odometry
+from .particles import MAX_PARTICLES, ParticleSet
+from .velocity_model import sample_motion_model_velocity
+
+MODELS = ('odometry', 'velocity')
+VELOCITY_SOURCES = ('cmd_vel', 'odom')
+
+
+@dataclass(frozen=True)
+class PredictorConfig:
+    """Everything that shapes the prediction; validated as a whole by :meth:`validate`.
+
+    Units: metres, radians, seconds, Hz. Defaults follow Nav2 AMCL where it has the setting.
+    """
+
+    model: str = 'odometry'
+    odometry_alphas: OdometryAlphas = field(
+        default_factory=lambda: OdometryAlphas(0.2, 0.2, 0.2, 0.2))
+    velocity_alphas: VelocityAlphas = field(
+        default_factory=lambda: VelocityAlphas(0.1, 0.05, 0.05, 0.1, 0.02, 0.02))
+    distribution: str = 'normal'
+    min_translation: float = 0.01
+    fold_reverse: bool = True
+    update_min_d: float = 0.25
+    update_min_a: float = 0.2
+    velocity_source: str = 'cmd_vel'
+    update_rate: float = 10.0
+    cmd_vel_timeout: float = 0.5
+    num_particles: int = 2000
+    initial_pose: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    initial_cov: Tuple[float, float, float] = (0.25, 0.25, 0.0685)
+    initial_pose_from_odom: bool = True
+    random_seed: int = -1
+    max_odom_jump_distance: float = 1.0
+    max_odom_jump_angle: float = math.pi / 2
+
+    def validate(self) -> 'PredictorConfig':
+        """Return ``self`` if every field is legal, else raise ``ValueError`` naming it."""
+        if self.model not in MODELS:
+            raise ValueError(f'model must be one of {MODELS}, got {self.model!r}')
+        if self.velocity_source not in VELOCITY_SOURCES:
+            raise ValueError(f'velocity source must be one of {VELOCITY_SOURCES}, '
+                             f'got {self.velocity_source!r}')
+        check_distribution(self.distribution)
+        OdometryAlphas.coerce(self.odometry_alphas)
+        VelocityAlphas.coerce(self.velocity_alphas)
+        nonnegative = ('min_translation', 'update_min_d', 'update_min_a', 'cmd_vel_timeout')
+        for name in nonnegative:
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0.0:
+                raise ValueError(f'{name} must be finite and >= 0, got {value}')
+        for name in ('update_rate', 'max_odom_jump_distance', 'max_odom_jump_angle'):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0.0:
+                raise ValueError(f'{name} must be finite and > 0, got {value}')
+        if not 1 <= self.num_particles <= MAX_PARTICLES:
+            raise ValueError(f'num_particles must be in [1, {MAX_PARTICLES}], '
+                             f'got {self.num_particles}')
+        if len(self.initial_pose) != 3 or not all(map(math.isfinite, self.initial_pose)):
+            raise ValueError('initial_pose must be 3 finite numbers (x, y, yaw)')
+        if len(self.initial_cov) != 3 or not all(
+                math.isfinite(c) and c >= 0.0 for c in self.initial_cov):
+            raise ValueError('initial_cov must be 3 finite numbers >= 0 (xx, yy, aa)')
+        return self
+
+    @property
+    def sampler_alphas(self):
+        """Alphas of the active model."""
+        return self.odometry_alphas if self.model == 'odometry' else self.velocity_alphas
+
+
+@dataclass
+class Outcome:
+    """What one event did: motion updates applied (their stamps), and what was rejected."""
+
+    update_stamps: List[float] = field(default_factory=list)
+    rejected: Optional[str] = None  # a short kind, e.g. 'non_finite_odometry'
+    reset: Optional[str] = None  # why the odometry reference or the cloud was reset
+    detail: str = ''
+
+    @property
+    def updated(self) -> bool:
+        """Whether at least one motion update was applied."""
+        return bool(self.update_stamps)
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class MotionPredictor:
+    """Particle prediction from odometry (Table 5.6) or velocity commands (Table 5.3).
+
+    Odometry model: consecutive odometry poses are integrated until the robot moved more than
+    ``update_min_d`` or turned more than ``update_min_a`` since the last update (so the cloud's
+    spread does not depend on the odometry rate), then one update is applied with
+    ``u_t = (pose at last update, pose now)``.
+
+    Velocity model: updates fall on a fixed grid of times ``k / update_rate``; each applies the
+    piecewise-constant command history over its interval (a command older than
+    ``cmd_vel_timeout`` counts as a stop). A grid time is processed once an event at or after it
+    arrives (:meth:`advance`), so the result depends on the events, not on when a timer fired.
+
+    Faults: non-finite input is rejected; time going backwards (a restarted or looped source)
+    re-initialises the cloud; an odometry jump larger than ``max_odom_jump_distance`` /
+    ``max_odom_jump_angle`` in one message (an odometry reset) re-anchors the odometry without
+    moving the particles.
+    """
+
+    def __init__(self, config: PredictorConfig) -> None:
+        self.config = config.validate()
+        seed = None if config.random_seed < 0 else config.random_seed
+        self.rng = np.random.default_rng(seed)
+        self.particles = self._initial_cloud(config.initial_pose)
+        self.update_count = 0
+        self.last_update_stamp: Optional[float] = None
+        self._cloud_anchored = not config.initial_pose_from_odom
+        self._odom_reference: Optional[np.ndarray] = None  # pose at the last odometry update
+        self._odom_last: Optional[np.ndarray] = None
+        self._odom_last_stamp: Optional[float] = None
+        self._last_stamp: Optional[float] = None  # newest event time seen
+        self._commands: List[Tuple[float, float, float]] = []  # (stamp, v, omega)
+        self._next_tick: Optional[int] = None  # index k of the next grid time k / rate
+        self._interval_start = 0.0
+
+    # --- configuration ---------------------------------------------------------------------
+
+    def _initial_cloud(self, mean) -> ParticleSet:
+        covariance = np.diag(np.asarray(self.config.initial_cov, dtype=np.float64))
+        return ParticleSet.from_gaussian(mean, covariance, self.config.num_particles,
+                                         self.rng)
+
+    def reconfigure(self, config: PredictorConfig) -> None:
+        """Switch to a validated new configuration; takes effect at the next update.
+
+        A new ``num_particles`` resamples the current cloud uniformly (keeping the belief); a
+        model switch restarts that model's bookkeeping (odometry reference, velocity grid).
+        """
+        config.validate()
+        old = self.config
+        self.config = config
+        if config.num_particles != len(self.particles):
+            picks = self.rng.integers(0, len(self.particles), config.num_particles)
+            self.particles = ParticleSet(self.particles.poses[picks])
+        if config.model != old.model or config.update_rate != old.update_rate:
+            self._odom_reference = self._odom_last
+            self._next_tick = None
+            self._commands = self._commands[-1:]
+
+    def initialize(self, mean, covariance) -> None:
+        """Re-draw the cloud from a Gaussian (``mean`` (3,), ``covariance`` 3x3, validated)."""
+        self.particles = ParticleSet.from_gaussian(mean, covariance, self.config.num_particles,
+                                                   self.rng)
+        self._cloud_anchored = True
+        self._odom_reference = self._odom_last
+
+    def reset(self) -> None:
+        """Re-draw the cloud around the initial pose (or the latest odometry pose)."""
+        if self.config.initial_pose_from_odom:
+            if self._odom_last is None:
+                self._cloud_anchored = False  # wait for the first odometry pose
+                self.particles = self._initial_cloud(self.config.initial_pose)
+                return
+            mean = self._odom_last
+        else:
+            mean = self.config.initial_pose
+        self.initialize(mean, np.diag(self.config.initial_cov))
+
+    # --- events ----------------------------------------------------------------------------
+
+    def _time_ok(self, stamp: float, outcome: Outcome) -> bool:
+        if not math.isfinite(stamp):
+            outcome.rejected = 'non_finite_stamp'
+            return False
+        if self._last_stamp is not None and stamp < self._last_stamp:
+            outcome.reset = 'time_went_backwards'
+            outcome.detail = f'stamp {stamp:.6f} s < previous {self._last_stamp:.6f} s'
+            self._restart_after_time_jump()
+        self._last_stamp = stamp
+        return True
+
+    def _restart_after_time_jump(self) -> None:
+        self._odom_reference = None
+        self._odom_last = None
+        self._odom_last_stamp = None
+        self._commands = []
+        self._next_tick = None
+        self.reset()
+
+    def handle_odometry(self, stamp: float, x: float, y: float, yaw: float,
+                        v: float = 0.0, omega: float = 0.0) -> Outcome:
+        """Take one odometry message: pose ``(x, y, yaw)`` (m, rad), twist ``(v, omega)``."""
+        outcome = Outcome()
+        if not _finite(x, y, yaw):
+            outcome.rejected = 'non_finite_odometry_pose'
+            return outcome
+        if not self._time_ok(stamp, outcome):
+            return outcome
+        pose = np.array([x, y, wrap_angle(yaw)])
+        if not self._cloud_anchored:
+            self.initialize(pose, np.diag(self.config.initial_cov))
+            outcome.reset = outcome.reset or 'initialized_from_odometry'
+        if self._odom_last is not None:
+            step = pose - self._odom_last
+            jump = math.hypot(step[0], step[1]) > self.config.max_odom_jump_distance or \
+                abs(wrap_angle(step[2])) > self.config.max_odom_jump_angle
+            if jump:
+                outcome.reset = 'odometry_jump'
+                outcome.detail = (f'moved {math.hypot(step[0], step[1]):.3f} m, '
+                                  f'{abs(wrap_angle(step[2])):.3f} rad in one message')
+                self._odom_reference = pose
+        self._odom_last = pose
+        self._odom_last_stamp = stamp
+        if self._odom_reference is None:
+            self._odom_reference = pose
+        if self.config.model == 'velocity' and self.config.velocity_source == 'odom':
+            if _finite(v, omega):
+                self._record_command(stamp, v, omega)
+            else:
+                outcome.rejected = 'non_finite_odometry_twist'
+        if self.config.model == 'odometry':
+            self._odometry_update(stamp, outcome)
+        else:
+            self._advance_velocity(stamp, outcome)
+        return outcome
+
+    def handle_command(self, stamp: float, v: float, omega: float) -> Outcome:
+        """Take one velocity command ``(v, omega)`` (m/s, rad/s) valid from ``stamp`` on."""
+        outcome = Outcome()
+        if not _finite(v, omega):
+            outcome.rejected = 'non_finite_command'
+            return outcome
+        if not self._time_ok(stamp, outcome):
+            return outcome
+        if self.config.model == 'velocity' and self.config.velocity_source == 'cmd_vel':
+            self._record_command(stamp, v, omega)
+            self._advance_velocity(stamp, outcome)
+        return outcome
+
+    def advance(self, now: float) -> Outcome:
+        """Process the velocity model's grid times up to ``now`` (call it from a timer)."""
+        outcome = Outcome()
+        if self.config.model != 'velocity' or not math.isfinite(now):
+            return outcome
+        if self._last_stamp is not None and now < self._last_stamp:
+            return outcome  # a timer behind the newest message: nothing to do yet
+        self._advance_velocity(now, outcome)
+        return outcome
+
+    # --- odometry model --------------------------------------------------------------------
+
+    def _odometry_update(self, stamp: float, outcome: Outcome) -> None:
+        reference, pose = self._odom_reference, self._odom_last
+        moved = math.hypot(pose[0] - reference[0], pose[1] - reference[1])
+        turned = abs(wrap_angle(pose[2] - reference[2]))
+        if moved <= self.config.update_min_d and turned <= self.config.update_min_a:
+            return
+        config = self.config
+        sample_motion_model_odometry(
+            np.stack([reference, pose]), self.particles.poses, config.odometry_alphas,
+            self.rng, config.distribution, min_translation=config.min_translation,
+            fold_reverse=config.fold_reverse, out=self.particles.poses, check_finite=False)
+        self._odom_reference = pose
+        self._applied(stamp, outcome)
+
+    def _applied(self, stamp: float, outcome: Outcome) -> None:
+        self.update_count += 1
+        self.last_update_stamp = stamp
+        outcome.update_stamps.append(stamp)
+
+    # --- velocity model --------------------------------------------------------------------
+
+    def _record_command(self, stamp: float, v: float, omega: float) -> None:
+        self._commands.append((stamp, float(v), float(omega)))
+
+    def _advance_velocity(self, now: float, outcome: Outcome) -> None:
+        rate = self.config.update_rate
+        if self._next_tick is None:
+            if not self._commands:
+                return
+            # the grid k / update_rate starts after the first command (an integer index, so
+            # grid times do not drift by rounding)
+            self._next_tick = math.floor(self._commands[0][0] * rate) + 1
+            self._interval_start = self._commands[0][0]
+        while self._next_tick / rate <= now:
+            tick_time = self._next_tick / rate
+            self._velocity_interval(self._interval_start, tick_time, outcome)
+            self._interval_start = tick_time
+            self._next_tick += 1
+
+    def _velocity_interval(self, start: float, end: float, outcome: Outcome) -> None:
+        """Apply the commands in force over ``[start, end)`` as constant-velocity pieces."""
+        timeout = self.config.cmd_vel_timeout
+        pieces = []
+        commands = self._commands
+        for index, (stamp, v, omega) in enumerate(commands):
+            piece_start = max(stamp, start)
+            next_stamp = commands[index + 1][0] if index + 1 < len(commands) else math.inf
+            piece_end = min(next_stamp, end, stamp + timeout)
+            if piece_end > piece_start and (v != 0.0 or omega != 0.0):
+                pieces.append(((v, omega), piece_end - piece_start))
+        # drop the commands that ended before this interval's end (bounded memory)
+        keep_from = 0
+        for index, (stamp, _, _) in enumerate(commands):
+            if stamp <= end:
+                keep_from = index
+        del commands[:keep_from]
+        if not pieces:
+            return  # standing still: nothing moved, so there is no new cloud
+        config = self.config
+        for control, dt in pieces:
+            sample_motion_model_velocity(
+                control, self.particles.poses, dt, config.velocity_alphas, self.rng,
+                config.distribution, out=self.particles.poses, check_finite=False)
+        self._applied(end, outcome)
