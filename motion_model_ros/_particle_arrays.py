@@ -1,6 +1,46 @@
 """Small array helpers shared by the two motion models (private)."""
 
+import threading
+
 import numpy as np
+
+_scratch_buffers = threading.local()
+
+
+#: Particles per block: the samplers process the cloud in blocks this size, so that their
+#: temporaries (about 80 bytes per particle) stay in the CPU cache instead of streaming
+#: hundreds of MB through memory at N = 10^6. Fixed, so a seed gives the same cloud anywhere.
+BLOCK_SIZE = 16384
+
+
+def scratch(name: str, shape, dtype=np.float64) -> np.ndarray:
+    """Return a reusable uninitialised C-contiguous buffer, one per (thread, name).
+
+    The samplers run every update on blocks of the same size: reusing their temporaries
+    avoids allocating (and page-faulting) memory per update.
+    """
+    buffers = getattr(_scratch_buffers, 'buffers', None)
+    if buffers is None:
+        buffers = _scratch_buffers.buffers = {}
+    size = int(np.prod(shape))
+    buffer = buffers.get((name, np.dtype(dtype)))
+    if buffer is None or buffer.size < size:
+        buffer = buffers[(name, np.dtype(dtype))] = np.empty(size, dtype=dtype)
+    return buffer[:size].reshape(shape)
+
+
+def blocks(count: int):
+    """Yield consecutive slices of at most :data:`BLOCK_SIZE` covering ``range(count)``."""
+    for start in range(0, count, BLOCK_SIZE):
+        yield slice(start, min(start + BLOCK_SIZE, count))
+
+
+def block_of(value, block: slice):
+    """Return the part of a per-particle array in ``block``; scalars pass through."""
+    value = np.asarray(value)
+    if value.ndim == 0 or value.shape[0] == 1:
+        return value if value.ndim == 0 else value[0]
+    return value[block]
 
 
 def particle_array(x_prev, check_finite: bool) -> np.ndarray:
@@ -22,12 +62,41 @@ def output_array(x_prev: np.ndarray, out) -> np.ndarray:
     return out
 
 
+def advance_positions(x_prev: np.ndarray, out: np.ndarray, heading: np.ndarray, length,
+                      fast_trig: bool) -> None:
+    """Set ``out[:, :2] = x_prev[:, :2] + length * (cos(heading), sin(heading))``.
+
+    ``fast_trig`` evaluates the step ``length * cos(heading)`` in float32 (SIMD, about 13 times
+    cheaper than numpy's float64 trigonometry on x86-64) and adds it to the float64 positions.
+    The step's error is below ``1e-6 |length|`` (float32 rounding of a heading up to 2 pi and
+    of the product), orders of magnitude below any motion noise.
+    """
+    if fast_trig:
+        heading32 = scratch('heading32', heading.shape, np.float32)
+        np.copyto(heading32, heading, casting='same_kind')
+        if np.ndim(length):
+            length32 = scratch('length32', heading.shape, np.float32)
+            np.copyto(length32, length, casting='same_kind')
+        else:
+            length32 = np.float32(length)
+        step = np.cos(heading32, out=scratch('step32', heading.shape, np.float32))
+        step *= length32
+        add_to_column(x_prev, out, 0, step)
+        np.sin(heading32, out=step)
+        step *= length32
+        add_to_column(x_prev, out, 1, step)
+        return
+    step = np.cos(heading, out=scratch('step', heading.shape))
+    step *= length
+    add_to_column(x_prev, out, 0, step)
+    np.sin(heading, out=step)
+    step *= length
+    add_to_column(x_prev, out, 1, step)
+
+
 def add_to_column(x_prev: np.ndarray, out: np.ndarray, column: int, step: np.ndarray) -> None:
-    """Set ``out[:, column] = x_prev[:, column] + step`` (also when ``out is x_prev``)."""
-    if out is x_prev:
-        out[:, column] += step
-    else:
-        np.add(x_prev[:, column], step, out=out[:, column])
+    """Set ``out[:, column] = x_prev[:, column] + step`` (``out`` may alias ``x_prev``)."""
+    np.add(x_prev[:, column], step, out=out[:, column])
 
 
 def combine_log_terms(terms) -> np.ndarray:

@@ -7,23 +7,39 @@ import numpy as np
 TWO_PI = 2.0 * math.pi
 
 
-def wrap_angle(angle, out=None):
+_INV_TWO_PI = 1.0 / TWO_PI
+_BELOW_PI = math.nextafter(math.pi, 0.0)
+
+
+def wrap_angle(angle, out=None, scratch=None):
     """Map angles (radians) into ``[-pi, pi)``, element-wise.
 
     Every angle difference in the motion models goes through this: the book warns that
-    forgetting it is "a common error that tends to be difficult to debug".
+    forgetting it is "a common error that tends to be difficult to debug". Computed as
+    ``a - 2 pi floor(a / (2 pi) + 1/2)`` (eight times cheaper than ``np.mod``), then clipped
+    so that rounding can never leave the interval.
 
     :param angle: scalar or array of angles in radians.
-    :param out: optional float array to write the result into (may be ``angle`` itself).
+    :param out: optional float64 array to write the result into (may be ``angle`` itself).
+    :param scratch: optional float64 array of the same shape for the intermediate turns.
     :return: the wrapped angles; a Python float for a scalar input without ``out``.
     """
-    if out is None:
-        wrapped = np.mod(np.add(angle, math.pi), TWO_PI) - math.pi
-        return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
-    np.add(angle, math.pi, out=out)
-    np.mod(out, TWO_PI, out=out)
-    np.subtract(out, math.pi, out=out)
-    return out
+    if out is None and np.ndim(angle) == 0:
+        value = float(angle)
+        wrapped = value - TWO_PI * math.floor(value * _INV_TWO_PI + 0.5) \
+            if math.isfinite(value) else math.nan
+        return min(max(wrapped, -math.pi), _BELOW_PI) if wrapped == wrapped else wrapped
+    angle = np.asarray(angle, dtype=np.float64)
+    with np.errstate(invalid='ignore', over='ignore'):  # inf and NaN map to NaN quietly
+        turns = np.multiply(angle, _INV_TWO_PI, out=scratch)
+        turns += 0.5
+        np.floor(turns, out=turns)
+        turns *= TWO_PI
+        if out is None:
+            out = np.subtract(angle, turns)
+        else:
+            np.subtract(angle, turns, out=out)
+    return np.clip(out, -math.pi, _BELOW_PI, out=out)
 
 
 def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:

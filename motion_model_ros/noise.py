@@ -128,7 +128,7 @@ def standard_noise(rng: np.random.Generator, distribution: str, shape: Tuple[int
     if distribution == 'normal':
         rng.standard_normal(dtype=np.float64, out=out)
         return out
-    scratch = np.empty_like(out)
+    scratch = np.empty_like(out)  # only the book's samplers need a second buffer
     rng.random(dtype=np.float64, out=out)
     if distribution == 'normal_12':
         for _ in range(11):  # 11 more uniforms, whole-array each

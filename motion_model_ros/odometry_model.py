@@ -22,8 +22,8 @@ from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from ._particle_arrays import (add_to_column, combine_log_terms, output_array,
-                               particle_array)
+from ._particle_arrays import (advance_positions, block_of, blocks, combine_log_terms,
+                               output_array, particle_array, scratch)
 from .alphas import OdometryAlphas
 from .angles import wrap_angle
 from .noise import check_distribution, log_prob, standard_noise
@@ -97,7 +97,8 @@ def sample_motion_model_odometry(u_t, x_prev, alphas: AlphasLike,
                                  min_translation: float = DEFAULT_MIN_TRANSLATION,
                                  fold_reverse: bool = True,
                                  out: Optional[np.ndarray] = None,
-                                 check_finite: bool = True) -> np.ndarray:
+                                 check_finite: bool = True,
+                                 fast_trig: bool = False) -> np.ndarray:
     """Sample ``x_t ~ p(x_t | u_t, x_prev)`` for every particle (Table 5.6), whole-array.
 
     ``rot1_hat = delta_rot1 - sample(alpha1 rot1^2 + alpha2 trans^2)``,
@@ -113,6 +114,8 @@ def sample_motion_model_odometry(u_t, x_prev, alphas: AlphasLike,
     :param rng: the random generator (seed it for reproducible runs).
     :param distribution: ``'normal'``, ``'normal_12'`` or ``'triangular'``.
     :param out: ``(N, 3)`` float64 array for the result; may be ``x_prev`` itself (in place).
+    :param fast_trig: evaluate cos/sin in float32 (see ``advance_positions``): 2x faster
+        sampling, step error below 1e-6 of the step length.
     :param check_finite: reject non-finite particles (the node's particles are always finite).
     :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.
     """
@@ -125,25 +128,24 @@ def sample_motion_model_odometry(u_t, x_prev, alphas: AlphasLike,
     rot1, trans, rot2 = odometry_deltas(odom_prev, odom_now, min_translation)
     var_rot1, var_trans, var_rot2 = odometry_variances(rot1, trans, rot2, alphas, fold_reverse)
 
-    noise = standard_noise(rng, distribution, (3, n))
-    rot1_hat, trans_hat, rot2_hat = noise  # views, filled in place below
-    rot1_hat *= -np.sqrt(var_rot1)
-    rot1_hat += rot1
-    trans_hat *= -np.sqrt(var_trans)
-    trans_hat += trans
-    rot2_hat *= -np.sqrt(var_rot2)
-    rot2_hat += rot2
+    scale_rot1, scale_trans, scale_rot2 = (-np.sqrt(var_rot1), -np.sqrt(var_trans),
+                                           -np.sqrt(var_rot2))
+    for block in blocks(n):
+        size = block.stop - block.start
+        noise = standard_noise(rng, distribution, (3, size), out=scratch('noise', (3, size)))
+        rot1_hat, trans_hat, rot2_hat = noise  # views, filled in place below
+        rot1_hat *= block_of(scale_rot1, block)
+        rot1_hat += block_of(rot1, block)
+        trans_hat *= block_of(scale_trans, block)
+        trans_hat += block_of(trans, block)
+        rot2_hat *= block_of(scale_rot2, block)
+        rot2_hat += block_of(rot2, block)
 
-    heading = rot1_hat  # theta + rot1_hat, reusing the buffer
-    heading += x_prev[:, 2]
-    rot2_hat += heading  # final heading before wrapping
-    step = np.cos(heading)
-    step *= trans_hat
-    add_to_column(x_prev, out, 0, step)
-    np.sin(heading, out=step)
-    step *= trans_hat
-    add_to_column(x_prev, out, 1, step)
-    out[:, 2] = wrap_angle(rot2_hat, out=rot2_hat)
+        heading = rot1_hat  # theta + rot1_hat, reusing the buffer
+        heading += x_prev[block, 2]
+        rot2_hat += heading  # final heading before wrapping
+        advance_positions(x_prev[block], out[block], heading, trans_hat, fast_trig)
+        wrap_angle(rot2_hat, out=out[block, 2], scratch=scratch('turns', (size,)))
     return out
 
 
