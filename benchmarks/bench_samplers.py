@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Benchmark the vectorised samplers against a per-particle Python loop and the noise floor.
+"""
+Benchmark the vectorised samplers against a per-particle Python loop and the noise floor.
 
 Prints ns per particle of ``sample_motion_model_odometry`` (Table 5.6) and
 ``sample_motion_model_velocity`` (Table 5.3) at N = 10^4, 10^5, 10^6, in float64 and with

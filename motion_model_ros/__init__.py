@@ -1,4 +1,5 @@
-"""motion_model_ros: the motion models of Probabilistic Robotics, chapter 5.
+"""
+motion_model_ros: the motion models of Probabilistic Robotics, chapter 5.
 
 The core (this package's top level) is plain numpy and never imports rclpy; the ROS 2 node
 lives in :mod:`motion_model_ros.node`. Where each table of the book lives:

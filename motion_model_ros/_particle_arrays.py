@@ -14,7 +14,8 @@ BLOCK_SIZE = 16384
 
 
 def scratch(name: str, shape, dtype=np.float64) -> np.ndarray:
-    """Return a reusable uninitialised C-contiguous buffer, one per (thread, name).
+    """
+    Return a reusable uninitialised C-contiguous buffer, one per (thread, name).
 
     The samplers run every update on blocks of the same size: reusing their temporaries
     avoids allocating (and page-faulting) memory per update.
@@ -64,7 +65,8 @@ def output_array(x_prev: np.ndarray, out) -> np.ndarray:
 
 def advance_positions(x_prev: np.ndarray, out: np.ndarray, heading: np.ndarray, length,
                       fast_trig: bool) -> None:
-    """Set ``out[:, :2] = x_prev[:, :2] + length * (cos(heading), sin(heading))``.
+    """
+    Set ``out[:, :2] = x_prev[:, :2] + length * (cos(heading), sin(heading))``.
 
     ``fast_trig`` evaluates the step ``length * cos(heading)`` in float32 (SIMD, about 13 times
     cheaper than numpy's float64 trigonometry on x86-64) and adds it to the float64 positions.
@@ -100,7 +102,8 @@ def add_to_column(x_prev: np.ndarray, out: np.ndarray, column: int, step: np.nda
 
 
 def combine_log_terms(terms) -> np.ndarray:
-    """Sum log-densities of independent error variables.
+    """
+    Sum log-densities of independent error variables.
 
     A Dirac component (zero variance) evaluated off its support is ``-inf`` and zeroes the
     product even when another Dirac is ``+inf`` on its support (``inf - inf`` is not NaN here).

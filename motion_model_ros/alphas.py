@@ -1,4 +1,5 @@
-"""Noise parameters of the two motion models as small validated value objects (ROS-free).
+"""
+Noise parameters of the two motion models as small validated value objects (ROS-free).
 
 Every model function accepts either these objects or a plain sequence of floats.
 """
@@ -24,7 +25,8 @@ def _check_alphas(instance) -> None:
 
 @dataclass(frozen=True)
 class OdometryAlphas:
-    """Noise of the odometry motion model (Tables 5.5, 5.6), all >= 0.
+    """
+    Noise of the odometry motion model (Tables 5.5, 5.6), all >= 0.
 
     ``alpha1``: rotation noise from rotation (rad^2/rad^2); ``alpha2``: rotation noise from
     translation (rad^2/m^2); ``alpha3``: translation noise from translation (m^2/m^2);
@@ -56,7 +58,8 @@ class OdometryAlphas:
 
 @dataclass(frozen=True)
 class VelocityAlphas:
-    """Noise of the velocity motion model (Tables 5.1, 5.3), all >= 0.
+    """
+    Noise of the velocity motion model (Tables 5.1, 5.3), all >= 0.
 
     The variances are ``alpha1 v^2 + alpha2 omega^2`` for v (m^2/s^2),
     ``alpha3 v^2 + alpha4 omega^2`` for omega (rad^2/s^2) and ``alpha5 v^2 + alpha6 omega^2``

@@ -12,7 +12,8 @@ _BELOW_PI = math.nextafter(math.pi, 0.0)
 
 
 def wrap_angle(angle, out=None, scratch=None):
-    """Map angles (radians) into ``[-pi, pi)``, element-wise.
+    """
+    Map angles (radians) into ``[-pi, pi)``, element-wise.
 
     Every angle difference in the motion models goes through this: the book warns that
     forgetting it is "a common error that tends to be difficult to debug". Computed as
@@ -43,7 +44,8 @@ def wrap_angle(angle, out=None, scratch=None):
 
 
 def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
-    """Return the yaw (rotation about z, radians in ``[-pi, pi)``) of a quaternion.
+    """
+    Return the yaw (rotation about z, radians in ``[-pi, pi)``) of a quaternion.
 
     Non-normalised quaternions are accepted (the formula is scale-invariant); a zero or
     non-finite quaternion has no orientation and raises ``ValueError``.

@@ -1,4 +1,5 @@
-"""Zero-mean error variables of variance ``b2`` (Tables 5.2 and 5.4), vectorised and ROS-free.
+"""
+Zero-mean error variables of variance ``b2`` (Tables 5.2 and 5.4), vectorised and ROS-free.
 
 ``b2`` is a **variance**, not a standard deviation. All samplers here are scale families:
 a draw of variance ``b2`` is ``sqrt(b2)`` times a standardised draw of variance 1, which is
@@ -48,7 +49,8 @@ def _scalar_or_array(result: np.ndarray):
 # --- Table 5.2: densities -------------------------------------------------------------------
 
 def prob_normal_distribution(a: ArrayLike, b2: ArrayLike) -> ArrayLike:
-    """Density of ``a`` under a zero-mean normal of variance ``b2`` (Table 5.2, line 2).
+    """
+    Density of ``a`` under a zero-mean normal of variance ``b2`` (Table 5.2, line 2).
 
     ``exp(-a^2 / (2 b2)) / sqrt(2 pi b2)``; broadcasts over ``a`` and ``b2``.
     """
@@ -56,7 +58,8 @@ def prob_normal_distribution(a: ArrayLike, b2: ArrayLike) -> ArrayLike:
 
 
 def prob_triangular_distribution(a: ArrayLike, b2: ArrayLike) -> ArrayLike:
-    """Density of ``a`` under a zero-mean triangular of variance ``b2`` (Table 5.2, line 4).
+    """
+    Density of ``a`` under a zero-mean triangular of variance ``b2`` (Table 5.2, line 4).
 
     ``max(0, 1 / (sqrt(6) b) - |a| / (6 b2))`` with ``b = sqrt(b2)``; support
     ``(-sqrt(6) b, sqrt(6) b)``. Broadcasts over ``a`` and ``b2``.
@@ -94,7 +97,8 @@ def log_prob_triangular_distribution(a: ArrayLike, b2: ArrayLike) -> ArrayLike:
 
 
 def log_prob(a: ArrayLike, b2: ArrayLike, distribution: str = 'normal') -> ArrayLike:
-    """Log-density of ``a`` under the named distribution with variance ``b2``.
+    """
+    Log-density of ``a`` under the named distribution with variance ``b2``.
 
     ``'normal_12'`` is evaluated as the Gaussian it approximates.
     """
@@ -114,7 +118,8 @@ def prob(a: ArrayLike, b2: ArrayLike, distribution: str = 'normal') -> ArrayLike
 
 def standard_noise(rng: np.random.Generator, distribution: str, shape: Tuple[int, ...],
                    out: Optional[np.ndarray] = None) -> np.ndarray:
-    """Draw zero-mean, unit-variance noise of the named distribution, whole-array.
+    """
+    Draw zero-mean, unit-variance noise of the named distribution, whole-array.
 
     ``'normal'``: ``rng.standard_normal``. ``'normal_12'``: ``sum of 12 U(0, 1) - 6``, the
     book's approximation, support ``[-6, 6]``. ``'triangular'``: ``sqrt(6) (U + U' - 1)``,
@@ -153,7 +158,8 @@ def _sample(b2, rng: np.random.Generator, distribution: str, size) -> ArrayLike:
 
 def sample_normal_distribution(b2: ArrayLike, rng: np.random.Generator,
                                size=None) -> ArrayLike:
-    """Book's approximate normal sample of variance ``b2`` (Table 5.4, line 2).
+    """
+    Book's approximate normal sample of variance ``b2`` (Table 5.4, line 2).
 
     ``0.5 * sum_{i=1..12} rand(-b, b)``, ``b = sqrt(b2)``: variance exactly ``b2``, support
     ``[-6 b, 6 b]`` (the book's text says ``[-2b, 2b]``, which is wrong). ``size`` draws
@@ -164,7 +170,8 @@ def sample_normal_distribution(b2: ArrayLike, rng: np.random.Generator,
 
 def sample_triangular_distribution(b2: ArrayLike, rng: np.random.Generator,
                                    size=None) -> ArrayLike:
-    """Triangular sample of variance ``b2`` (Table 5.4, line 4).
+    """
+    Triangular sample of variance ``b2`` (Table 5.4, line 4).
 
     ``sqrt(6) / 2 * (rand(-b, b) + rand(-b, b))``, support ``[-sqrt(6) b, sqrt(6) b]``.
     """

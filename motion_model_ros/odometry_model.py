@@ -1,4 +1,5 @@
-"""Odometry motion model, Probabilistic Robotics section 5.4 (Tables 5.5 and 5.6), ROS-free.
+"""
+Odometry motion model, Probabilistic Robotics section 5.4 (Tables 5.5 and 5.6), ROS-free.
 
 The control ``u_t = (odom_prev, odom_now)`` is two consecutive poses in the odometry frame; only
 their relative motion is used, as rotate (``delta_rot1``), translate (``delta_trans``), rotate
@@ -33,7 +34,8 @@ AlphasLike = Union[OdometryAlphas, Sequence[float]]
 
 
 def odometry_deltas(pose_prev, pose_now, min_translation: float = DEFAULT_MIN_TRANSLATION):
-    """Decompose the motion ``pose_prev -> pose_now`` into ``(rot1, trans, rot2)``.
+    """
+    Decompose the motion ``pose_prev -> pose_now`` into ``(rot1, trans, rot2)``.
 
     Lines 2 to 4 of Table 5.5 (and 2 to 4 of Table 5.6). Poses are ``(..., 3)`` arrays
     ``(x, y, theta)`` in metres and radians; the result broadcasts over their leading axes.
@@ -54,7 +56,8 @@ def odometry_deltas(pose_prev, pose_now, min_translation: float = DEFAULT_MIN_TR
 
 
 def rotation_noise_magnitude(delta_rot, fold_reverse: bool = True):
-    """Return the rotation (rad) that scales the rotation noise.
+    """
+    Return the rotation (rad) that scales the rotation noise.
 
     ``|delta_rot|`` as in the book, or with ``fold_reverse`` AMCL's
     ``min(|delta_rot|, pi - |delta_rot|)``, so that driving backwards is as noisy as forwards.
@@ -67,7 +70,8 @@ def rotation_noise_magnitude(delta_rot, fold_reverse: bool = True):
 
 def odometry_variances(delta_rot1, delta_trans, delta_rot2, alphas: AlphasLike,
                        fold_reverse: bool = True):
-    """Variances of the three error variables of Tables 5.5/5.6 for the given deltas.
+    """
+    Variances of the three error variables of Tables 5.5/5.6 for the given deltas.
 
     :return: ``(var_rot1, var_trans, var_rot2)`` in rad^2, m^2, rad^2.
     """
@@ -99,7 +103,8 @@ def sample_motion_model_odometry(u_t, x_prev, alphas: AlphasLike,
                                  out: Optional[np.ndarray] = None,
                                  check_finite: bool = True,
                                  fast_trig: bool = False) -> np.ndarray:
-    """Sample ``x_t ~ p(x_t | u_t, x_prev)`` for every particle (Table 5.6), whole-array.
+    """
+    Sample ``x_t ~ p(x_t | u_t, x_prev)`` for every particle (Table 5.6), whole-array.
 
     ``rot1_hat = delta_rot1 - sample(alpha1 rot1^2 + alpha2 trans^2)``,
     ``trans_hat = delta_trans - sample(alpha3 trans^2 + alpha4 rot1^2 + alpha4 rot2^2)``,
@@ -188,7 +193,8 @@ def motion_model_odometry(x_t, u_t, x_prev, alphas: AlphasLike, distribution: st
                           *, min_translation: float = DEFAULT_MIN_TRANSLATION,
                           fold_reverse: bool = True, variance_from: str = 'hypothesis',
                           jacobian: bool = False):
-    """Density ``p(x_t | u_t, x_prev)`` of the odometry motion model (Table 5.5).
+    """
+    Density ``p(x_t | u_t, x_prev)`` of the odometry motion model (Table 5.5).
 
     The deltas of the odometry ``u_t`` are compared with those of the hypothesised motion
     ``x_prev -> x_t``: ``p1 p2 p3`` with

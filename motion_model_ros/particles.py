@@ -13,7 +13,8 @@ MAX_PARTICLES = 10_000_000
 
 
 def pose_covariance_factor(covariance) -> np.ndarray:
-    """Return ``L`` with ``L @ L.T == covariance`` for a symmetric PSD 3x3 covariance.
+    """
+    Return ``L`` with ``L @ L.T == covariance`` for a symmetric PSD 3x3 covariance.
 
     Eigen-decomposition rather than Cholesky so that singular covariances (a cloud that is
     certain in some direction, e.g. all zeros) are legal. Rejects non-finite, asymmetric or
@@ -35,7 +36,8 @@ def pose_covariance_factor(covariance) -> np.ndarray:
 
 
 class ParticleSet:
-    """``N`` pose hypotheses, updated in place by the samplers of the motion models.
+    """
+    ``N`` pose hypotheses, updated in place by the samplers of the motion models.
 
     ``poses`` is a C-contiguous ``(N, 3)`` float64 array of ``(x, y, theta)`` in metres and
     radians, theta in ``[-pi, pi)``. All particles have equal weight (this package does the
@@ -57,7 +59,8 @@ class ParticleSet:
     @classmethod
     def from_gaussian(cls, mean: Sequence[float], covariance, count: int,
                       rng: np.random.Generator) -> 'ParticleSet':
-        """Draw ``count`` particles from a Gaussian around ``mean = (x, y, theta)``.
+        """
+        Draw ``count`` particles from a Gaussian around ``mean = (x, y, theta)``.
 
         :param covariance: 3x3 covariance of ``(x, y, theta)`` (m^2, m^2, rad^2, PSD); the
             theta column may be wider than ``pi``: angles are wrapped after drawing.
@@ -79,7 +82,8 @@ class ParticleSet:
         return self.poses.shape[0]
 
     def mean(self) -> np.ndarray:
-        """Return the mean pose ``(x, y, theta)``; theta is the circular mean.
+        """
+        Return the mean pose ``(x, y, theta)``; theta is the circular mean.
 
         If the headings cancel out exactly (no preferred direction) theta is 0.
         """
@@ -89,7 +93,8 @@ class ParticleSet:
         return np.array([np.mean(self.poses[:, 0]), np.mean(self.poses[:, 1]), theta])
 
     def covariance(self, mean: Optional[np.ndarray] = None) -> np.ndarray:
-        """Return the 3x3 covariance of ``(x, y, theta)`` about :meth:`mean`.
+        """
+        Return the 3x3 covariance of ``(x, y, theta)`` about :meth:`mean`.
 
         Heading deviations are wrapped about the circular mean, so a cloud straddling
         ``+-pi`` has a small angular variance, as it should. Population covariance (divides by

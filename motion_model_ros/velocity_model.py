@@ -1,4 +1,5 @@
-"""Velocity motion model, Probabilistic Robotics section 5.3 (Tables 5.1 and 5.3), ROS-free.
+"""
+Velocity motion model, Probabilistic Robotics section 5.3 (Tables 5.1 and 5.3), ROS-free.
 
 The control ``u_t = (v, omega)`` (m/s, rad/s) is held for ``dt`` seconds. Two departures from
 the book's literal formulas make the model exact everywhere, without changing its values where
@@ -60,7 +61,8 @@ def _sin_over(half_turn: np.ndarray, fast_trig: bool) -> np.ndarray:
 
 
 def velocity_variances(v, omega, alphas: AlphasLike):
-    """Variances of the errors of ``v``, ``omega`` and ``gamma`` (Tables 5.1 and 5.3).
+    """
+    Variances of the errors of ``v``, ``omega`` and ``gamma`` (Tables 5.1 and 5.3).
 
     :return: ``(alpha1 v^2 + alpha2 omega^2, alpha3 v^2 + alpha4 omega^2,
         alpha5 v^2 + alpha6 omega^2)`` in (m/s)^2, (rad/s)^2, (rad/s)^2.
@@ -76,7 +78,8 @@ def sample_motion_model_velocity(u_t, x_prev, dt: float, alphas: AlphasLike,
                                  out: Optional[np.ndarray] = None,
                                  check_finite: bool = True,
                                  fast_trig: bool = False) -> np.ndarray:
-    """Sample ``x_t ~ p(x_t | u_t, x_prev)`` for every particle (Table 5.3), whole-array.
+    """
+    Sample ``x_t ~ p(x_t | u_t, x_prev)`` for every particle (Table 5.3), whole-array.
 
     ``v_hat = v + sample(alpha1 v^2 + alpha2 omega^2)``,
     ``omega_hat = omega + sample(alpha3 v^2 + alpha4 omega^2)``,
@@ -141,7 +144,8 @@ def sample_motion_model_velocity(u_t, x_prev, dt: float, alphas: AlphasLike,
 
 
 def velocity_inverse(x_t, x_prev, dt: float):
-    """Invert the motion ``x_prev -> x_t`` into ``(v_hat, omega_hat, gamma_hat)`` (Table 5.1).
+    """
+    Invert the motion ``x_prev -> x_t`` into ``(v_hat, omega_hat, gamma_hat)`` (Table 5.1).
 
     Lines 2 to 9 of Table 5.1 with the signed radius: the circle through both positions,
     tangent to the start heading, has its centre at signed offset ``r`` along the robot's left
@@ -180,7 +184,8 @@ def velocity_inverse(x_t, x_prev, dt: float):
 
 
 def velocity_jacobian(v_hat, omega_hat, dt: float):
-    """``|det d(x', y', theta') / d(v_hat, omega_hat, gamma_hat)|`` of Table 5.3's motion.
+    """
+    ``|det d(x', y', theta') / d(v_hat, omega_hat, gamma_hat)|`` of Table 5.3's motion.
 
     ``dt^3 |v_hat| S^2 / 2`` with ``S = sin(phi/2) / (phi/2)``, ``phi = omega_hat dt``.
     Dividing the density over the noise variables by it gives the density over poses.
@@ -217,7 +222,8 @@ def log_motion_model_velocity(x_t, u_t, x_prev, dt: float, alphas: AlphasLike,
 
 def motion_model_velocity(x_t, u_t, x_prev, dt: float, alphas: AlphasLike,
                           distribution: str = 'normal', *, jacobian: bool = False):
-    """Density ``p(x_t | u_t, x_prev)`` of the velocity motion model (Table 5.1).
+    """
+    Density ``p(x_t | u_t, x_prev)`` of the velocity motion model (Table 5.1).
 
     ``prob(v - v_hat, alpha1 v^2 + alpha2 omega^2) prob(omega - omega_hat, alpha3 v^2 +
     alpha4 omega^2) prob(gamma_hat, alpha5 v^2 + alpha6 omega^2)`` with
