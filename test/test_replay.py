@@ -27,8 +27,9 @@ from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 from rosgraph_msgs.msg import Clock
 
 from motion_model_ros.replay import (
-    open_bag, parse_offered_qos, plan_topics, qos_from_offered, ReplayError, subscription_qos)
-from motion_model_ros.sample_bag import write_sample_bag
+    BagPlayer, open_bag, parse_offered_qos, plan_topics, qos_from_offered, ReplayError,
+    subscription_qos, TopicRecorder)
+from motion_model_ros.sample_bag import offered_qos, write_sample_bag
 
 pytestmark = pytest.mark.ros
 
@@ -186,6 +187,28 @@ def test_plan_of_sample_bag(bags):
     assert plans['/odom'].msg_class is Odometry and plans['/cmd_vel'].count == 60
 
 
+@pytest.mark.parametrize('storage', ['sqlite3', 'mcap'])
+def test_plan_of_version_8_bag(tmp_path, storage):
+    """Version 8 metadata stores offered QoS as a YAML string with integer enums."""
+    from rosbags.rosbag2 import StoragePlugin
+    store = get_typestore(Stores.ROS2_JAZZY)
+    path = tmp_path / 'v8'
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    with Writer(path, version=8, storage_plugin=plugin) as writer:
+        conn = writer.add_connection('/odom', 'nav_msgs/msg/Odometry', typestore=store,
+                                     offered_qos_profiles=offered_qos(
+                                         QosReliability.BEST_EFFORT, depth=7))
+        writer.write(conn, 1_700_000_000_000_000_000, b'\x00\x01\x00\x00')  # not decoded
+    text = (path / 'metadata.yaml').read_text()
+    assert 'version: 8' in text and 'reliability: 2' in text
+    reader = open_bag(path)
+    try:
+        (plan,) = plan_topics(reader)
+    finally:
+        reader.close()
+    assert (plan.qos.reliability, plan.qos.depth) == (BEST_EFFORT, 7)
+
+
 @pytest.mark.shared_data
 def test_plan_of_real_humble_bag():
     if not REAL_BAG.is_dir():
@@ -291,14 +314,45 @@ def test_real_humble_recording_odom_best_effort(listener):
     assert reliable == []  # a reliable subscription never matches the best-effort /odom
 
 
+def test_in_process_player_and_recorder(bags, ros_node, tmp_path):
+    """The classes work in-process on a caller's (spun) node, as the demo uses them."""
+    out = tmp_path / 'in_process'
+    player = BagPlayer(bags['short'], topics=['/odom', 'cmd_vel'], fast=True, clock=True,
+                       remap={'/odom': '/in_process/odom', '/cmd_vel': '/in_process/cmd_vel'})
+    try:
+        player.create_publishers(ros_node)
+        recorder = TopicRecorder(ros_node, out, ['/in_process/odom', '/in_process/cmd_vel'],
+                                 storage='mcap', time_source=player.now_ns)
+        recorder.discover(timeout=5.0)
+        recorder.start()
+        player.wait_for_subscribers(1, timeout=10.0)
+        stats = player.play()
+        player.settle(0.3)
+        assert recorder.stop() == stats.published == 120
+    finally:
+        player.close()
+    assert stats.clock_published >= 120 and not stats.interrupted
+    source = bag_messages(bags['short'])
+    recorded = bag_messages(out)
+    assert [d for _, d in recorded['/in_process/odom']] == [d for _, d in source['/odom']]
+    assert [d for _, d in recorded['/in_process/cmd_vel']] == [d for _, d in source['/cmd_vel']]
+
+
 def test_ctrl_c_keeps_a_complete_recording(bags, tmp_path):
     out = tmp_path / 'interrupted'
-    proc = subprocess.Popen(replay_cmd(bags['sqlite3'], '--topics', '/odom', '--quiet',
+    proc = subprocess.Popen(replay_cmd(bags['sqlite3'], '--topics', '/odom',
                                        '--record', out, '--record-topics', '/odom'),
                             cwd=REPO, env=replay_env(), stderr=subprocess.PIPE, text=True)
-    time.sleep(3.0)
-    proc.send_signal(signal.SIGINT)
-    _, stderr = proc.communicate(timeout=20)
+    watchdog = threading.Timer(30.0, proc.kill)
+    watchdog.start()
+    try:
+        first = proc.stderr.readline()  # the first progress line: playing for 1 s
+        assert first.startswith('[motion_model_replay]'), first
+        proc.send_signal(signal.SIGINT)
+        stderr = first + proc.stderr.read()
+        proc.wait(timeout=20)
+    finally:
+        watchdog.cancel()
     assert proc.returncode == 130, stderr
     assert 'Traceback' not in stderr and 'interrupted' in stderr
     with Reader(out) as reader:
