@@ -1,4 +1,5 @@
-"""Replay rosbag2 recordings over DDS with rclpy, and record topics back into a new bag.
+"""
+Replay rosbag2 recordings over DDS with rclpy, and record topics back into a new bag.
 
 This replaces ``ros2 bag play`` / ``ros2 bag record`` where no rosbag2 install exists (e.g. a
 venv with ROS 2 from PyPI wheels).  Bags are read with ``rosbags`` (sqlite3 and MCAP storage,
@@ -128,7 +129,8 @@ def _policy(value: object, names: Dict[str, str], ints: Dict[int, str]) -> str:
 
 @dataclass(frozen=True)
 class OfferedQos:
-    """One recorded offered QoS profile, normalised.
+    """
+    One recorded offered QoS profile, normalised.
 
     Each policy is ``'default'`` when the bag says system default, unknown or best available.
     ``depth`` is the history depth (0 when not recorded).
@@ -141,7 +143,8 @@ class OfferedQos:
 
 
 def parse_offered_qos(profiles: object) -> List[OfferedQos]:
-    """Parse ``offered_qos_profiles`` in any form a bag or rosbags version exposes.
+    """
+    Parse ``offered_qos_profiles`` in any form a bag or rosbags version exposes.
 
     Accepts a list of rosbags ``Qos`` tuples (what rosbags >= 0.10 returns for every bag
     version), a list of dicts (the version-9 metadata form, string enums), the YAML string of
@@ -181,7 +184,8 @@ def parse_offered_qos(profiles: object) -> List[OfferedQos]:
 
 
 def qos_from_offered(profiles: object, default_depth: int = DEFAULT_DEPTH) -> QoSProfile:
-    """Return the publisher QoS that reproduces a topic's recorded offered QoS.
+    """
+    Return the publisher QoS that reproduces a topic's recorded offered QoS.
 
     ``profiles`` is anything ``parse_offered_qos`` accepts.  Reliability and durability are
     taken from the recording when all recorded publishers agree (as ``ros2 bag play`` does);
@@ -226,7 +230,8 @@ def qos_to_bag(profile: QoSProfile) -> Qos:
 
 def subscription_qos(publisher_profiles: Sequence[QoSProfile],
                      depth: int = RECORD_DEPTH) -> QoSProfile:
-    """Return a subscription QoS that matches every given publisher.
+    """
+    Return a subscription QoS that matches every given publisher.
 
     Best effort if any publisher offers best effort (a reliable subscription would not match
     it), else reliable; transient local only if every publisher offers it.
@@ -269,12 +274,12 @@ def parse_mapping(items: Iterable[str], what: str) -> Dict[str, str]:
 
 
 def load_message_class(msgtype: str) -> type:
-    """Return the rclpy message class for ``pkg/msg/Name`` (or ``pkg/Name``).
+    """
+    Return the rclpy message class for ``pkg/msg/Name`` (or ``pkg/Name``).
 
     Uses ``rosidl_runtime_py.utilities.get_message`` when installed, else imports ``pkg.msg``.
 
-    Raises:
-        ReplayError: the type is malformed or its package is not installed.
+    :raises ReplayError: the type is malformed or its package is not installed.
     """
     parts = msgtype.split('/')
     if len(parts) == 2:
@@ -303,10 +308,10 @@ def load_message_class(msgtype: str) -> type:
 
 
 def open_bag(path: PathLike) -> Reader:
-    """Open a rosbag2 directory (or a single .db3/.mcap file) for reading.
+    """
+    Open a rosbag2 directory (or a single .db3/.mcap file) for reading.
 
-    Raises:
-        ReplayError: the path does not exist, is not a bag, or the bag is corrupt.
+    :raises ReplayError: the path does not exist, is not a bag, or the bag is corrupt.
     """
     path = Path(path)
     if not path.exists():
@@ -345,17 +350,16 @@ def plan_topics(reader: Reader, topics: Optional[Sequence[str]] = None,
                 remap: Optional[Dict[str, str]] = None,
                 skip_unknown: bool = False,
                 warn: Callable[[str], None] = lambda text: None) -> List[PlayTopic]:
-    """Choose the bag topics to play and resolve their message classes and QoS.
+    """
+    Choose the bag topics to play and resolve their message classes and QoS.
 
-    Args:
-        reader: an open rosbags ``Reader``.
-        topics: bag topic names to play; default all.
-        remap: bag topic name -> published topic name.
-        skip_unknown: skip topics whose message type is not installed instead of failing.
-        warn: called with a one-line warning for each skipped topic.
+    :param reader: an open rosbags ``Reader``.
+    :param topics: bag topic names to play; default all.
+    :param remap: bag topic name -> published topic name.
+    :param skip_unknown: skip topics whose message type is not installed instead of failing.
+    :param warn: called with a one-line warning for each skipped topic.
 
-    Raises:
-        ReplayError: a requested topic is missing, a type is unknown, or nothing is left.
+    :raises ReplayError: a requested topic is missing, a type is unknown, or nothing is left.
     """
     remap = {absolute_topic(k): absolute_topic(v) for k, v in (remap or {}).items()}
     by_topic: Dict[str, list] = {}
@@ -413,7 +417,8 @@ def plan_topics(reader: Reader, topics: Optional[Sequence[str]] = None,
 
 @dataclass
 class PlayStats:
-    """Outcome of one playback.
+    """
+    Outcome of one playback.
 
     ``wall_time`` and ``bag_time`` are the spans (s) from the first to the last published
     message; ``rate_achieved`` is their ratio; ``mean_lateness`` and ``max_lateness`` (s) say
@@ -471,7 +476,8 @@ class ProgressReporter:
 
 
 class BagPlayer:
-    """Publishes a bag's messages with rclpy: raw CDR, recorded timing and offered QoS.
+    """
+    Publishes a bag's messages with rclpy: raw CDR, recorded timing and offered QoS.
 
     Construct it (this opens the bag and checks topics and types without touching ROS), call
     ``create_publishers(node)``, optionally ``wait_for_subscribers``, then ``play()``.
@@ -482,22 +488,21 @@ class BagPlayer:
                  fast: bool = False, clock: bool = False, clock_rate: float = 100.0,
                  remap: Optional[Dict[str, str]] = None, skip_unknown: bool = False,
                  progress: bool = False, stream: TextIO = sys.stderr) -> None:
-        """Open ``bag`` and plan playback.
+        """
+        Open ``bag`` and plan playback.
 
-        Args:
-            bag: rosbag2 directory (or a .db3/.mcap file).
-            topics: bag topics to play (default all).
-            rate: playback speed factor (bag s per wall s); ignored with ``fast``.
-            fast: publish as fast as possible, in order.
-            clock: publish ``rosgraph_msgs/Clock`` on ``/clock`` in bag time.
-            clock_rate: ``/clock`` rate (Hz of wall time), besides one before every message.
-            remap: bag topic -> published topic.
-            skip_unknown: skip topics of uninstalled message types instead of failing.
-            progress: print a progress line every second on ``stream``.
-            stream: where progress and warnings go.
+        :param bag: rosbag2 directory (or a .db3/.mcap file).
+        :param topics: bag topics to play (default all).
+        :param rate: playback speed factor (bag s per wall s); ignored with ``fast``.
+        :param fast: publish as fast as possible, in order.
+        :param clock: publish ``rosgraph_msgs/Clock`` on ``/clock`` in bag time.
+        :param clock_rate: ``/clock`` rate (Hz of wall time), besides one before every message.
+        :param remap: bag topic -> published topic.
+        :param skip_unknown: skip topics of uninstalled message types instead of failing.
+        :param progress: print a progress line every second on ``stream``.
+        :param stream: where progress and warnings go.
 
-        Raises:
-            ReplayError: bad arguments, unreadable bag, missing topic or unknown type.
+        :raises ReplayError: bad arguments, unreadable bag, missing topic or unknown type.
         """
         if not fast and not (rate > 0.0 and math.isfinite(rate)):
             raise ReplayError(f'--rate must be a positive number, got {rate}')
@@ -571,10 +576,10 @@ class BagPlayer:
 
     def wait_for_subscribers(self, count: int, timeout: float,
                              stop: Optional[threading.Event] = None) -> None:
-        """Block until every played topic has at least ``count`` matched subscriptions.
+        """
+        Block until every played topic has at least ``count`` matched subscriptions.
 
-        Raises:
-            ReplayError: not reached within ``timeout`` s.
+        :raises ReplayError: not reached within ``timeout`` s.
         """
         if count <= 0:
             return
@@ -647,19 +652,18 @@ class BagPlayer:
             time.sleep(max(0.0, wake - now))
 
     def play(self, stop: Optional[threading.Event] = None) -> PlayStats:
-        """Publish every message of the played topics in bag order.
+        """
+        Publish every message of the played topics in bag order.
 
         Timed mode sleeps until each message's bag time scaled by ``rate``; a late message goes
         out at once and the schedule is kept (no catching up by skipping).  ``--fast`` mode
         publishes back to back, yielding ``FAST_YIELD`` s of wall time after each message.
         At the end, waits up to ``ACK_TIMEOUT`` s for reliable readers to acknowledge.
 
-        Returns:
-            ``PlayStats``; ``interrupted`` is set if ``stop`` was set (or Ctrl-C came) before
-            the end.
+        :returns: ``PlayStats``; ``interrupted`` is set if ``stop`` was set (or Ctrl-C came)
+            before the end.
 
-        Raises:
-            ReplayError: the bag cannot be read to the end.
+        :raises ReplayError: the bag cannot be read to the end.
         """
         stats = self.stats
         speed = 0.0 if self.fast else self.rate
@@ -755,7 +759,8 @@ class RecordTopic:
 
 
 class TopicRecorder:
-    """Records topics (raw CDR) from the ROS graph into a new rosbag2.
+    """
+    Records topics (raw CDR) from the ROS graph into a new rosbag2.
 
     Messages are stamped with ``time_source()`` at reception (the player's bag time in the
     console tool) and written by a dedicated thread (sqlite3 connections are single-threaded)
@@ -767,19 +772,18 @@ class TopicRecorder:
                  types: Optional[Dict[str, str]] = None, storage: str = 'sqlite3',
                  time_source: Callable[[], int] = time.time_ns,
                  depth: int = RECORD_DEPTH) -> None:
-        """Prepare recording ``topics`` on ``node`` into the new bag ``out``.
+        """
+        Prepare recording ``topics`` on ``node`` into the new bag ``out``.
 
-        Args:
-            node: the node to subscribe with (spun by the caller's executor).
-            out: output bag directory; must not exist, its parent must.
-            topics: topic names (relative names are taken from the root namespace).
-            types: topic -> message type overrides, for topics not (yet) in the graph.
-            storage: ``'sqlite3'`` or ``'mcap'``.
-            time_source: returns the receive timestamp (ns) written to the bag.
-            depth: subscription history depth.
+        :param node: the node to subscribe with (spun by the caller's executor).
+        :param out: output bag directory; must not exist, its parent must.
+        :param topics: topic names (relative names are taken from the root namespace).
+        :param types: topic -> message type overrides, for topics not (yet) in the graph.
+        :param storage: ``'sqlite3'`` or ``'mcap'``.
+        :param time_source: returns the receive timestamp (ns) written to the bag.
+        :param depth: subscription history depth.
 
-        Raises:
-            ReplayError: bad storage, output exists or its parent is missing.
+        :raises ReplayError: bad storage, output exists or its parent is missing.
         """
         if storage not in _STORAGES:
             raise ReplayError(f'unknown storage {storage!r} (use sqlite3 or mcap)')
@@ -803,14 +807,14 @@ class TopicRecorder:
         self._stopped = False
 
     def discover(self, timeout: float, stop: Optional[threading.Event] = None) -> None:
-        """Find each topic's type and publishers' QoS in the graph, polling up to ``timeout`` s.
+        """
+        Find each topic's type and publishers' QoS in the graph, polling up to ``timeout`` s.
 
         A topic with a type override whose publisher has not appeared is subscribed best
         effort (which matches any publisher).
 
-        Raises:
-            ReplayError: a topic without override did not appear in time, or its type is
-                unknown.
+        :raises ReplayError: a topic without override did not appear in time, or its type is
+            unknown.
         """
         deadline = time.monotonic() + timeout
         pending = list(self.topics)
@@ -920,13 +924,13 @@ class TopicRecorder:
             shutil.rmtree(self.tmp, ignore_errors=True)
 
     def stop(self, abort: bool = False) -> int:
-        """Unsubscribe, write out and close the bag, and move it to ``out``.
+        """
+        Unsubscribe, write out and close the bag, and move it to ``out``.
 
         With ``abort`` the partial bag is deleted instead.  Returns the number of messages
         written.
 
-        Raises:
-            ReplayError: writing or renaming failed (the partial bag is deleted).
+        :raises ReplayError: writing or renaming failed (the partial bag is deleted).
         """
         self._stopped = True
         for sub in self._subs:
@@ -959,10 +963,10 @@ def normalise_msgtype(msgtype: str) -> str:
 
 
 def check_output_path(out: PathLike) -> None:
-    """Fail unless ``out`` can become a new bag directory.
+    """
+    Fail unless ``out`` can become a new bag directory.
 
-    Raises:
-        ReplayError: ``out`` exists or its parent directory does not.
+    :raises ReplayError: ``out`` exists or its parent directory does not.
     """
     out = Path(out)
     if out.exists():
@@ -1020,7 +1024,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _install_signal_handlers() -> Dict[int, object]:
-    """Make SIGINT and SIGTERM raise KeyboardInterrupt (main thread only).
+    """
+    Make SIGINT and SIGTERM raise KeyboardInterrupt (main thread only).
 
     SIGINT is set explicitly because a shell starts background jobs with SIGINT ignored, and
     ``kill -INT`` must still stop a replay cleanly.  Returns the previous handlers.
@@ -1035,10 +1040,10 @@ def _install_signal_handlers() -> Dict[int, object]:
 
 
 def run(args: argparse.Namespace, stream: TextIO = sys.stderr) -> int:
-    """Run the console tool for parsed ``args``; returns the exit code.
+    """
+    Run the console tool for parsed ``args``; returns the exit code.
 
-    Raises:
-        ReplayError: for every user-facing error (``main`` prints it and returns 2).
+    :raises ReplayError: for every user-facing error (``main`` prints it and returns 2).
     """
     if args.wait_for_subscribers < 0:
         raise ReplayError('--wait-for-subscribers must be >= 0')

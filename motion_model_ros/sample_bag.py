@@ -1,4 +1,5 @@
-"""Generate sample rosbag2 recordings of a differential-drive robot driving a known loop.
+"""
+Generate sample rosbag2 recordings of a differential-drive robot driving a known loop.
 
 The path is modelled on Probabilistic Robotics, Figure 5.10: a closed loop of straight legs
 joined by in-arc 90-degree turns.  A robot with first-order velocity lag follows piecewise
@@ -64,7 +65,8 @@ _DURATION_INFINITE = QosTime(0, 0)  # rmw "unspecified": the DDS default, i.e. i
 
 @dataclass(frozen=True)
 class OdometryNoise:
-    """Wheel-odometry error model.
+    """
+    Wheel-odometry error model.
 
     Systematic errors are drawn once per seed: ``scale_sigma`` is the standard deviation of
     each wheel's relative scale error (dimensionless), ``wheelbase_sigma`` that of the relative
@@ -80,7 +82,8 @@ class OdometryNoise:
 
 
 class GroundTruthPath(NamedTuple):
-    """Ground-truth samples of the loop, one per odometry tick.
+    """
+    Ground-truth samples of the loop, one per odometry tick.
 
     ``t`` (s, from the start of the run), ``x``, ``y`` (m, in ``odom``), ``theta`` (rad,
     wrapped to [-pi, pi)), ``v`` (m/s) and ``omega`` (rad/s).
@@ -96,7 +99,8 @@ class GroundTruthPath(NamedTuple):
 
 @dataclass
 class SampleTrajectory:
-    """Everything a sample bag contains, as arrays (SI units, time from the run start).
+    """
+    Everything a sample bag contains, as arrays (SI units, time from the run start).
 
     ``truth`` and ``odom`` are (N, 3) poses (x m, y m, theta rad, unwrapped) at times ``t``;
     ``odom_twist`` and ``truth_twist`` are (N, 2) velocities (v m/s, omega rad/s); ``cmd`` is
@@ -116,7 +120,8 @@ class SampleTrajectory:
 
 @dataclass
 class SampleBagInfo:
-    """Summary of a written sample bag.
+    """
+    Summary of a written sample bag.
 
     ``duration`` is the span of the bag's timestamps (s); ``path_length`` the distance driven
     by the ground truth (m); ``total_rotation`` its total absolute rotation (rad);
@@ -161,7 +166,8 @@ def _loop_segments() -> List[Tuple[float, float, float]]:
 
 
 def command_at(t: float, duration: float) -> Tuple[float, float]:
-    """Return the commanded (v m/s, omega rad/s) at time ``t`` (s) of a run of ``duration`` s.
+    """
+    Return the commanded (v m/s, omega rad/s) at time ``t`` (s) of a run of ``duration`` s.
 
     The robot stands still for ``IDLE_TIME`` at the start and, for runs of at least 5 s, at
     the end; in between it drives the loop, repeating it if the run is longer than one loop.
@@ -198,18 +204,17 @@ def simulate(seed: int = 0, duration: Optional[float] = None, odom_rate: float =
              cmd_rate: float = 10.0, noise: Optional[OdometryNoise] = None,
              command: Optional[Callable[[float, float], Tuple[float, float]]] = None
              ) -> SampleTrajectory:
-    """Simulate the loop and the robot's wheel odometry.
+    """
+    Simulate the loop and the robot's wheel odometry.
 
-    Args:
-        seed: seed of the odometry noise (the ground truth does not depend on it).
-        duration: run length (s); default ``default_duration()`` (one loop plus idle).
-        odom_rate: odometry and ground-truth rate (Hz).
-        cmd_rate: command rate (Hz); the robot holds the last command between ticks.
-        noise: odometry error model; default ``OdometryNoise()``.
-        command: ``f(t s, duration s) -> (v m/s, omega rad/s)``; default ``command_at``.
+    :param seed: seed of the odometry noise (the ground truth does not depend on it).
+    :param duration: run length (s); default ``default_duration()`` (one loop plus idle).
+    :param odom_rate: odometry and ground-truth rate (Hz).
+    :param cmd_rate: command rate (Hz); the robot holds the last command between ticks.
+    :param noise: odometry error model; default ``OdometryNoise()``.
+    :param command: ``f(t s, duration s) -> (v m/s, omega rad/s)``; default ``command_at``.
 
-    Returns:
-        The sampled trajectory (see ``SampleTrajectory``).
+    :returns: The sampled trajectory (see ``SampleTrajectory``).
     """
     duration = default_duration() if duration is None else float(duration)
     if not duration > 0.0:
@@ -277,7 +282,8 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
 
 def ground_truth_path(duration: Optional[float] = None, rate: float = 50.0,
                       cmd_rate: float = 10.0) -> GroundTruthPath:
-    """Return the ground-truth path sampled at ``rate`` Hz for a run of ``duration`` s.
+    """
+    Return the ground-truth path sampled at ``rate`` Hz for a run of ``duration`` s.
 
     The ground truth is the same for every seed; it equals the ``/ground_truth`` topic of a
     bag written with the same duration and rates.
@@ -362,26 +368,24 @@ def write_sample_bag(path: Union[str, os.PathLike], storage: str = 'sqlite3', se
                      cmd_rate: float = 10.0, start_time: float = DEFAULT_START_TIME,
                      noise: Optional[OdometryNoise] = None, ground_truth: bool = True,
                      overwrite: bool = False) -> SampleBagInfo:
-    """Write a sample bag of the loop to the new rosbag2 directory ``path``.
+    """
+    Write a sample bag of the loop to the new rosbag2 directory ``path``.
 
-    Args:
-        path: output directory (must not exist unless ``overwrite``).
-        storage: ``'sqlite3'`` or ``'mcap'``.
-        seed: seed of the odometry noise; the bag is byte-for-byte reproducible per seed.
-        duration: run length (s); default one loop plus idle, about 47 s.
-        odom_rate: ``/odom`` and ``/ground_truth`` rate (Hz).
-        cmd_rate: ``/cmd_vel`` rate (Hz).
-        start_time: stamp of the first message (s since the Unix epoch).
-        noise: odometry error model; default ``OdometryNoise()``.
-        ground_truth: also write ``/ground_truth``.
-        overwrite: replace an existing bag directory at ``path``.
+    :param path: output directory (must not exist unless ``overwrite``).
+    :param storage: ``'sqlite3'`` or ``'mcap'``.
+    :param seed: seed of the odometry noise; the bag is byte-for-byte reproducible per seed.
+    :param duration: run length (s); default one loop plus idle, 53 s.
+    :param odom_rate: ``/odom`` and ``/ground_truth`` rate (Hz).
+    :param cmd_rate: ``/cmd_vel`` rate (Hz).
+    :param start_time: stamp of the first message (s since the Unix epoch).
+    :param noise: odometry error model; default ``OdometryNoise()``.
+    :param ground_truth: also write ``/ground_truth``.
+    :param overwrite: replace an existing bag directory at ``path``.
 
-    Returns:
-        A ``SampleBagInfo`` with message counts, duration (s) and path length (m).
+    :returns: A ``SampleBagInfo`` with message counts, duration (s) and path length (m).
 
-    Raises:
-        FileExistsError: ``path`` exists and ``overwrite`` is false (or it is not a bag).
-        ValueError: unknown storage or non-positive rate/duration.
+    :raises FileExistsError: ``path`` exists and ``overwrite`` is false (or it is not a bag).
+    :raises ValueError: unknown storage or non-positive rate/duration.
     """
     if storage not in _STORAGES:
         raise ValueError(f'storage must be one of {sorted(_STORAGES)}, got {storage!r}')

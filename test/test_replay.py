@@ -1,4 +1,5 @@
-"""Tests of motion_model_ros.replay over DDS on localhost (conftest.py fixes the environment).
+"""
+Tests of motion_model_ros.replay over DDS on localhost (conftest.py fixes the environment).
 
 The CLI runs as a subprocess so its exit codes are real; a listener node in this process
 subscribes to what it publishes.
