@@ -105,12 +105,34 @@ def combine_log_terms(terms) -> np.ndarray:
     """
     Sum log-densities of independent error variables.
 
-    A Dirac component (zero variance) evaluated off its support is ``-inf`` and zeroes the
-    product even when another Dirac is ``+inf`` on its support (``inf - inf`` is not NaN here).
+    NaN (a NaN input) wins; otherwise a Dirac component (zero variance) evaluated off its
+    support is ``-inf`` and zeroes the product even when another Dirac is ``+inf`` on its
+    support (``inf - inf`` is not NaN here).
     """
     with np.errstate(invalid='ignore'):
         total = np.asarray(sum(terms))
         impossible = np.zeros(total.shape, dtype=bool)
+        undefined = np.zeros(total.shape, dtype=bool)
         for term in terms:
             impossible |= np.asarray(term) == -np.inf
-    return np.where(impossible, -np.inf, total)
+            undefined |= np.isnan(term)
+    return np.where(undefined, np.nan, np.where(impossible, -np.inf, total))
+
+
+def divide_by_jacobian(log_density: np.ndarray, jacobian) -> np.ndarray:
+    """
+    Return ``log_density - log(jacobian)``; an impossible pose stays impossible.
+
+    Where the Jacobian vanishes the pose density is singular (``+inf``) unless the density over
+    the noise variables is already zero (``-inf``): ``-inf - log(0)`` is taken as ``-inf``.
+    """
+    with np.errstate(divide='ignore', invalid='ignore'):
+        result = log_density - np.log(jacobian)
+    return np.where(log_density == -np.inf, -np.inf, result)
+
+
+def check_variances(*variances) -> None:
+    """Reject controls so large that their noise variance overflows (it would give NaN)."""
+    for variance in variances:
+        if not np.all(np.isfinite(variance)):
+            raise ValueError('control too large: its noise variance overflows float64')

@@ -35,11 +35,17 @@ def check_distribution(distribution: str) -> str:
     return distribution
 
 
-def _variance(b2) -> np.ndarray:
+def _variance(b2, allow_nan: bool = False) -> np.ndarray:
     b2 = np.asarray(b2, dtype=np.float64)
-    if np.any(~(b2 >= 0.0)):  # also catches NaN
+    bad = b2 < 0.0 if allow_nan else ~(b2 >= 0.0)  # the second form also catches NaN
+    if np.any(bad):
         raise ValueError('variance b2 must be >= 0 and not NaN')
     return b2
+
+
+def _dirac(a: np.ndarray) -> np.ndarray:
+    """Log-density of a zero-variance error: +inf at 0, -inf elsewhere, NaN for NaN."""
+    return np.where(a == 0.0, np.inf, np.where(np.isnan(a), np.nan, -np.inf))
 
 
 def _scalar_or_array(result: np.ndarray):
@@ -69,42 +75,48 @@ def prob_triangular_distribution(a: ArrayLike, b2: ArrayLike) -> ArrayLike:
 
 def log_prob_normal_distribution(a: ArrayLike, b2: ArrayLike) -> ArrayLike:
     """Natural log of :func:`prob_normal_distribution`, without underflow."""
-    a = np.asarray(a, dtype=np.float64)
-    b2 = _variance(b2)
-    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-        result = -0.5 * a * a / b2 - 0.5 * np.log(b2) - _LOG_SQRT_2PI
-        degenerate = b2 == 0.0
-        if np.any(degenerate):
-            dirac = np.where(a == 0.0, np.inf, -np.inf)
-            result = np.where(degenerate, dirac, result)
-    return _scalar_or_array(result)
+    return _scalar_or_array(_log_normal(np.asarray(a, dtype=np.float64), _variance(b2)))
 
 
 def log_prob_triangular_distribution(a: ArrayLike, b2: ArrayLike) -> ArrayLike:
     """Natural log of :func:`prob_triangular_distribution` (``-inf`` outside the support)."""
-    a = np.asarray(a, dtype=np.float64)
-    b2 = _variance(b2)
+    return _scalar_or_array(_log_triangular(np.asarray(a, dtype=np.float64), _variance(b2)))
+
+
+def _log_normal(a: np.ndarray, b2: np.ndarray) -> np.ndarray:
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        result = -0.5 * a * a / b2 - 0.5 * np.log(b2) - _LOG_SQRT_2PI
+        degenerate = b2 == 0.0
+        if np.any(degenerate):
+            result = np.where(degenerate, _dirac(a), result)
+    return result
+
+
+def _log_triangular(a: np.ndarray, b2: np.ndarray) -> np.ndarray:
     b = np.sqrt(b2)
     with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
         density = np.maximum(0.0, 1.0 / (_SQRT6 * b) - np.abs(a) / (6.0 * b2))
         result = np.log(density)
         degenerate = b2 == 0.0
         if np.any(degenerate):
-            dirac = np.where(a == 0.0, np.inf, -np.inf)
-            result = np.where(degenerate, dirac, result)
-        result = np.where(np.isnan(a), np.nan, result)
-    return _scalar_or_array(result)
+            result = np.where(degenerate, _dirac(a), result)
+        result = np.where(np.isnan(a) | np.isnan(b2), np.nan, result)
+    return result
 
 
 def log_prob(a: ArrayLike, b2: ArrayLike, distribution: str = 'normal') -> ArrayLike:
     """
     Log-density of ``a`` under the named distribution with variance ``b2``.
 
-    ``'normal_12'`` is evaluated as the Gaussian it approximates.
+    ``'normal_12'`` is evaluated as the Gaussian it approximates. Unlike the Table 5.2
+    functions, a NaN ``b2`` is accepted and gives NaN: the motion models compute variances
+    from hypothesised poses, and a NaN pose must give a NaN density, not an exception.
     """
+    a = np.asarray(a, dtype=np.float64)
+    b2 = _variance(b2, allow_nan=True)
     if check_distribution(distribution) == 'triangular':
-        return log_prob_triangular_distribution(a, b2)
-    return log_prob_normal_distribution(a, b2)
+        return _scalar_or_array(_log_triangular(a, b2))
+    return _scalar_or_array(_log_normal(a, b2))
 
 
 def prob(a: ArrayLike, b2: ArrayLike, distribution: str = 'normal') -> ArrayLike:

@@ -23,8 +23,9 @@ from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from ._particle_arrays import (advance_positions, block_of, blocks, combine_log_terms,
-                               output_array, particle_array, scratch)
+from ._particle_arrays import (advance_positions, block_of, blocks, check_variances,
+                               combine_log_terms, divide_by_jacobian, output_array,
+                               particle_array, scratch)
 from .alphas import OdometryAlphas
 from .angles import wrap_angle
 from .noise import check_distribution, log_prob, standard_noise
@@ -132,7 +133,7 @@ def sample_motion_model_odometry(u_t, x_prev, alphas: AlphasLike,
 
     rot1, trans, rot2 = odometry_deltas(odom_prev, odom_now, min_translation)
     var_rot1, var_trans, var_rot2 = odometry_variances(rot1, trans, rot2, alphas, fold_reverse)
-
+    check_variances(var_rot1, var_trans, var_rot2)
     scale_rot1, scale_trans, scale_rot2 = (-np.sqrt(var_rot1), -np.sqrt(var_trans),
                                            -np.sqrt(var_rot2))
     for block in blocks(n):
@@ -173,8 +174,7 @@ def _log_density(x_t, u_t, x_prev, alphas, distribution, min_translation, fold_r
              log_prob(wrap_angle(rot2 - rot2_hat), variances[2], distribution))
     total = combine_log_terms(terms)
     if jacobian:
-        with np.errstate(divide='ignore'):
-            total = total - np.log(trans_hat)
+        total = divide_by_jacobian(total, trans_hat)
     return float(total) if np.ndim(total) == 0 else total
 
 

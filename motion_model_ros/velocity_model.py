@@ -20,8 +20,9 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from ._particle_arrays import (advance_positions, block_of, blocks, combine_log_terms,
-                               output_array, particle_array, scratch)
+from ._particle_arrays import (advance_positions, block_of, blocks, check_variances,
+                               combine_log_terms, divide_by_jacobian, output_array,
+                               particle_array, scratch)
 from .alphas import VelocityAlphas
 from .angles import wrap_angle
 from .noise import check_distribution, log_prob, standard_noise
@@ -48,7 +49,7 @@ def _sin_over(half_turn: np.ndarray, fast_trig: bool) -> np.ndarray:
         np.sin(sine, out=sine)
     else:
         sine = np.sin(half_turn, out=scratch('sine', shape))
-    small = np.less(np.abs(half_turn, out=scratch('series', shape)), 1e-3,
+    small = np.less(np.abs(half_turn, out=scratch('series', shape)), 1e-4,
                     out=scratch('small', shape, np.bool_))
     ratio = scratch('chord', shape)
     with np.errstate(invalid='ignore', divide='ignore'):
@@ -116,6 +117,7 @@ def sample_motion_model_velocity(u_t, x_prev, dt: float, alphas: AlphasLike,
 
     v, omega = u_t[..., 0], u_t[..., 1]
     var_v, var_omega, var_gamma = velocity_variances(v, omega, alphas)
+    check_variances(var_v, var_omega, var_gamma)
     scale_v, scale_omega, scale_gamma = (np.sqrt(var_v), np.sqrt(var_omega),
                                          np.sqrt(var_gamma) * dt)
     for block in blocks(x_prev.shape[0]):
@@ -131,7 +133,7 @@ def sample_motion_model_velocity(u_t, x_prev, dt: float, alphas: AlphasLike,
         turn *= block_of(scale_gamma, block)  # gamma_hat dt
 
         # chord = v_hat dt S, with S = sin(phi/2) / (phi/2); near 0 the series 1 - h^2/6
-        # (error below h^4/120 < 1e-14 for |h| < 1e-3) avoids 0/0 and float32 underflow
+        # (error below h^4/120 < 1e-18 for |h| < 1e-4) avoids 0/0 and float32 underflow
         chord = _sin_over(half_turn, fast_trig)
         chord *= v_hat
         heading = v_hat  # theta + phi/2, reusing the buffer
@@ -187,14 +189,16 @@ def velocity_jacobian(v_hat, omega_hat, dt: float):
     """
     ``|det d(x', y', theta') / d(v_hat, omega_hat, gamma_hat)|`` of Table 5.3's motion.
 
-    ``dt^3 |v_hat| S^2 / 2`` with ``S = sin(phi/2) / (phi/2)``, ``phi = omega_hat dt``.
+    ``dt^4 |v_hat| S^2 / 2`` with ``S = sin(phi/2) / (phi/2)``, ``phi = omega_hat dt``: the
+    arc ``(v dt, omega dt) -> (x', y')`` has determinant ``dt^2 (|v| dt / 2) S^2`` and
+    ``theta'`` moves by ``dt`` per unit of ``gamma_hat``.
     Dividing the density over the noise variables by it gives the density over poses.
     """
     dt = _check_dt(dt, allow_zero=False)
     half_turn = 0.5 * np.asarray(omega_hat, dtype=np.float64) * dt
     with np.errstate(invalid='ignore', divide='ignore'):
         sinc = np.where(half_turn == 0.0, 1.0, np.sin(half_turn) / half_turn)
-    return 0.5 * dt ** 3 * np.abs(v_hat) * sinc * sinc
+    return 0.5 * dt ** 4 * np.abs(v_hat) * sinc * sinc
 
 
 def _log_density(x_t, u_t, x_prev, dt, alphas, distribution, jacobian):
@@ -209,8 +213,7 @@ def _log_density(x_t, u_t, x_prev, dt, alphas, distribution, jacobian):
                                log_prob(omega - omega_hat, var_omega, distribution),
                                log_prob(gamma_hat, var_gamma, distribution)))
     if jacobian:
-        with np.errstate(divide='ignore'):
-            total = total - np.log(velocity_jacobian(v_hat, omega_hat, dt))
+        total = divide_by_jacobian(total, velocity_jacobian(v_hat, omega_hat, dt))
     return float(total) if np.ndim(total) == 0 else total
 
 
