@@ -208,9 +208,11 @@ def motion_model_odometry(x_t, u_t, x_prev, alphas: AlphasLike, distribution: st
         or ``'control'`` (variances from the odometry deltas, as Table 5.6 samples them; then
         the density is exactly that of the sampler).
     :param jacobian: divide by ``|trans_hat|``, the Jacobian of ``(rot1, trans, rot2) ->
-        (x, y, theta)``, so the result is a density over poses that integrates to 1 (units
-        1/(m^2 rad)). The book's table returns the density over the three error variables
-        (``jacobian=False``, units 1/(rad^2 m)).
+        (x, y, theta)``, so the result is a density over poses (units 1/(m^2 rad)); with
+        ``variance_from='control'`` it is the sampler's and integrates to 1. With the book's
+        ``'hypothesis'`` variances it does not quite (1.06 to 1.3 for the figures' settings):
+        the variances then change with the hypothesis. The book's table returns the density
+        over the three error variables (``jacobian=False``, units 1/(rad^2 m)).
     :return: one density per broadcast pose. NaN inputs give NaN.
     """
     log_density = _log_density(x_t, u_t, x_prev, alphas, distribution, min_translation,
