@@ -17,6 +17,7 @@ Table 5.6  :func:`sample_motion_model_odometry`                               ``
 ========== ================================================================ ======================
 """
 
+from ._particle_arrays import draw_sampler_noise
 from .alphas import OdometryAlphas, VelocityAlphas
 from .angles import quaternion_from_yaw, wrap_angle, yaw_from_quaternion
 from .noise import (DISTRIBUTIONS, log_prob_normal_distribution,
@@ -30,7 +31,7 @@ from .velocity_model import (log_motion_model_velocity, motion_model_velocity,
                              sample_motion_model_velocity, velocity_inverse)
 
 __all__ = [
-    'DISTRIBUTIONS', 'OdometryAlphas', 'ParticleSet', 'VelocityAlphas',
+    'DISTRIBUTIONS', 'OdometryAlphas', 'draw_sampler_noise', 'ParticleSet', 'VelocityAlphas',
     'log_motion_model_odometry', 'log_motion_model_velocity', 'log_prob_normal_distribution',
     'log_prob_triangular_distribution', 'motion_model_odometry', 'motion_model_velocity',
     'odometry_deltas', 'prob_normal_distribution', 'prob_triangular_distribution',

@@ -1,8 +1,11 @@
 """Small array helpers shared by the two motion models (private)."""
 
 import threading
+from typing import Optional
 
 import numpy as np
+
+from .noise import standard_noise
 
 _scratch_buffers = threading.local()
 
@@ -34,6 +37,40 @@ def blocks(count: int):
     """Yield consecutive slices of at most :data:`BLOCK_SIZE` covering ``range(count)``."""
     for start in range(0, count, BLOCK_SIZE):
         yield slice(start, min(start + BLOCK_SIZE, count))
+
+
+def block_noise(rng: np.random.Generator, distribution: str, block: slice,
+                prepared: Optional[np.ndarray] = None) -> np.ndarray:
+    """
+    Return the ``(3, size)`` standardised noise of one block, drawn now or taken prepared.
+
+    Drawing block by block in this order is what :func:`draw_sampler_noise` replays, so noise
+    drawn ahead of time is bit-identical to noise drawn inside the sampler.
+    """
+    size = block.stop - block.start
+    if prepared is not None:
+        if prepared.ndim != 1 or prepared.shape[0] < 3 * block.stop:
+            raise ValueError('prepared_noise must be the flat (3 N,) array of '
+                             'draw_sampler_noise for this N')
+        return prepared[3 * block.start:3 * block.stop].reshape(3, size)
+    return standard_noise(rng, distribution, (3, size), out=scratch('noise', (3, size)))
+
+
+def draw_sampler_noise(rng: np.random.Generator, distribution: str, count: int,
+                       out: Optional[np.ndarray] = None) -> np.ndarray:
+    """
+    Draw the standardised noise one sampler call on ``count`` particles would draw.
+
+    :return: a flat float64 array of ``3 count`` numbers, block after block, to pass as
+        ``prepared_noise``. numpy's generators release the GIL, so this can run on another
+        thread while the caller does other work.
+    """
+    if out is None:
+        out = np.empty(3 * count, dtype=np.float64)
+    for block in blocks(count):
+        standard_noise(rng, distribution, (3, block.stop - block.start),
+                       out=out[3 * block.start:3 * block.stop].reshape(3, -1))
+    return out
 
 
 def block_of(value, block: slice):

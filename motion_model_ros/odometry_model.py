@@ -23,12 +23,12 @@ from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from ._particle_arrays import (advance_positions, block_of, blocks, check_variances,
-                               combine_log_terms, divide_by_jacobian, output_array,
-                               particle_array, scratch)
+from ._particle_arrays import (advance_positions, block_noise, block_of, blocks,
+                               check_variances, combine_log_terms, divide_by_jacobian,
+                               output_array, particle_array, scratch)
 from .alphas import OdometryAlphas
 from .angles import wrap_angle
-from .noise import check_distribution, log_prob, standard_noise
+from .noise import check_distribution, log_prob
 
 DEFAULT_MIN_TRANSLATION = 0.01
 AlphasLike = Union[OdometryAlphas, Sequence[float]]
@@ -103,7 +103,8 @@ def sample_motion_model_odometry(u_t, x_prev, alphas: AlphasLike,
                                  fold_reverse: bool = True,
                                  out: Optional[np.ndarray] = None,
                                  check_finite: bool = True,
-                                 fast_trig: bool = False) -> np.ndarray:
+                                 fast_trig: bool = False,
+                                 prepared_noise: Optional[np.ndarray] = None) -> np.ndarray:
     """
     Sample ``x_t ~ p(x_t | u_t, x_prev)`` for every particle (Table 5.6), whole-array.
 
@@ -122,6 +123,9 @@ def sample_motion_model_odometry(u_t, x_prev, alphas: AlphasLike,
     :param out: ``(N, 3)`` float64 array for the result; may be ``x_prev`` itself (in place).
     :param fast_trig: evaluate cos/sin in float32 (see ``advance_positions``): 2x faster
         sampling, step error below 1e-6 of the step length.
+    :param prepared_noise: the standardised noise for this call from
+        :func:`~motion_model_ros.noise.draw_sampler_noise` (drawn ahead, e.g. on another
+        thread); it is consumed (overwritten) and gives the same result as drawing here.
     :param check_finite: reject non-finite particles (the node's particles are always finite).
     :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.
     """
@@ -138,7 +142,7 @@ def sample_motion_model_odometry(u_t, x_prev, alphas: AlphasLike,
                                            -np.sqrt(var_rot2))
     for block in blocks(n):
         size = block.stop - block.start
-        noise = standard_noise(rng, distribution, (3, size), out=scratch('noise', (3, size)))
+        noise = block_noise(rng, distribution, block, prepared_noise)
         rot1_hat, trans_hat, rot2_hat = noise  # views, filled in place below
         rot1_hat *= block_of(scale_rot1, block)
         rot1_hat += block_of(rot1, block)

@@ -20,12 +20,12 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from ._particle_arrays import (advance_positions, block_of, blocks, check_variances,
-                               combine_log_terms, divide_by_jacobian, output_array,
-                               particle_array, scratch)
+from ._particle_arrays import (advance_positions, block_noise, block_of, blocks,
+                               check_variances, combine_log_terms, divide_by_jacobian,
+                               output_array, particle_array, scratch)
 from .alphas import VelocityAlphas
 from .angles import wrap_angle
-from .noise import check_distribution, log_prob, standard_noise
+from .noise import check_distribution, log_prob
 
 AlphasLike = Union[VelocityAlphas, Sequence[float]]
 
@@ -78,7 +78,8 @@ def sample_motion_model_velocity(u_t, x_prev, dt: float, alphas: AlphasLike,
                                  rng: np.random.Generator, distribution: str = 'normal', *,
                                  out: Optional[np.ndarray] = None,
                                  check_finite: bool = True,
-                                 fast_trig: bool = False) -> np.ndarray:
+                                 fast_trig: bool = False,
+                                 prepared_noise: Optional[np.ndarray] = None) -> np.ndarray:
     """
     Sample ``x_t ~ p(x_t | u_t, x_prev)`` for every particle (Table 5.3), whole-array.
 
@@ -97,6 +98,9 @@ def sample_motion_model_velocity(u_t, x_prev, dt: float, alphas: AlphasLike,
     :param out: ``(N, 3)`` float64 array for the result; may be ``x_prev`` itself (in place).
     :param fast_trig: evaluate cos/sin in float32 (see ``advance_positions``): 2x faster
         sampling, step error below 1e-6 of the step length.
+    :param prepared_noise: the standardised noise for this call from
+        :func:`~motion_model_ros.noise.draw_sampler_noise` (drawn ahead, e.g. on another
+        thread); it is consumed (overwritten) and gives the same result as drawing here.
     :param check_finite: reject non-finite particles.
     :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.
     """
@@ -122,7 +126,7 @@ def sample_motion_model_velocity(u_t, x_prev, dt: float, alphas: AlphasLike,
                                          np.sqrt(var_gamma) * dt)
     for block in blocks(x_prev.shape[0]):
         size = block.stop - block.start
-        noise = standard_noise(rng, distribution, (3, size), out=scratch('noise', (3, size)))
+        noise = block_noise(rng, distribution, block, prepared_noise)
         v_hat, half_turn, turn = noise  # views, filled in place below
         v_hat *= block_of(scale_v, block)
         v_hat += block_of(v, block)
