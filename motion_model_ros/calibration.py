@@ -57,6 +57,11 @@ NAV2_DEFAULT_ALPHA = 0.2
 ALPHA_MIN = 1e-9
 #: Upper bound of every fitted alpha.
 ALPHA_MAX = 1e3
+#: Smallest systematic errors worth reporting as significant or correcting: lever arm (m),
+#: heading offset (rad), relative scale error.
+LEVER_ARM_MINIMUM = 0.002
+HEADING_MINIMUM = 0.002
+SCALE_MINIMUM = 0.002
 #: Kinds of motion of an interval (by its control), for the coverage tables.
 KINDS = ('driving', 'turning', 'still')
 #: Levels of the predicted cloud's regions whose coverage is reported.
@@ -739,7 +744,7 @@ def _nnls(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def fit_alphas(problem: NoiseProblem, distribution: str = 'normal', *, robust: bool = True,
                starts: Optional[Sequence[Sequence[float]]] = None, uncertainty: bool = True,
                alpha_min: float = ALPHA_MIN, alpha_max: float = ALPHA_MAX,
-               max_outlier_fraction: float = 0.5) -> AlphaFit:
+               max_outlier_fraction: float = 0.05) -> AlphaFit:
     """
     Maximum-likelihood alphas of a :class:`NoiseProblem`.
 
@@ -747,7 +752,9 @@ def fit_alphas(problem: NoiseProblem, distribution: str = 'normal', *, robust: b
     alpha_max``, from several starts (the moment estimate, it times 10 and 1/10, the Nav2
     defaults, and any ``starts`` given); the best optimum wins and ``agreeing_starts`` counts
     the starts that reached it. With ``robust`` a uniform outlier component over the error box
-    is mixed in with a fitted weight ``eps <= max_outlier_fraction``.
+    is mixed in with a fitted weight ``eps <= max_outlier_fraction`` (default 5 %: slips and
+    kidnappings are rare; a larger misfit is a systematic error, and the alphas must grow to
+    cover it, or the node's cloud would miss the truth that often).
 
     :param uncertainty: compute the Hessian, sandwich and profile limits (skip for speed).
     """
@@ -1041,15 +1048,23 @@ def velocity_grid_intervals(commands: VelocityStream, update_rate: float = 10.0,
 
 @dataclass
 class Estimate:
-    """A scalar estimate with its standard error (same units); ``significant`` if > 3 SE."""
+    """
+    A scalar estimate with its standard error (same units).
+
+    ``significant``: more than 3 standard errors from 0 and at least ``minimum`` (the size that
+    matters in practice), so that a 10 micrometre lever arm measured to 1 micrometre is not
+    flagged.
+    """
 
     value: float
     stderr: float
+    minimum: float = 0.0
 
     @property
     def significant(self) -> bool:
-        """Whether the estimate differs from its null value by more than 3 standard errors."""
-        return bool(np.isfinite(self.stderr) and abs(self.value) > 3.0 * self.stderr)
+        """Whether the estimate differs from 0 by > 3 standard errors and >= ``minimum``."""
+        return bool(np.isfinite(self.stderr) and abs(self.value) > 3.0 * self.stderr
+                    and abs(self.value) >= self.minimum)
 
     def __str__(self) -> str:
         """Format as ``value +- stderr``."""
@@ -1079,8 +1094,10 @@ class SystematicErrors:
 
     @property
     def lever_arm_significant(self) -> bool:
-        """Whether the lever arm differs from 0 at the 3-sigma level (2 dof)."""
-        return bool(self.lever_arm_chi2 > stats.chi2.ppf(stats.chi2.cdf(9.0, 1), 2))
+        """Whether the lever arm differs from 0 at the 3-sigma level (2 dof) and is >= 2 mm."""
+        length = math.hypot(self.lever_arm_x.value, self.lever_arm_y.value)
+        return bool(self.lever_arm_chi2 > stats.chi2.ppf(stats.chi2.cdf(9.0, 1), 2)
+                    and length >= LEVER_ARM_MINIMUM)
 
 
 def estimate_systematic_errors(control_delta, reference_delta) -> SystematicErrors:
@@ -1089,8 +1106,9 @@ def estimate_systematic_errors(control_delta, reference_delta) -> SystematicErro
 
     ``control_delta``: the motion the control predicts in the robot's start frame
     ``(forward m, left m, turn rad)``; ``reference_delta``: the reference's motion in its own
-    start frame. The position model is ``d_ref = R(-phi) (k_t d_ctrl + (R(turn_ref) - I) l)``,
-    the rotation model ``turn_ref = k_r turn_ctrl``.
+    start frame. The rotation model is ``turn_ref = k_r turn_ctrl``; the position model
+    ``d_ref = R(-phi) (k_t R((k_r - 1) turn_ctrl / 2) d_ctrl + (R(turn_ref) - I) l)`` (the
+    scaled turn also turns an arc's chord).
     """
     c = np.asarray(control_delta, dtype=np.float64)
     r = np.asarray(reference_delta, dtype=np.float64)
@@ -1102,10 +1120,38 @@ def estimate_systematic_errors(control_delta, reference_delta) -> SystematicErro
     distance = np.hypot(c[:, 0], c[:, 1])
     turn = np.abs(c[:, 2])
 
+    rotating = turn > 1e-6
+    rotation = nan
+    k_r = 1.0
+    if np.count_nonzero(rotating) >= 3:
+        ct, rt = c[rotating, 2], r[rotating, 2]
+        weight = np.ones(ct.size)
+        for iteration in range(3):
+            def rot_residual(k):
+                return (rt - k[0] * ct) * weight
+            fit = optimize.least_squares(rot_residual, [k_r], loss='soft_l1',
+                                         f_scale=1.0 if iteration else 0.01)
+            k_r = float(fit.x[0])
+            squared = (rt - k_r * ct) ** 2
+            design = np.stack([np.ones(ct.size), ct ** 2, distance[rotating] ** 2], axis=1)
+            coefficients, _ = optimize.nnls(design, np.minimum(squared, 25 * np.median(squared)))
+            floor = max(float(np.median(squared)) * 1e-3, 1e-14)
+            weight = 1.0 / np.sqrt(np.maximum(design @ coefficients, floor))
+        standardized = (rt - k_r * ct) * weight
+        inl = np.abs(standardized) < 4.0
+        s2 = float(np.sum(standardized[inl] ** 2) / max(int(np.count_nonzero(inl)) - 1, 1))
+        denominator = float(np.sum((ct[inl] * weight[inl]) ** 2))
+        rotation = Estimate(k_r - 1.0, math.sqrt(s2 / denominator) if denominator > 0
+                            else math.inf, SCALE_MINIMUM)
+    # a rotation scale error also turns the chord of an arc by (k_r - 1) turn / 2
+    chord_turn = (k_r - 1.0) * 0.5 * c[:, 2]
+    cx = np.cos(chord_turn) * c[:, 0] - np.sin(chord_turn) * c[:, 1]
+    cy = np.sin(chord_turn) * c[:, 0] + np.cos(chord_turn) * c[:, 1]
+
     def position_residual(beta, scale):
         k, phi, lx, ly = beta
-        px = k * c[:, 0] + (cos_t - 1.0) * lx - sin_t * ly
-        py = k * c[:, 1] + sin_t * lx + (cos_t - 1.0) * ly
+        px = k * cx + (cos_t - 1.0) * lx - sin_t * ly
+        py = k * cy + sin_t * lx + (cos_t - 1.0) * ly
         cp, sp = math.cos(phi), math.sin(phi)
         rx = r[:, 0] - (cp * px + sp * py)
         ry = r[:, 1] - (-sp * px + cp * py)
@@ -1114,9 +1160,9 @@ def estimate_systematic_errors(control_delta, reference_delta) -> SystematicErro
     scale = np.full(n, 1.0)
     beta = np.array([1.0, 0.0, 0.0, 0.0])
     result = None
-    for _ in range(3):
+    for iteration in range(3):
         result = optimize.least_squares(position_residual, beta, args=(scale,), loss='soft_l1',
-                                        f_scale=1.0 if _ else 0.01)
+                                        f_scale=1.0 if iteration else 0.01)
         beta = result.x
         raw = position_residual(beta, np.ones(n))
         squared = raw[:n] ** 2 + raw[n:] ** 2
@@ -1139,34 +1185,10 @@ def estimate_systematic_errors(control_delta, reference_delta) -> SystematicErro
         chi2 = float(lever @ np.linalg.solve(cov[2:, 2:], lever))
     except np.linalg.LinAlgError:
         chi2 = 0.0
-
-    rotating = turn > 1e-6
-    rotation = nan
-    if np.count_nonzero(rotating) >= 3:
-        ct, rt = c[rotating, 2], r[rotating, 2]
-        weight = np.ones(ct.size)
-        k_r = 1.0
-        for _ in range(3):
-            def rot_residual(k):
-                return (rt - k[0] * ct) * weight
-            fit = optimize.least_squares(rot_residual, [k_r], loss='soft_l1',
-                                         f_scale=1.0 if _ else 0.01)
-            k_r = float(fit.x[0])
-            squared = (rt - k_r * ct) ** 2
-            design = np.stack([np.ones(ct.size), ct ** 2, distance[rotating] ** 2], axis=1)
-            coefficients, _ = optimize.nnls(design, np.minimum(squared, 25 * np.median(squared)))
-            floor = max(float(np.median(squared)) * 1e-3, 1e-14)
-            weight = 1.0 / np.sqrt(np.maximum(design @ coefficients, floor))
-        standardized = (rt - k_r * ct) * weight
-        inl = np.abs(standardized) < 4.0
-        s2 = float(np.sum(standardized[inl] ** 2) / max(int(np.count_nonzero(inl)) - 1, 1))
-        denominator = float(np.sum((ct[inl] * weight[inl]) ** 2))
-        rotation = Estimate(k_r - 1.0, math.sqrt(s2 / denominator) if denominator > 0
-                            else math.inf)
     return SystematicErrors(
-        translation_scale=Estimate(float(beta[0] - 1.0), float(se[0])),
+        translation_scale=Estimate(float(beta[0] - 1.0), float(se[0]), SCALE_MINIMUM),
         rotation_scale=rotation,
-        heading_offset=Estimate(float(wrap_angle(beta[1])), float(se[1])),
+        heading_offset=Estimate(float(wrap_angle(beta[1])), float(se[1]), HEADING_MINIMUM),
         lever_arm_x=Estimate(float(lever[0]), float(se[2])),
         lever_arm_y=Estimate(float(lever[1]), float(se[3])),
         n_intervals=n, lever_arm_chi2=chi2)
@@ -1283,7 +1305,8 @@ class CalibrationSettings:
     and applies it). ``reference_correction``: ``'auto'`` (correct a significant heading offset
     / lever arm of the reference), ``'on'``, ``'off'``. ``correct_scale``: also rescale the
     control by the estimated scale errors (then the alphas suit a recalibrated odometry).
-    ``robust``: outlier component. ``ill_conditioned``: ``'drop'`` or ``'floor'`` (keep; the
+    ``robust``: outlier component of weight at most ``max_outlier_fraction`` (see
+    :func:`fit_alphas`). ``ill_conditioned``: ``'drop'`` or ``'floor'`` (keep; the
     outlier component floors them). ``reference_jitter`` (m, ``None`` estimates it).
     ``folds``/``block_length``: held-out evaluation in contiguous blocks.
     """
@@ -1303,6 +1326,7 @@ class CalibrationSettings:
     reference_correction: str = 'auto'
     correct_scale: bool = False
     robust: bool = True
+    max_outlier_fraction: float = 0.05
     ill_conditioned: str = 'drop'
     reference_jitter: Optional[float] = None
     folds: int = 5
@@ -1455,7 +1479,8 @@ def cross_validate(problem: NoiseProblem, fit: AlphaFit, kinds: np.ndarray,
         if not np.any(test):
             continue
         part = fit_alphas(problem.subset(train), distribution, robust=settings.robust,
-                          starts=[np.maximum(fit.alphas, ALPHA_MIN)], uncertainty=False)
+                          starts=[np.maximum(fit.alphas, ALPHA_MIN)], uncertainty=False,
+                          max_outlier_fraction=settings.max_outlier_fraction)
         alphas_per_interval[test] = part.alphas
     variances = problem.variances(alphas_per_interval)
     log_likelihood = interval_log_likelihood(problem, alphas_per_interval, distribution)
@@ -1543,7 +1568,8 @@ def _finish(model: str, problem: NoiseProblem, kinds: np.ndarray, settings: Cali
         raise CalibrationError(f'only {len(problem)} usable intervals for the {model} model '
                                f'(dropped: {dict(drops)}); need at least '
                                f'{3 * problem.n_alphas}')
-    fit = fit_alphas(problem, settings.distribution, robust=settings.robust)
+    fit = fit_alphas(problem, settings.distribution, robust=settings.robust,
+                     max_outlier_fraction=settings.max_outlier_fraction)
     timing['fit'] = time.perf_counter() - began
     began = time.perf_counter()
     heldout = cross_validate(problem, fit, kinds, settings)
@@ -1557,6 +1583,10 @@ def _finish(model: str, problem: NoiseProblem, kinds: np.ndarray, settings: Cali
         warnings.append('sandwich standard errors exceed the Hessian ones by up to '
                         f'{np.nanmax(ratio):.1f}x: the model does not describe these data '
                         'exactly (quote the sandwich errors)')
+    if fit.robust and fit.outlier_fraction > 0.99 * settings.max_outlier_fraction:
+        warnings.append(f'the outlier component is at its limit ({fit.outlier_fraction:.1%}): '
+                        'more intervals than rare slips disagree with the model, a systematic '
+                        'error (see below); the alphas are inflated to cover the rest')
     if fit.agreeing_starts < 2:
         warnings.append('only one start reached the best optimum: the likelihood may have '
                         'several local maxima')
@@ -1569,6 +1599,18 @@ def _finish(model: str, problem: NoiseProblem, kinds: np.ndarray, settings: Cali
         intervals_used=len(problem), dropped=dict(drops), heldout=heldout,
         kind_counts=_kind_counts(kinds), timing=timing, warnings=warnings,
         dt=problem.dt, **fields_)
+
+
+def _time_offset_warning(result: CalibrationResult, period: float) -> None:
+    tau, correlation = result.time_offset_estimate
+    applied = result.corrections.get('time_offset', 0.0)
+    if np.isfinite(tau) and abs(tau - applied) > max(2.0 * period, 0.02) and correlation > 0.5:
+        what = 'latency from command to motion' if result.model == 'velocity' else \
+            'misaligned stamps'
+        result.warnings.append(f'the reference lags the control by {tau:.3f} s ({what}); the '
+                               'model has no delay, so this inflates the alphas; rerun with '
+                               'time_offset=auto (--time-offset auto) if the node will see '
+                               'aligned data')
 
 
 def calibrate_odometry(odom: PoseStream, reference: PoseStream,
@@ -1670,10 +1712,12 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
             drops['ill_conditioned'] = int(np.count_nonzero(ill))
             problem, kinds = problem.subset(~ill), kinds[~ill]
     timing['prepare'] = time.perf_counter() - began
-    return _finish('odometry', problem, kinds, settings, drops, intervals_cut=int(first.size),
-                   notes=notes, systematic=systematic, systematic_after=systematic_after,
-                   corrections=corrections, time_offset_estimate=tau_estimate,
-                   reference_jitter=float(jitter), rest=rest, timing=timing)
+    result = _finish('odometry', problem, kinds, settings, drops, intervals_cut=int(first.size),
+                     notes=notes, systematic=systematic, systematic_after=systematic_after,
+                     corrections=corrections, time_offset_estimate=tau_estimate,
+                     reference_jitter=float(jitter), rest=rest, timing=timing)
+    _time_offset_warning(result, float(np.median(odom_dt)))
+    return result
 
 
 def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
@@ -1770,11 +1814,13 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
             drops['ill_conditioned'] = int(np.count_nonzero(ill))
             problem, kinds = problem.subset(~ill), kinds[~ill]
     timing['prepare'] = time.perf_counter() - began
-    return _finish('velocity', problem, kinds, settings, drops,
-                   intervals_cut=int(np.count_nonzero(grid.moving)), notes=notes,
-                   systematic=systematic, systematic_after=systematic_after,
-                   corrections=corrections, time_offset_estimate=tau_estimate,
-                   reference_jitter=float(jitter), rest=rest, timing=timing)
+    result = _finish('velocity', problem, kinds, settings, drops,
+                     intervals_cut=int(np.count_nonzero(grid.moving)), notes=notes,
+                     systematic=systematic, systematic_after=systematic_after,
+                     corrections=corrections, time_offset_estimate=tau_estimate,
+                     reference_jitter=float(jitter), rest=rest, timing=timing)
+    _time_offset_warning(result, dt)
+    return result
 
 
 # --- output -----------------------------------------------------------------------------------
@@ -1825,16 +1871,23 @@ def format_report(result: CalibrationResult) -> str:
                      f'{int(np.count_nonzero(fit.outliers))} intervals more likely outliers '
                      'than not (wheel slip, kidnapping, reference glitches)')
     n = max(fit.n_intervals, 1)
-    lines.append('log-likelihood per interval (all data): fitted '
+    lines.append('log-likelihood per interval (all data, robust objective): fitted '
+                 f'{fit.log_likelihood / n:.3f}; model alone: fitted '
                  f'{fit.model_log_likelihood / n:.3f}, Nav2 defaults (0.2) '
                  f'{result.nav2_log_likelihood / n:.3f}')
     held = result.heldout
     if held is not None:
         fitted, nav2 = held.log_likelihood, held.nav2_log_likelihood
+        finite = np.isfinite(fitted) & np.isfinite(nav2)
         lines.append(f'held-out ({held.folds}-fold, blocks of {s.block_length}): mean '
-                     f'log-likelihood fitted {np.mean(fitted):.3f} vs Nav2 {np.mean(nav2):.3f} '
-                     f'(median {np.median(fitted):.3f} vs {np.median(nav2):.3f}); fitted better '
-                     f'on {np.mean(fitted > nav2):.0%} of intervals')
+                     f'log-likelihood fitted {np.mean(fitted[finite]):.3f} vs Nav2 '
+                     f'{np.mean(nav2[finite]):.3f} (median {np.median(fitted):.3f} vs '
+                     f'{np.median(nav2):.3f}); fitted better on {np.mean(fitted > nav2):.0%} '
+                     'of intervals')
+        impossible = np.count_nonzero(~np.isfinite(fitted)), np.count_nonzero(~np.isfinite(nav2))
+        if any(impossible):
+            lines.append(f'  impossible under the model (outside the noise support, left out of '
+                         f'the means): fitted {impossible[0]}, Nav2 {impossible[1]} intervals')
         lines.append('held-out coverage of the predicted cloud (fraction of truths inside the '
                      'p-region):')
         header = '  kind        n     ' + '  '.join(
@@ -1868,7 +1921,8 @@ def format_report(result: CalibrationResult) -> str:
                          f'{after.lever_arm_x}, y {after.lever_arm_y}')
     tau, corr = result.time_offset_estimate
     lines.append(f'  time offset (reference lags control): estimate {tau:.4f} s (correlation '
-                 f'{corr:.2f}); applied {result.corrections.get("time_offset", 0.0):.4f} s')
+                 f'{corr:.2f}; resolution about one sample period); applied '
+                 f'{result.corrections.get("time_offset", 0.0):.4f} s')
     rest = result.rest
     lines.append(f'  at rest: control velocity while the reference stood still: v '
                  f'{rest.control_v} m/s, omega {rest.control_omega} rad/s '
