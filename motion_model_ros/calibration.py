@@ -278,14 +278,21 @@ def interpolate_poses(stream: PoseStream, query, max_gap: float) -> Tuple[np.nda
     return out, code
 
 
-def estimate_reference_jitter(stream: PoseStream) -> float:
+def estimate_reference_jitter(stream: PoseStream, rest_start=None, rest_end=None) -> float:
     """
-    Estimate the reference's position noise (m, per axis) from its sample-to-sample roughness.
+    Estimate the reference's position noise (m, per axis).
 
-    The residual of each position from the SE(2)-interpolation of its two neighbours has
-    variance ``1.5 sigma^2`` (plus a curvature term that is negligible at mocap rates); robust
-    (median based), so motion bursts and dropouts do not inflate it.
+    With at least 10 rest pairs (``rest_start``, ``rest_end``: ``(m, 3)`` reference poses at
+    the two ends of intervals in which the control stood still), from their displacements
+    (variance ``2 sigma^2`` per axis). Otherwise from the stream's sample-to-sample roughness:
+    the residual of each position from the SE(2) interpolation of its two neighbours has
+    variance ``1.5 sigma^2`` plus a term from changes of velocity, negligible at mocap rates
+    but not at 10 Hz. Both median based, so creeping and dropouts do not inflate them.
     """
+    if rest_start is not None and len(rest_start) >= 10:
+        moved = np.concatenate([rest_end[:, 0] - rest_start[:, 0],
+                                rest_end[:, 1] - rest_start[:, 1]])
+        return float(1.4826 * np.median(np.abs(moved)) / math.sqrt(2.0))
     if len(stream) < 3:
         return 0.0
     t, p = stream.stamps, stream.poses
@@ -1019,7 +1026,7 @@ def velocity_grid_intervals(commands: VelocityStream, update_rate: float = 10.0,
         return empty
     until = s[-1] + cmd_vel_timeout if until is None else float(until)
     k_first = math.floor(s[0] * update_rate) + 1
-    k_last = math.floor(until * update_rate)
+    k_last = math.ceil(until * update_rate)  # the interval holding ``until`` still counts
     if k_last <= k_first:
         return empty
     ticks = np.arange(k_first, k_last + 1, dtype=np.float64) / update_rate
@@ -1640,7 +1647,13 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
         tau = tau_estimate[0] if np.isfinite(tau_estimate[0]) else 0.0
     jitter = settings.reference_jitter
     if jitter is None:
-        jitter = estimate_reference_jitter(reference)
+        still = np.flatnonzero(np.all(odom_delta == 0.0, axis=1))
+        rest_start, _ = interpolate_poses(reference, odom.stamps[still] + (tau or 0.0),
+                                          settings.max_reference_gap)
+        rest_end, _ = interpolate_poses(reference, odom.stamps[still + 1] + (tau or 0.0),
+                                        settings.max_reference_gap)
+        valid = np.all(np.isfinite(rest_start), axis=1) & np.all(np.isfinite(rest_end), axis=1)
+        jitter = estimate_reference_jitter(reference, rest_start[valid], rest_end[valid])
     first, last, jumps = odometry_gate_intervals(
         odom, settings.update_min_d, settings.update_min_a, settings.max_odom_jump_distance,
         settings.max_odom_jump_angle)
@@ -1743,9 +1756,6 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
     tau = settings.time_offset
     if tau is None:
         tau = tau_estimate[0] if np.isfinite(tau_estimate[0]) else 0.0
-    jitter = settings.reference_jitter
-    if jitter is None:
-        jitter = estimate_reference_jitter(reference)
     grid = velocity_grid_intervals(commands, settings.update_rate, settings.cmd_vel_timeout,
                                    until=min(reference.stamps[-1] - tau,
                                              commands.stamps[-1] + settings.cmd_vel_timeout))
@@ -1769,6 +1779,9 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
     standing = ~grid.moving & ok
     if np.any(standing):
         drops['standing_still'] = int(np.count_nonzero(standing))
+    jitter = settings.reference_jitter
+    if jitter is None:
+        jitter = estimate_reference_jitter(reference, x_prev[standing], x_t[standing])
     v, w = grid.mean_control[:, 0], grid.mean_control[:, 1]
     half = 0.5 * w * dt
     chord = v * dt * _sin_over(half)
