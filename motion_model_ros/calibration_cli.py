@@ -101,20 +101,21 @@ def read_bag(path: str, odom_topic: str, reference_topic: str, cmd_topic: Option
         raise InputError(f'{path}: cannot read the bag: {exc}') from None
     try:
         topics = {c.topic: c.msgtype for c in reader.connections}
-        wanted = {reference_topic: POSE_TYPES}
-        if need_odom or odom_topic in topics:
-            wanted[odom_topic] = ('nav_msgs/msg/Odometry',)
+        roles = [(reference_topic, POSE_TYPES, True),
+                 (odom_topic, ('nav_msgs/msg/Odometry',), need_odom)]
         if need_cmd and cmd_topic:
-            wanted[cmd_topic] = TWIST_TYPES
-        for topic, types in wanted.items():
+            roles.append((cmd_topic, TWIST_TYPES, True))
+        wanted = set()
+        for topic, types, required in roles:
             if topic not in topics:
-                if topic == odom_topic and not need_odom:
+                if not required:
                     continue
                 raise InputError(f'{path}: no topic {topic}; the bag has: '
                                  + ', '.join(f'{t} ({m})' for t, m in sorted(topics.items())))
             if topics[topic] not in types:
                 raise InputError(f'{path}: {topic} is {topics[topic]}, expected one of '
                                  f'{", ".join(types)}')
+            wanted.add(topic)
         data: Dict[str, List] = {'odom': [], 'twist': [], 'reference': [], 'cmd': []}
         connections = [c for c in reader.connections if c.topic in wanted]
         for connection, bag_time, raw in reader.messages(connections=connections):
@@ -418,8 +419,9 @@ def _settings(args: argparse.Namespace, distribution: str) -> CalibrationSetting
         reference_jitter=args.reference_jitter, folds=args.folds, seed=args.seed).validate()
 
 
-def run(args: argparse.Namespace, out=sys.stdout) -> int:
+def run(args: argparse.Namespace, out=None) -> int:
     """Run the calibration for parsed arguments; return the exit status."""
+    out = sys.stdout if out is None else out
     models = ['odometry', 'velocity'] if args.model == 'both' else [args.model]
     need_cmd = 'velocity' in models and args.velocity_source == 'cmd_vel'
     if args.bag:

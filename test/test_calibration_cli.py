@@ -1,0 +1,158 @@
+"""The ``motion_model_calibrate`` command on a generated bag and a CSV file, and its errors."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from motion_model_ros import calibration_cli
+from motion_model_ros.alphas import OdometryAlphas, VelocityAlphas
+from motion_model_ros.prediction import PredictorConfig
+
+yaml = pytest.importorskip('yaml')
+sample_bag = pytest.importorskip('motion_model_ros.sample_bag')
+
+PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
+
+
+@pytest.fixture(scope='module')
+def bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp('calibration') / 'loop'
+    sample_bag.write_sample_bag(path, seed=4, duration=100.0)
+    return path
+
+
+def check_parameter_file(path, models):
+    """The YAML is what the node loads: /**: ros__parameters: model, <model>.alphaN."""
+    document = yaml.safe_load(path.read_text())
+    assert list(document) == ['/**']
+    parameters = document['/**']['ros__parameters']
+    assert parameters['model'] in models
+    known = {'model', 'odometry', 'velocity', 'update_min_d', 'update_min_a', 'update_rate',
+             'distribution'}
+    assert set(parameters) <= known
+    for model in models:
+        values = parameters[model]
+        count = 4 if model == 'odometry' else 6
+        assert sorted(values) == [f'alpha{j}' for j in range(1, count + 1)]
+        assert all(isinstance(v, float) and math.isfinite(v) and v >= 0 for v in values.values())
+        alphas = (OdometryAlphas if model == 'odometry' else VelocityAlphas)(**values)
+        key = 'odometry_alphas' if model == 'odometry' else 'velocity_alphas'
+        PredictorConfig(model=parameters['model'], **{key: alphas}).validate()
+    return parameters
+
+
+def test_cli_on_a_generated_bag_writes_yaml_png_and_json(bag, tmp_path, capsys):
+    out = tmp_path / 'alphas.yaml'
+    plot = tmp_path / 'calibration.png'
+    summary = tmp_path / 'summary.json'
+    status = calibration_cli.main(['--bag', str(bag), '--reference-topic', '/ground_truth',
+                                   '--output', str(out), '--plot', str(plot),
+                                   '--json', str(summary), '--folds', '3'])
+    text = capsys.readouterr().out
+    assert status == 0, text
+    check_parameter_file(out, ('odometry', 'velocity'))
+    assert plot.read_bytes()[:8] == PNG_MAGIC
+    results = json.loads(summary.read_text())
+    assert {(r['model'], r['distribution']) for r in results} == {
+        ('odometry', 'normal'), ('odometry', 'triangular'), ('velocity', 'normal'),
+        ('velocity', 'triangular')}
+    # the report says which node settings the alphas belong to, and compares with Nav2
+    assert 'update_min_d=0.25 m' in text and 'update_rate=10.0 Hz' in text
+    assert 'Nav2' in text and 'coverage' in text
+    odometry = next(r for r in results if r['model'] == 'odometry')
+    assert odometry['heldout']['mean_log_likelihood'] > \
+        odometry['heldout']['nav2_mean_log_likelihood']
+
+
+def test_cli_on_a_csv_file(tmp_path, capsys):
+    trajectory = sample_bag.simulate(seed=5, duration=80.0)
+    rows = ['# exported from a simulation', ','.join(calibration_cli.CSV_COLUMNS)]
+    for k, t in enumerate(trajectory.t):
+        odom, truth = trajectory.odom[k], trajectory.truth[k]
+        cells = [t, *odom, '', '', *truth]
+        rows.append(','.join(str(c) for c in cells))
+    for t, (v, omega) in zip(trajectory.cmd_t, trajectory.cmd):  # commands on their own rows
+        rows.append(f'{t},,,,{v},{omega},,,')
+    path = tmp_path / 'recording.csv'
+    path.write_text('\n'.join(rows) + '\n')
+    out = tmp_path / 'alphas.yaml'
+    status = calibration_cli.main(['--csv', str(path), '--output', str(out),
+                                   '--distribution', 'normal', '--write-settings',
+                                   '--update-min-d', '0.2', '--folds', '3'])
+    assert status == 0, capsys.readouterr()
+    parameters = check_parameter_file(out, ('odometry', 'velocity'))
+    assert parameters['update_min_d'] == 0.2 and parameters['distribution'] == 'normal'
+
+
+def test_cli_odometry_only_from_csv_without_velocities(tmp_path, capsys):
+    trajectory = sample_bag.simulate(seed=6, duration=60.0)
+    lines = ['t,odom_x,odom_y,odom_yaw,ref_x,ref_y,ref_yaw']
+    lines += [','.join(map(str, [t, *trajectory.odom[k], *trajectory.truth[k]]))
+              for k, t in enumerate(trajectory.t)]
+    path = tmp_path / 'odometry.csv'
+    path.write_text('\n'.join(lines) + '\n')
+    out = tmp_path / 'alphas.yaml'
+    assert calibration_cli.main(['--csv', str(path), '-o', str(out), '--model', 'odometry',
+                                 '--distribution', 'normal', '--folds', '2']) == 0
+    assert check_parameter_file(out, ('odometry',))['model'] == 'odometry'
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize('arguments,message', [
+    (['--bag', '/nonexistent/bag'], 'no such bag'),
+    (['--csv', '/nonexistent/file.csv'], 'no such file'),
+])
+def test_cli_missing_inputs_exit_2(arguments, message, capsys):
+    assert calibration_cli.main(arguments) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_cli_missing_topic_exits_2_and_lists_the_topics(bag, capsys):
+    assert calibration_cli.main(['--bag', str(bag), '--reference-topic', '/mocap']) == 2
+    error = capsys.readouterr().err
+    assert 'no topic /mocap' in error and '/ground_truth' in error
+
+
+def test_cli_wrong_reference_type_exits_2(bag, capsys):
+    assert calibration_cli.main(['--bag', str(bag), '--reference-topic', '/cmd_vel']) == 2
+    assert 'expected one of' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('content,message', [
+    ('t,odom_x,odom_y,odom_yaw\n0,0,0,0\n1,1,0,0\n', "missing column 'ref_x'"),
+    ('t,ref_x,ref_y,ref_yaw,speed\n0,0,0,0,1\n', 'unknown column'),
+    ('t,ref_x,ref_y,ref_yaw\n0,0,zero,0\n', 'not a number'),
+    ('t,ref_x,ref_y,ref_yaw\n0,0,0\n', 'cells'),
+    ('t,odom_x,odom_y,odom_yaw,ref_x,ref_y,ref_yaw\n0,0,0,0,0,0,0\n0.1,0.01,0,0,0.01,0,0\n',
+     'never passed the update gates'),
+    ('t,ref_x,ref_y,ref_yaw\n0,0,0,0\n1,1,0,0\n', 'nothing to calibrate'),
+])
+def test_cli_bad_csv_exits_2(tmp_path, content, message, capsys):
+    path = tmp_path / 'bad.csv'
+    path.write_text(content)
+    assert calibration_cli.main(['--csv', str(path)]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_cli_bad_arguments_exit_2(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        calibration_cli.main([])  # neither --bag nor --csv
+    assert exit_info.value.code == 2
+    path = tmp_path / 'ok.csv'
+    path.write_text('t,ref_x,ref_y,ref_yaw\n0,0,0,0\n')
+    assert calibration_cli.main(['--csv', str(path), '--time-offset', 'soon']) == 2
+    assert 'time-offset' in capsys.readouterr().err
+
+
+def test_cli_velocity_model_from_the_odometry_twist(bag, tmp_path, capsys):
+    """Velocity model only, from the odometry twist (velocity_source odom)."""
+    out = tmp_path / 'velocity.yaml'
+    assert calibration_cli.main(['--bag', str(bag), '--model', 'velocity',
+                                 '--velocity-source', 'odom', '--distribution', 'triangular',
+                                 '--yaml-distribution', 'best', '-o', str(out),
+                                 '--folds', '2']) == 0
+    parameters = check_parameter_file(out, ('velocity',))
+    assert np.all(np.array(list(parameters['velocity'].values())) >= 0.0)
+    assert 'velocity' in capsys.readouterr().out
