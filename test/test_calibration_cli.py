@@ -24,7 +24,7 @@ def bag(tmp_path_factory):
 
 
 def check_parameter_file(path, models):
-    """The YAML is what the node loads: /**: ros__parameters: model, <model>.alphaN."""
+    """Check that the YAML is what the node loads: /**: ros__parameters: model, alphas."""
     document = yaml.safe_load(path.read_text())
     assert list(document) == ['/**']
     parameters = document['/**']['ros__parameters']
