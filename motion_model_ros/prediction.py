@@ -1,4 +1,5 @@
-"""The prediction engine shared by the ROS node and the offline bag processor (ROS-free).
+"""
+The prediction engine shared by the ROS node and the offline bag processor (ROS-free).
 
 :class:`MotionPredictor` owns the particle set and turns a stream of timestamped odometry and
 velocity commands into motion updates, with the gating, timing and fault handling that a real
@@ -9,7 +10,7 @@ stamps, or the node clock for unstamped commands).
 
 from dataclasses import dataclass, field
 import math
-from typing import List, Optional, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -26,7 +27,8 @@ VELOCITY_SOURCES = ('cmd_vel', 'odom')
 
 @dataclass(frozen=True)
 class PredictorConfig:
-    """Everything that shapes the prediction; validated as a whole by :meth:`validate`.
+    """
+    Everything that shapes the prediction; validated as a whole by :meth:`validate`.
 
     Units: metres, radians, seconds, Hz. Defaults follow Nav2 AMCL where it has the setting.
     """
@@ -107,7 +109,8 @@ def _finite(*values: float) -> bool:
 
 
 class MotionPredictor:
-    """Particle prediction from odometry (Table 5.6) or velocity commands (Table 5.3).
+    """
+    Particle prediction from odometry (Table 5.6) or velocity commands (Table 5.3).
 
     Odometry model: consecutive odometry poses are integrated until the robot moved more than
     ``update_min_d`` or turned more than ``update_min_a`` since the last update (so the cloud's
@@ -120,7 +123,9 @@ class MotionPredictor:
     arrives (:meth:`advance`), so the result depends on the events, not on when a timer fired.
 
     Faults: non-finite input is rejected; time going backwards (a restarted or looped source)
-    re-initialises the cloud; an odometry jump larger than ``max_odom_jump_distance`` /
+    re-initialises the cloud; time order is checked per stream (odometry, commands), because
+    the streams interleave: an odometry message stamped at measurement time routinely arrives
+    after a command stamped on receipt. An odometry jump larger than ``max_odom_jump_distance`` /
     ``max_odom_jump_angle`` in one message (an odometry reset) re-anchors the odometry without
     moving the particles.
     """
@@ -136,10 +141,14 @@ class MotionPredictor:
         self._odom_reference: Optional[np.ndarray] = None  # pose at the last odometry update
         self._odom_last: Optional[np.ndarray] = None
         self._odom_last_stamp: Optional[float] = None
-        self._last_stamp: Optional[float] = None  # newest event time seen
+        self._last_stamp: Optional[float] = None  # newest event time seen (all streams)
+        self._stream_stamps: Dict[str, float] = {}  # newest event time per stream
         self._commands: List[Tuple[float, float, float]] = []  # (stamp, v, omega)
         self._next_tick: Optional[int] = None  # index k of the next grid time k / rate
         self._interval_start = 0.0
+        # after a reconfiguration: the time up to which motion was already applied, so that
+        # the kept command is not applied a second time over the past
+        self._grid_from: Optional[float] = None
 
     # --- configuration ---------------------------------------------------------------------
 
@@ -149,10 +158,12 @@ class MotionPredictor:
                                          self.rng)
 
     def reconfigure(self, config: PredictorConfig) -> None:
-        """Switch to a validated new configuration; takes effect at the next update.
+        """
+        Switch to a validated new configuration; takes effect at the next update.
 
         A new ``num_particles`` resamples the current cloud uniformly (keeping the belief); a
-        model switch restarts that model's bookkeeping (odometry reference, velocity grid).
+        model, source or rate switch restarts the bookkeeping (odometry reference; velocity grid
+        from the time up to which motion was applied, so no command is applied twice).
         """
         config.validate()
         old = self.config
@@ -160,8 +171,11 @@ class MotionPredictor:
         if config.num_particles != len(self.particles):
             picks = self.rng.integers(0, len(self.particles), config.num_particles)
             self.particles = ParticleSet(self.particles.poses[picks])
-        if config.model != old.model or config.update_rate != old.update_rate:
+        if (config.model != old.model or config.update_rate != old.update_rate
+                or config.velocity_source != old.velocity_source):
             self._odom_reference = self._odom_last
+            running = old.model == 'velocity' and self._next_tick is not None
+            self._grid_from = self._interval_start if running else self._last_stamp
             self._next_tick = None
             self._commands = self._commands[-1:]
 
@@ -186,23 +200,31 @@ class MotionPredictor:
 
     # --- events ----------------------------------------------------------------------------
 
-    def _time_ok(self, stamp: float, outcome: Outcome) -> bool:
+    def _time_ok(self, stamp: float, outcome: Outcome, stream: str) -> bool:
         if not math.isfinite(stamp):
             outcome.rejected = 'non_finite_stamp'
             return False
-        if self._last_stamp is not None and stamp < self._last_stamp:
+        previous = self._stream_stamps.get(stream)
+        if previous is not None and stamp < previous:
             outcome.reset = 'time_went_backwards'
-            outcome.detail = f'stamp {stamp:.6f} s < previous {self._last_stamp:.6f} s'
+            outcome.detail = f'{stream} stamp {stamp:.6f} s < previous {previous:.6f} s'
             self._restart_after_time_jump()
-        self._last_stamp = stamp
+        self._stream_stamps[stream] = stamp
+        if self._last_stamp is None or stamp > self._last_stamp:
+            self._last_stamp = stamp
         return True
 
     def _restart_after_time_jump(self) -> None:
+        # every stream starts afresh: a looped bag rewinds them all, and a second reset when
+        # the other stream's first rewound message arrives would throw away its motion
+        self._stream_stamps = {}
+        self._last_stamp = None
         self._odom_reference = None
         self._odom_last = None
         self._odom_last_stamp = None
         self._commands = []
         self._next_tick = None
+        self._grid_from = None
         self.reset()
 
     def handle_odometry(self, stamp: float, x: float, y: float, yaw: float,
@@ -212,7 +234,7 @@ class MotionPredictor:
         if not _finite(x, y, yaw):
             outcome.rejected = 'non_finite_odometry_pose'
             return outcome
-        if not self._time_ok(stamp, outcome):
+        if not self._time_ok(stamp, outcome, 'odometry'):
             return outcome
         pose = np.array([x, y, wrap_angle(yaw)])
         if not self._cloud_anchored:
@@ -248,7 +270,7 @@ class MotionPredictor:
         if not _finite(v, omega):
             outcome.rejected = 'non_finite_command'
             return outcome
-        if not self._time_ok(stamp, outcome):
+        if not self._time_ok(stamp, outcome, 'command'):
             return outcome
         if self.config.model == 'velocity' and self.config.velocity_source == 'cmd_vel':
             self._record_command(stamp, v, omega)
@@ -298,13 +320,41 @@ class MotionPredictor:
                 return
             # the grid k / update_rate starts after the first command (an integer index, so
             # grid times do not drift by rounding)
-            self._next_tick = math.floor(self._commands[0][0] * rate) + 1
-            self._interval_start = self._commands[0][0]
-        while self._next_tick / rate <= now:
+            start = self._commands[0][0]
+            if self._grid_from is not None and self._grid_from > start:
+                start = self._grid_from
+            self._next_tick = math.floor(start * rate) + 1
+            self._interval_start = start
+        while not self._skip_idle_ticks(now) and self._next_tick / rate <= now:
             tick_time = self._next_tick / rate
             self._velocity_interval(self._interval_start, tick_time, outcome)
             self._interval_start = tick_time
             self._next_tick += 1
+
+    def _skip_idle_ticks(self, now: float) -> bool:
+        """
+        Jump over the grid times up to ``now`` at which no command is in force.
+
+        They would apply nothing (and draw no random numbers), so the result is the same as
+        stepping through them; but a clock that jumps ahead (a /clock that starts at a bag's
+        epoch stamps, hours of standstill) would otherwise cost one loop pass per grid time.
+        Return whether it jumped (then no grid time up to ``now`` is left to process).
+        """
+        commands = self._commands
+        if commands and self._interval_start < commands[-1][0] + self.config.cmd_vel_timeout:
+            return False  # the newest command may still be in force
+        rate = self.config.update_rate
+        last = math.floor(now * rate)  # largest k with k / rate <= now, despite rounding
+        while (last + 1) / rate <= now:
+            last += 1
+        while last / rate > now:
+            last -= 1
+        if last < self._next_tick:
+            return False
+        self._interval_start = last / rate
+        self._next_tick = last + 1
+        del commands[:-1]
+        return True
 
     def _velocity_interval(self, start: float, end: float, outcome: Outcome) -> None:
         """Apply the commands in force over ``[start, end)`` as constant-velocity pieces."""

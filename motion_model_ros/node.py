@@ -1,0 +1,432 @@
+"""
+The ROS 2 node around :class:`~motion_model_ros.prediction.MotionPredictor`.
+
+The node only moves data: it converts messages to engine events (:mod:`.conversions`), feeds the
+engine, and publishes the cloud the engine keeps. Models, update gates, the velocity time grid
+and fault handling are the engine's, so the offline bag mode computes the same clouds.
+
+Topics (all relative, so namespaces and remapping apply):
+
+* subscribes ``odom`` (nav_msgs/Odometry), ``cmd_vel`` (geometry_msgs/Twist, or TwistStamped
+  with ``cmd_vel_stamped``), ``initialpose`` (geometry_msgs/PoseWithCovarianceStamped); all
+  best effort, which also matches reliable publishers;
+* publishes ``particlecloud`` (geometry_msgs/PoseArray, reliable) and ``pose_estimate``
+  (geometry_msgs/PoseWithCovarianceStamped, reliable, transient local, depth 1);
+* service ``~/reset`` (std_srvs/Trigger).
+
+Run with ``ros2 run motion_model_ros motion_model_node --ros-args --params-file FILE`` or
+``python -m motion_model_ros.node --ros-args ...``.
+"""
+
+import math
+import sys
+import time
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped, Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from . import conversions
+from .cdr import encode_pose_array, encode_pose_with_covariance_stamped
+from .prediction import MotionPredictor, Outcome, PredictorConfig
+
+NODE_NAME = 'motion_model'
+#: Seconds between two reports of the same kind of warning.
+WARNING_PERIOD = 10.0
+#: Seconds between checks for a late subscriber of an estimate skipped for lack of them.
+ESTIMATE_POLL_PERIOD = 0.25
+
+Stamp = Tuple[int, int]  # (sec, nanosec)
+
+# Depths: odometry may come at 100 Hz and one update of a large cloud takes milliseconds, so
+# keep a few hundred milliseconds of it; commands and initial poses are rare.
+ODOM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
+                      reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+CMD_VEL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
+INITIALPOSE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                             reliability=ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.VOLATILE)
+# A cloud of 10^5 particles is 5.6 MB; a short history bounds what DDS keeps for resends.
+CLOUD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+POSE_ESTIMATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+_WARNINGS = {
+    'non_finite_odometry_pose': 'ignored an odometry message with a non-finite pose',
+    'non_finite_odometry_twist': 'odometry twist is not finite: pose used, twist ignored',
+    'invalid_quaternion': 'ignored an odometry message with a zero or non-finite quaternion',
+    'non_finite_command': 'ignored a velocity command that is not finite',
+    'non_finite_stamp': 'ignored a message with a non-finite stamp',
+    'time_went_backwards': 'time went backwards: cloud re-initialised',
+    'odometry_jump': 'odometry jumped: re-anchored without moving the particles',
+    'initialpose_frame': 'ignored an initialpose in another frame',
+    'initialpose_invalid': 'ignored an invalid initialpose',
+    'cloud_not_published': 'could not encode the cloud',
+}
+# Engine resets after which the cloud differs from the last one published.
+_REDRAWS = ('initialized_from_odometry', 'time_went_backwards')
+
+
+class ThrottledWarnings:
+    """
+    Warn on the first occurrence of each kind, then at most once per ``period`` seconds.
+
+    A repeated report says how many occurrences were suppressed since the previous one, so a
+    flood of bad messages costs one log line per ``period`` and is still counted.
+    """
+
+    def __init__(self, logger: Any, period: float = WARNING_PERIOD, clock=time.monotonic):
+        self._logger = logger
+        self._period = period
+        self._clock = clock
+        self._state: Dict[str, List[float]] = {}  # kind -> [time of last report, suppressed]
+        self.counts: Dict[str, int] = {}
+
+    def warn(self, kind: str, detail: str = '') -> None:
+        """Count one occurrence of ``kind``; log it unless reported less than a period ago."""
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        now = self._clock()
+        state = self._state.get(kind)
+        text = _WARNINGS.get(kind, kind) + (f' ({detail})' if detail else '')
+        if state is None:
+            self._state[kind] = [now, 0]
+            self._logger.warning(f'{text} [{kind}; further ones at most every '
+                                 f'{self._period:g} s]')
+        elif now - state[0] >= self._period:
+            self._logger.warning(f'{text} [{kind}; {int(state[1])} more since the last report]')
+            state[0], state[1] = now, 0
+        else:
+            state[1] += 1
+
+
+def _descriptor(spec: conversions.ParameterSpec) -> ParameterDescriptor:
+    descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+    if spec.choices:
+        descriptor.additional_constraints = 'one of: ' + ', '.join(spec.choices)
+    if spec.kind is float and spec.low is not None:
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+    elif spec.kind is int and spec.low is not None:
+        descriptor.integer_range = [IntegerRange(
+            from_value=int(spec.low), to_value=int(spec.high), step=0)]
+    return descriptor
+
+
+class MotionModelNode(Node):
+    """Particle prediction node: odometry / cmd_vel in, particlecloud / pose_estimate out."""
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._warnings = ThrottledWarnings(self.get_logger())
+        self._stats = {'updates': 0, 'clouds_published': 0, 'clouds_skipped_no_subscriber': 0,
+                       'pose_estimates_published': 0, 'pose_estimates_skipped_no_subscriber': 0,
+                       'publishes_deferred': 0}
+        self._declare_parameters()
+        values = self._parameter_values()
+        config = conversions.config_from_parameters(values)  # ValueError stops the start
+        self._values = values  # as applied, to tell what a parameter change changed
+        self._engine = MotionPredictor(config)
+        self._frame_id: str = values['global_frame_id']
+        self._max_poses: int = values['max_published_poses']
+        self._max_rate: float = values['max_publish_rate']
+        self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self._pending: Optional[Stamp] = None  # stamp of a cloud not yet published
+        self._last_publish = -math.inf  # time.monotonic() of the last publish
+        self._flush_timer = None
+        self._estimate_stamp: Optional[Stamp] = None  # of an estimate nobody subscribed to
+
+        self._cloud_pub = self.create_publisher(PoseArray, 'particlecloud', CLOUD_QOS)
+        self._pose_pub = self.create_publisher(PoseWithCovarianceStamped, 'pose_estimate',
+                                               POSE_ESTIMATE_QOS)
+        self.create_subscription(Odometry, 'odom', self._on_odometry, ODOM_QOS)
+        if values['cmd_vel_stamped']:
+            self.create_subscription(TwistStamped, 'cmd_vel', self._on_twist_stamped,
+                                     CMD_VEL_QOS)
+        else:
+            self.create_subscription(Twist, 'cmd_vel', self._on_twist, CMD_VEL_QOS)
+        self.create_subscription(PoseWithCovarianceStamped, 'initialpose',
+                                 self._on_initial_pose, INITIALPOSE_QOS)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self._timer = None
+        self._start_timer(config.update_rate)
+        self.create_timer(ESTIMATE_POLL_PERIOD, self._on_estimate_poll, clock=self._steady_clock)
+
+        self.add_pre_set_parameters_callback(self._coerce_parameters)
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+
+        if not config.initial_pose_from_odom:
+            self._request_publish(self._now_stamp())  # transient local: late joiners get it
+        self.get_logger().info(
+            f'{config.model} model, {config.num_particles} particles in frame '
+            f"'{self._frame_id}'" + (', waiting for the first odometry pose'
+                                     if config.initial_pose_from_odom else ''))
+
+    # --- parameters ------------------------------------------------------------------------
+
+    def _declare_parameters(self) -> None:
+        # A YAML ``1`` for a float parameter is an int; rclpy would refuse it at declaration
+        # (the pre-set callback below does the same conversion for changes at run time).
+        overrides = getattr(self, '_parameter_overrides', {})
+        for spec in conversions.PARAMETERS:
+            override = overrides.get(spec.name)
+            if (spec.kind is float and override is not None
+                    and override.type_ == Parameter.Type.INTEGER):
+                overrides[spec.name] = Parameter(spec.name, value=float(override.value))
+            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+
+    def _parameter_values(self, changes: Sequence[Parameter] = ()) -> Dict[str, Any]:
+        values = {spec.name: self.get_parameter(spec.name).value
+                  for spec in conversions.PARAMETERS}
+        values.update({p.name: p.value for p in changes if p.name in values})
+        return values
+
+    def _coerce_parameters(self, parameters: List[Parameter]) -> List[Parameter]:
+        coerced = []
+        for parameter in parameters:
+            spec = conversions.PARAMETER_SPECS.get(parameter.name)
+            if (spec is not None and spec.kind is float
+                    and parameter.type_ == Parameter.Type.INTEGER):
+                parameter = Parameter(parameter.name, value=float(parameter.value))
+            coerced.append(parameter)
+        return coerced
+
+    def _check_parameters(self, parameters: List[Parameter]) -> SetParametersResult:
+        # Validate the node's whole candidate configuration, not each value alone.
+        try:
+            conversions.config_from_parameters(self._parameter_values(parameters))
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters: List[Parameter]) -> None:
+        values = self._parameter_values()
+        changed = {name: value for name, value in values.items()
+                   if value != self._values.get(name)}
+        if not changed:
+            return
+        self._values = values
+        config = conversions.config_from_parameters(values)  # validated in _check_parameters
+        old = self._engine.config
+        self._engine.reconfigure(config)
+        self._max_poses = values['max_published_poses']
+        self._max_rate = values['max_publish_rate']
+        if config.update_rate != old.update_rate:
+            self._start_timer(config.update_rate)
+        self.get_logger().info('parameters changed: ' + ', '.join(
+            f'{name}={value!r}' for name, value in changed.items()))
+
+    # --- time ------------------------------------------------------------------------------
+
+    def _now(self) -> Tuple[float, Stamp]:
+        nanoseconds = self.get_clock().now().nanoseconds
+        sec, nanosec = divmod(nanoseconds, 1_000_000_000)
+        return nanoseconds / 1e9, (sec, nanosec)
+
+    def _now_stamp(self) -> Stamp:
+        return self._now()[1]
+
+    def _start_timer(self, rate: float) -> None:
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+        self._period = 1.0 / rate
+        self._timer = self.create_timer(self._period, self._on_timer)  # node clock: sim time
+
+    # --- inputs ----------------------------------------------------------------------------
+
+    def _on_odometry(self, msg: Odometry) -> None:
+        try:
+            event = conversions.odometry_event(msg)
+        except conversions.InvalidOrientation as error:
+            self._warnings.warn('invalid_quaternion', str(error))
+            return
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self._handle(self._engine.handle_odometry(*event), event[0], stamp)
+
+    def _on_twist(self, msg: Twist) -> None:
+        seconds, stamp = self._now()  # a Twist has no stamp: it holds from its receipt on
+        self._handle(self._engine.handle_command(seconds, *conversions.twist_command(msg)),
+                     seconds, stamp)
+
+    def _on_twist_stamped(self, msg: TwistStamped) -> None:
+        event = conversions.twist_stamped_command(msg)
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self._handle(self._engine.handle_command(*event), event[0], stamp)
+
+    def _on_timer(self) -> None:
+        # One period behind the clock: a grid time is processed by the messages around it
+        # when they flow (they may arrive a little late); the timer takes over when they stop.
+        seconds, _ = self._now()
+        self._handle(self._engine.advance(seconds - self._period), None, None)
+
+    def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
+        try:
+            frame_id, mean, cov = conversions.initial_pose_event(msg)
+        except ValueError as error:
+            self._warnings.warn('initialpose_invalid', str(error))
+            return
+        if frame_id and frame_id != self._frame_id:
+            self._warnings.warn('initialpose_frame',
+                                f"frame '{frame_id}', expected '{self._frame_id}'")
+            return
+        try:
+            self._engine.initialize(mean, cov)
+        except ValueError as error:
+            self._warnings.warn('initialpose_invalid', str(error))
+            return
+        self.get_logger().info(
+            f'initial pose ({mean[0]:.3f} m, {mean[1]:.3f} m, {mean[2]:.3f} rad): cloud re-drawn')
+        self._request_publish(self._now_stamp())
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        self._engine.reset()
+        self._request_publish(self._now_stamp())
+        response.success = True
+        response.message = f'cloud of {len(self._engine.particles)} particles re-drawn'
+        return response
+
+    def _handle(self, outcome: Outcome, event_seconds: Optional[float],
+                event_stamp: Optional[Stamp]) -> None:
+        """Log what the engine rejected or reset, and publish a changed cloud."""
+        if outcome.rejected:
+            self._warnings.warn(outcome.rejected, outcome.detail)
+        if outcome.reset == 'initialized_from_odometry':
+            self.get_logger().info('cloud initialised at the first odometry pose')
+        elif outcome.reset:
+            self._warnings.warn(outcome.reset, outcome.detail)
+        if outcome.updated:
+            self._stats['updates'] += len(outcome.update_stamps)
+            seconds = outcome.update_stamps[-1]
+            # echo the message's own stamp exactly when it triggered the update
+            stamp = (event_stamp if seconds == event_seconds and event_stamp is not None
+                     else conversions.seconds_to_stamp(seconds))
+            self._request_publish(stamp)
+        elif outcome.reset in _REDRAWS and event_stamp is not None:
+            self._request_publish(event_stamp)
+
+    # --- output ----------------------------------------------------------------------------
+
+    def _request_publish(self, stamp: Stamp) -> None:
+        """Publish now, or when the max_publish_rate window ends (never drop the latest)."""
+        self._pending = stamp
+        wait = (self._last_publish + 1.0 / self._max_rate - time.monotonic()
+                if self._max_rate > 0.0 else 0.0)
+        if wait <= 0.0:
+            self._publish_pending()
+        elif self._flush_timer is None or self._flush_timer.is_canceled():
+            self._stats['publishes_deferred'] += 1
+            if self._flush_timer is not None:
+                self.destroy_timer(self._flush_timer)
+            self._flush_timer = self.create_timer(wait, self._on_flush,
+                                                  clock=self._steady_clock)
+
+    def _on_flush(self) -> None:
+        self._flush_timer.cancel()  # one-shot; destroyed when the next one is made
+        if self._pending is not None:
+            self._publish_pending()
+
+    def _publish_pending(self) -> None:
+        stamp, self._pending = self._pending, None
+        self._last_publish = time.monotonic()
+        poses = self._engine.particles.poses
+        if self._cloud_pub.get_subscription_count() > 0:
+            picks = conversions.decimation_indices(len(poses), self._max_poses)
+            try:
+                data = encode_pose_array(poses if picks is None else poses[picks],
+                                         self._frame_id, *stamp)
+            except ValueError as error:  # the engine keeps particles finite: never NaN out
+                self._warnings.warn('cloud_not_published', str(error))
+            else:
+                self._cloud_pub.publish(data)
+                self._stats['clouds_published'] += 1
+        else:
+            self._stats['clouds_skipped_no_subscriber'] += 1
+        if self._pose_pub.get_subscription_count() > 0:
+            self._publish_estimate(stamp)
+        else:
+            # O(N) work for nobody; _on_estimate_poll publishes it once someone subscribes
+            self._estimate_stamp = stamp
+            self._stats['pose_estimates_skipped_no_subscriber'] += 1
+
+    def _publish_estimate(self, stamp: Stamp) -> None:
+        self._estimate_stamp = None
+        particles = self._engine.particles
+        mean = particles.mean()
+        covariance = conversions.pose_covariance_6x6(particles.covariance(mean))
+        try:
+            data = encode_pose_with_covariance_stamped(mean, covariance, self._frame_id, *stamp)
+        except ValueError as error:  # e.g. a covariance that overflowed
+            self._warnings.warn('cloud_not_published', str(error))
+            return
+        self._pose_pub.publish(data)  # transient local: late joiners get the latest
+        self._stats['pose_estimates_published'] += 1
+
+    def _on_estimate_poll(self) -> None:
+        # a late joiner of pose_estimate gets the estimate that was skipped for lack of
+        # subscribers (unless a publish is pending: that one will include it)
+        if (self._estimate_stamp is not None and self._pending is None
+                and self._pose_pub.get_subscription_count() > 0):
+            self._publish_estimate(self._estimate_stamp)
+
+    # --- lifecycle -------------------------------------------------------------------------
+
+    @property
+    def engine(self) -> MotionPredictor:
+        """Get the prediction engine; it owns the particles."""
+        return self._engine
+
+    @property
+    def config(self) -> PredictorConfig:
+        """Get the engine's current configuration."""
+        return self._engine.config
+
+    def log_statistics(self) -> None:
+        """Log what the node did: updates, clouds published or skipped, warnings by kind."""
+        stats = ', '.join(f'{name}={value}' for name, value in self._stats.items())
+        warnings = ', '.join(f'{kind}={count}'
+                             for kind, count in sorted(self._warnings.counts.items()))
+        # a child logger: at shutdown the node's rosout publisher is already gone
+        logger = rclpy.logging.get_logger(self.get_logger().name + '.statistics')
+        logger.info(f'{stats}; warnings: {warnings or "none"}')
+
+
+def main(args: Optional[Sequence[str]] = None) -> int:
+    """Run the node until Ctrl-C or SIGTERM; return the process exit code."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = MotionModelNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, ParameterException) as error:
+        rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid parameters: {error}')
+        code = 1
+    finally:
+        if node is not None:
+            node.log_statistics()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

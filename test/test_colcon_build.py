@@ -1,0 +1,82 @@
+"""
+``colcon build`` of a copy of the repository, and the installed node starts and stops.
+
+The tree is copied to a temporary directory first (no build, install or log folders appear in
+the work tree); the installed executable runs with the installed package only (not the
+repository) on its Python path and the installed parameter file.
+"""
+
+import os
+from pathlib import Path
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from ros_harness import NodeProcess, REPO, RosClient
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+PACKAGE = 'motion_model_ros'
+IGNORED = shutil.ignore_patterns('.git', '.venv', 'venv', 'build', 'install', 'log',
+                                 '__pycache__', '.pytest_cache', '*.egg-info')
+
+
+def _tool_path() -> str:
+    # colcon and the Python it builds with come from the interpreter's environment
+    bins = [str(Path(sys.executable).parent), '/work/venv/bin']
+    return os.pathsep.join(bins + [os.environ.get('PATH', '')])
+
+
+def test_colcon_build_installs_a_working_node(tmp_path):
+    source = tmp_path / 'src' / PACKAGE
+    shutil.copytree(REPO, source, ignore=IGNORED)
+    build, install = tmp_path / 'build', tmp_path / 'install'
+    env = dict(os.environ, PATH=_tool_path())
+    result = subprocess.run(
+        ['colcon', 'build', '--base-paths', str(tmp_path / 'src'), '--build-base', str(build),
+         '--install-base', str(install), '--event-handlers', 'console_direct-'],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+    prefix = install / PACKAGE  # colcon's default isolated layout
+    executable = prefix / 'lib' / PACKAGE / 'motion_model_node'
+    assert executable.is_file() and os.access(executable, os.X_OK)
+    assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / PACKAGE).is_file()
+    configs = sorted(p.name for p in (prefix / 'share' / PACKAGE / 'config').glob('*.yaml'))
+    assert {'motion_model.yaml', 'odometry.yaml', 'velocity.yaml'} <= set(configs)
+    (site,) = (prefix / 'lib').glob('python3*/site-packages')
+
+    # the installed package, not the repository, is what runs
+    probe = subprocess.run(
+        [sys.executable, '-c', 'import motion_model_ros.node as n; print(n.__file__)'],
+        cwd=tmp_path, env=dict(env, PYTHONPATH=str(site)), capture_output=True, text=True)
+    assert probe.returncode == 0, probe.stderr
+    assert probe.stdout.strip().startswith(str(site))
+
+    node = NodeProcess(
+        command=[str(executable)], namespace='/colcon', cwd=str(tmp_path),
+        pythonpath=[str(site)], env=dict(env, AMENT_PREFIX_PATH=str(prefix)),
+        extra_args=['--params-file', str(prefix / 'share' / PACKAGE / 'config' /
+                                         'motion_model.yaml')])
+    client = None
+    try:
+        node.start()
+        client = RosClient('/colcon')
+        deadline = time.monotonic() + 20.0
+        while '/colcon/motion_model' not in client.node_names():
+            assert time.monotonic() < deadline, node.output
+            assert node.alive(), node.output
+            time.sleep(0.1)
+        client.wait_for_node()
+        assert client.get_parameters('model', 'num_particles') == ['odometry', 2000]
+    finally:
+        if client is not None:
+            client.close()
+        code = node.stop(signal.SIGINT)
+        output = node.output
+        node.close()
+    assert code == 0, output
+    assert 'Traceback' not in output, output
