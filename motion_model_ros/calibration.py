@@ -1310,8 +1310,10 @@ class CalibrationSettings:
     model: ``update_rate`` (Hz), ``cmd_vel_timeout`` (s). Alignment: ``max_reference_gap`` (s),
     ``time_offset`` (s added to the control's stamps to query the reference; ``None`` estimates
     and applies it). ``reference_correction``: ``'auto'`` (correct a significant heading offset
-    / lever arm of the reference), ``'on'``, ``'off'``. ``correct_scale``: also rescale the
-    control by the estimated scale errors (then the alphas suit a recalibrated odometry).
+    / lever arm of the reference, estimated against the odometry; against velocity commands,
+    whose latency and scale errors confound them, only report), ``'on'``, ``'off'``.
+    ``correct_scale``: also rescale the control by the estimated scale errors (then the
+    alphas suit a recalibrated odometry).
     ``robust``: outlier component of weight at most ``max_outlier_fraction`` (see
     :func:`fit_alphas`). ``ill_conditioned``: ``'drop'`` or ``'floor'`` (keep; the
     outlier component floors them). ``reference_jitter`` (m, ``None`` estimates it).
@@ -1538,10 +1540,11 @@ def _kind_counts(kinds: np.ndarray) -> Dict[str, int]:
     return {kind: int(np.count_nonzero(kinds == index)) for index, kind in enumerate(KINDS)}
 
 
-def _decide_corrections(systematic: SystematicErrors, settings: CalibrationSettings
-                        ) -> Dict[str, float]:
+def _decide_corrections(systematic: SystematicErrors, settings: CalibrationSettings,
+                        measured_control: bool = True) -> Dict[str, float]:
     corrections: Dict[str, float] = {}
-    if settings.reference_correction == 'off':
+    if settings.reference_correction == 'off' or \
+            (settings.reference_correction == 'auto' and not measured_control):
         return corrections
     force = settings.reference_correction == 'on'
     if np.isfinite(systematic.heading_offset.value) and \
@@ -1653,7 +1656,8 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
         rest_end, _ = interpolate_poses(reference, odom.stamps[still + 1] + (tau or 0.0),
                                         settings.max_reference_gap)
         valid = np.all(np.isfinite(rest_start), axis=1) & np.all(np.isfinite(rest_end), axis=1)
-        jitter = estimate_reference_jitter(reference, rest_start[valid], rest_end[valid])
+        jitter = min(estimate_reference_jitter(reference, rest_start[valid], rest_end[valid]),
+                     estimate_reference_jitter(reference))
     first, last, jumps = odometry_gate_intervals(
         odom, settings.update_min_d, settings.update_min_a, settings.max_odom_jump_distance,
         settings.max_odom_jump_angle)
@@ -1781,14 +1785,22 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
         drops['standing_still'] = int(np.count_nonzero(standing))
     jitter = settings.reference_jitter
     if jitter is None:
-        jitter = estimate_reference_jitter(reference, x_prev[standing], x_t[standing])
+        # deep rest: no motion command for a second (the robot may coast after a stop)
+        window = max(1, int(round(settings.update_rate)))
+        moving_count = np.convolve(grid.moving.astype(float), np.ones(window), 'full')
+        recent = moving_count[:grid.moving.size]
+        deep = standing & (recent == 0.0)
+        jitter = min(estimate_reference_jitter(reference, x_prev[deep], x_t[deep]),
+                     estimate_reference_jitter(reference))
     v, w = grid.mean_control[:, 0], grid.mean_control[:, 1]
     half = 0.5 * w * dt
     chord = v * dt * _sin_over(half)
     control_delta = np.stack([chord * np.cos(half), chord * np.sin(half), w * dt], axis=1)
     systematic = estimate_systematic_errors(control_delta[moving],
                                             se2_relative(x_prev[moving], x_t[moving]))
-    corrections = _decide_corrections(systematic, settings)
+    # commands predict the motion poorly (latency, scale): their lever arm and heading offset
+    # estimates are confounded, so 'auto' only reports them
+    corrections = _decide_corrections(systematic, settings, measured_control=False)
     systematic_after = None
     if corrections:
         reference = _apply_corrections(reference, corrections)
