@@ -10,9 +10,15 @@ Topics (all relative, so namespaces and remapping apply):
 * subscribes ``odom`` (nav_msgs/Odometry), ``cmd_vel`` (geometry_msgs/Twist, or TwistStamped
   with ``cmd_vel_stamped``), ``initialpose`` (geometry_msgs/PoseWithCovarianceStamped); all
   best effort, which also matches reliable publishers;
-* publishes ``particlecloud`` (geometry_msgs/PoseArray, reliable) and ``pose_estimate``
-  (geometry_msgs/PoseWithCovarianceStamped, reliable, transient local, depth 1);
+* publishes ``particlecloud`` (geometry_msgs/PoseArray, reliable, depth 5) and
+  ``pose_estimate`` (geometry_msgs/PoseWithCovarianceStamped, reliable, transient local,
+  depth 1), both stamped with the time of the update they reflect;
 * service ``~/reset`` (std_srvs/Trigger).
+
+Publishing costs O(N), so it is skipped for a topic without subscribers: the cloud is encoded
+straight from the particle array to CDR bytes (:mod:`.cdr`) only when someone listens, and an
+estimate skipped that way is published as soon as a subscriber appears (checked every
+``ESTIMATE_POLL_PERIOD`` s), so late joiners still get the latest one.
 
 Run with ``ros2 run motion_model_ros motion_model_node --ros-args --params-file FILE`` or
 ``python -m motion_model_ros.node --ros-args ...``.
@@ -73,6 +79,7 @@ _WARNINGS = {
     'invalid_quaternion': 'ignored an odometry message with a zero or non-finite quaternion',
     'non_finite_command': 'ignored a velocity command that is not finite',
     'non_finite_stamp': 'ignored a message with a non-finite stamp',
+    'zero_stamp': 'a message has no stamp (0): using the time of receipt instead',
     'time_went_backwards': 'time went backwards: cloud re-initialised',
     'odometry_jump': 'odometry jumped: re-anchored without moving the particles',
     'initialpose_frame': 'ignored an initialpose in another frame',
@@ -256,8 +263,8 @@ class MotionModelNode(Node):
         except conversions.InvalidOrientation as error:
             self._warnings.warn('invalid_quaternion', str(error))
             return
-        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        self._handle(self._engine.handle_odometry(*event), event[0], stamp)
+        seconds, stamp = self._stamp_of(msg)
+        self._handle(self._engine.handle_odometry(seconds, *event[1:]), seconds, stamp)
 
     def _on_twist(self, msg: Twist) -> None:
         seconds, stamp = self._now()  # a Twist has no stamp: it holds from its receipt on
@@ -265,9 +272,17 @@ class MotionModelNode(Node):
                      seconds, stamp)
 
     def _on_twist_stamped(self, msg: TwistStamped) -> None:
-        event = conversions.twist_stamped_command(msg)
+        _, v, omega = conversions.twist_stamped_command(msg)
+        seconds, stamp = self._stamp_of(msg)
+        self._handle(self._engine.handle_command(seconds, v, omega), seconds, stamp)
+
+    def _stamp_of(self, msg: Any) -> Tuple[float, Stamp]:
+        """Return the header stamp of ``msg`` (s, and exact), or the receipt time if unset."""
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        self._handle(self._engine.handle_command(*event), event[0], stamp)
+        if stamp == (0, 0):  # many drivers leave the header empty: 0 is no time
+            self._warnings.warn('zero_stamp')
+            return self._now()
+        return conversions.stamp_to_seconds(msg.header.stamp), stamp
 
     def _on_timer(self) -> None:
         # One period behind the clock: a grid time is processed by the messages around it

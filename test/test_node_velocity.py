@@ -164,6 +164,19 @@ def test_twist_stamped_uses_the_header_stamp(nodes):
         first_tick = (math.floor(stamp_seconds(stamp) * RATE) + 1) / RATE
         assert clouds[0].stamp == seconds_to_stamp(first_tick)
         assert not nodes['stamped'].count(r'WARN')
+
+        # an unset header stamp (0) means the time of receipt, with one warning
+        start = clouds[-1].poses[0]
+        mark = client.mark()
+        for _ in range(2):
+            client.command(0.3, 0.0, stamp=(0, 0))
+        clouds = _settled(client, mark)
+        assert stamp_seconds(clouds[0].stamp) > stamp_seconds(stamp)
+        assert nodes['stamped'].count(r'\[zero_stamp;') == 1
+        # the second command replaced the first: TIMEOUT s of motion from the first one on,
+        # plus the (short) time between the two
+        travelled = float(np.hypot(*(clouds[-1].poses[0, :2] - start[:2])))
+        assert 0.3 * TIMEOUT - 1e-9 <= travelled < 0.3 * (TIMEOUT + 0.05)
     finally:
         client.close()
 
