@@ -1961,13 +1961,17 @@ def format_report(result: CalibrationResult) -> str:
 
 
 def parameter_yaml(results: Sequence[CalibrationResult], model: Optional[str] = None,
-                   write_settings: bool = False, source: str = '') -> str:
+                   write_settings: bool = False, source: str = '',
+                   velocity_source: Optional[str] = None) -> str:
     """
     Return a ROS 2 parameter file the node loads directly (``--params-file``).
 
     ``/**: ros__parameters: model, odometry.alpha1..4, velocity.alpha1..6`` for the models in
     ``results``; ``model`` defaults to the first result's. The interval settings the alphas
-    belong to are written as comments, or as parameters with ``write_settings``.
+    belong to are written as comments, or with ``write_settings`` as the node's parameters
+    (``update_min_d``, ``update_min_a``, ``update_rate``, ``cmd_vel_timeout``,
+    ``odometry.min_translation``, ``odometry.fold_reverse``, ``velocity.source``,
+    ``noise.distribution``).
     """
     if not results:
         raise CalibrationError('no calibration results to write')
@@ -1975,7 +1979,8 @@ def parameter_yaml(results: Sequence[CalibrationResult], model: Optional[str] = 
     lines = ['# Motion model alphas fitted by motion_model_calibrate (maximum likelihood).']
     if source:
         lines.append(f'# Data: {source}')
-    settings_lines = []
+    top: List[str] = []
+    extra: Dict[str, List[str]] = {'odometry': [], 'velocity': []}
     for result in results:
         s = result.settings
         if result.model == 'odometry':
@@ -1983,22 +1988,30 @@ def parameter_yaml(results: Sequence[CalibrationResult], model: Optional[str] = 
                          f'update_min_d={s.update_min_d}, update_min_a={s.update_min_a}, '
                          f'min_translation={s.min_translation}, fold_reverse={s.fold_reverse}; '
                          f'{result.intervals_used} intervals.')
-            settings_lines += [f'    update_min_d: {float(s.update_min_d)!r}',
-                               f'    update_min_a: {float(s.update_min_a)!r}']
+            top += [f'    update_min_d: {float(s.update_min_d)!r}',
+                    f'    update_min_a: {float(s.update_min_a)!r}']
+            extra['odometry'] += [f'      min_translation: {float(s.min_translation)!r}',
+                                  f'      fold_reverse: {"true" if s.fold_reverse else "false"}']
         else:
             lines.append(f'# velocity: {result.fit.distribution} noise, update_rate='
                          f'{s.update_rate} Hz, cmd_vel_timeout={s.cmd_vel_timeout} s; '
                          f'{result.intervals_used} intervals.')
-            settings_lines += [f'    update_rate: {float(s.update_rate)!r}']
+            top += [f'    update_rate: {float(s.update_rate)!r}',
+                    f'    cmd_vel_timeout: {float(s.cmd_vel_timeout)!r}']
+            if velocity_source:
+                extra['velocity'].append(f'      source: {velocity_source}')
     lines.append('# The noise is not rate-invariant: use these alphas with these settings.')
     lines += ['/**:', '  ros__parameters:', f'    model: {model}']
     if write_settings:
-        lines += settings_lines
-        lines.append(f'    distribution: {results[0].fit.distribution}')
+        lines += top
+        chosen = next((r for r in results if r.model == model), results[0])
+        lines += ['    noise:', f'      distribution: {chosen.fit.distribution}']
     for result in results:
         lines.append(f'    {result.model}:')
         for j, value in enumerate(result.fit.alphas_object().as_tuple()):
             lines.append(f'      alpha{j + 1}: {float(value)!r}')
+        if write_settings:
+            lines += extra[result.model]
     return '\n'.join(lines) + '\n'
 
 

@@ -479,7 +479,7 @@ def run(args: argparse.Namespace, out=None) -> int:
         chosen.append(pick)
     if args.output:
         text = parameter_yaml(chosen, model=chosen[0].model, write_settings=args.write_settings,
-                              source=source)
+                              source=source, velocity_source=args.velocity_source)
         Path(args.output).write_text(text)
         picked = ', '.join(f'{r.model}/{r.fit.distribution}' for r in chosen)
         print(f'wrote {args.output} ({picked}'

@@ -429,10 +429,10 @@ def test_parameter_yaml_has_the_node_names():
     text = cal.parameter_yaml([result], write_settings=True)
     parameters = yaml.safe_load(text)['/**']['ros__parameters']
     assert parameters['model'] == 'odometry'
-    assert sorted(parameters['odometry']) == ['alpha1', 'alpha2', 'alpha3', 'alpha4']
-    cal.OdometryAlphas(**parameters['odometry'])
+    odometry = dict(parameters['odometry'])
+    assert odometry.pop('min_translation') == 0.01 and odometry.pop('fold_reverse') is True
     config = PredictorConfig(update_min_d=parameters['update_min_d'],
                              update_min_a=parameters['update_min_a'],
-                             distribution=parameters['distribution'],
-                             odometry_alphas=cal.OdometryAlphas(**parameters['odometry']))
+                             distribution=parameters['noise']['distribution'],
+                             odometry_alphas=cal.OdometryAlphas(**odometry))
     config.validate()

@@ -29,11 +29,23 @@ def check_parameter_file(path, models):
     assert list(document) == ['/**']
     parameters = document['/**']['ros__parameters']
     assert parameters['model'] in models
-    known = {'model', 'odometry', 'velocity', 'update_min_d', 'update_min_a', 'update_rate',
-             'distribution'}
-    assert set(parameters) <= known
+    # every (dotted) name is one the node declares
+    names = set()
+    for key, value in parameters.items():
+        names |= {f'{key}.{sub}' for sub in value} if isinstance(value, dict) else {key}
+    try:
+        from motion_model_ros import conversions
+    except ImportError:  # the node's module needs ROS message packages
+        declared = None
+    else:
+        declared = {spec.name for spec in conversions.PARAMETERS}
+    if declared is not None:
+        assert names <= declared, names - declared
     for model in models:
-        values = parameters[model]
+        values = dict(parameters[model])
+        settings = {'min_translation', 'fold_reverse'} if model == 'odometry' else {'source'}
+        for name in settings & set(values):
+            values.pop(name)
         count = 4 if model == 'odometry' else 6
         assert sorted(values) == [f'alpha{j}' for j in range(1, count + 1)]
         assert all(isinstance(v, float) and math.isfinite(v) and v >= 0 for v in values.values())
@@ -83,7 +95,10 @@ def test_cli_on_a_csv_file(tmp_path, capsys):
                                    '--update-min-d', '0.2', '--folds', '3'])
     assert status == 0, capsys.readouterr()
     parameters = check_parameter_file(out, ('odometry', 'velocity'))
-    assert parameters['update_min_d'] == 0.2 and parameters['distribution'] == 'normal'
+    assert parameters['update_min_d'] == 0.2
+    assert parameters['noise']['distribution'] == 'normal'
+    assert parameters['odometry']['min_translation'] == 0.01
+    assert parameters['velocity']['source'] == 'cmd_vel'
 
 
 def test_cli_odometry_only_from_csv_without_velocities(tmp_path, capsys):
