@@ -159,6 +159,16 @@ def sample_motion_model_odometry(u_t, x_prev, alphas: AlphasLike,
     return out
 
 
+def _preimage_log_density(control, hypothesis, variances, distribution) -> np.ndarray:
+    """Log-density of the three errors ``control - hypothesis`` (Table 5.5, lines 8 to 11)."""
+    rot1, trans, rot2 = control
+    rot1_hat, trans_hat, rot2_hat = hypothesis
+    return combine_log_terms((
+        log_prob(wrap_angle(rot1 - rot1_hat), variances[0], distribution),
+        log_prob(trans - trans_hat, variances[1], distribution),
+        log_prob(wrap_angle(rot2 - rot2_hat), variances[2], distribution)))
+
+
 def _log_density(x_t, u_t, x_prev, alphas, distribution, min_translation, fold_reverse,
                  variance_from, jacobian):
     check_distribution(distribution)
@@ -168,15 +178,26 @@ def _log_density(x_t, u_t, x_prev, alphas, distribution, min_translation, fold_r
     if u_t.shape[-2:] != (2, 3):
         raise ValueError(f'u_t must have shape (..., 2, 3), got {u_t.shape}')
     rot1, trans, rot2 = odometry_deltas(u_t[..., 0, :], u_t[..., 1, :], min_translation)
-    rot1_hat, trans_hat, rot2_hat = odometry_deltas(x_prev, x_t, min_translation)
-    if variance_from == 'hypothesis':  # the book's Table 5.5, lines 8 to 10
+    if variance_from == 'hypothesis':  # the book's Table 5.5, refinements on both sides
+        rot1_hat, trans_hat, rot2_hat = odometry_deltas(x_prev, x_t, min_translation)
         variances = odometry_variances(rot1_hat, trans_hat, rot2_hat, alphas, fold_reverse)
-    else:  # the variances Table 5.6 samples with: the exact density of the sampler
+        total = _preimage_log_density((rot1, trans, rot2), (rot1_hat, trans_hat, rot2_hat),
+                                      variances, distribution)
+    else:
+        # The exact density of Table 5.6's samples: its variances, the exact geometry of the
+        # hypothesis (the sampler never zeroes rot1_hat), and both preimages of a pose, since
+        # a draw with trans_hat < 0 lands where (rot1_hat + pi, -trans_hat, rot2_hat - pi)
+        # does (half the draws of a rotation in place).
+        rot1_hat, trans_hat, rot2_hat = odometry_deltas(x_prev, x_t, 0.0)
         variances = odometry_variances(rot1, trans, rot2, alphas, fold_reverse)
-    terms = (log_prob(wrap_angle(rot1 - rot1_hat), variances[0], distribution),
-             log_prob(trans - trans_hat, variances[1], distribution),
-             log_prob(wrap_angle(rot2 - rot2_hat), variances[2], distribution))
-    total = combine_log_terms(terms)
+        forward = _preimage_log_density((rot1, trans, rot2), (rot1_hat, trans_hat, rot2_hat),
+                                        variances, distribution)
+        reversed_ = _preimage_log_density(
+            (rot1, trans, rot2),
+            (wrap_angle(rot1_hat + math.pi), -trans_hat, wrap_angle(rot2_hat - math.pi)),
+            variances, distribution)
+        with np.errstate(invalid='ignore'):
+            total = np.logaddexp(forward, reversed_)
     if jacobian:
         total = divide_by_jacobian(total, trans_hat)
     return float(total) if np.ndim(total) == 0 else total
@@ -208,9 +229,11 @@ def motion_model_odometry(x_t, u_t, x_prev, alphas: AlphasLike, distribution: st
     :param u_t: ``(odom_prev, odom_now)``, ``(..., 2, 3)``.
     :param x_prev: previous poses, ``(..., 3)``.
     :param distribution: ``'normal'`` (also used for ``'normal_12'``) or ``'triangular'``.
-    :param variance_from: ``'hypothesis'`` (the book: variances from the hypothesised deltas)
-        or ``'control'`` (variances from the odometry deltas, as Table 5.6 samples them; then
-        the density is exactly that of the sampler).
+    :param variance_from: ``'hypothesis'`` (the book: variances from the hypothesised deltas,
+        the refinements applied to both motions) or ``'control'``: the exact density of
+        Table 5.6's sampler, with the variances from the odometry deltas, the hypothesis
+        decomposed exactly, and both of its preimages (a sampled ``trans_hat < 0`` reaches a
+        pose also reached by ``(rot1_hat + pi, -trans_hat, rot2_hat - pi)``).
     :param jacobian: divide by ``|trans_hat|``, the Jacobian of ``(rot1, trans, rot2) ->
         (x, y, theta)``, so the result is a density over poses (units 1/(m^2 rad)); with
         ``variance_from='control'`` it is the sampler's and integrates to 1. With the book's

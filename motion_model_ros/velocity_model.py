@@ -40,6 +40,17 @@ def _check_dt(dt: float, allow_zero: bool) -> float:
     return dt
 
 
+def _check_dt_array(dt) -> np.ndarray:
+    """Densities take one ``dt`` or one per broadcast pose (intervals of different length)."""
+    try:
+        dt = np.asarray(dt, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f'dt must be seconds, got {dt!r}') from None
+    if not np.all(np.isfinite(dt) & (dt > 0.0)):
+        raise ValueError('dt must be finite and > 0')
+    return dt
+
+
 def _sin_over(half_turn: np.ndarray, fast_trig: bool) -> np.ndarray:
     """Return ``sin(h) / h`` element-wise, 1 at ``h = 0``."""
     shape = half_turn.shape
@@ -165,10 +176,10 @@ def velocity_inverse(x_t, x_prev, dt: float):
 
     :param x_t: poses after the motion, ``(..., 3)``.
     :param x_prev: poses before the motion, ``(..., 3)`` (broadcasts against ``x_t``).
-    :param dt: seconds, ``> 0``.
+    :param dt: seconds, ``> 0``; a scalar or one per broadcast pose.
     :return: ``(v_hat, omega_hat, gamma_hat)`` in m/s, rad/s, rad/s.
     """
-    dt = _check_dt(dt, allow_zero=False)
+    dt = _check_dt_array(dt)
     x_t = np.asarray(x_t, dtype=np.float64)
     x_prev = np.asarray(x_prev, dtype=np.float64)
     dx = x_t[..., 0] - x_prev[..., 0]
@@ -198,7 +209,7 @@ def velocity_jacobian(v_hat, omega_hat, dt: float):
     ``theta'`` moves by ``dt`` per unit of ``gamma_hat``.
     Dividing the density over the noise variables by it gives the density over poses.
     """
-    dt = _check_dt(dt, allow_zero=False)
+    dt = _check_dt_array(dt)
     half_turn = 0.5 * np.asarray(omega_hat, dtype=np.float64) * dt
     with np.errstate(invalid='ignore', divide='ignore'):
         sinc = np.where(half_turn == 0.0, 1.0, np.sin(half_turn) / half_turn)
@@ -239,7 +250,7 @@ def motion_model_velocity(x_t, u_t, x_prev, dt: float, alphas: AlphasLike,
     :param x_t: hypothesised poses ``(..., 3)``; broadcasts against ``x_prev`` and ``u_t``.
     :param u_t: ``(v, omega)``, ``(..., 2)``, m/s and rad/s.
     :param x_prev: previous poses ``(..., 3)``.
-    :param dt: seconds, ``> 0`` (``ValueError`` otherwise).
+    :param dt: seconds, ``> 0`` (``ValueError`` otherwise); a scalar or one per pose.
     :param distribution: ``'normal'`` (also for ``'normal_12'``) or ``'triangular'``.
     :param jacobian: divide by :func:`velocity_jacobian` so that the result is the density of
         Table 5.3's samples over poses (1/(m^2 rad)), which integrates to 1. The book's table

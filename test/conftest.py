@@ -1,4 +1,5 @@
-"""Test-wide environment: DDS on localhost only, a fresh domain id per run, logs in a temp dir.
+"""
+Test-wide environment: DDS on localhost only, a fresh domain id per run, logs in a temp dir.
 
 This module runs before any test imports rclpy, so every rclpy context and every node process
 started by the tests (they inherit ``os.environ``) stays off the external network.

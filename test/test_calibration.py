@@ -85,11 +85,11 @@ def test_odometry_likelihood_is_the_core_density_and_adds_the_reversed_preimage(
         assert np.count_nonzero(driving) > 2000
         same = np.isclose(ours[driving], core[driving], rtol=1e-9, atol=1e-9)
         assert np.mean(same) > 0.995  # a rare draw reverses even when driving
-        # turning in place, the sampler's trans_hat < 0 half the time; the core's density
-        # (trans_hat >= 0 only) calls those impossible, the calibration's is finite
+        # turning in place, the sampler's trans_hat < 0 half the time: both the calibration's
+        # likelihood and the core's exact density ('control') add the reversed preimage
         turning = control_trans < 0.01
         assert np.all(np.isfinite(ours)) and np.min(ours[turning]) > -50.0
-        assert np.min(core[turning]) < -1e3
+        np.testing.assert_allclose(core[turning], ours[turning], rtol=1e-9, atol=1e-9)
 
 
 def test_velocity_likelihood_is_the_core_density():

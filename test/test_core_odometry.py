@@ -209,20 +209,31 @@ def test_rotation_in_place_sampler():
 
 
 def test_rotation_in_place_density():
-    """On: the density cannot depend on the direction of a tiny drift; off it does, wildly."""
+    """On: the book's density cannot depend on the direction of a tiny drift; off it does."""
     x_prev = (1.0, 1.0, -0.4)
     directions = np.linspace(-math.pi, math.pi, 13)
     drift = 0.005 * np.column_stack([np.cos(directions), np.sin(directions)])
     x_t = np.column_stack([1.0 + drift[:, 0], 1.0 + drift[:, 1], np.full(13, -0.4 + 1.2)])
     alphas = (0.05, 0.05, 0.05, 0.05)
-    for variance_from in ('hypothesis', 'control'):
-        on = log_motion_model_odometry(x_t, ROTATE_IN_PLACE, x_prev, alphas,
-                                       variance_from=variance_from)
-        assert np.all(np.isfinite(on))
-        assert np.ptp(on) <= 1e-12 * np.max(np.abs(on)) + 1e-12
-        off = log_motion_model_odometry(x_t, ROTATE_IN_PLACE, x_prev, alphas,
-                                        variance_from=variance_from, min_translation=0.0)
-        assert np.ptp(off) > 5.0  # e^5: the garbage direction of atan2 decides
+    on = log_motion_model_odometry(x_t, ROTATE_IN_PLACE, x_prev, alphas)
+    assert np.all(np.isfinite(on))
+    assert np.ptp(on) <= 1e-12 * np.max(np.abs(on)) + 1e-12
+    off = log_motion_model_odometry(x_t, ROTATE_IN_PLACE, x_prev, alphas, min_translation=0.0)
+    assert np.ptp(off) > 5.0  # e^5: the garbage direction of atan2 decides
+
+
+def test_rotation_in_place_exact_density_follows_the_sampler():
+    """'control' is the sampler's density: with rot1 = 0 the drift goes straight ahead/back."""
+    x_prev = (1.0, 1.0, -0.4)
+    directions = -0.4 + np.linspace(-math.pi, math.pi, 12, endpoint=False)
+    drift = 0.005 * np.column_stack([np.cos(directions), np.sin(directions)])
+    x_t = np.column_stack([1.0 + drift[:, 0], 1.0 + drift[:, 1], np.full(12, -0.4 + 1.2)])
+    exact = log_motion_model_odometry(x_t, ROTATE_IN_PLACE, x_prev, (0.05,) * 4,
+                                      variance_from='control', jacobian=True)
+    # directions[0] is straight back, directions[6] straight ahead (the heading): the sampler
+    # puts the drift there (test above), backwards whenever its trans_hat comes out negative
+    assert set(np.argsort(exact)[-2:]) == {0, 6}
+    assert np.min(exact) < np.max(exact) - 100.0
 
 
 FORWARD = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0))
