@@ -85,6 +85,11 @@
     # inside the window is published when the window ends, never dropped.
     max_publish_rate: 0.0
 
+    # Evaluate sin/cos of the samplers and of the cloud encoder in float32 (SIMD): about 1.4x
+    # faster updates and 2x faster publishing; a position step changes by less than 1e-6 of
+    # its length, a quaternion component by less than 1.2e-7.
+    fast_trig: false
+
     odom_jump:
       # A larger step in one odometry message is an odometry reset: re-anchor, do not
       # move the particles. max_distance in m ([0.001, 1e6]), max_angle in rad

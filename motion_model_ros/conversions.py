@@ -251,6 +251,11 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
     ParameterSpec('max_publish_rate', 0.0,
                   'Upper bound on the publishing rate (Hz, 0 = every update); an update inside '
                   'the window is published when the window ends, never dropped.', 0.0, 1000.0),
+    ParameterSpec('fast_trig', _DEFAULT.fast_trig,
+                  'Evaluate the samplers\' and the cloud encoder\'s sin/cos in float32 '
+                  '(SIMD): about 1.4 times faster updates and 2 times faster publishing; '
+                  'position steps change by less than 1e-6 of their length, quaternions by '
+                  'less than 1.2e-7.'),
     ParameterSpec('odom_jump.max_distance', _DEFAULT.max_odom_jump_distance,
                   'A larger odometry step (m) in one message is a reset of the odometry: '
                   're-anchor, do not move the particles.', 0.001, 1.0e6),
@@ -341,5 +346,6 @@ def config_from_parameters(values: Mapping[str, Any]) -> PredictorConfig:
         random_seed=v['random_seed'],
         max_odom_jump_distance=v['odom_jump.max_distance'],
         max_odom_jump_angle=v['odom_jump.max_angle'],
+        fast_trig=v['fast_trig'],
     )
     return config.validate()

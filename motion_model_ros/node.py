@@ -365,7 +365,8 @@ class MotionModelNode(Node):
             picks = conversions.decimation_indices(len(poses), self._max_poses)
             try:
                 data = encode_pose_array(poses if picks is None else poses[picks],
-                                         self._frame_id, *stamp)
+                                         self._frame_id, *stamp,
+                                         fast_trig=self._engine.config.fast_trig)
             except ValueError as error:  # the engine keeps particles finite: never NaN out
                 self._warnings.warn('cloud_not_published', str(error))
             else:
@@ -438,6 +439,7 @@ def main(args: Optional[Sequence[str]] = None) -> int:
     finally:
         if node is not None:
             node.log_statistics()
+            node.engine.close()
             node.destroy_node()
         rclpy.try_shutdown()
     return code

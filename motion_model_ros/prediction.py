@@ -17,6 +17,7 @@ import numpy as np
 from .alphas import OdometryAlphas, VelocityAlphas
 from .angles import wrap_angle
 from .noise import check_distribution
+from .noise_prefetch import NoisePrefetcher
 from .odometry_model import sample_motion_model_odometry
 from .particles import MAX_PARTICLES, ParticleSet
 from .velocity_model import sample_motion_model_velocity
@@ -53,6 +54,8 @@ class PredictorConfig:
     random_seed: int = -1
     max_odom_jump_distance: float = 1.0
     max_odom_jump_angle: float = math.pi / 2
+    fast_trig: bool = False
+    prefetch_noise: bool = True
 
     def validate(self) -> 'PredictorConfig':
         """Return ``self`` if every field is legal, else raise ``ValueError`` naming it."""
@@ -133,7 +136,12 @@ class MotionPredictor:
     def __init__(self, config: PredictorConfig) -> None:
         self.config = config.validate()
         seed = None if config.random_seed < 0 else config.random_seed
-        self.rng = np.random.default_rng(seed)
+        # two streams from one seed: initialisation and resampling, and the samplers' noise
+        # (drawn ahead on a thread, so it must not share a generator with anything else)
+        init_seed, noise_seed = np.random.SeedSequence(seed).spawn(2)
+        self.rng = np.random.default_rng(init_seed)
+        self._noise = NoisePrefetcher(np.random.default_rng(noise_seed),
+                                      enabled=config.prefetch_noise)
         self.particles = self._initial_cloud(config.initial_pose)
         self.update_count = 0
         self.last_update_stamp: Optional[float] = None
@@ -168,6 +176,7 @@ class MotionPredictor:
         config.validate()
         old = self.config
         self.config = config
+        self._noise.enabled = config.prefetch_noise
         if config.num_particles != len(self.particles):
             picks = self.rng.integers(0, len(self.particles), config.num_particles)
             self.particles = ParticleSet(self.particles.poses[picks])
@@ -178,6 +187,10 @@ class MotionPredictor:
             self._grid_from = self._interval_start if running else self._last_stamp
             self._next_tick = None
             self._commands = self._commands[-1:]
+
+    def close(self) -> None:
+        """Stop the noise prefetch thread (the predictor stays usable, drawing inline)."""
+        self._noise.close()
 
     def initialize(self, mean, covariance) -> None:
         """Re-draw the cloud from a Gaussian (``mean`` (3,), ``covariance`` 3x3, validated)."""
@@ -296,10 +309,14 @@ class MotionPredictor:
         if moved <= self.config.update_min_d and turned <= self.config.update_min_a:
             return
         config = self.config
+        count = len(self.particles)
         sample_motion_model_odometry(
             np.stack([reference, pose]), self.particles.poses, config.odometry_alphas,
-            self.rng, config.distribution, min_translation=config.min_translation,
-            fold_reverse=config.fold_reverse, out=self.particles.poses, check_finite=False)
+            self._noise.rng, config.distribution, min_translation=config.min_translation,
+            fold_reverse=config.fold_reverse, out=self.particles.poses, check_finite=False,
+            fast_trig=config.fast_trig,
+            prepared_noise=self._noise.take(count, config.distribution))
+        self._noise.start(count, config.distribution)
         self._odom_reference = pose
         self._applied(stamp, outcome)
 
@@ -376,8 +393,12 @@ class MotionPredictor:
         if not pieces:
             return  # standing still: nothing moved, so there is no new cloud
         config = self.config
+        count = len(self.particles)
         for control, dt in pieces:
             sample_motion_model_velocity(
-                control, self.particles.poses, dt, config.velocity_alphas, self.rng,
-                config.distribution, out=self.particles.poses, check_finite=False)
+                control, self.particles.poses, dt, config.velocity_alphas, self._noise.rng,
+                config.distribution, out=self.particles.poses, check_finite=False,
+                fast_trig=config.fast_trig,
+                prepared_noise=self._noise.take(count, config.distribution))
+            self._noise.start(count, config.distribution)
         self._applied(end, outcome)
