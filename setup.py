@@ -33,7 +33,6 @@ setup(
     maintainer_email='maintainers@motion-model-ros.invalid',
     description='Odometry and velocity motion models (Probabilistic Robotics, ch. 5) for ROS 2.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'motion_model_node = motion_model_ros.node:main',
