@@ -7,6 +7,7 @@ subscribes to what it publishes.
 
 import os
 from pathlib import Path
+import re
 import shutil
 import signal
 import subprocess
@@ -286,7 +287,9 @@ def test_rate_timing_clock_and_remap(bags, listener):
     assert slope == pytest.approx(0.5, rel=0.02)
     assert np.median(np.abs(recv - (offset + slope * stamps))) < 0.005
     assert recv[-1] == pytest.approx(stamps[-1] / 2.0, abs=0.15)
-    assert 'rate 2.00x' in result.stderr
+    # the achieved rate it reports agrees with the slope measured above (within its 2 %)
+    reported = re.search(r'published .* rate ([0-9.]+)x', result.stderr)
+    assert reported and float(reported.group(1)) == pytest.approx(2.0, rel=0.02)
 
     values = np.array([m.clock.sec * 10**9 + m.clock.nanosec for _, m in clock])
     assert len(values) > 100  # one before each message, plus ticks
