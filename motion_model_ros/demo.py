@@ -83,7 +83,10 @@ def run_model(model: str, bag: Path, out: Path, env: Dict[str, str], rate: float
     node_cmd = [sys.executable, '-m', 'motion_model_ros.node', '--ros-args',
                 '--params-file', str(config_file(f'{model}.yaml')),
                 '-p', 'use_sim_time:=true', '-p', 'random_seed:=1',
-                '-p', f'num_particles:={particles}', '-p', 'max_publish_rate:=0.0']
+                '-p', f'num_particles:={particles}', '-p', 'max_publish_rate:=0.0',
+                # start from a known pose, so the spread shown is the model's alone
+                '-p', 'initial_cov.xx:=0.0', '-p', 'initial_cov.yy:=0.0',
+                '-p', 'initial_cov.aa:=0.0']
     with open(log_path, 'w') as log:
         node = subprocess.Popen(node_cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
         try:
