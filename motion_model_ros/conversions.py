@@ -20,7 +20,7 @@ import numpy as np
 from .alphas import OdometryAlphas, VelocityAlphas
 from .angles import yaw_from_quaternion
 from .particles import MAX_PARTICLES
-from .prediction import MODELS, PredictorConfig, VELOCITY_SOURCES
+from .prediction import MAX_INPUT_MAGNITUDE, MODELS, PredictorConfig, VELOCITY_SOURCES
 
 #: Indices of x, y and yaw (rotation about Z) in a ROS 6x6 pose covariance.
 POSE_COVARIANCE_XYT = (0, 1, 5)
@@ -103,7 +103,9 @@ def initial_pose_event(msg: Any) -> Tuple[str, np.ndarray, np.ndarray]:
     ``mean = (x, y, yaw)`` (m, m, rad), ``cov`` the 3x3 block of x, y and rotation about Z of
     the row-major 6x6 covariance (m^2, m rad, rad^2), as RViz's "2D Pose Estimate" sends it.
     Not checked for finiteness or positive semi-definiteness (the engine's
-    ``initialize`` rejects those); a zero quaternion raises :class:`InvalidOrientation`.
+    ``initialize`` rejects those); a zero quaternion raises :class:`InvalidOrientation`, a
+    position beyond :data:`~.prediction.MAX_INPUT_MAGNITUDE` (m) or a covariance entry beyond
+    its square ``ValueError``.
     """
     pose = msg.pose.pose
     mean = np.array([float(pose.position.x), float(pose.position.y), _yaw(pose.orientation)])
@@ -112,6 +114,10 @@ def initial_pose_event(msg: Any) -> Tuple[str, np.ndarray, np.ndarray]:
         raise ValueError(f'pose covariance must have 36 entries, got {full.size}')
     index = np.array(POSE_COVARIANCE_XYT)
     cov = full.reshape(6, 6)[np.ix_(index, index)].copy()
+    if np.any(np.abs(mean[:2]) > MAX_INPUT_MAGNITUDE):
+        raise ValueError(f'initial pose position beyond {MAX_INPUT_MAGNITUDE:g} m')
+    if np.any(np.abs(cov) > MAX_INPUT_MAGNITUDE ** 2):
+        raise ValueError(f'initial pose covariance beyond {MAX_INPUT_MAGNITUDE ** 2:g}')
     return str(msg.header.frame_id), mean, cov
 
 

@@ -9,7 +9,9 @@ Topics (all relative, so namespaces and remapping apply):
 
 * subscribes ``odom`` (nav_msgs/Odometry), ``cmd_vel`` (geometry_msgs/Twist, or TwistStamped
   with ``cmd_vel_stamped``), ``initialpose`` (geometry_msgs/PoseWithCovarianceStamped); all
-  best effort, which also matches reliable publishers;
+  best effort, which also matches reliable publishers; taken as serialised bytes and
+  deserialised here, so that a malformed message is counted and reported, never fatal (an
+  RMW may raise from inside the executor on such input);
 * publishes ``particlecloud`` (geometry_msgs/PoseArray, reliable, depth 5) and
   ``pose_estimate`` (geometry_msgs/PoseWithCovarianceStamped, reliable, transient local,
   depth 1), both stamped with the time of the update they reflect;
@@ -33,6 +35,7 @@ from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped, Twist, Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
@@ -40,6 +43,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
 from . import conversions
@@ -78,6 +82,11 @@ _WARNINGS = {
     'non_finite_odometry_twist': 'odometry twist is not finite: pose used, twist ignored',
     'invalid_quaternion': 'ignored an odometry message with a zero or non-finite quaternion',
     'non_finite_command': 'ignored a velocity command that is not finite',
+    'control_too_large': 'ignored a velocity beyond 1e9 or so large that its noise overflows',
+    'odometry_pose_out_of_range': 'ignored an odometry message with a position beyond 1e9 m',
+    'non_finite_cloud': 'an update overflowed to a non-finite cloud: cloud re-drawn',
+    'malformed_message': 'ignored a message that could not be deserialised',
+    'invalid_parameter_request': 'rejected a malformed parameter request',
     'non_finite_stamp': 'ignored a message with a non-finite stamp',
     'zero_stamp': 'a message has no stamp (0): using the time of receipt instead',
     'time_went_backwards': 'time went backwards: cloud re-initialised',
@@ -161,19 +170,19 @@ class MotionModelNode(Node):
         self._cloud_pub = self.create_publisher(PoseArray, 'particlecloud', CLOUD_QOS)
         self._pose_pub = self.create_publisher(PoseWithCovarianceStamped, 'pose_estimate',
                                                POSE_ESTIMATE_QOS)
-        self.create_subscription(Odometry, 'odom', self._on_odometry, ODOM_QOS)
+        self._subscribe(Odometry, 'odom', self._on_odometry, ODOM_QOS)
         if values['cmd_vel_stamped']:
-            self.create_subscription(TwistStamped, 'cmd_vel', self._on_twist_stamped,
-                                     CMD_VEL_QOS)
+            self._subscribe(TwistStamped, 'cmd_vel', self._on_twist_stamped, CMD_VEL_QOS)
         else:
-            self.create_subscription(Twist, 'cmd_vel', self._on_twist, CMD_VEL_QOS)
-        self.create_subscription(PoseWithCovarianceStamped, 'initialpose',
-                                 self._on_initial_pose, INITIALPOSE_QOS)
+            self._subscribe(Twist, 'cmd_vel', self._on_twist, CMD_VEL_QOS)
+        self._subscribe(PoseWithCovarianceStamped, 'initialpose', self._on_initial_pose,
+                        INITIALPOSE_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._timer = None
         self._start_timer(config.update_rate)
         self.create_timer(ESTIMATE_POLL_PERIOD, self._on_estimate_poll, clock=self._steady_clock)
 
+        self._guard_parameter_services()
         self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -197,6 +206,43 @@ class MotionModelNode(Node):
                     and override.type_ == Parameter.Type.INTEGER):
                 overrides[spec.name] = Parameter(spec.name, value=float(override.value))
             self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+
+    def _guard_parameter_services(self) -> None:
+        # rclpy's parameter services convert requests with Parameter.from_parameter_msg, which
+        # raises on an unknown type code: one malformed request from any peer would leave the
+        # executor with the exception and stop the node. Same behaviour otherwise.
+        handlers = {SetParameters: self._on_set_parameters,
+                    SetParametersAtomically: self._on_set_parameters_atomically}
+        for service in self.services:  # rclpy's: named '<node name>/set_parameters...'
+            if service.srv_type in handlers:
+                service.callback = handlers[service.srv_type]
+
+    def _parameters_of(self, messages: Sequence[Any]) -> List[Parameter]:
+        try:
+            return [Parameter.from_parameter_msg(message) for message in messages]
+        except (ValueError, TypeError) as error:
+            self._warnings.warn('invalid_parameter_request', str(error))
+            raise
+
+    def _on_set_parameters(self, request: SetParameters.Request,
+                           response: SetParameters.Response) -> SetParameters.Response:
+        for message in request.parameters:  # one by one, as rclpy's own service does
+            try:
+                result = self.set_parameters_atomically(self._parameters_of([message]))
+            except (ParameterException, ValueError, TypeError) as error:
+                result = SetParametersResult(successful=False, reason=str(error))
+            response.results.append(result)
+        return response
+
+    def _on_set_parameters_atomically(
+            self, request: SetParametersAtomically.Request,
+            response: SetParametersAtomically.Response) -> SetParametersAtomically.Response:
+        try:
+            response.result = self.set_parameters_atomically(
+                self._parameters_of(request.parameters))
+        except (ParameterException, ValueError, TypeError) as error:
+            response.result = SetParametersResult(successful=False, reason=str(error))
+        return response
 
     def _parameter_values(self, changes: Sequence[Parameter] = ()) -> Dict[str, Any]:
         values = {spec.name: self.get_parameter(spec.name).value
@@ -257,6 +303,18 @@ class MotionModelNode(Node):
 
     # --- inputs ----------------------------------------------------------------------------
 
+    def _subscribe(self, msg_type: Any, topic: str, handler: Any, qos: QoSProfile) -> None:
+        """Subscribe to serialised ``msg_type`` on ``topic``; ``handler`` gets it deserialised."""
+        def on_bytes(data: bytes) -> None:
+            try:
+                msg = deserialize_message(data, msg_type)
+            except Exception as error:  # RMWError for truncated or garbage CDR
+                self._warnings.warn('malformed_message', f"on '{topic}', {len(data)} bytes: "
+                                    f'{str(error).split(", at ")[0]}')
+                return
+            handler(msg)
+        self.create_subscription(msg_type, topic, on_bytes, qos, raw=True)
+
     def _on_odometry(self, msg: Odometry) -> None:
         try:
             event = conversions.odometry_event(msg)
@@ -282,6 +340,8 @@ class MotionModelNode(Node):
         if stamp == (0, 0):  # many drivers leave the header empty: 0 is no time
             self._warnings.warn('zero_stamp')
             return self._now()
+        if stamp[1] >= 1_000_000_000:  # not canonical: echo the same instant canonically
+            stamp = divmod(stamp[0] * 1_000_000_000 + stamp[1], 1_000_000_000)
         return conversions.stamp_to_seconds(msg.header.stamp), stamp
 
     def _on_timer(self) -> None:
@@ -429,13 +489,19 @@ def main(args: Optional[Sequence[str]] = None) -> int:
     node = None
     code = 0
     try:
-        node = MotionModelNode()
-        rclpy.spin(node)
+        try:
+            node = MotionModelNode()
+        except (ValueError, ParameterException) as error:  # only start-up parameters
+            rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid parameters: {error}')
+            code = 1
+        else:
+            try:
+                rclpy.spin(node)
+            except RuntimeError:  # RCLError: a wait set on a context SIGTERM just shut down
+                if rclpy.ok():  # (a known rclpy race, ros2/rclpy#398): else a real failure
+                    raise
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, ParameterException) as error:
-        rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid parameters: {error}')
-        code = 1
     finally:
         if node is not None:
             node.log_statistics()

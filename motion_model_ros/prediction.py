@@ -20,10 +20,14 @@ from .noise import check_distribution
 from .noise_prefetch import NoisePrefetcher
 from .odometry_model import sample_motion_model_odometry
 from .particles import MAX_PARTICLES, ParticleSet
-from .velocity_model import sample_motion_model_velocity
+from .velocity_model import sample_motion_model_velocity, velocity_variances
 
 MODELS = ('odometry', 'velocity')
 VELOCITY_SOURCES = ('cmd_vel', 'odom')
+#: Inputs beyond this magnitude (m, m/s, rad/s) are nonsense for any robot (2.6 times the
+#: distance to the Moon, faster than light) and are rejected like non-finite ones: they would
+#: only make clouds whose numbers mean nothing (and whose covariance overflows float64).
+MAX_INPUT_MAGNITUDE = 1.0e9
 
 
 @dataclass(frozen=True)
@@ -125,12 +129,15 @@ class MotionPredictor:
     ``cmd_vel_timeout`` counts as a stop). A grid time is processed once an event at or after it
     arrives (:meth:`advance`), so the result depends on the events, not on when a timer fired.
 
-    Faults: non-finite input is rejected; time going backwards (a restarted or looped source)
-    re-initialises the cloud; time order is checked per stream (odometry, commands), because
-    the streams interleave: an odometry message stamped at measurement time routinely arrives
-    after a command stamped on receipt. An odometry jump larger than ``max_odom_jump_distance`` /
-    ``max_odom_jump_angle`` in one message (an odometry reset) re-anchors the odometry without
-    moving the particles.
+    Faults: non-finite input is rejected, and so are positions and velocities beyond
+    :data:`MAX_INPUT_MAGNITUDE` or whose noise variance overflows; time going backwards (a
+    restarted or looped source) re-initialises the cloud; time order is checked per stream
+    (odometry, commands), because the streams interleave: an odometry message stamped at
+    measurement time routinely arrives after a command stamped on receipt. An odometry jump
+    larger than ``max_odom_jump_distance`` / ``max_odom_jump_angle`` in one message (an
+    odometry reset) re-anchors the odometry without moving the particles. A cloud that an
+    update left non-finite (an overflow the checks above did not foresee) is re-drawn as by
+    :meth:`reset`, so the node never stays silent.
     """
 
     def __init__(self, config: PredictorConfig) -> None:
@@ -247,6 +254,10 @@ class MotionPredictor:
         if not _finite(x, y, yaw):
             outcome.rejected = 'non_finite_odometry_pose'
             return outcome
+        if abs(x) > MAX_INPUT_MAGNITUDE or abs(y) > MAX_INPUT_MAGNITUDE:
+            outcome.rejected = 'odometry_pose_out_of_range'
+            outcome.detail = f'x={x:g} m, y={y:g} m'
+            return outcome
         if not self._time_ok(stamp, outcome, 'odometry'):
             return outcome
         pose = np.array([x, y, wrap_angle(yaw)])
@@ -267,10 +278,13 @@ class MotionPredictor:
         if self._odom_reference is None:
             self._odom_reference = pose
         if self.config.model == 'velocity' and self.config.velocity_source == 'odom':
-            if _finite(v, omega):
-                self._record_command(stamp, v, omega)
-            else:
+            if not _finite(v, omega):
                 outcome.rejected = 'non_finite_odometry_twist'
+            elif not self._control_ok(v, omega):
+                outcome.rejected = 'control_too_large'
+                outcome.detail = f'odometry twist v={v:g} m/s, omega={omega:g} rad/s'
+            else:
+                self._record_command(stamp, v, omega)
         if self.config.model == 'odometry':
             self._odometry_update(stamp, outcome)
         else:
@@ -286,7 +300,11 @@ class MotionPredictor:
         if not self._time_ok(stamp, outcome, 'command'):
             return outcome
         if self.config.model == 'velocity' and self.config.velocity_source == 'cmd_vel':
-            self._record_command(stamp, v, omega)
+            if self._control_ok(v, omega):
+                self._record_command(stamp, v, omega)
+            else:
+                outcome.rejected = 'control_too_large'
+                outcome.detail = f'command v={v:g} m/s, omega={omega:g} rad/s'
             self._advance_velocity(stamp, outcome)
         return outcome
 
@@ -321,11 +339,22 @@ class MotionPredictor:
         self._applied(stamp, outcome)
 
     def _applied(self, stamp: float, outcome: Outcome) -> None:
+        if not np.isfinite(self.particles.poses).all():
+            outcome.reset = 'non_finite_cloud'
+            outcome.detail = 'the update overflowed: cloud re-drawn'
+            self.reset()
         self.update_count += 1
         self.last_update_stamp = stamp
         outcome.update_stamps.append(stamp)
 
     # --- velocity model --------------------------------------------------------------------
+
+    def _control_ok(self, v: float, omega: float) -> bool:
+        """Whether ``(v, omega)`` is within range and its noise variances are finite."""
+        if abs(v) > MAX_INPUT_MAGNITUDE or abs(omega) > MAX_INPUT_MAGNITUDE:
+            return False
+        with np.errstate(over='ignore', invalid='ignore'):  # alphas beyond the node's range
+            return _finite(*velocity_variances(v, omega, self.config.velocity_alphas))
 
     def _record_command(self, stamp: float, v: float, omega: float) -> None:
         self._commands.append((stamp, float(v), float(omega)))
@@ -354,24 +383,36 @@ class MotionPredictor:
 
         They would apply nothing (and draw no random numbers), so the result is the same as
         stepping through them; but a clock that jumps ahead (a /clock that starts at a bag's
-        epoch stamps, hours of standstill) would otherwise cost one loop pass per grid time.
-        Return whether it jumped (then no grid time up to ``now`` is left to process).
+        epoch stamps, hours of standstill, a stamp in the far future) would otherwise cost one
+        loop pass per grid time. The idle stretch ends at ``now`` or at the next command stamped
+        after the current interval's start, whichever is first. Return whether no grid time up
+        to ``now`` is left to process.
         """
         commands = self._commands
-        if commands and self._interval_start < commands[-1][0] + self.config.cmd_vel_timeout:
-            return False  # the newest command may still be in force
+        start = self._interval_start
+        timeout = self.config.cmd_vel_timeout
+        upcoming = now
+        for stamp, _, _ in commands:
+            if stamp <= start < stamp + timeout:
+                return False  # a command may be in force
+            if start < stamp < upcoming:
+                upcoming = stamp
         rate = self.config.update_rate
-        last = math.floor(now * rate)  # largest k with k / rate <= now, despite rounding
-        while (last + 1) / rate <= now:
+        last = math.floor(upcoming * rate)  # largest k with k / rate <= upcoming (rounding)
+        while (last + 1) / rate <= upcoming:
             last += 1
-        while last / rate > now:
+        while last / rate > upcoming:
             last -= 1
         if last < self._next_tick:
             return False
         self._interval_start = last / rate
         self._next_tick = last + 1
-        del commands[:-1]
-        return True
+        keep_from = 0  # as _velocity_interval prunes: the commands that ended before are gone
+        for index, (stamp, _, _) in enumerate(commands):
+            if stamp <= self._interval_start:
+                keep_from = index
+        del commands[:keep_from]
+        return self._next_tick / rate > now
 
     def _velocity_interval(self, start: float, end: float, outcome: Outcome) -> None:
         """Apply the commands in force over ``[start, end)`` as constant-velocity pieces."""
@@ -394,11 +435,18 @@ class MotionPredictor:
             return  # standing still: nothing moved, so there is no new cloud
         config = self.config
         count = len(self.particles)
+        applied = False
         for control, dt in pieces:
+            if not self._control_ok(*control):  # recorded before an alpha change
+                outcome.rejected = 'control_too_large'
+                outcome.detail = f'command v={control[0]:g} m/s, omega={control[1]:g} rad/s'
+                continue
+            applied = True
             sample_motion_model_velocity(
                 control, self.particles.poses, dt, config.velocity_alphas, self._noise.rng,
                 config.distribution, out=self.particles.poses, check_finite=False,
                 fast_trig=config.fast_trig,
                 prepared_noise=self._noise.take(count, config.distribution))
             self._noise.start(count, config.distribution)
-        self._applied(end, outcome)
+        if applied:
+            self._applied(end, outcome)

@@ -1,0 +1,420 @@
+"""
+Fast in-process fuzzing of the node's input path: conversions and the engine, no DDS.
+
+A :class:`Pipeline` follows the node's callbacks step by step (message to event with
+:mod:`motion_model_ros.conversions`, :class:`MotionPredictor`, the node's
+:class:`ThrottledWarnings`), fed by the seeded :class:`fuzz_messages.MessageFuzzer`: good and
+spoiled odometry, commands and initial poses, timer ticks, resets, clock jumps and malformed
+CDR bytes. After every event the particles must be finite and as many as configured, every
+cloud the node would publish must encode, no event may take long (a hang is a failure), and
+the warnings must be exactly one line per kind per throttle period. A good trajectory after
+the abuse must still move the cloud. Parameter sets are fuzzed the same way: an invalid set
+is refused whole, a valid one is taken exactly and works at the next update.
+"""
+
+import math
+import signal
+import time
+from typing import Any, Dict, List, Optional, Tuple
+
+from fuzz_messages import mutate_cdr, MessageFuzzer, SPECIAL_FLOATS
+from geometry_msgs.msg import PoseWithCovarianceStamped, Twist, TwistStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+
+from motion_model_ros import conversions
+from motion_model_ros.cdr import encode_pose_array, encode_pose_with_covariance_stamped
+from motion_model_ros.node import _WARNINGS, ThrottledWarnings, WARNING_PERIOD
+from motion_model_ros.prediction import MotionPredictor, Outcome, PredictorConfig
+
+EVENTS_PER_CONFIG = 2000
+MAX_EVENT_SECONDS = 0.5
+TIMER_PERIOD = 0.1
+
+CONFIGS = {
+    'odometry': dict(model='odometry', update_min_d=0.05, update_min_a=0.05),
+    'odometry_triangular_fast': dict(
+        model='odometry', distribution='triangular', fast_trig=True, fold_reverse=False,
+        update_min_d=0.0, update_min_a=0.0, max_odom_jump_distance=1.0e6,
+        max_odom_jump_angle=2 * math.pi),
+    'velocity_twist': dict(model='velocity', update_rate=10.0),
+    'velocity_stamped_fast': dict(model='velocity', update_rate=50.0, fast_trig=True,
+                                  cmd_vel_timeout=1.0, distribution='normal_12'),
+    'velocity_odom_twist': dict(model='velocity', velocity_source='odom', update_rate=20.0,
+                                initial_pose_from_odom=False),
+}
+STAMPED = {'velocity_stamped_fast'}
+
+
+class ListLogger:
+    """A logger that keeps its warnings (``(kind, text)``)."""
+
+    def __init__(self) -> None:
+        self.lines: List[str] = []
+
+    def warning(self, text: str) -> None:
+        self.lines.append(text)
+
+
+class Pipeline:
+    """
+    The node's callbacks without rclpy: the same conversions, engine calls and warnings.
+
+    ``now`` is the node clock (s; it may jump back like a looped /clock); ``wall`` is the
+    monotonic clock of the warning throttle.
+    """
+
+    def __init__(self, config: PredictorConfig, now: float) -> None:
+        self.engine = MotionPredictor(config)
+        self.now = now
+        self.wall = 0.0
+        self.logger = ListLogger()
+        self.warnings = ThrottledWarnings(self.logger, clock=lambda: self.wall)
+        self.occurrences: Dict[str, List[float]] = {}  # kind -> wall times
+        self.published = 0
+        self.estimates_failed = 0
+        self.updates = 0
+
+    def warn(self, kind: str, detail: str = '') -> None:
+        assert kind in _WARNINGS, f'the node has no message for kind {kind!r}'
+        self.occurrences.setdefault(kind, []).append(self.wall)
+        self.warnings.warn(kind, detail)
+
+    # --- the node's callbacks -------------------------------------------------------------
+
+    def stamp_of(self, msg: Any) -> Tuple[float, Tuple[int, int]]:
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if stamp == (0, 0):
+            self.warn('zero_stamp')
+            return self.now, conversions.seconds_to_stamp(self.now)
+        if stamp[1] >= 1_000_000_000:
+            stamp = divmod(stamp[0] * 1_000_000_000 + stamp[1], 1_000_000_000)
+        return conversions.stamp_to_seconds(msg.header.stamp), stamp
+
+    def odometry(self, msg: Odometry) -> None:
+        try:
+            event = conversions.odometry_event(msg)
+        except conversions.InvalidOrientation as error:
+            self.warn('invalid_quaternion', str(error))
+            return
+        seconds, stamp = self.stamp_of(msg)
+        self.handle(self.engine.handle_odometry(seconds, *event[1:]), stamp)
+
+    def twist(self, msg: Twist) -> None:
+        self.handle(self.engine.handle_command(self.now, *conversions.twist_command(msg)),
+                    conversions.seconds_to_stamp(self.now))
+
+    def twist_stamped(self, msg: TwistStamped) -> None:
+        _, v, omega = conversions.twist_stamped_command(msg)
+        seconds, stamp = self.stamp_of(msg)
+        self.handle(self.engine.handle_command(seconds, v, omega), stamp)
+
+    def initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
+        try:
+            frame_id, mean, cov = conversions.initial_pose_event(msg)
+        except ValueError as error:
+            self.warn('initialpose_invalid', str(error))
+            return
+        if frame_id and frame_id != 'odom':
+            self.warn('initialpose_frame', frame_id)
+            return
+        try:
+            self.engine.initialize(mean, cov)
+        except ValueError as error:
+            self.warn('initialpose_invalid', str(error))
+            return
+        self.publish(conversions.seconds_to_stamp(self.now))
+
+    def timer(self) -> None:
+        self.handle(self.engine.advance(self.now - TIMER_PERIOD), None)
+
+    def reset(self) -> None:
+        self.engine.reset()
+        self.publish(conversions.seconds_to_stamp(self.now))
+
+    def raw(self, msg_type: Any, data: bytes) -> None:
+        try:
+            msg = deserialize_message(data, msg_type)
+        except Exception as error:  # as the node: RMWError for truncated or garbage CDR
+            self.warn('malformed_message', str(error))
+            return
+        {Odometry: self.odometry, Twist: self.twist, TwistStamped: self.twist_stamped,
+         PoseWithCovarianceStamped: self.initial_pose}[msg_type](msg)
+
+    def handle(self, outcome: Outcome, stamp: Optional[Tuple[int, int]]) -> None:
+        if outcome.rejected:
+            self.warn(outcome.rejected, outcome.detail)
+        if outcome.reset and outcome.reset != 'initialized_from_odometry':
+            self.warn(outcome.reset, outcome.detail)
+        if outcome.updated:
+            self.updates += len(outcome.update_stamps)
+            self.publish(conversions.seconds_to_stamp(outcome.update_stamps[-1]))
+        elif outcome.reset in ('initialized_from_odometry', 'time_went_backwards') and stamp:
+            self.publish(stamp)
+
+    def publish(self, stamp: Tuple[int, int]) -> None:
+        """Encode the cloud and the estimate as the node does; the cloud must always encode."""
+        poses = self.engine.particles.poses
+        sec = max(-2 ** 31, min(2 ** 31 - 1, stamp[0]))
+        encode_pose_array(poses, 'odom', sec, stamp[1])  # raises on a non-finite particle
+        self.published += 1
+        mean = self.engine.particles.mean()
+        covariance = conversions.pose_covariance_6x6(self.engine.particles.covariance(mean))
+        try:
+            encode_pose_with_covariance_stamped(mean, covariance, 'odom', sec, stamp[1])
+        except ValueError:
+            self.estimates_failed += 1  # the node warns 'cloud_not_published' and skips it
+
+
+def _config(name: str, seed: int) -> PredictorConfig:
+    return PredictorConfig(num_particles=64, random_seed=seed, **CONFIGS[name]).validate()
+
+
+class _Deadline:
+    """Fail (instead of hanging) if the block runs longer than ``seconds``."""
+
+    def __init__(self, seconds: float) -> None:
+        self.seconds = seconds
+
+    def _expired(self, *_: Any) -> None:
+        raise TimeoutError(f'fuzzing took more than {self.seconds} s: an event hangs')
+
+    def __enter__(self) -> '_Deadline':
+        self._previous = signal.signal(signal.SIGALRM, self._expired)
+        signal.setitimer(signal.ITIMER_REAL, self.seconds)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, self._previous)
+
+
+def _check_throttle(pipeline: Pipeline) -> None:
+    """Exactly the lines the throttle promises: first one, then at most one per period."""
+    for kind, times in pipeline.occurrences.items():
+        lines = [line for line in pipeline.logger.lines if f'[{kind};' in line]
+        expected, last = [], None
+        for t in times:
+            if last is None or t - last >= WARNING_PERIOD:
+                expected.append(t)
+                last = t
+        assert len(lines) == len(expected), (kind, lines)
+        assert 'further ones at most every' in lines[0]
+        suppressed = sum(int(line.split('; ')[-1].split()[0]) for line in lines[1:])
+        last_reported = max(i for i, t in enumerate(times) if t == expected[-1])
+        assert suppressed == last_reported + 1 - len(expected), (kind, lines)
+        assert pipeline.warnings.counts[kind] == len(times)
+
+
+def _run(name: str, seed: int) -> Tuple[Pipeline, MessageFuzzer]:
+    rng = np.random.default_rng(seed)
+    fuzzer = MessageFuzzer(rng, bad=0.5, step=0.02)
+    pipeline = Pipeline(_config(name, seed), fuzzer.now)
+    stamped = name in STAMPED
+    for index in range(EVENTS_PER_CONFIG):
+        fuzzer.advance()
+        pipeline.now = fuzzer.now
+        pipeline.wall += 0.02
+        roll = rng.random()
+        started = time.perf_counter()
+        try:
+            if roll < 0.4:
+                pipeline.odometry(fuzzer.odometry())
+            elif roll < 0.65:
+                if stamped:
+                    pipeline.twist_stamped(fuzzer.twist_stamped())
+                else:
+                    pipeline.twist(fuzzer.twist())
+            elif roll < 0.72:
+                pipeline.initial_pose(fuzzer.initial_pose())
+            elif roll < 0.85:
+                pipeline.timer()
+            elif roll < 0.86:
+                pipeline.reset()
+            elif roll < 0.87:
+                fuzzer.now -= float(rng.uniform(1.0, 30.0))  # a looped /clock
+            else:
+                msg_type, make = [(Odometry, fuzzer.odometry), (Twist, fuzzer.twist),
+                                  (TwistStamped, fuzzer.twist_stamped),
+                                  (PoseWithCovarianceStamped, fuzzer.initial_pose)][
+                                      int(rng.integers(4))]
+                mutation, data = mutate_cdr(rng, serialize_message(make()))
+                fuzzer.kinds[f'cdr:{mutation}'] = fuzzer.kinds.get(f'cdr:{mutation}', 0) + 1
+                pipeline.raw(msg_type, data)
+        except Exception as error:
+            raise AssertionError(f'{name}, seed {seed}, event {index}: {error!r}') from error
+        elapsed = time.perf_counter() - started
+        assert elapsed < MAX_EVENT_SECONDS, f'{name}, event {index} took {elapsed:.3f} s'
+        poses = pipeline.engine.particles.poses
+        assert poses.shape == (64, 3)
+        assert np.isfinite(poses).all(), f'{name}, seed {seed}, event {index}: non-finite'
+    return pipeline, fuzzer
+
+
+@pytest.mark.parametrize('name', sorted(CONFIGS))
+def test_fuzzed_input_never_breaks_the_engine(name):
+    with _Deadline(60.0):
+        pipeline, fuzzer = _run(name, seed=sum(map(ord, name)))
+    _check_throttle(pipeline)
+    assert pipeline.published > 10, 'the fuzz never moved the cloud: it tests nothing'
+    assert pipeline.estimates_failed == 0  # no input makes a cloud whose estimate overflows
+    assert 'non_finite_cloud' not in pipeline.warnings.counts  # the last resort stayed unused
+    assert sum(v for k, v in fuzzer.kinds.items() if k.startswith('cdr:')) > 100
+    # the kinds of bad input each config must have met and reported
+    expected = {'invalid_quaternion', 'malformed_message', 'zero_stamp', 'initialpose_invalid',
+                'initialpose_frame', 'odometry_pose_out_of_range', 'non_finite_odometry_pose',
+                'time_went_backwards'}
+    if name == 'odometry':
+        expected |= {'odometry_jump'}
+    if name == 'velocity_twist':
+        expected |= {'non_finite_command', 'control_too_large'}
+    if name == 'velocity_odom_twist':
+        expected |= {'non_finite_odometry_twist', 'control_too_large'}
+    assert expected <= set(pipeline.warnings.counts), sorted(pipeline.warnings.counts)
+    # still working: a good trajectory moves the cloud again
+    good = MessageFuzzer(np.random.default_rng(1), bad=0.0, now=fuzzer.now + 100.0)
+    good.pose = fuzzer.pose.copy()
+    before = pipeline.updates
+    for _ in range(60):
+        good.advance()
+        pipeline.now = good.now
+        pipeline.odometry(good.odometry())
+        if name in STAMPED:
+            pipeline.twist_stamped(good.twist_stamped())
+        else:
+            pipeline.twist(good.twist())
+    assert pipeline.updates > before + 5
+    assert np.isfinite(pipeline.engine.particles.poses).all()
+
+
+def test_far_future_stamp_does_not_hang_the_velocity_grid():
+    """A command stamped decades ahead used to cost one loop pass per grid time (a hang)."""
+    engine = MotionPredictor(_config('velocity_stamped_fast', 3))
+    engine.handle_command(1.7e9, 0.5, 0.1)
+    with _Deadline(5.0):
+        started = time.perf_counter()
+        outcome = engine.handle_command(2.0 ** 31 - 1, 0.5, 0.1)
+        assert time.perf_counter() - started < 0.5
+    assert outcome.updated and np.isfinite(engine.particles.poses).all()
+
+
+def test_skipping_idle_grid_times_changes_nothing():
+    """Idle gaps skipped at once give the bit-identical cloud of stepping through them."""
+    def run(gap_steps):
+        engine = MotionPredictor(_config('velocity_twist', 8))
+        t = 100.0
+        for k in range(40):
+            t += 0.05 if k % 10 else 3.0  # a pause of 3 s every 10 commands
+            engine.handle_command(t, 0.4, 0.3)
+            for _ in range(gap_steps):  # timer ticks in between (the old path)
+                engine.advance(t - 0.01)
+        engine.advance(t + 5.0)
+        return engine.particles.poses.copy(), engine.update_count
+    skipped, stepped = run(0), run(3)
+    assert skipped[1] == stepped[1] > 0
+    assert np.array_equal(skipped[0], stepped[0])
+
+
+@pytest.mark.parametrize('fast_trig', [False, True])
+def test_overflowing_velocity_is_rejected_and_the_engine_keeps_going(fast_trig):
+    """These used to raise out of the engine (killing the node) or leave a NaN cloud."""
+    config = PredictorConfig(model='velocity', num_particles=50, random_seed=4,
+                             fast_trig=fast_trig, initial_pose_from_odom=False)
+    engine = MotionPredictor(config)
+    t = 10.0
+    for v, omega in [(1e200, 0.0), (0.0, 1e160), (1.7e308, 1.7e308), (1e100, 1e100),
+                     (0.5, 1e45), (1e153, 0.0), (1.1e9, 0.0)]:
+        for _ in range(3):
+            t += 0.1
+            outcome = engine.handle_command(t, v, omega)
+            assert np.isfinite(engine.particles.poses).all(), (v, omega)
+            assert outcome.rejected == 'control_too_large'
+            assert not outcome.updated
+    t += 1.0
+    engine.handle_command(t, 1e9, 1e9)  # the largest accepted
+    assert engine.handle_command(t + 0.5, 0.5, 0.0).updated
+    assert np.isfinite(engine.particles.poses).all()
+
+
+def test_a_non_finite_cloud_is_redrawn():
+    """The last resort: whatever overflowed, the next update re-draws instead of going on."""
+    engine = MotionPredictor(PredictorConfig(num_particles=50, random_seed=2,
+                                             update_min_d=0.0))
+    engine.handle_odometry(1.0, 0.0, 0.0, 0.0)
+    engine.particles.poses[3, 0] = math.nan  # as if an update had overflowed
+    outcome = engine.handle_odometry(1.1, 0.1, 0.0, 0.0)
+    assert outcome.updated and outcome.reset == 'non_finite_cloud'
+    assert np.isfinite(engine.particles.poses).all()
+    assert outcome.reset in _WARNINGS
+
+
+def _random_value(rng: np.random.Generator, spec: conversions.ParameterSpec) -> Tuple[Any, bool]:
+    """Return ``(value, surely_valid)`` for ``spec``: valid, out of range or of a wrong type."""
+    roll = rng.random()
+    if roll < 0.5:  # valid
+        if spec.choices:
+            return spec.choices[int(rng.integers(len(spec.choices)))], True
+        if spec.kind is bool:
+            return bool(rng.integers(2)), True
+        if spec.kind is str:
+            return spec.default, True
+        low = spec.low if spec.low is not None else -1e3
+        high = spec.high if spec.high is not None else 1e3
+        if spec.name == 'num_particles':
+            high = 3000
+        if spec.kind is int:
+            return int(rng.integers(int(low), int(high) + 1)), True
+        return float(rng.uniform(low, high)), True
+    if roll < 0.75:  # out of range or not a choice
+        if spec.choices or spec.kind is str:
+            return ['', 'ackermann', 'ODOMETRY', 'normal ', '\x00'][int(rng.integers(5))], False
+        if spec.kind is bool:
+            return int(rng.integers(2)), False
+        special = SPECIAL_FLOATS[int(rng.integers(len(SPECIAL_FLOATS)))]
+        if spec.kind is int:
+            return int(rng.choice([-1, -(2 ** 62), 2 ** 62, 10 ** 8])), False
+        return special, False
+    wrong = ['1.0', None, [1.0], b'\x01', True, 3, 2.5, 'true']  # wrong types
+    return wrong[int(rng.integers(len(wrong)))], False
+
+
+def test_fuzzed_parameter_sets_are_refused_whole_or_taken_exactly():
+    rng = np.random.default_rng(2024)
+    engine = MotionPredictor(PredictorConfig(num_particles=100, random_seed=1))
+    values = {spec.name: spec.default for spec in conversions.PARAMETERS}
+    fuzzer = MessageFuzzer(np.random.default_rng(5), bad=0.0)
+    accepted = refused = 0
+    with _Deadline(60.0):
+        for _ in range(2000):
+            names = rng.choice(len(conversions.PARAMETERS), int(rng.integers(1, 6)),
+                               replace=False)
+            change, surely_valid = {}, True
+            for index in names:
+                spec = conversions.PARAMETERS[index]
+                value, valid = _random_value(rng, spec)
+                change[spec.name] = value
+                surely_valid &= valid
+            try:
+                config = conversions.config_from_parameters({**values, **change})
+            except (ValueError, TypeError) as error:
+                assert not surely_valid, f'{change} refused: {error}'
+                refused += 1
+                continue
+            accepted += 1
+            values.update({k: conversions.check_parameter(conversions.PARAMETER_SPECS[k], v)
+                           for k, v in change.items()})
+            assert config == conversions.config_from_parameters(values)
+            assert config.num_particles == values['num_particles']
+            assert config.model == values['model']
+            engine.reconfigure(config)
+            assert len(engine.particles) == config.num_particles  # at once, never half
+            for _ in range(2):
+                fuzzer.advance(0.05)
+                engine.handle_odometry(fuzzer.now, *fuzzer.pose, *fuzzer.velocity)
+                engine.handle_command(fuzzer.now, *fuzzer.velocity)
+                engine.advance(fuzzer.now)
+            assert len(engine.particles) == config.num_particles
+            assert np.isfinite(engine.particles.poses).all()
+    assert accepted > 300 and refused > 300
