@@ -1,0 +1,1198 @@
+"""
+Offline mode: the node's prediction over a bag, without DDS, as fast as the machine allows.
+
+``motion_model_offline BAG OUT_BAG [--params-file FILE.yaml ...] [-p name:=value ...]
+[--odom-topic /odom] [--cmd-vel-topic /cmd_vel] [--storage sqlite3|mcap] [--overwrite]
+[--quiet]`` reads the odometry and velocity commands of ``BAG`` (rosbag2, sqlite3 or MCAP),
+feeds them to the same :class:`~motion_model_ros.prediction.MotionPredictor` the node runs,
+with the same conversions (:mod:`.conversions`) and the same message handling
+(:class:`MessageHandler`), and writes what the node would publish into the new bag
+``OUT_BAG``: a ``geometry_msgs/PoseArray`` on ``/particlecloud`` and a
+``geometry_msgs/PoseWithCovarianceStamped`` on ``/pose_estimate`` for every cloud, each
+stored at its header stamp (ns). Parameters are read exactly like the node's ``--ros-args
+--params-file FILE -p name:=value`` (see :func:`parameters_from_sources`), except that an
+unknown name is an error instead of being ignored.
+
+Time: the node runs with ``use_sim_time`` and the bag is replayed with ``/clock``, so the
+node clock is the bag's record time; offline, "now" is the record timestamp of the message
+being handled. Hence (:class:`MessageHandler`):
+
+* odometry and ``TwistStamped`` use their header stamps (a zero stamp: the record time);
+* an unstamped ``Twist`` holds from its record time (the node stamps it with its clock on
+  receipt, which with ``/clock`` is the record time up to the clock's granularity);
+* the node's timer, which calls ``advance(now - 1 / update_rate)`` on the ROS clock, fires at
+  every multiple of its period that the bag clock passes (:class:`TimerEmulation`); after the
+  last message the clock runs on until no command can be in force any more
+  (``cmd_vel_timeout`` + 3 periods), as it does online while the replay settles.
+
+Bit-identity with the node (same bag, seed and parameters, ``max_publish_rate: 0``, replayed
+with ``motion_model_replay --clock`` and a ``--settle S`` with ``S * rate`` above
+``cmd_vel_timeout + 3 / update_rate``), provided the node received every message (``/odom``
+is often best effort):
+
+* odometry model: always the same clouds and estimates, byte for byte, one for one (neither
+  the timer nor the commands move its cloud);
+* velocity model with ``velocity.source: odom`` (or ``cmd_vel_stamped: true``): every cloud
+  the node publishes has the same particles, byte for byte, as the offline cloud of the same
+  stamp, if the node handles every message before its clock passes the message's stamp plus
+  one update period (the timer waits one period for late messages; a recording whose
+  odometry arrives up to 0.32 s after its stamp needs ``update_rate`` below 3 Hz). Two
+  differences remain where the timer acts: after the last message (and in gaps longer than a
+  period) offline writes a cloud for every grid time, the node one per timer callback, which
+  covers two grid times when the callback runs late; and a grid time that coincides with a
+  message stamp is stamped with that exact stamp if the message processed it, else with the
+  rounded float grid time (at most 1 us apart), which online depends on which came first.
+  With ``TwistStamped``, the node must also handle commands and odometry in bag order around
+  each grid time;
+* velocity model from an unstamped ``Twist``: approximately only (the node's clock at receipt
+  may lag the record time by one ``/clock`` tick): same statistics, not the same bits.
+
+What differs by design: ``max_publish_rate`` (wall-time throttling) is ignored, every cloud is
+written; the initial cloud of ``initial_pose_from_odom: false`` is stamped with the bag's
+first record time (the node stamps it with its clock at start-up, before ``/clock`` runs); a
+message that cannot be deserialised is skipped with a warning, as the node skips it.
+
+Exit codes: 0 success; 1 internal error; 2 bad arguments, parameters or bag (missing, corrupt,
+truncated, no odometry topic, unexpected message type, output exists), reported in one line on
+stderr; 130 interrupted. The output bag is written into a hidden sibling directory and renamed
+to ``OUT_BAG`` only when complete.
+"""
+
+import argparse
+from dataclasses import dataclass, field
+import difflib
+import math
+import os
+from pathlib import Path
+import queue
+import re
+import shutil
+import signal
+import sys
+import threading
+import time
+from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Sequence, TextIO, Tuple
+
+from . import conversions
+from .cdr import encode_pose_array, encode_pose_with_covariance_stamped
+from .prediction import MotionPredictor, Outcome
+
+PROG = 'motion_model_offline'
+#: The node's name (``node.NODE_NAME``): the params-file section that applies besides ``/**``.
+DEFAULT_NODE_NAME = 'motion_model'
+#: Parameters every rclpy node declares; accepted in parameter files and ignored offline.
+RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+
+ODOMETRY_TYPE = 'nav_msgs/msg/Odometry'
+TWIST_TYPE = 'geometry_msgs/msg/Twist'
+TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
+POSE_ARRAY_TYPE = 'geometry_msgs/msg/PoseArray'
+POSE_WITH_COVARIANCE_TYPE = 'geometry_msgs/msg/PoseWithCovarianceStamped'
+#: What the node publishes (relative names in the root namespace).
+CLOUD_TOPIC = '/particlecloud'
+ESTIMATE_TOPIC = '/pose_estimate'
+#: Period of the progress line (s).
+PROGRESS_PERIOD = 1.0
+#: Depths of the node's publishers (``node.CLOUD_QOS``, ``node.POSE_ESTIMATE_QOS``).
+CLOUD_DEPTH = 5
+ESTIMATE_DEPTH = 1
+
+Stamp = Tuple[int, int]  # (sec, nanosec)
+_NS = 1_000_000_000
+_STORAGES = ('sqlite3', 'mcap')
+
+
+class OfflineError(Exception):
+    """A user-facing error: one line on stderr, exit code 2."""
+
+
+def _one_line(exc: BaseException) -> str:
+    text = ' '.join(str(exc).split())
+    return text or type(exc).__name__
+
+
+def clock_reading(nanoseconds: int) -> Tuple[float, Stamp]:
+    """Return a clock time in ns as the node's ``_now`` does: ``(seconds, (sec, nanosec))``."""
+    sec, nanosec = divmod(int(nanoseconds), _NS)
+    return nanoseconds / 1e9, (sec, nanosec)
+
+
+# --------------------------------------------------------------------------------------------
+# Parameters, read as rcl and rclpy read --params-file and -p
+
+
+_INT = re.compile(r'[+-]?(?:0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)\Z')
+_DECIMAL_FLOAT = re.compile(
+    r'[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?\Z')
+_HEX_FLOAT = re.compile(
+    r'[+-]?0[xX](?:[0-9a-fA-F]+\.?[0-9a-fA-F]*|\.[0-9a-fA-F]+)(?:[pP][+-]?[0-9]+)?\Z')
+_SPECIAL_FLOAT = re.compile(r'[+-]?(?:inf|infinity|nan)\Z', re.IGNORECASE)
+_TRUE = ('Y', 'y', 'yes', 'Yes', 'YES', 'true', 'True', 'TRUE', 'on', 'On', 'ON')
+_FALSE = ('N', 'n', 'no', 'No', 'NO', 'false', 'False', 'FALSE', 'off', 'Off', 'OFF')
+_YAML_SPECIALS = {'.nan': math.nan, '.NaN': math.nan, '.NAN': math.nan,
+                  **{f'{sign}.{inf}': (-math.inf if sign == '-' else math.inf)
+                     for sign in ('', '+', '-') for inf in ('inf', 'Inf', 'INF')}}
+_INT64 = 2 ** 63
+
+
+def scalar_value(text: str, quoted: bool) -> Any:
+    """
+    Return the value of one YAML scalar as rcl's parameter parser types it.
+
+    Quoted scalars are strings. Plain ones are, in this order: bool (``true``, ``yes``,
+    ``on``, ``y``, ... in rcl's spellings), int (C ``strtol`` base 0: ``0x1f`` hex, ``017``
+    octal; beyond int64 it is not an int), float (C ``strtod``, and YAML's ``.inf``/``.nan``;
+    an overflowing or underflowing literal is not a float), else a string. So ``1e-3`` is a
+    float (PyYAML would make it a string) and ``1`` is an int (a float parameter accepts it).
+
+    :raises OfflineError: an empty plain scalar (rcl: "No value").
+    """
+    if quoted:
+        return text
+    if text == '':
+        raise OfflineError('a parameter has no value')
+    if text in _TRUE:
+        return True
+    if text in _FALSE:
+        return False
+    if _INT.match(text):
+        body = text.lstrip('+-')
+        if body[:2] in ('0x', '0X'):
+            value = int(body, 16)
+        elif len(body) > 1 and body.startswith('0'):
+            value = int(body, 8)
+        else:
+            value = int(body)
+        if text.startswith('-'):
+            value = -value
+        if -_INT64 <= value < _INT64:
+            return value  # else strtol overflows (ERANGE): try a float
+    if text in _YAML_SPECIALS:
+        return _YAML_SPECIALS[text]
+    value = None
+    if _DECIMAL_FLOAT.match(text) or _SPECIAL_FLOAT.match(text):
+        value = float(text)
+    elif _HEX_FLOAT.match(text):
+        sign = -1.0 if text.startswith('-') else 1.0
+        value = sign * float.fromhex(text.lstrip('+-'))
+    if value is not None:
+        mantissa = re.split(r'[eEpP]', text.lstrip('+-'))[0]
+        digits = mantissa[2:] if mantissa[:2] in ('0x', '0X') else mantissa
+        overflow = math.isinf(value) and not _SPECIAL_FLOAT.match(text)
+        underflow = (abs(value) < sys.float_info.min and any(c not in '0.' for c in digits))
+        if not (overflow or underflow):  # strtod reports ERANGE: rcl then keeps a string
+            return value
+    return text
+
+
+def _yaml_module():
+    try:
+        import yaml
+        return yaml
+    except ImportError:  # pragma: no cover - ROS installs PyYAML; rosbags brings ruamel
+        return None
+
+
+def _compose(text: str, what: str) -> Any:
+    """Return the YAML node tree of ``text`` (node objects with ``style`` and ``value``)."""
+    yaml = _yaml_module()
+    try:
+        if yaml is not None:
+            return yaml.compose(text, Loader=getattr(yaml, 'CSafeLoader', yaml.SafeLoader))
+        from ruamel.yaml import YAML
+        return YAML(typ='safe', pure=True).compose(text)
+    except Exception as exc:  # noqa: B902 - any YAML syntax error
+        raise OfflineError(f'cannot parse {what}: {_one_line(exc)}') from None
+
+
+def _node_kind(node: Any) -> str:
+    name = type(node).__name__
+    return {'ScalarNode': 'scalar', 'SequenceNode': 'sequence',
+            'MappingNode': 'mapping'}.get(name, name)
+
+
+def _node_value(node: Any, what: str) -> Any:
+    kind = _node_kind(node)
+    if kind == 'scalar':
+        return scalar_value(node.value, node.style in ("'", '"'))
+    if kind == 'sequence':
+        return [_node_value(item, what) for item in node.value]
+    raise OfflineError(f'{what}: a parameter value must be a scalar or a list')
+
+
+def _flatten(node: Any, prefix: str, out: Dict[str, Any], what: str) -> None:
+    for key, value in node.value:
+        name = f'{prefix}.{key.value}' if prefix else str(key.value)
+        if _node_kind(value) == 'mapping':
+            _flatten(value, name, out, what)
+        else:
+            try:
+                out[name] = _node_value(value, what)
+            except OfflineError as exc:
+                raise OfflineError(f'{what}, parameter {name}: {exc}') from None
+
+
+def read_parameter_file(path: os.PathLike) -> List[Tuple[str, Dict[str, Any]]]:
+    """
+    Read a ROS 2 parameter file into ``[(node name, {flattened name: value})]``.
+
+    The layout is rcl's: node names (``/**``, ``motion_model``, ``/ns/motion_model``, or nested
+    namespace keys) map to ``ros__parameters``, whose nested keys are joined with dots
+    (``odometry: {alpha1: 0.2}`` is ``odometry.alpha1``). Node names get a leading ``/`` as
+    rclpy gives them. Values are typed by :func:`scalar_value`.
+
+    :raises OfflineError: unreadable file, YAML error, or a layout rcl rejects.
+    """
+    path = Path(path)
+    what = f'parameter file {str(path)!r}'
+    try:
+        text = path.read_text(encoding='utf-8')
+    except (OSError, UnicodeDecodeError) as exc:
+        raise OfflineError(f'cannot read {what}: {_one_line(exc)}') from None
+    root = _compose(text, what)
+    if root is None:
+        return []
+    if _node_kind(root) != 'mapping':
+        raise OfflineError(f'{what}: expected a mapping of node names to ros__parameters')
+    sections: List[Tuple[str, Dict[str, Any]]] = []
+
+    def walk(node: Any, names: List[str]) -> None:
+        for key, value in node.value:
+            if _node_kind(key) != 'scalar':
+                raise OfflineError(f'{what}: a node name must be a string')
+            if key.value == 'ros__parameters':
+                if not names:
+                    raise OfflineError(f'{what}: ros__parameters must be under a node name')
+                if _node_kind(value) != 'mapping':
+                    raise OfflineError(f'{what}: ros__parameters of {"/".join(names)} must '
+                                       'be a mapping')
+                params: Dict[str, Any] = {}
+                _flatten(value, '', params, what)
+                name = '/'.join(n.strip('/') for n in names if n.strip('/'))
+                sections.append(('/' + name, params))
+            elif _node_kind(value) == 'mapping':
+                walk(value, names + [str(key.value)])
+            else:
+                raise OfflineError(f'{what}: {key.value!r} is neither a node name with '
+                                   'ros__parameters nor ros__parameters')
+
+    walk(root, [])
+    return sections
+
+
+def parse_parameter_rule(rule: str) -> Tuple[str, Any]:
+    """
+    Parse one ``-p name:=value`` rule (``value`` is YAML, typed by :func:`scalar_value`).
+
+    :raises OfflineError: no ``:=``, an empty name, or a value that is a mapping.
+    """
+    name, separator, text = rule.partition(':=')
+    if not separator or not name.strip():
+        raise OfflineError(f'-p {rule!r} is not of the form name:=value')
+    node = _compose(text, f'the value of -p {rule!r}')
+    if node is None:
+        raise OfflineError(f'-p {rule!r} has no value')
+    return name.strip(), _node_value(node, f'-p {rule!r}')
+
+
+def parameters_from_sources(sources: Sequence[Tuple[str, str]],
+                            node_name: str = DEFAULT_NODE_NAME) -> Dict[str, Any]:
+    """
+    Merge parameter files and ``-p`` rules as rclpy does for a node named ``node_name``.
+
+    :param sources: ``('file', path)`` and ``('param', 'name:=value')`` in command-line order.
+    :param node_name: the node's name, optionally with its namespace (``/robot1/motion_model``).
+
+    rcl collects the files and the ``-p`` rules in command-line order (a later value replaces an
+    earlier one); ``-p`` rules count as ``/**``. rclpy then takes the ``/**`` values and lets
+    the section of the node's fully qualified name override them, so a file's
+    ``motion_model:`` section wins even over a later ``-p``. Sections of other nodes are
+    ignored, as the node ignores them.
+
+    :returns: ``{name: value}`` of everything given (not checked: see :func:`resolve_parameters`).
+    """
+    fqn = '/' + node_name.strip('/')
+    wildcard: Dict[str, Any] = {}
+    specific: Dict[str, Any] = {}
+    for kind, text in sources:
+        if kind == 'file':
+            for name, params in read_parameter_file(text):
+                if name == '/**':
+                    wildcard.update(params)
+                elif name == fqn:
+                    specific.update(params)
+        elif kind == 'param':
+            name, value = parse_parameter_rule(text)
+            wildcard[name] = value
+        else:
+            raise ValueError(f'unknown parameter source kind {kind!r}')
+    values = dict(wildcard)
+    values.update(specific)
+    return values
+
+
+def resolve_parameters(values: Mapping[str, Any]) -> Dict[str, Any]:
+    """
+    Check parameter values as the node does and return all of them, defaults filled in.
+
+    Unlike the node, which ignores overrides it did not declare, an unknown name is an error
+    (``use_sim_time`` and the other parameters every rclpy node has are accepted and ignored).
+    The whole set is validated by :func:`conversions.config_from_parameters`.
+
+    :raises OfflineError: an unknown name, or an illegal value (type, range, combination).
+    """
+    unknown = [name for name in values
+               if name not in conversions.PARAMETER_SPECS and name not in RCLPY_PARAMETERS]
+    if unknown:
+        hints = []
+        for name in unknown:
+            close = difflib.get_close_matches(name, list(conversions.PARAMETER_SPECS), 1)
+            hints.append(f'{name!r}' + (f' (did you mean {close[0]!r}?)' if close else ''))
+        raise OfflineError(f'unknown parameter{"s" if len(unknown) > 1 else ""} '
+                           f'{", ".join(hints)}; the node has: '
+                           f'{", ".join(spec.name for spec in conversions.PARAMETERS)}')
+    known = {name: value for name, value in values.items()
+             if name in conversions.PARAMETER_SPECS}
+    try:
+        conversions.config_from_parameters(known)
+        return conversions.check_parameters(known)
+    except ValueError as exc:
+        raise OfflineError(f'invalid parameters: {exc}') from None
+
+
+# --------------------------------------------------------------------------------------------
+# The node's message handling, ROS-free
+
+
+class MessageHandler:
+    """
+    The node's handling of its inputs, ROS-free: messages in, engine calls, cloud requests out.
+
+    This is what ``MotionModelNode`` does in ``_on_odometry``, ``_on_twist``,
+    ``_on_twist_stamped``, ``_stamp_of``, ``_on_timer``, ``_on_initial_pose``, ``_on_reset`` and
+    ``_handle``, written against callbacks so that the node and the offline mode run one copy:
+
+    :param engine: the prediction engine.
+    :param frame_id: ``global_frame_id``: the frame of the cloud and of accepted initial poses.
+    :param now: the clock, returning ``(seconds, (sec, nanosec))``: the node clock online, the
+        bag's record time offline.
+    :param publish: called with the stamp of a cloud to publish (the particles as they are at
+        the call).
+    :param warn: called with ``(kind, detail)`` of a rejected or unusual input (the node's
+        throttled warnings).
+    :param info: called with an informational log line.
+
+    Messages are read by attribute (rclpy and rosbags messages alike).
+    """
+
+    def __init__(self, engine: MotionPredictor, frame_id: str,
+                 now: Callable[[], Tuple[float, Stamp]], publish: Callable[[Stamp], None],
+                 warn: Callable[[str, str], None] = lambda kind, detail: None,
+                 info: Callable[[str], None] = lambda text: None) -> None:
+        self.engine = engine
+        self.frame_id = frame_id
+        self.now = now
+        self.publish = publish
+        self.warn = warn
+        self.info = info
+        self.updates = 0  # motion updates applied
+
+    def start(self) -> None:
+        """Publish the initial cloud unless it waits for the first odometry pose."""
+        if not self.engine.config.initial_pose_from_odom:
+            self.publish(self.now()[1])  # transient local: late joiners get the estimate
+
+    def odometry(self, msg: Any) -> None:
+        """Handle a ``nav_msgs/Odometry``."""
+        try:
+            event = conversions.odometry_event(msg)
+        except conversions.InvalidOrientation as error:
+            self.warn('invalid_quaternion', str(error))
+            return
+        seconds, stamp = self.stamp_of(msg)
+        self.handle(self.engine.handle_odometry(seconds, *event[1:]), seconds, stamp)
+
+    def twist(self, msg: Any) -> None:
+        """Handle a ``geometry_msgs/Twist``: it has no stamp and holds from its receipt on."""
+        seconds, stamp = self.now()
+        self.handle(self.engine.handle_command(seconds, *conversions.twist_command(msg)),
+                    seconds, stamp)
+
+    def twist_stamped(self, msg: Any) -> None:
+        """Handle a ``geometry_msgs/TwistStamped``."""
+        _, v, omega = conversions.twist_stamped_command(msg)
+        seconds, stamp = self.stamp_of(msg)
+        self.handle(self.engine.handle_command(seconds, v, omega), seconds, stamp)
+
+    def stamp_of(self, msg: Any) -> Tuple[float, Stamp]:
+        """Return the header stamp of ``msg`` (s, and exact), or the receipt time if unset."""
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if stamp == (0, 0):  # many drivers leave the header empty: 0 is no time
+            self.warn('zero_stamp', '')
+            return self.now()
+        if stamp[1] >= 1_000_000_000:  # not canonical: echo the same instant canonically
+            stamp = divmod(stamp[0] * 1_000_000_000 + stamp[1], 1_000_000_000)
+        return conversions.stamp_to_seconds(msg.header.stamp), stamp
+
+    def timer(self, period: float) -> None:
+        """
+        Advance the velocity grid to one ``period`` (s) behind the clock (the node's timer).
+
+        A grid time is processed by the messages around it while they flow (they may arrive a
+        little late); the timer takes over when they stop.
+        """
+        seconds, _ = self.now()
+        self.handle(self.engine.advance(seconds - period), None, None)
+
+    def initial_pose(self, msg: Any) -> None:
+        """Handle a ``geometry_msgs/PoseWithCovarianceStamped`` on ``initialpose``."""
+        try:
+            frame_id, mean, cov = conversions.initial_pose_event(msg)
+        except ValueError as error:
+            self.warn('initialpose_invalid', str(error))
+            return
+        if frame_id and frame_id != self.frame_id:
+            self.warn('initialpose_frame', f"frame '{frame_id}', expected '{self.frame_id}'")
+            return
+        try:
+            self.engine.initialize(mean, cov)
+        except ValueError as error:
+            self.warn('initialpose_invalid', str(error))
+            return
+        self.info(f'initial pose ({mean[0]:.3f} m, {mean[1]:.3f} m, {mean[2]:.3f} rad): '
+                  'cloud re-drawn')
+        self.publish(self.now()[1])
+
+    def reset(self) -> str:
+        """Re-draw the cloud (the ``~/reset`` service); return the service's message."""
+        self.engine.reset()
+        self.publish(self.now()[1])
+        return f'cloud of {len(self.engine.particles)} particles re-drawn'
+
+    def handle(self, outcome: Outcome, event_seconds: Optional[float],
+               event_stamp: Optional[Stamp]) -> None:
+        """Report what the engine rejected or reset, and request a changed cloud."""
+        if outcome.rejected:
+            self.warn(outcome.rejected, outcome.detail)
+        if outcome.reset == 'initialized_from_odometry':
+            self.info('cloud initialised at the first odometry pose')
+        elif outcome.reset:
+            self.warn(outcome.reset, outcome.detail)
+        if outcome.updated:
+            self.updates += len(outcome.update_stamps)
+            seconds = outcome.update_stamps[-1]
+            # echo the message's own stamp exactly when it triggered the update
+            stamp = (event_stamp if seconds == event_seconds and event_stamp is not None
+                     else conversions.seconds_to_stamp(seconds))
+            self.publish(stamp)
+        elif outcome.reset in REDRAWS and event_stamp is not None:
+            self.publish(event_stamp)
+
+
+#: Engine resets after which the cloud differs from the last one published.
+REDRAWS = ('initialized_from_odometry', 'time_went_backwards')
+
+
+class TimerEmulation:
+    """
+    The node's ``update_rate`` timer on the ROS clock, driven by the bag clock.
+
+    rclpy's timer fires when the clock passes its next call time; call times lie on the
+    multiples of the period (``int(1 / update_rate * 1e9)`` ns, as ``create_timer`` rounds
+    it) counted from the clock at creation, which with ``use_sim_time`` is 0. Here each
+    multiple the bag clock passes fires once, with the clock at that multiple. Where the clock
+    jumps over more than ``max_fires`` multiples at once (a long gap), the first ones and the
+    last one fire: after ``cmd_vel_timeout`` no command is in force, the engine skips idle grid
+    times, and the particles are the same either way.
+
+    :param rate: ``update_rate`` (Hz).
+    :param fire: called with the clock (ns) at each firing.
+    :param max_fires: the most firings for one clock step.
+    """
+
+    def __init__(self, rate: float, fire: Callable[[int], None], max_fires: int) -> None:
+        self.period_ns = max(1, int(float(1.0 / rate) * _NS))
+        self.period = 1.0 / rate  # the node's self._period (s)
+        self.fire = fire
+        self.max_fires = max(1, max_fires)
+        self.next_ns: Optional[int] = None
+
+    def run_until(self, clock_ns: int) -> None:
+        """Fire for every multiple of the period up to ``clock_ns`` not fired yet."""
+        if self.next_ns is None:
+            # the first reading: nothing has happened before it, so nothing to advance
+            self.next_ns = (clock_ns // self.period_ns + 1) * self.period_ns
+            return
+        if clock_ns < self.next_ns:
+            return
+        count = (clock_ns - self.next_ns) // self.period_ns + 1
+        if count <= self.max_fires:
+            steps = range(count)
+        else:
+            steps = list(range(self.max_fires - 1)) + [count - 1]
+        for step in steps:
+            self.fire(self.next_ns + step * self.period_ns)
+        self.next_ns += count * self.period_ns
+
+
+# --------------------------------------------------------------------------------------------
+# The bag
+
+
+def open_bag(path: os.PathLike):
+    """
+    Open a rosbag2 directory (or a .db3/.mcap file) with rosbags.
+
+    :raises OfflineError: missing path, not a bag, corrupt or unreadable.
+    """
+    from rosbags.rosbag2 import Reader
+    path = Path(path)
+    if not path.exists():
+        raise OfflineError(f'bag {str(path)!r} does not exist')
+    if path.is_dir() and not (path / 'metadata.yaml').exists():
+        raise OfflineError(f'{str(path)!r} is not a rosbag2 directory (no metadata.yaml)')
+    try:
+        reader = Reader(path)
+        reader.open()
+    except Exception as exc:  # noqa: B902 - rosbags, apsw, mcap and OS errors alike
+        raise OfflineError(f'cannot read bag {str(path)!r}: {_one_line(exc)}') from None
+    return reader
+
+
+def _absolute(name: str) -> str:
+    name = name.strip()
+    if not name or name == '/':
+        raise OfflineError(f'invalid topic name {name!r}')
+    return name if name.startswith('/') else '/' + name
+
+
+def _topic_connections(reader: Any, topic: str) -> Tuple[List[Any], Optional[str]]:
+    conns = [c for c in reader.connections if c.topic == topic]
+    types = {c.msgtype for c in conns}
+    if len(types) > 1:
+        raise OfflineError(f'topic {topic} has several message types in the bag: '
+                           f'{", ".join(sorted(types))}')
+    return conns, (types.pop() if types else None)
+
+
+@dataclass
+class OfflineStats:
+    """
+    What one offline run did.
+
+    ``messages`` handled (of ``total``); ``updates``: motion updates of the engine;
+    ``clouds``: PoseArray messages written (as many estimates); ``particles``: cloud size;
+    ``wall_time``: s from opening the bag to the renamed output; ``engine_time``: s of it in
+    the engine's calls; ``encode_time``: s in computing the estimates and encoding the
+    messages; ``bag_time``: s of bag time covered; ``warnings``: kind -> count.
+    """
+
+    messages: int = 0
+    total: int = 0
+    updates: int = 0
+    clouds: int = 0
+    particles: int = 0
+    wall_time: float = 0.0
+    engine_time: float = 0.0
+    encode_time: float = 0.0
+    bag_time: float = 0.0
+    first_stamp: Optional[Stamp] = None
+    last_stamp: Optional[Stamp] = None
+    warnings: Dict[str, int] = field(default_factory=dict)
+    out: Optional[Path] = None
+
+    @property
+    def particle_updates_per_second(self) -> float:
+        """Particles moved per second of wall time (updates x particles / wall time)."""
+        return self.updates * self.particles / self.wall_time if self.wall_time > 0 else 0.0
+
+
+@dataclass
+class CloudOutput:
+    """One published cloud: header stamp, serialised PoseArray and PoseWithCovarianceStamped."""
+
+    stamp: Stamp
+    cloud: Optional[bytes]
+    estimate: Optional[bytes]
+
+    @property
+    def stamp_ns(self) -> int:
+        """Return the stamp in ns (the record timestamp of both messages)."""
+        return self.stamp[0] * _NS + self.stamp[1]
+
+
+class OfflinePredictor:
+    """
+    The node's prediction over the messages of a bag, without DDS.
+
+    Construct it (opens the bag, checks topics and parameters), then iterate
+    :meth:`clouds`, which yields a :class:`CloudOutput` whenever the node would publish.
+
+    :param bag: rosbag2 directory (or .db3/.mcap file).
+    :param parameters: node parameter values (``{name: value}``, unknown names rejected).
+    :param odom_topic: odometry topic in the bag (``nav_msgs/msg/Odometry``), required.
+    :param cmd_vel_topic: velocity command topic (``Twist``, or ``TwistStamped`` with
+        ``cmd_vel_stamped``); optional unless the velocity model uses it.
+    :param initialpose_topic: ``PoseWithCovarianceStamped`` topic; used if in the bag.
+    :raises OfflineError: bad parameters, unreadable bag, missing or mistyped topics.
+    """
+
+    def __init__(self, bag: os.PathLike, parameters: Optional[Mapping[str, Any]] = None, *,
+                 odom_topic: str = '/odom', cmd_vel_topic: str = '/cmd_vel',
+                 initialpose_topic: str = '/initialpose',
+                 warn: Optional[Callable[[str, str], None]] = None) -> None:
+        self.values = resolve_parameters(parameters or {})
+        self.config = conversions.config_from_parameters(self.values)
+        self.frame_id: str = self.values['global_frame_id']
+        self.max_poses: int = self.values['max_published_poses']
+        self.path = Path(bag)
+        self.stats = OfflineStats(particles=self.config.num_particles)
+        self._warn_hook = warn
+        self.reader = open_bag(self.path)
+        try:
+            self._plan(_absolute(odom_topic), _absolute(cmd_vel_topic),
+                       _absolute(initialpose_topic))
+        except BaseException:
+            self.reader.close()
+            raise
+
+    def _plan(self, odom_topic: str, cmd_vel_topic: str, initialpose_topic: str) -> None:
+        from rosbags.typesys import get_typestore, Stores
+        self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        topics = sorted({c.topic for c in self.reader.connections})
+        odom, odom_type = _topic_connections(self.reader, odom_topic)
+        if not odom:
+            raise OfflineError(f'odometry topic {odom_topic} not in the bag (it has '
+                               f'{", ".join(topics) or "no topics"}; use --odom-topic)')
+        if odom_type != ODOMETRY_TYPE:
+            raise OfflineError(f'odometry topic {odom_topic} has type {odom_type}, expected '
+                               f'{ODOMETRY_TYPE}')
+        if sum(c.msgcount for c in odom) == 0:
+            raise OfflineError(f'odometry topic {odom_topic} has no messages')
+        handlers: Dict[str, Tuple[str, str]] = {odom_topic: (ODOMETRY_TYPE, 'odometry')}
+        stamped = self.values['cmd_vel_stamped']
+        wanted = TWIST_STAMPED_TYPE if stamped else TWIST_TYPE
+        cmd, cmd_type = _topic_connections(self.reader, cmd_vel_topic)
+        uses_cmd = self.config.model == 'velocity' and self.config.velocity_source == 'cmd_vel'
+        if cmd and cmd_type == wanted:
+            handlers[cmd_vel_topic] = (wanted, 'twist_stamped' if stamped else 'twist')
+        elif uses_cmd:
+            if not cmd:
+                raise OfflineError(f'the velocity model with velocity.source=cmd_vel needs '
+                                   f'{cmd_vel_topic}, which is not in the bag (it has '
+                                   f'{", ".join(topics)}; use --cmd-vel-topic)')
+            raise OfflineError(f'{cmd_vel_topic} has type {cmd_type}, but the node subscribes '
+                               f'{wanted} (cmd_vel_stamped={str(stamped).lower()}) and would '
+                               'not receive it')
+        elif cmd:
+            self._warn('cmd_vel_type', f'{cmd_vel_topic} is {cmd_type}, the node subscribes '
+                       f'{wanted}: ignored, as the node would not receive it')
+        pose, pose_type = _topic_connections(self.reader, initialpose_topic)
+        if pose and pose_type == POSE_WITH_COVARIANCE_TYPE:
+            handlers[initialpose_topic] = (POSE_WITH_COVARIANCE_TYPE, 'initial_pose')
+        elif pose:
+            self._warn('initialpose_type', f'{initialpose_topic} is {pose_type}: ignored')
+        self.handlers = handlers
+        self.connections = [c for c in self.reader.connections if c.topic in handlers]
+        self.stats.total = sum(c.msgcount for c in self.connections)
+
+    def _warn(self, kind: str, detail: str) -> None:
+        self.stats.warnings[kind] = self.stats.warnings.get(kind, 0) + 1
+        if self._warn_hook is not None:
+            self._warn_hook(kind, detail)
+
+    def close(self) -> None:
+        """Close the bag."""
+        if self.reader.is_open:
+            self.reader.close()
+
+    def _messages(self) -> Iterator[Tuple[Any, int, Any]]:
+        try:
+            for conn, timestamp, data in self.reader.messages(connections=self.connections):
+                yield conn, timestamp, data
+        except Exception as exc:  # noqa: B902 - storage errors of any kind mid-bag
+            raise OfflineError(f'cannot read bag {str(self.path)!r} after '
+                               f'{self.stats.messages} messages: {_one_line(exc)}') from None
+
+    def _encode(self, engine: MotionPredictor, stamp: Stamp) -> CloudOutput:
+        poses = engine.particles.poses
+        picks = conversions.decimation_indices(len(poses), self.max_poses)
+        cloud = estimate = None
+        try:
+            cloud = encode_pose_array(poses if picks is None else poses[picks],
+                                      self.frame_id, *stamp)
+        except ValueError as error:  # as the node: never write a NaN cloud
+            self._warn('cloud_not_published', str(error))
+        particles = engine.particles
+        mean = particles.mean()
+        covariance = conversions.pose_covariance_6x6(particles.covariance(mean))
+        try:
+            estimate = encode_pose_with_covariance_stamped(mean, covariance, self.frame_id,
+                                                           *stamp)
+        except ValueError as error:
+            self._warn('cloud_not_published', str(error))
+        return CloudOutput(stamp, cloud, estimate)
+
+    def clouds(self, progress: Optional[Callable[['OfflineStats', int], None]] = None
+               ) -> Iterator[CloudOutput]:
+        """
+        Run the engine over the bag; yield each cloud the node would publish, in order.
+
+        :param progress: called as ``progress(stats, record_time_ns)`` after each message.
+        A message that cannot be deserialised is counted as ``malformed_message`` and skipped,
+        as the node skips it.
+
+        :raises OfflineError: the bag cannot be read on.
+        """
+        engine = MotionPredictor(self.config)
+        stats = self.stats
+        pending: List[CloudOutput] = []
+        clock = [0]
+
+        def now() -> Tuple[float, Stamp]:
+            return clock_reading(clock[0])
+
+        def publish(stamp: Stamp) -> None:
+            tic = time.perf_counter()
+            pending.append(self._encode(engine, stamp))
+            stats.encode_time += time.perf_counter() - tic
+
+        handler = MessageHandler(engine, self.frame_id, now, publish, warn=self._warn)
+        timer = None
+        if self.config.model == 'velocity':
+            span = self.config.cmd_vel_timeout + 3.0 / self.config.update_rate
+            timer = TimerEmulation(self.config.update_rate, None,
+                                   int(math.ceil(span * self.config.update_rate)) + 2)
+
+            def fire(clock_ns: int) -> None:
+                clock[0] = clock_ns
+                handler.timer(timer.period)
+            timer.fire = fire
+        dispatch = {topic: (msgtype, getattr(handler, method))
+                    for topic, (msgtype, method) in self.handlers.items()}
+        deserialize = self.typestore.deserialize_cdr
+        stamped_methods = (handler.odometry, handler.twist_stamped)
+        first_ns = latest_ns = None
+        started = False
+        for conn, timestamp, data in self._messages():
+            msgtype, method = dispatch[conn.topic]
+            stats.messages += 1
+            # the clock reaches the message's record time (with /clock, just before it)
+            tic, encoded = time.perf_counter(), stats.encode_time
+            if timer is not None:
+                timer.run_until(timestamp)
+            clock[0] = timestamp
+            if not started:
+                first_ns = timestamp
+                handler.start()
+                started = True
+            try:
+                msg = deserialize(data, msgtype)
+            except Exception as exc:  # noqa: B902 - malformed CDR of any kind
+                # the node deserialises what it receives itself and ignores what fails
+                self._warn('malformed_message', f"on '{conn.topic}' at {timestamp} ns, "
+                           f'{len(data)} bytes: {_one_line(exc)}')
+                msg = None
+            if msg is not None:
+                method(msg)
+            stats.engine_time += time.perf_counter() - tic - (stats.encode_time - encoded)
+            latest_ns = max(timestamp, latest_ns or timestamp)
+            if msg is not None and method in stamped_methods:  # engine times may run ahead
+                stamp = msg.header.stamp
+                latest_ns = max(latest_ns, int(stamp.sec) * _NS + int(stamp.nanosec))
+            stats.updates = handler.updates
+            yield from self._drain(pending)
+            if progress is not None:
+                progress(stats, timestamp)
+        if timer is not None and latest_ns is not None:
+            # the clock runs on after the bag (the replay settles): the grid times at which a
+            # command may still be in force are processed by the timer
+            tic, encoded = time.perf_counter(), stats.encode_time
+            timer.run_until(latest_ns + int(math.ceil(
+                (self.config.cmd_vel_timeout + 3.0 * timer.period) * _NS)))
+            stats.engine_time += time.perf_counter() - tic - (stats.encode_time - encoded)
+            stats.updates = handler.updates
+            yield from self._drain(pending)
+        if first_ns is not None:
+            stats.bag_time = (max(latest_ns, first_ns) - first_ns) / 1e9
+
+    def _drain(self, pending: List[CloudOutput]) -> Iterator[CloudOutput]:
+        while pending:
+            output = pending.pop(0)
+            self.stats.clouds += 1
+            if self.stats.first_stamp is None:
+                self.stats.first_stamp = output.stamp
+            self.stats.last_stamp = output.stamp
+            yield output
+
+
+# --------------------------------------------------------------------------------------------
+# The output bag
+
+
+def check_output(out: os.PathLike, bag: os.PathLike, overwrite: bool) -> None:
+    """
+    Fail unless ``out`` can become the output bag.
+
+    :raises OfflineError: ``out`` is the input, exists (without ``overwrite``, or is not a
+        rosbag2 directory), or its parent directory does not exist.
+    """
+    out, bag = Path(out), Path(bag)
+    if out.exists() and bag.exists() and out.resolve() == bag.resolve():
+        raise OfflineError(f'output bag {str(out)!r} is the input bag')
+    if bag.exists() and bag.resolve() in out.resolve().parents:
+        raise OfflineError(f'output bag {str(out)!r} is inside the input bag')
+    if out.exists() or out.is_symlink():
+        if not overwrite:
+            raise OfflineError(f'output bag {str(out)!r} already exists (use --overwrite)')
+        if not out.is_dir() or out.is_symlink():
+            raise OfflineError(f'{str(out)!r} exists and is not a directory; not replacing it')
+        if any(out.iterdir()) and not (out / 'metadata.yaml').exists():
+            raise OfflineError(f'{str(out)!r} exists and is not a rosbag2 directory; not '
+                               'replacing it')
+    if not out.parent.is_dir():
+        raise OfflineError(f'parent directory of output bag {str(out)!r} does not exist')
+
+
+class BagOutput:
+    """
+    The output bag: written into a hidden sibling directory, renamed to ``out`` when complete.
+
+    A thread of its own writes (storage I/O overlaps the prediction; an sqlite3 connection
+    must stay in the thread that opened it), fed through a short queue.
+
+    :param out: the output bag directory.
+    :param storage: ``'sqlite3'`` or ``'mcap'``.
+    :param overwrite: replace an existing bag at ``out`` (only once the new one is complete).
+    :raises OfflineError: the bag cannot be created.
+    """
+
+    #: Clouds queued for the writer thread at most (a 10^5-particle cloud is 5.6 MB).
+    QUEUE_DEPTH = 4
+
+    def __init__(self, out: os.PathLike, storage: str = 'sqlite3',
+                 overwrite: bool = False) -> None:
+        if storage not in _STORAGES:
+            raise OfflineError(f'unknown storage {storage!r} (use sqlite3 or mcap)')
+        self.out = Path(out)
+        self.storage = storage
+        self.overwrite = overwrite
+        self.tmp = self.out.parent / f'.{self.out.name}.partial-{os.getpid()}'
+        if self.tmp.exists():
+            shutil.rmtree(self.tmp)
+        self.written = 0
+        self._queue: 'queue.Queue' = queue.Queue(self.QUEUE_DEPTH)
+        self._error: Optional[BaseException] = None
+        self._ready = threading.Event()
+        self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
+        self._thread.start()
+        self._ready.wait()
+        if self._error is not None:
+            self._thread.join()
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            raise OfflineError(f'cannot create {str(self.tmp)!r}: '
+                               f'{_one_line(self._error)}') from None
+
+    def _run(self) -> None:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import get_typestore, Stores
+        writer = None
+        try:
+            plugin = {'sqlite3': StoragePlugin.SQLITE3, 'mcap': StoragePlugin.MCAP}
+            store = get_typestore(Stores.ROS2_JAZZY)
+            writer = Writer(self.tmp, version=Writer.VERSION_LATEST,
+                            storage_plugin=plugin[self.storage])
+            writer.open()
+            cloud = writer.add_connection(
+                CLOUD_TOPIC, POSE_ARRAY_TYPE, typestore=store,
+                offered_qos_profiles=_offered_qos(CLOUD_DEPTH, transient_local=False))
+            estimate = writer.add_connection(
+                ESTIMATE_TOPIC, POSE_WITH_COVARIANCE_TYPE, typestore=store,
+                offered_qos_profiles=_offered_qos(ESTIMATE_DEPTH, transient_local=True))
+        except Exception as exc:  # noqa: B902 - rosbags or OS errors: reported by __init__
+            self._error = exc
+            _abort(writer)
+            self._ready.set()
+            return
+        self._ready.set()
+        try:
+            while True:
+                item = self._queue.get()
+                if item is None or item == 'abort':
+                    break
+                if item.cloud is not None:
+                    writer.write(cloud, item.stamp_ns, item.cloud)
+                if item.estimate is not None:
+                    writer.write(estimate, item.stamp_ns, item.estimate)
+                self.written += 1
+            if item is None:
+                writer.close()
+                return
+        except Exception as exc:  # noqa: B902 - reported by write() or close()
+            self._error = exc
+            self._drain()
+        _abort(writer)
+
+    def _drain(self) -> None:
+        # after an error: keep taking items so that a producer blocked on put() wakes up
+        while self._queue.get() not in (None, 'abort'):
+            pass
+
+    def _check(self) -> None:
+        if self._error is not None:
+            raise OfflineError(f'writing the output bag failed: {_one_line(self._error)}')
+
+    def write(self, output: CloudOutput) -> None:
+        """Queue one cloud and its estimate for writing, both at the cloud's stamp."""
+        self._check()
+        self._queue.put(output)
+
+    def close(self) -> None:
+        """Finish the bag and move it to ``out`` (replacing an old one with ``overwrite``)."""
+        self._queue.put(None)
+        self._thread.join()
+        try:
+            self._check()
+        except OfflineError:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            raise
+        old = None
+        try:
+            if self.out.exists() or self.out.is_symlink():
+                if not self.overwrite:
+                    raise OfflineError(f'output bag {str(self.out)!r} appeared meanwhile')
+                old = self.out.parent / f'.{self.out.name}.old-{os.getpid()}'
+                os.rename(self.out, old)
+            os.rename(self.tmp, self.out)
+        except OSError as exc:
+            if old is not None and not self.out.exists():
+                os.rename(old, self.out)
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            raise OfflineError(f'cannot move the output bag to {str(self.out)!r}: '
+                               f'{exc}') from None
+        except OfflineError:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            raise
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+    def abort(self) -> None:
+        """Stop writing and delete the partial bag."""
+        if self._thread.is_alive():
+            self._queue.put('abort')
+            self._thread.join()
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+def _abort(writer: Any) -> None:
+    if writer is None:
+        return
+    try:
+        writer.abort()
+    except Exception:  # noqa: B902 - already broken: the directory is removed anyway
+        pass
+
+
+def _offered_qos(depth: int, transient_local: bool) -> list:
+    from rosbags.interfaces import (
+        Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
+    zero = QosTime(0, 0)
+    return [Qos(QosHistory.KEEP_LAST, depth, QosReliability.RELIABLE,
+                QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
+                zero, zero, QosLiveliness.AUTOMATIC, zero, False)]
+
+
+# --------------------------------------------------------------------------------------------
+# Running
+
+
+class Progress:
+    """A progress line on ``stream`` every ``period`` s: percent, rates, ETA."""
+
+    def __init__(self, stream: TextIO, period: float = PROGRESS_PERIOD) -> None:
+        self.stream = stream
+        self.period = period
+        self.started = time.monotonic()
+        self._last = self.started
+
+    def __call__(self, stats: OfflineStats, timestamp: int) -> None:
+        """Print the line if a period passed since the last one."""
+        now = time.monotonic()
+        if now - self._last < self.period:
+            return
+        self._last = now
+        elapsed = now - self.started
+        done = stats.messages / max(stats.total, 1)
+        eta = elapsed * (1.0 - done) / done if done > 0 else math.inf
+        rate = stats.updates * stats.particles / elapsed if elapsed > 0 else 0.0
+        print(f'[{PROG}] {100.0 * done:5.1f}% {stats.messages}/{stats.total} msgs, '
+              f'{stats.updates} updates, {rate:.3g} particle-updates/s, ETA {eta:.1f} s',
+              file=self.stream, flush=True)
+
+
+def run_offline(bag: os.PathLike, out: os.PathLike,
+                parameters: Optional[Mapping[str, Any]] = None, *,
+                odom_topic: str = '/odom', cmd_vel_topic: str = '/cmd_vel',
+                initialpose_topic: str = '/initialpose', storage: str = 'sqlite3',
+                overwrite: bool = False, stream: Optional[TextIO] = None) -> OfflineStats:
+    """
+    Run the node's prediction over ``bag`` and write its clouds to the new bag ``out``.
+
+    :param bag: input rosbag2 (directory, or .db3/.mcap file).
+    :param out: output bag directory: ``/particlecloud`` and ``/pose_estimate``, each message
+        at its header stamp (ns).
+    :param parameters: node parameters ``{name: value}`` (see :func:`parameters_from_sources`
+        to read parameter files).
+    :param odom_topic: odometry topic of ``bag``.
+    :param cmd_vel_topic: velocity command topic of ``bag``.
+    :param initialpose_topic: initial pose topic of ``bag``, used if present.
+    :param storage: ``'sqlite3'`` or ``'mcap'`` for ``out``.
+    :param overwrite: replace an existing bag ``out``.
+    :param stream: where progress and warning lines go (None: silent).
+    :returns: the run's :class:`OfflineStats`.
+    :raises OfflineError: bad parameters, bag or output path; nothing is left at ``out``.
+    """
+    started = time.monotonic()
+    if storage not in _STORAGES:
+        raise OfflineError(f'unknown storage {storage!r} (use sqlite3 or mcap)')
+    check_output(out, bag, overwrite)
+    reported = set()
+
+    def warn(kind: str, detail: str) -> None:
+        if stream is not None and kind not in reported:
+            reported.add(kind)
+            print(f'[{PROG}] warning: {kind}' + (f': {detail}' if detail else '') +
+                  ' (further ones counted in the summary)', file=stream, flush=True)
+
+    predictor = OfflinePredictor(bag, parameters, odom_topic=odom_topic,
+                                 cmd_vel_topic=cmd_vel_topic,
+                                 initialpose_topic=initialpose_topic, warn=warn)
+    output = None
+    try:
+        output = BagOutput(out, storage, overwrite)
+        progress = Progress(stream) if stream is not None else None
+        for cloud in predictor.clouds(progress):
+            output.write(cloud)
+        predictor.close()
+        output.close()
+        output = None
+    finally:
+        if output is not None:
+            output.abort()
+        predictor.close()
+    stats = predictor.stats
+    stats.out = Path(out)
+    stats.wall_time = time.monotonic() - started
+    return stats
+
+
+def summary(stats: OfflineStats, values: Mapping[str, Any]) -> List[str]:
+    """Return the summary lines of a run."""
+    lines = [
+        f'[{PROG}] {stats.messages} messages ({stats.bag_time:.2f} s of bag time): '
+        f'{stats.updates} updates of {stats.particles} particles, {stats.clouds} clouds '
+        f'written to {stats.out}',
+        f'[{PROG}] {stats.wall_time:.2f} s wall time, {stats.particle_updates_per_second:.4g} '
+        f'particle-updates/s ({stats.engine_time:.2f} s in the engine, {stats.encode_time:.2f} s '
+        'estimating and encoding; '
+        f'{stats.bag_time / stats.wall_time if stats.wall_time > 0 else 0.0:.1f}x real time)',
+    ]
+    if stats.first_stamp is not None:
+        lines.append(f'[{PROG}] cloud stamps {stats.first_stamp[0]}.{stats.first_stamp[1]:09d}'
+                     f' .. {stats.last_stamp[0]}.{stats.last_stamp[1]:09d}')
+    if values.get('max_publish_rate', 0.0) > 0.0:
+        lines.append(f'[{PROG}] note: max_publish_rate={values["max_publish_rate"]:g} is a '
+                     'wall-time limit of the node; offline writes every cloud')
+    if stats.warnings:
+        lines.append(f'[{PROG}] warnings: ' + ', '.join(
+            f'{kind}={count}' for kind, count in sorted(stats.warnings.items())))
+    return lines
+
+
+class _Sources(argparse.Action):
+    """Collect ``--params-file`` and ``-p`` in command-line order."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        sources = getattr(namespace, self.dest, None) or []
+        kind = 'file' if option_string in ('--params-file',) else 'param'
+        sources.append((kind, values))
+        setattr(namespace, self.dest, sources)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the argument parser of the console tool."""
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Run the motion model node's prediction over a bag without DDS and write "
+                    'its particlecloud and pose_estimate into a new bag.')
+    parser.add_argument('bag', help='input rosbag2 directory (or a .db3/.mcap file)')
+    parser.add_argument('out_bag', help='output bag directory (must not exist)')
+    parser.add_argument('--params-file', dest='sources', action=_Sources, metavar='FILE',
+                        help='ROS 2 parameter file, as the node takes it (repeatable)')
+    parser.add_argument('-p', '--param', dest='sources', action=_Sources,
+                        metavar='NAME:=VALUE', help='one parameter, as the node takes it '
+                        '(repeatable; applied in command-line order with the files)')
+    parser.add_argument('--node-name', default=DEFAULT_NODE_NAME,
+                        help='node name whose params-file section applies besides /** '
+                             '(default: %(default)s; may include a namespace)')
+    parser.add_argument('--odom-topic', default='/odom',
+                        help='nav_msgs/Odometry topic (default: %(default)s)')
+    parser.add_argument('--cmd-vel-topic', default='/cmd_vel',
+                        help='velocity command topic (default: %(default)s)')
+    parser.add_argument('--initialpose-topic', default='/initialpose',
+                        help='initial pose topic, used if in the bag (default: %(default)s)')
+    parser.add_argument('--storage', choices=_STORAGES, default='sqlite3',
+                        help='storage of the output bag (default: %(default)s)')
+    parser.add_argument('--overwrite', action='store_true',
+                        help='replace an existing output bag (once the new one is complete)')
+    parser.add_argument('--quiet', action='store_true',
+                        help='no progress, warning or summary lines')
+    return parser
+
+
+def _install_signal_handlers() -> Dict[int, Any]:
+    """Make SIGINT and SIGTERM raise KeyboardInterrupt (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Console entry point; returns the exit code (0, 2 on errors, 130 on Ctrl-C)."""
+    args = build_parser().parse_args(argv)
+    previous = _install_signal_handlers()
+    stream = None if args.quiet else sys.stderr
+    try:
+        values = parameters_from_sources(args.sources or [], args.node_name)
+        resolved = resolve_parameters(values)
+        stats = run_offline(args.bag, args.out_bag, values, odom_topic=args.odom_topic,
+                            cmd_vel_topic=args.cmd_vel_topic,
+                            initialpose_topic=args.initialpose_topic, storage=args.storage,
+                            overwrite=args.overwrite, stream=stream)
+        if stream is not None:
+            for line in summary(stats, resolved):
+                print(line, file=stream, flush=True)
+        return 0
+    except OfflineError as exc:
+        print(f'{PROG}: error: {exc}', file=sys.stderr, flush=True)
+        return 2
+    except KeyboardInterrupt:
+        print(f'{PROG}: interrupted (no output bag written)', file=sys.stderr, flush=True)
+        return 130
+    except Exception as exc:  # noqa: B902 - a bug: still one line unless debugging
+        if os.environ.get('MOTION_MODEL_OFFLINE_DEBUG'):
+            raise
+        print(f'{PROG}: internal error: {type(exc).__name__}: {_one_line(exc)} (set '
+              'MOTION_MODEL_OFFLINE_DEBUG=1 for a traceback)', file=sys.stderr, flush=True)
+        return 1
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
