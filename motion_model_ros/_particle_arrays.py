@@ -1,5 +1,6 @@
 """Small array helpers shared by the two motion models (private)."""
 
+import math
 import threading
 from typing import Optional
 
@@ -15,22 +16,27 @@ _scratch_buffers = threading.local()
 #: hundreds of MB through memory at N = 10^6. Fixed, so a seed gives the same cloud anywhere.
 BLOCK_SIZE = 16384
 
+_TWO_PI = 2.0 * math.pi
+_INV_TWO_PI = 1.0 / _TWO_PI
+_BELOW_PI = math.nextafter(math.pi, 0.0)
+
 
 def scratch(name: str, shape, dtype=np.float64) -> np.ndarray:
     """
     Return a reusable uninitialised C-contiguous buffer, one per (thread, name).
 
     The samplers run every update on blocks of the same size: reusing their temporaries
-    avoids allocating (and page-faulting) memory per update.
+    avoids allocating (and page-faulting) memory per update. ``shape`` is an int or a tuple.
     """
     buffers = getattr(_scratch_buffers, 'buffers', None)
     if buffers is None:
         buffers = _scratch_buffers.buffers = {}
-    size = int(np.prod(shape))
-    buffer = buffers.get((name, np.dtype(dtype)))
+    size = shape if isinstance(shape, int) else math.prod(shape)
+    key = (name, dtype)
+    buffer = buffers.get(key)
     if buffer is None or buffer.size < size:
-        buffer = buffers[(name, np.dtype(dtype))] = np.empty(size, dtype=dtype)
-    return buffer[:size].reshape(shape)
+        buffer = buffers[key] = np.empty(size, dtype=dtype)
+    return buffer[:size] if isinstance(shape, int) else buffer[:size].reshape(shape)
 
 
 def blocks(count: int):
@@ -53,7 +59,11 @@ def block_noise(rng: np.random.Generator, distribution: str, block: slice,
             raise ValueError('prepared_noise must be the flat (3 N,) array of '
                              'draw_sampler_noise for this N')
         return prepared[3 * block.start:3 * block.stop].reshape(3, size)
-    return standard_noise(rng, distribution, (3, size), out=scratch('noise', (3, size)))
+    out = scratch('noise', (3, size))
+    if distribution == 'normal':  # the common case, without standard_noise's checks
+        rng.standard_normal(dtype=np.float64, out=out)
+        return out
+    return standard_noise(rng, distribution, (3, size), out=out)
 
 
 def draw_sampler_noise(rng: np.random.Generator, distribution: str, count: int,
@@ -100,42 +110,75 @@ def output_array(x_prev: np.ndarray, out) -> np.ndarray:
     return out
 
 
+def _xy(poses: np.ndarray) -> Optional[np.ndarray]:
+    """Return the ``(x, y)`` columns of ``(N, 3)`` poses as one complex128 view, or None."""
+    if poses.strides[1] != 8:
+        return None
+    return poses[:, :2].view(np.complex128)[:, 0]
+
+
 def advance_positions(x_prev: np.ndarray, out: np.ndarray, heading: np.ndarray, length,
                       fast_trig: bool) -> None:
     """
     Set ``out[:, :2] = x_prev[:, :2] + length * (cos(heading), sin(heading))``.
 
-    ``fast_trig`` evaluates the step ``length * cos(heading)`` in float32 (SIMD, about 13 times
-    cheaper than numpy's float64 trigonometry on x86-64) and adds it to the float64 positions.
-    The step's error is below ``1e-6 |length|`` (float32 rounding of a heading up to 2 pi and
-    of the product), orders of magnitude below any motion noise.
+    float64 (the default) takes both from one tangent of the half angle, ``t = tan(h / 2)``:
+    ``cos h = 2 / (1 + t^2) - 1`` and ``sin h = 2 t / (1 + t^2)``, so the step is
+    ``(b - length, t b)`` with ``b = length / (1/2 + t^2 / 2)``. numpy evaluates float64
+    ``tan`` with SIMD (about 1.5 ns) but ``sin`` and ``cos`` with scalar libm calls (8 to 18 ns
+    each); the step agrees with ``length * (cos h, sin h)`` to within ``6e-16 |length|``
+    (a few float64 roundings) for every finite heading, and ``t`` never overflows (no double
+    is closer to an odd multiple of ``pi`` than about ``1e-19``).
+
+    ``fast_trig`` evaluates ``cos`` and ``sin`` in float32 (SIMD) instead; the step's error is
+    then below ``1e-6 |length|`` (float32 rounding of a heading up to 2 pi and of the
+    trigonometry), orders of magnitude below any motion noise.
+
+    ``(x, y)`` are written as one complex128 per pose (one strided pass instead of two).
     """
-    if fast_trig:
-        heading32 = scratch('heading32', heading.shape, np.float32)
-        np.copyto(heading32, heading, casting='same_kind')
-        if np.ndim(length):
-            length32 = scratch('length32', heading.shape, np.float32)
-            np.copyto(length32, length, casting='same_kind')
-        else:
-            length32 = np.float32(length)
-        step = np.cos(heading32, out=scratch('step32', heading.shape, np.float32))
-        step *= length32
-        add_to_column(x_prev, out, 0, step)
-        np.sin(heading32, out=step)
-        step *= length32
-        add_to_column(x_prev, out, 1, step)
-        return
-    step = np.cos(heading, out=scratch('step', heading.shape))
-    step *= length
-    add_to_column(x_prev, out, 0, step)
-    np.sin(heading, out=step)
-    step *= length
-    add_to_column(x_prev, out, 1, step)
+    size = heading.shape[0]
+    xy_prev, xy_out = _xy(x_prev), _xy(out)
+    if xy_prev is not None and xy_out is not None:
+        step = scratch('step', size, np.complex128)
+        step_x, step_y = step.real, step.imag
+    else:
+        step = None
+        step_x, step_y = scratch('step_x', size), scratch('step_y', size)
+    tangent = scratch('tangent', size)
+    if fast_trig:  # the tangent in float32, the rest as below
+        half32 = scratch('half32', size, np.float32)
+        np.multiply(heading, 0.5, out=half32, casting='same_kind')
+        np.tan(half32, out=half32)
+        np.copyto(tangent, half32)
+    else:
+        np.multiply(heading, 0.5, out=tangent)
+        np.tan(tangent, out=tangent)
+    scaled = np.square(tangent, out=scratch('scaled', size))
+    scaled *= 0.5
+    scaled += 0.5
+    np.divide(length, scaled, out=scaled)  # b = 2 length / (1 + t^2)
+    np.multiply(tangent, scaled, out=step_y)  # length sin h
+    np.subtract(scaled, length, out=step_x)  # length cos h
+    if step is not None:
+        np.add(xy_prev, step, out=xy_out)
+    else:
+        np.add(x_prev[:, 0], step_x, out=out[:, 0])
+        np.add(x_prev[:, 1], step_y, out=out[:, 1])
 
 
-def add_to_column(x_prev: np.ndarray, out: np.ndarray, column: int, step: np.ndarray) -> None:
-    """Set ``out[:, column] = x_prev[:, column] + step`` (``out`` may alias ``x_prev``)."""
-    np.add(x_prev[:, column], step, out=out[:, column])
+def wrap_into(angle: np.ndarray, out: np.ndarray) -> None:
+    """
+    Write ``wrap_angle(angle)`` into ``out`` (a strided column), bit for bit; ``angle`` is lost.
+
+    The same arithmetic as :func:`~motion_model_ros.angles.wrap_angle`, without its per-call
+    ``errstate``, on contiguous scratch before one strided store.
+    """
+    turns = np.multiply(angle, _INV_TWO_PI, out=scratch('turns', angle.shape[0]))
+    turns += 0.5
+    np.floor(turns, out=turns)
+    turns *= _TWO_PI
+    np.subtract(angle, turns, out=angle)
+    np.clip(angle, -math.pi, _BELOW_PI, out=out)
 
 
 def combine_log_terms(terms) -> np.ndarray:

@@ -20,8 +20,9 @@ This module is ROS-free: it needs only numpy and the standard library.
 import math
 import operator
 import struct
+import sys
 import threading
-from typing import Any, Tuple
+from typing import Any, Callable, Optional, Tuple
 
 import numpy as np
 
@@ -43,8 +44,9 @@ _POSE_DOUBLES = 7
 _POSE_SIZE = 8 * _POSE_DOUBLES
 _COVARIANCE_SIZE = 8 * 36
 
-# One reusable encode buffer per thread.  A fresh multi-megabyte allocation per message costs
-# more in page faults (glibc trims or unmaps it on free) than encoding the poses does.
+# Poses are encoded in chunks of this many, built in a per-thread scratch table that stays in
+# the CPU cache (56 bytes a pose: 448 KiB), then copied once into the message.
+_CHUNK_POSES = 8192
 _SCRATCH = threading.local()
 
 _INT32_MIN = -(2 ** 31)
@@ -57,21 +59,50 @@ def _align(offset: int, alignment: int) -> int:
     return (offset + alignment - 1) // alignment * alignment
 
 
-def _zeroed_scratch(size: int) -> np.ndarray:
+def _new_bytes_api() -> Optional[Tuple[Callable[..., bytes], Callable[..., int], Any]]:
     """
-    Return a zeroed, 8-byte aligned uint8 array of ``size`` bytes, private to this thread.
+    Return CPython's ``PyBytes_FromStringAndSize``, ``PyBytes_AsString`` and ``c_char``, or None.
 
-    The array is reused by the next call in the same thread, so callers must copy out of it
-    before returning.  The buffer only grows: it stays as large as the largest request.
+    Private prototypes (not ``ctypes.pythonapi``'s shared function objects, whose ``restype``
+    other code may rely on). None off CPython, where the encoder falls back to a copy.
     """
-    buffer = getattr(_SCRATCH, 'buffer', None)
-    if buffer is None or buffer.size < size:
-        buffer = np.zeros(size, dtype=np.uint8)
-        _SCRATCH.buffer = buffer
-        return buffer
-    view = buffer[:size]
-    view.fill(0)
-    return view
+    if sys.implementation.name != 'cpython':
+        return None
+    try:
+        import ctypes
+        from_size = ctypes.PYFUNCTYPE(ctypes.py_object, ctypes.c_void_p, ctypes.c_ssize_t)(
+            ('PyBytes_FromStringAndSize', ctypes.pythonapi))
+        as_string = ctypes.PYFUNCTYPE(ctypes.c_void_p, ctypes.py_object)(
+            ('PyBytes_AsString', ctypes.pythonapi))
+    except (ImportError, AttributeError, OSError):
+        return None
+    return from_size, as_string, ctypes.c_char
+
+
+_BYTES_API = _new_bytes_api()
+
+
+def _new_message(size: int) -> Tuple[Any, np.ndarray]:
+    """
+    Return ``(message, view)``: a new message of ``size`` bytes and a writable uint8 view.
+
+    On CPython the message is a ``bytes`` object created uninitialised with
+    ``PyBytes_FromStringAndSize(NULL, size)`` and filled through ``view``, so the encoded
+    cloud is never copied. This is safe because, as C extensions do: (1) for ``size >= 2``
+    CPython always returns a new object (only sizes 0 and 1 can be shared singletons, and
+    this is only called with a header of at least 24 bytes), (2) nothing else holds a
+    reference to it until the encoder returns it, so nobody can observe it half-written or
+    hash it (the hash is cached only when first computed), (3) ``view`` is a local that does
+    not outlive the call, and the object stays alive while it exists (the encoder holds it).
+    Elsewhere ``message`` is a ``bytearray`` that the caller copies into ``bytes``.
+    """
+    if _BYTES_API is not None and size >= 2:
+        from_size, as_string, c_char = _BYTES_API
+        message = from_size(None, size)
+        view = np.frombuffer((c_char * size).from_address(as_string(message)), dtype=np.uint8)
+        return message, view
+    message = bytearray(size)
+    return message, np.frombuffer(message, dtype=np.uint8)
 
 
 def _check_stamp(stamp_sec: Any, stamp_nanosec: Any) -> Tuple[int, int]:
@@ -105,12 +136,14 @@ def _check_frame_id(frame_id: Any) -> bytes:
     return encoded
 
 
-def _check_float_array(value: Any, name: str, shape: Tuple[int, ...]) -> np.ndarray:
+def _check_float_array(value: Any, name: str, shape: Tuple[int, ...],
+                       check_finite: bool = True) -> np.ndarray:
     """
     Return ``value`` as an aligned, C-contiguous float64 array of ``shape``.
 
     A ``-1`` in ``shape`` matches any length.  Only real floating dtypes are accepted, so that
     e.g. an integer array of particle indices passed by mistake is not silently converted.
+    ``check_finite=False`` leaves the finiteness check to the caller.
     """
     try:
         array = np.asarray(value)
@@ -124,7 +157,7 @@ def _check_float_array(value: Any, name: str, shape: Tuple[int, ...]) -> np.ndar
         raise ValueError(f'{name} must have shape ({wanted}), got {array.shape}')
     # Aligned C order is needed for the strided views in the encoders.
     array = np.require(array, dtype=np.float64, requirements=('C', 'A'))
-    if not np.isfinite(array).all():
+    if check_finite and not np.isfinite(array).all():
         raise ValueError(f'{name} must be finite (no NaN or inf)')
     return array
 
@@ -198,37 +231,112 @@ def encode_pose_array(poses: np.ndarray, frame_id: str, stamp_sec: int,
     :raises ValueError: on a wrongly shaped, non-float or non-finite ``poses``, a non-str
         ``frame_id`` or a stamp that is not an integer in range
     """
-    poses = _check_float_array(poses, 'poses', (-1, 3))
+    poses = _check_float_array(poses, 'poses', (-1, 3), check_finite=False)  # chunk by chunk
     frame = _check_frame_id(frame_id)
     stamp_sec, stamp_nanosec = _check_stamp(stamp_sec, stamp_nanosec)
     n_poses = poses.shape[0]
     if n_poses > _UINT32_MAX:
         raise ValueError(f'too many poses for a CDR sequence: {n_poses}')
     count_offset, poses_offset, total = pose_array_layout(len(frame), n_poses)
-
-    # The 4-byte encapsulation header puts every body double at 4 mod 8 in the message, so
-    # the message starts 4 bytes into the buffer to keep the float64 views aligned (unaligned
-    # numpy views take slow buffered loops).  Zeroing the whole buffer with one memset is
-    # cheaper than zeroing the padding and the z / qx / qy columns one by one.
-    storage = _zeroed_scratch(total + 4)
-    message = storage[4:]
-    _pack_header(message, frame, stamp_sec, stamp_nanosec)
-    struct.pack_into('<I', message, count_offset, n_poses)
+    message, view = _new_message(total)
+    view[:poses_offset] = 0  # the header's padding
+    _pack_header(view, frame, stamp_sec, stamp_nanosec)
+    struct.pack_into('<I', view, count_offset, n_poses)
     if n_poses:
-        start = 4 + poses_offset
-        table = storage[start:].view(np.float64).reshape(n_poses, _POSE_DOUBLES)
-        # Copy (x, y) as one complex128 per pose: one strided pass instead of two.
-        xy_in = np.ndarray((n_poses,), np.complex128, buffer=poses, strides=(24,))
-        xy_out = np.ndarray((n_poses,), np.complex128, buffer=storage, offset=start,
-                            strides=(_POSE_SIZE,))
-        xy_out[...] = xy_in
+        _encode_poses(poses, view[poses_offset:], fast_trig)
+    del view  # nothing may keep a view of the message once it is returned
+    return message if isinstance(message, bytes) else bytes(message)
+
+
+def _encode_poses(poses: np.ndarray, out: np.ndarray, fast_trig: bool) -> None:
+    """
+    Write the ``(N, 7)`` float64 table of ``poses`` into the uint8 array ``out``.
+
+    Chunk by chunk, in cache: check the poses are finite, fill the scratch table (x, y as one
+    16-byte item per pose, the yaw quaternion's z and w; z, qx, qy stay zero), then copy its
+    bytes to ``out``, whose float64 are 4 mod 8 aligned (the encapsulation header), which
+    numpy would otherwise write through slow buffered loops.
+    """
+    scratch = _scratch()
+    table, half = scratch.table, scratch.half
+    table_bytes = table.reshape(-1).view(np.uint8)
+    xy_table = table[:, :2].view('V16')[:, 0]
+    xy_poses = poses[:, :2].view('V16')[:, 0]
+    _advise_huge_pages(out)
+    count = poses.shape[0]
+    for start in range(0, count, _CHUNK_POSES):
+        stop = min(start + _CHUNK_POSES, count)
+        size = stop - start
+        chunk = poses[start:stop]
+        if not np.isfinite(chunk).all():
+            raise ValueError('poses must be finite (no NaN or inf)')
+        np.copyto(xy_table[:size], xy_poses[start:stop])
+        np.multiply(chunk[:, 2], 0.5, out=half[:size])
         if fast_trig:
-            half_theta = np.multiply(poses[:, 2], 0.5, dtype=np.float32)
+            half32, trig32 = scratch.half32[:size], scratch.trig32[:size]
+            np.copyto(half32, half[:size], casting='same_kind')
+            np.sin(half32, out=trig32)
+            np.copyto(table[:size, 5], trig32)
+            np.cos(half32, out=trig32)
+            np.copyto(table[:size, 6], trig32)
         else:
-            half_theta = np.multiply(poses[:, 2], 0.5)
-        table[:, 5] = np.sin(half_theta)
-        table[:, 6] = np.cos(half_theta)
-    return message.tobytes()
+            np.sin(half[:size], out=table[:size, 5])
+            np.cos(half[:size], out=table[:size, 6])
+        np.copyto(out[_POSE_SIZE * start:_POSE_SIZE * stop], table_bytes[:_POSE_SIZE * size])
+
+
+class _Scratch:
+    """This thread's chunk buffers; table columns 2 to 4 (z, qx, qy) are zero, never written."""
+
+    def __init__(self) -> None:
+        self.table = np.zeros((_CHUNK_POSES, _POSE_DOUBLES))
+        self.half = np.empty(_CHUNK_POSES)
+        self.half32 = np.empty(_CHUNK_POSES, dtype=np.float32)
+        self.trig32 = np.empty(_CHUNK_POSES, dtype=np.float32)
+
+
+def _scratch() -> _Scratch:
+    scratch = getattr(_SCRATCH, 'scratch', None)
+    if scratch is None:
+        scratch = _SCRATCH.scratch = _Scratch()
+    return scratch
+
+
+def _madvise():
+    """Return libc's ``madvise`` on Linux (for transparent huge pages), else None."""
+    if not sys.platform.startswith('linux'):
+        return None
+    try:
+        import ctypes
+        function = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_size_t,
+                                    ctypes.c_int)(('madvise', ctypes.CDLL(None)))
+    except (ImportError, AttributeError, OSError):
+        return None
+    return function
+
+
+_MADVISE = _madvise()
+_MADV_HUGEPAGE = 14
+_HUGE_PAGE = 2 ** 21
+
+
+def _advise_huge_pages(out: np.ndarray) -> None:
+    """
+    Ask Linux to back the 2 MiB-aligned interior of a large, fresh ``out`` with huge pages.
+
+    glibc serves a message over 32 MiB (about 600k poses) with a fresh ``mmap`` each time, and
+    first touching it page by page costs more than encoding it (about 13000 faults for 10^6
+    poses, 2 us each in a VM); with transparent huge pages in ``madvise`` mode one fault
+    maps 2 MiB. Advisory only: the range lies inside the message's own allocation, an error
+    is ignored, and smaller messages (reused heap memory) are left alone.
+    """
+    if _MADVISE is None or out.nbytes < 16 * _HUGE_PAGE:
+        return
+    address = out.ctypes.data
+    start = -(-address // _HUGE_PAGE) * _HUGE_PAGE
+    stop = (address + out.nbytes) // _HUGE_PAGE * _HUGE_PAGE
+    if stop > start:
+        _MADVISE(start, stop - start, _MADV_HUGEPAGE)
 
 
 def encode_pose_with_covariance_stamped(mean_xyt: np.ndarray, covariance_6x6: np.ndarray,

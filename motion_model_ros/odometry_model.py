@@ -25,7 +25,7 @@ import numpy as np
 
 from ._particle_arrays import (advance_positions, block_noise, block_of, blocks,
                                check_variances, combine_log_terms, divide_by_jacobian,
-                               output_array, particle_array, scratch)
+                               output_array, particle_array, wrap_into)
 from .alphas import OdometryAlphas
 from .angles import wrap_angle
 from .noise import check_distribution, log_prob
@@ -121,8 +121,9 @@ def sample_motion_model_odometry(u_t, x_prev, alphas: AlphasLike,
     :param rng: the random generator (seed it for reproducible runs).
     :param distribution: ``'normal'``, ``'normal_12'`` or ``'triangular'``.
     :param out: ``(N, 3)`` float64 array for the result; may be ``x_prev`` itself (in place).
-    :param fast_trig: evaluate cos/sin in float32 (see ``advance_positions``): 2x faster
-        sampling, step error below 1e-6 of the step length.
+    :param fast_trig: evaluate the heading's trigonometry in float32 (see
+        ``advance_positions``): step error below 1e-6 of the step length. The float64 default
+        is nearly as fast (a SIMD tangent of the half angle instead of libm's sin and cos).
     :param prepared_noise: the standardised noise for this call from
         :func:`~motion_model_ros.noise.draw_sampler_noise` (drawn ahead, e.g. on another
         thread); it is consumed (overwritten) and gives the same result as drawing here.
@@ -140,22 +141,35 @@ def sample_motion_model_odometry(u_t, x_prev, alphas: AlphasLike,
     check_variances(var_rot1, var_trans, var_rot2)
     scale_rot1, scale_trans, scale_rot2 = (-np.sqrt(var_rot1), -np.sqrt(var_trans),
                                            -np.sqrt(var_rot2))
+    per_particle = any(np.ndim(value) for value in (scale_rot1, scale_trans, scale_rot2,
+                                                    rot1, trans, rot2))
+    if not per_particle:  # one control for all: Python floats are the cheapest operands
+        scale_rot1, scale_trans, scale_rot2, rot1, trans, rot2 = (
+            float(value) for value in (scale_rot1, scale_trans, scale_rot2, rot1, trans, rot2))
     for block in blocks(n):
-        size = block.stop - block.start
         noise = block_noise(rng, distribution, block, prepared_noise)
         rot1_hat, trans_hat, rot2_hat = noise  # views, filled in place below
-        rot1_hat *= block_of(scale_rot1, block)
-        rot1_hat += block_of(rot1, block)
-        trans_hat *= block_of(scale_trans, block)
-        trans_hat += block_of(trans, block)
-        rot2_hat *= block_of(scale_rot2, block)
-        rot2_hat += block_of(rot2, block)
-
+        if per_particle:
+            rot1_hat *= block_of(scale_rot1, block)
+            rot1_hat += block_of(rot1, block)
+            trans_hat *= block_of(scale_trans, block)
+            trans_hat += block_of(trans, block)
+            rot2_hat *= block_of(scale_rot2, block)
+            rot2_hat += block_of(rot2, block)
+        else:
+            rot1_hat *= scale_rot1
+            rot1_hat += rot1
+            trans_hat *= scale_trans
+            trans_hat += trans
+            rot2_hat *= scale_rot2
+            rot2_hat += rot2
+        previous = x_prev[block]
         heading = rot1_hat  # theta + rot1_hat, reusing the buffer
-        heading += x_prev[block, 2]
+        heading += previous[:, 2]
         rot2_hat += heading  # final heading before wrapping
-        advance_positions(x_prev[block], out[block], heading, trans_hat, fast_trig)
-        wrap_angle(rot2_hat, out=out[block, 2], scratch=scratch('turns', (size,)))
+        target = out[block]
+        advance_positions(previous, target, heading, trans_hat, fast_trig)
+        wrap_into(rot2_hat, target[:, 2])
     return out
 
 

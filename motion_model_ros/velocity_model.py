@@ -16,13 +16,14 @@ the book's formulas are defined:
   special case. See :func:`velocity_inverse`.
 """
 
+import math
 from typing import Optional, Sequence, Union
 
 import numpy as np
 
 from ._particle_arrays import (advance_positions, block_noise, block_of, blocks,
                                check_variances, combine_log_terms, divide_by_jacobian,
-                               output_array, particle_array, scratch)
+                               output_array, particle_array, scratch, wrap_into)
 from .alphas import VelocityAlphas
 from .angles import wrap_angle
 from .noise import check_distribution, log_prob
@@ -51,24 +52,70 @@ def _check_dt_array(dt) -> np.ndarray:
     return dt
 
 
-def _sin_over(half_turn: np.ndarray, fast_trig: bool) -> np.ndarray:
-    """Return ``sin(h) / h`` element-wise, 1 at ``h = 0``."""
-    shape = half_turn.shape
+def _sinc_series():
+    """
+    Return the coefficients and ranges of the truncated Taylor series of ``sin(h) / (2 h)``.
+
+    ``coefficients[k] = (-1)^k / (2 (2k + 1)!)`` multiplies ``h^(2k)``; ``limits[K]`` is the
+    largest ``h^2`` for which the terms up to ``k = K`` are exact to ``2^-55`` (the first
+    omitted term of this alternating series bounds the error).
+    """
+    coefficients = [(-1.0) ** k / (2.0 * math.factorial(2 * k + 1)) for k in range(10)]
+    limits = [(math.factorial(2 * k + 3) * 2.0 ** -55) ** (1.0 / (k + 1)) for k in range(9)]
+    return coefficients, limits
+
+
+_SINC_COEFFICIENTS, _SINC_LIMITS = _sinc_series()
+
+
+def _half_chord(half_turn: np.ndarray, fast_trig: bool) -> np.ndarray:
+    """
+    Return ``sin(h) / (2 h)`` element-wise (``S / 2``), ``1/2`` at ``h = 0``.
+
+    A particle's half turn ``h = omega_hat dt / 2`` is small in practice, so the block is
+    evaluated as the shortest Taylor polynomial in ``h^2`` that is exact to ``2^-55`` for
+    the block's largest ``|h|`` (4 terms for ``|h| < 0.13``, 8 up to ``|h| < 1.07``): a few
+    float64 roundings, no division, no ``0 / 0``. Beyond that, float64 uses
+    ``sin(h) = 2 t / (1 + t^2)``, ``t = tan(h / 2)`` (numpy's SIMD tangent instead of a scalar
+    libm sine) and ``fast_trig`` a float32 sine; there the series ``1 - h^2 / 6`` (error
+    below ``h^4 / 120 < 1e-18`` for ``|h| < 1e-4``) avoids ``0 / 0`` and underflow.
+    """
+    size = half_turn.shape[0]
+    ratio = scratch('chord', size)
+    square = np.square(half_turn, out=scratch('square', size))
+    largest = float(np.maximum.reduce(square)) if size else 0.0
+    for terms, limit in enumerate(_SINC_LIMITS):
+        if largest <= limit:
+            if terms == 0:
+                ratio.fill(0.5)
+                return ratio
+            np.multiply(square, _SINC_COEFFICIENTS[terms], out=ratio)
+            ratio += _SINC_COEFFICIENTS[terms - 1]
+            for coefficient in _SINC_COEFFICIENTS[terms - 2::-1]:
+                ratio *= square
+                ratio += coefficient
+            return ratio
     if fast_trig:
-        sine = scratch('sine32', shape, np.float32)
+        sine = scratch('sine32', size, np.float32)
         np.copyto(sine, half_turn, casting='same_kind')
         np.sin(sine, out=sine)
-    else:
-        sine = np.sin(half_turn, out=scratch('sine', shape))
-    small = np.less(np.abs(half_turn, out=scratch('series', shape)), 1e-4,
-                    out=scratch('small', shape, np.bool_))
-    ratio = scratch('chord', shape)
-    with np.errstate(invalid='ignore', divide='ignore'):
         np.divide(sine, half_turn, out=ratio)
-    series = np.square(half_turn, out=scratch('series', shape))
-    series *= -1.0 / 6.0
-    series += 1.0
-    np.copyto(ratio, series, where=small)
+        ratio *= 0.5
+    else:
+        tangent = np.multiply(half_turn, 0.5, out=scratch('quarter', size))
+        np.tan(tangent, out=tangent)
+        np.multiply(tangent, tangent, out=ratio)
+        ratio += 1.0
+        ratio *= half_turn
+        np.divide(tangent, ratio, out=ratio)
+    small = np.less(np.abs(half_turn, out=square), 1e-4, out=scratch('small', size, np.bool_))
+    if small.any():
+        where = np.flatnonzero(small)
+        series = np.square(half_turn[where])
+        series *= -1.0 / 6.0
+        series += 1.0
+        series *= 0.5
+        ratio[where] = series
     return ratio
 
 
@@ -107,8 +154,9 @@ def sample_motion_model_velocity(u_t, x_prev, dt: float, alphas: AlphasLike,
     :param rng: the random generator.
     :param distribution: ``'normal'``, ``'normal_12'`` or ``'triangular'``.
     :param out: ``(N, 3)`` float64 array for the result; may be ``x_prev`` itself (in place).
-    :param fast_trig: evaluate cos/sin in float32 (see ``advance_positions``): 2x faster
-        sampling, step error below 1e-6 of the step length.
+    :param fast_trig: evaluate the heading's trigonometry in float32 (see
+        ``advance_positions``): step error below 1e-6 of the step length. The float64 default
+        is nearly as fast (a SIMD tangent of the half angle instead of libm's sin and cos).
     :param prepared_noise: the standardised noise for this call from
         :func:`~motion_model_ros.noise.draw_sampler_noise` (drawn ahead, e.g. on another
         thread); it is consumed (overwritten) and gives the same result as drawing here.
@@ -135,28 +183,39 @@ def sample_motion_model_velocity(u_t, x_prev, dt: float, alphas: AlphasLike,
     check_variances(var_v, var_omega, var_gamma)
     scale_v, scale_omega, scale_gamma = (np.sqrt(var_v), np.sqrt(var_omega),
                                          np.sqrt(var_gamma) * dt)
-    for block in blocks(x_prev.shape[0]):
-        size = block.stop - block.start
-        noise = block_noise(rng, distribution, block, prepared_noise)
-        v_hat, half_turn, turn = noise  # views, filled in place below
-        v_hat *= block_of(scale_v, block)
-        v_hat += block_of(v, block)
-        v_hat *= dt  # now the arc length v_hat dt
-        half_turn *= block_of(scale_omega, block)
-        half_turn += block_of(omega, block)
-        half_turn *= 0.5 * dt  # phi / 2 = omega_hat dt / 2
-        turn *= block_of(scale_gamma, block)  # gamma_hat dt
+    per_particle = any(np.ndim(value) for value in (scale_v, scale_omega, scale_gamma, v,
+                                                    omega))
+    if not per_particle:  # one control for all: Python floats are the cheapest operands
+        scale_v, scale_omega, scale_gamma, v, omega = (
+            float(value) for value in (scale_v, scale_omega, scale_gamma, v, omega))
+        arc_scale, arc_offset = scale_v * 2.0 * dt, v * 2.0 * dt
+    with np.errstate(invalid='ignore', divide='ignore'):  # 0 / 0 at h = 0: series instead
+        for block in blocks(x_prev.shape[0]):
+            noise = block_noise(rng, distribution, block, prepared_noise)
+            v_hat, half_turn, turn = noise  # views, filled in place below
+            if per_particle:
+                v_hat *= block_of(scale_v, block)
+                v_hat += block_of(v, block)
+                v_hat *= 2.0 * dt  # now twice the arc length, 2 v_hat dt
+            else:  # (noise scale_v + v) 2 dt, folded
+                v_hat *= arc_scale
+                v_hat += arc_offset
+            half_turn *= block_of(scale_omega, block) if per_particle else scale_omega
+            half_turn += block_of(omega, block) if per_particle else omega
+            half_turn *= 0.5 * dt  # phi / 2 = omega_hat dt / 2
+            turn *= block_of(scale_gamma, block) if per_particle else scale_gamma
 
-        # chord = v_hat dt S, with S = sin(phi/2) / (phi/2); near 0 the series 1 - h^2/6
-        # (error below h^4/120 < 1e-18 for |h| < 1e-4) avoids 0/0 and float32 underflow
-        chord = _sin_over(half_turn, fast_trig)
-        chord *= v_hat
-        heading = v_hat  # theta + phi/2, reusing the buffer
-        np.add(x_prev[block, 2], half_turn, out=heading)
-        turn += heading
-        turn += half_turn  # theta + phi + gamma_hat dt
-        advance_positions(x_prev[block], out[block], heading, chord, fast_trig)
-        wrap_angle(turn, out=out[block, 2], scratch=scratch('turns', (size,)))
+            # chord = v_hat dt S, with S = sin(phi/2) / (phi/2)
+            chord = _half_chord(half_turn, fast_trig)
+            chord *= v_hat
+            previous = x_prev[block]
+            heading = v_hat  # theta + phi/2, reusing the buffer
+            np.add(previous[:, 2], half_turn, out=heading)
+            turn += heading
+            turn += half_turn  # theta + phi + gamma_hat dt
+            target = out[block]
+            advance_positions(previous, target, heading, chord, fast_trig)
+            wrap_into(turn, target[:, 2])
     return out
 
 
