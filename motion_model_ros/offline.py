@@ -345,12 +345,14 @@ def resolve_parameters(values: Mapping[str, Any]) -> Dict[str, Any]:
                if name not in conversions.PARAMETER_SPECS and name not in RCLPY_PARAMETERS]
     if unknown:
         hints = []
+        guessed = True
         for name in unknown:
             close = difflib.get_close_matches(name, list(conversions.PARAMETER_SPECS), 1)
             hints.append(f'{name!r}' + (f' (did you mean {close[0]!r}?)' if close else ''))
+            guessed = guessed and bool(close)
+        names = ', '.join(spec.name for spec in conversions.PARAMETERS)
         raise OfflineError(f'unknown parameter{"s" if len(unknown) > 1 else ""} '
-                           f'{", ".join(hints)}; the node has: '
-                           f'{", ".join(spec.name for spec in conversions.PARAMETERS)}')
+                           f'{", ".join(hints)}' + ('' if guessed else f'; the node has: {names}'))
     known = {name: value for name, value in values.items()
              if name in conversions.PARAMETER_SPECS}
     try:
@@ -491,6 +493,36 @@ class MessageHandler:
 
 #: Engine resets after which the cloud differs from the last one published.
 REDRAWS = ('initialized_from_odometry', 'time_went_backwards')
+
+
+def encode_cloud(engine: MotionPredictor, frame_id: str, max_poses: int, stamp: Stamp) -> bytes:
+    """
+    Return the engine's particles as the node publishes them: a serialised PoseArray.
+
+    Thinned evenly to at most ``max_poses`` (``max_published_poses``; 0 = all), with the
+    engine's ``fast_trig`` setting for the quaternions.
+
+    :raises ValueError: the cloud cannot be encoded (e.g. not finite).
+    """
+    poses = engine.particles.poses
+    picks = conversions.decimation_indices(len(poses), max_poses)
+    return encode_pose_array(poses if picks is None else poses[picks], frame_id, *stamp,
+                             fast_trig=engine.config.fast_trig)
+
+
+def encode_estimate(engine: MotionPredictor, frame_id: str, stamp: Stamp) -> bytes:
+    """
+    Return the cloud's mean and covariance as the node publishes them.
+
+    A serialised PoseWithCovarianceStamped of every particle: circular mean of the yaw,
+    covariance in the x, y and yaw entries of the 6x6 matrix (m^2, m rad, rad^2).
+
+    :raises ValueError: the estimate cannot be encoded (e.g. an overflowed covariance).
+    """
+    particles = engine.particles
+    mean = particles.mean()
+    covariance = conversions.pose_covariance_6x6(particles.covariance(mean))
+    return encode_pose_with_covariance_stamped(mean, covariance, frame_id, *stamp)
 
 
 class TimerEmulation:
@@ -715,20 +747,13 @@ class OfflinePredictor:
                                f'{self.stats.messages} messages: {_one_line(exc)}') from None
 
     def _encode(self, engine: MotionPredictor, stamp: Stamp) -> CloudOutput:
-        poses = engine.particles.poses
-        picks = conversions.decimation_indices(len(poses), self.max_poses)
         cloud = estimate = None
         try:
-            cloud = encode_pose_array(poses if picks is None else poses[picks],
-                                      self.frame_id, *stamp)
+            cloud = encode_cloud(engine, self.frame_id, self.max_poses, stamp)
         except ValueError as error:  # as the node: never write a NaN cloud
             self._warn('cloud_not_published', str(error))
-        particles = engine.particles
-        mean = particles.mean()
-        covariance = conversions.pose_covariance_6x6(particles.covariance(mean))
         try:
-            estimate = encode_pose_with_covariance_stamped(mean, covariance, self.frame_id,
-                                                           *stamp)
+            estimate = encode_estimate(engine, self.frame_id, stamp)
         except ValueError as error:
             self._warn('cloud_not_published', str(error))
         return CloudOutput(stamp, cloud, estimate)

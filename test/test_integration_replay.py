@@ -192,8 +192,8 @@ def test_replay_through_node_matches_offline(bags, tmp_path, model, storage):
     # the last cloud is where both runs end: the same particles
     assert clouds[-1][12:] == clouds_of(offline_messages)[-1][12:]
     print(f'\n[{model}/{storage}] {len(clouds)} clouds identical to offline ({rounded} stamps '
-          f'rounded differently, {skipped // 2} tail clouds skipped), position variance {variances[0]:.3f} -> '
-          f'{variances[-1]:.3f} m^2, online run {wall:.1f} s, offline '
+          f'rounded differently, {skipped // 2} tail clouds skipped), position variance '
+          f'{variances[0]:.3f} -> {variances[-1]:.3f} m^2, online run {wall:.1f} s, offline '
           f'{offline_stats.wall_time:.2f} s')
 
 

@@ -447,6 +447,122 @@ def test_timer_emulation_fires_on_the_grid():
     assert fired[-1] == 2_100_000_000
 
 
+def _ros_messages():
+    """Return a scripted input sequence as rclpy messages: (receipt clock ns, kind, message)."""
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import Twist, TwistStamped
+    from nav_msgs.msg import Odometry
+
+    def odometry(sec, nanosec, x, yaw=0.0, v=0.0, omega=0.0, w=None):
+        msg = Odometry()
+        msg.header.stamp = Time(sec=sec, nanosec=nanosec)
+        msg.pose.pose.position.x = float(x)
+        msg.pose.pose.orientation.z = math.sin(yaw / 2)
+        msg.pose.pose.orientation.w = math.cos(yaw / 2) if w is None else w
+        msg.twist.twist.linear.x = float(v)
+        msg.twist.twist.angular.z = float(omega)
+        return msg
+
+    def twist(v, omega, stamp=None):
+        msg = Twist() if stamp is None else TwistStamped()
+        inner = msg if stamp is None else msg.twist
+        inner.linear.x, inner.angular.z = float(v), float(omega)
+        if stamp is not None:
+            msg.header.stamp = Time(sec=stamp[0], nanosec=stamp[1])
+        return msg
+
+    s = 1_000_000_000
+    return [
+        (10 * s, 'odometry', odometry(10, 0, 0.0, v=0.5)),
+        (10 * s + 50_000_000, 'twist', twist(0.5, 0.2)),
+        (10 * s + 100_000_000, 'odometry', odometry(10, 100_000_000, 0.05, v=0.5, omega=0.2)),
+        (10 * s + 230_000_000, 'odometry', odometry(0, 0, 0.3, 0.1, v=0.5, omega=0.2)),
+        (11 * s + 300_000_000, 'odometry', odometry(10, 1_300_000_000, 0.7, 0.3, v=0.4)),
+        (11 * s + 400_000_000, 'odometry', odometry(11, 400_000_000, 0.8, w=0.0)),
+        (11 * s + 900_000_000, 'timer', None),
+        (12 * s, 'twist_stamped', twist(0.3, -0.4, (11, 950_000_000))),
+        (12 * s + 100_000_000, 'odometry', odometry(12, 100_000_000, 1.2, 0.2, v=0.3)),
+        (12 * s + 200_000_000, 'twist', twist(0.6, 0.0)),
+        (13 * s, 'timer', None),
+        (13 * s + 500_000_000, 'odometry', odometry(10, 0, 0.0)),  # time went backwards
+        (13 * s + 600_000_000, 'odometry', odometry(10, 500_000_000, 0.4, 0.5, v=0.5)),
+        (14 * s, 'timer', None),
+    ]
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('parameters', [
+    {'update_min_d': 0.2, 'update_min_a': 0.1},
+    {**VELOCITY_ODOM, 'max_published_poses': 7, 'fast_trig': True},
+    {'model': 'velocity', 'update_rate': 5.0, 'noise.distribution': 'triangular'},
+], ids=['odometry', 'velocity_odom', 'velocity_cmd_vel'])
+def test_handler_mirrors_the_node_in_process(parameters):
+    """
+    The node's callbacks and :class:`MessageHandler` on the same inputs publish the same bytes.
+
+    Until the node delegates to the handler, this keeps the two copies in step: the node is
+    built in-process (no messages cross DDS), its clock and publishers replaced by the test's.
+    """
+    node_module = pytest.importorskip('motion_model_ros.node')
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    values = {'random_seed': 5, 'num_particles': 40, **parameters}
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        node = node_module.MotionModelNode(
+            f'handler_mirror_{os.getpid()}', context=context,
+            parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
+        clock = [0]
+        published = []
+
+        class Publisher:
+            def __init__(self, kind):
+                self.kind = kind
+
+            def get_subscription_count(self):
+                return 1
+
+            def publish(self, data):
+                published.append((self.kind, bytes(data)))
+
+        node._now = lambda: offline.clock_reading(clock[0])
+        node._cloud_pub, node._pose_pub = Publisher('cloud'), Publisher('estimate')
+        config = conversions.config_from_parameters(values)
+        mirrored = []
+        warnings = {}
+
+        def publish(stamp):
+            mirrored.append(('cloud', offline.encode_cloud(
+                handler.engine, 'odom', values.get('max_published_poses', 0), stamp)))
+            mirrored.append(('estimate', offline.encode_estimate(handler.engine, 'odom',
+                                                                 stamp)))
+
+        def warn(kind, detail):
+            warnings[kind] = warnings.get(kind, 0) + 1
+        handler = MessageHandler(MotionPredictor(config), 'odom',
+                                 lambda: offline.clock_reading(clock[0]), publish, warn)
+        node_calls = {'odometry': node._on_odometry, 'twist': node._on_twist,
+                      'twist_stamped': node._on_twist_stamped}
+        for receipt, kind, msg in _ros_messages():
+            clock[0] = receipt
+            if kind == 'timer':
+                node._on_timer()
+                handler.timer(1.0 / config.update_rate)
+            else:
+                node_calls[kind](msg)
+                getattr(handler, kind)(msg)
+            assert published == mirrored, kind
+        assert len(published) >= 6
+        assert node._warnings.counts == warnings
+        assert np.array_equal(node.engine.particles.poses, handler.engine.particles.poses)
+        node.destroy_node()
+    finally:
+        context.try_shutdown()
+
+
 # --------------------------------------------------------------------------------------------
 # Runs
 
