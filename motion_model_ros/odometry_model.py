@@ -76,7 +76,8 @@ def odometry_variances(delta_rot1, delta_trans, delta_rot2, alphas: AlphasLike,
 
     :return: ``(var_rot1, var_trans, var_rot2)`` in rad^2, m^2, rad^2.
     """
-    a1, a2, a3, a4 = OdometryAlphas.coerce(alphas).as_tuple()
+    alphas = OdometryAlphas.coerce(alphas)  # fields directly: as_tuple() deep-copies
+    a1, a2, a3, a4 = alphas.alpha1, alphas.alpha2, alphas.alpha3, alphas.alpha4
     rot1 = rotation_noise_magnitude(delta_rot1, fold_reverse)
     rot2 = rotation_noise_magnitude(delta_rot2, fold_reverse)
     trans2 = np.square(delta_trans)

@@ -57,11 +57,13 @@ def _sinc_series():
     Return the coefficients and ranges of the truncated Taylor series of ``sin(h) / (2 h)``.
 
     ``coefficients[k] = (-1)^k / (2 (2k + 1)!)`` multiplies ``h^(2k)``; ``limits[K]`` is the
-    largest ``h^2`` for which the terms up to ``k = K`` are exact to ``2^-55`` (the first
-    omitted term of this alternating series bounds the error).
+    largest ``h^2`` for which the terms up to ``k = K`` are exact to ``2^-53`` relative, one
+    float64 rounding (the first omitted term of this alternating series bounds the error,
+    and the sum is at least ``sin(1.14) / 1.14 > 0.77``).
     """
     coefficients = [(-1.0) ** k / (2.0 * math.factorial(2 * k + 1)) for k in range(10)]
-    limits = [(math.factorial(2 * k + 3) * 2.0 ** -55) ** (1.0 / (k + 1)) for k in range(9)]
+    limits = [(math.factorial(2 * k + 3) * 0.77 * 2.0 ** -53) ** (1.0 / (k + 1))
+              for k in range(9)]
     return coefficients, limits
 
 
@@ -73,8 +75,8 @@ def _half_chord(half_turn: np.ndarray, fast_trig: bool) -> np.ndarray:
     Return ``sin(h) / (2 h)`` element-wise (``S / 2``), ``1/2`` at ``h = 0``.
 
     A particle's half turn ``h = omega_hat dt / 2`` is small in practice, so the block is
-    evaluated as the shortest Taylor polynomial in ``h^2`` that is exact to ``2^-55`` for
-    the block's largest ``|h|`` (4 terms for ``|h| < 0.13``, 8 up to ``|h| < 1.07``): a few
+    evaluated as the shortest Taylor polynomial in ``h^2`` that is exact to ``2^-53`` for
+    the block's largest ``|h|`` (4 terms for ``|h| < 0.048``, 9 up to ``|h| < 1.13``): a few
     float64 roundings, no division, no ``0 / 0``. Beyond that, float64 uses
     ``sin(h) = 2 t / (1 + t^2)``, ``t = tan(h / 2)`` (numpy's SIMD tangent instead of a scalar
     libm sine) and ``fast_trig`` a float32 sine; there the series ``1 - h^2 / 6`` (error
@@ -95,19 +97,20 @@ def _half_chord(half_turn: np.ndarray, fast_trig: bool) -> np.ndarray:
                 ratio *= square
                 ratio += coefficient
             return ratio
-    if fast_trig:
-        sine = scratch('sine32', size, np.float32)
-        np.copyto(sine, half_turn, casting='same_kind')
-        np.sin(sine, out=sine)
-        np.divide(sine, half_turn, out=ratio)
-        ratio *= 0.5
-    else:
-        tangent = np.multiply(half_turn, 0.5, out=scratch('quarter', size))
-        np.tan(tangent, out=tangent)
-        np.multiply(tangent, tangent, out=ratio)
-        ratio += 1.0
-        ratio *= half_turn
-        np.divide(tangent, ratio, out=ratio)
+    with np.errstate(invalid='ignore', divide='ignore'):  # 0 / 0 at h = 0: series below
+        if fast_trig:
+            sine = scratch('sine32', size, np.float32)
+            np.copyto(sine, half_turn, casting='same_kind')
+            np.sin(sine, out=sine)
+            np.divide(sine, half_turn, out=ratio)
+            ratio *= 0.5
+        else:
+            tangent = np.multiply(half_turn, 0.5, out=scratch('quarter', size))
+            np.tan(tangent, out=tangent)
+            np.multiply(tangent, tangent, out=ratio)
+            ratio += 1.0
+            ratio *= half_turn
+            np.divide(tangent, ratio, out=ratio)
     small = np.less(np.abs(half_turn, out=square), 1e-4, out=scratch('small', size, np.bool_))
     if small.any():
         where = np.flatnonzero(small)
@@ -126,7 +129,9 @@ def velocity_variances(v, omega, alphas: AlphasLike):
     :return: ``(alpha1 v^2 + alpha2 omega^2, alpha3 v^2 + alpha4 omega^2,
         alpha5 v^2 + alpha6 omega^2)`` in (m/s)^2, (rad/s)^2, (rad/s)^2.
     """
-    a1, a2, a3, a4, a5, a6 = VelocityAlphas.coerce(alphas).as_tuple()
+    alphas = VelocityAlphas.coerce(alphas)  # fields directly: as_tuple() deep-copies
+    a1, a2, a3, a4, a5, a6 = (alphas.alpha1, alphas.alpha2, alphas.alpha3, alphas.alpha4,
+                              alphas.alpha5, alphas.alpha6)
     v2 = np.square(v)
     omega2 = np.square(omega)
     return a1 * v2 + a2 * omega2, a3 * v2 + a4 * omega2, a5 * v2 + a6 * omega2
@@ -189,33 +194,32 @@ def sample_motion_model_velocity(u_t, x_prev, dt: float, alphas: AlphasLike,
         scale_v, scale_omega, scale_gamma, v, omega = (
             float(value) for value in (scale_v, scale_omega, scale_gamma, v, omega))
         arc_scale, arc_offset = scale_v * 2.0 * dt, v * 2.0 * dt
-    with np.errstate(invalid='ignore', divide='ignore'):  # 0 / 0 at h = 0: series instead
-        for block in blocks(x_prev.shape[0]):
-            noise = block_noise(rng, distribution, block, prepared_noise)
-            v_hat, half_turn, turn = noise  # views, filled in place below
-            if per_particle:
-                v_hat *= block_of(scale_v, block)
-                v_hat += block_of(v, block)
-                v_hat *= 2.0 * dt  # now twice the arc length, 2 v_hat dt
-            else:  # (noise scale_v + v) 2 dt, folded
-                v_hat *= arc_scale
-                v_hat += arc_offset
-            half_turn *= block_of(scale_omega, block) if per_particle else scale_omega
-            half_turn += block_of(omega, block) if per_particle else omega
-            half_turn *= 0.5 * dt  # phi / 2 = omega_hat dt / 2
-            turn *= block_of(scale_gamma, block) if per_particle else scale_gamma
+    for block in blocks(x_prev.shape[0]):
+        noise = block_noise(rng, distribution, block, prepared_noise)
+        v_hat, half_turn, turn = noise  # views, filled in place below
+        if per_particle:
+            v_hat *= block_of(scale_v, block)
+            v_hat += block_of(v, block)
+            v_hat *= 2.0 * dt  # now twice the arc length, 2 v_hat dt
+        else:  # (noise scale_v + v) 2 dt, folded
+            v_hat *= arc_scale
+            v_hat += arc_offset
+        half_turn *= block_of(scale_omega, block) if per_particle else scale_omega
+        half_turn += block_of(omega, block) if per_particle else omega
+        half_turn *= 0.5 * dt  # phi / 2 = omega_hat dt / 2
+        turn *= block_of(scale_gamma, block) if per_particle else scale_gamma
 
-            # chord = v_hat dt S, with S = sin(phi/2) / (phi/2)
-            chord = _half_chord(half_turn, fast_trig)
-            chord *= v_hat
-            previous = x_prev[block]
-            heading = v_hat  # theta + phi/2, reusing the buffer
-            np.add(previous[:, 2], half_turn, out=heading)
-            turn += heading
-            turn += half_turn  # theta + phi + gamma_hat dt
-            target = out[block]
-            advance_positions(previous, target, heading, chord, fast_trig)
-            wrap_into(turn, target[:, 2])
+        # chord = v_hat dt S, with S = sin(phi/2) / (phi/2)
+        chord = _half_chord(half_turn, fast_trig)
+        chord *= v_hat
+        previous = x_prev[block]
+        heading = v_hat  # theta + phi/2, reusing the buffer
+        np.add(previous[:, 2], half_turn, out=heading)
+        turn += heading
+        turn += half_turn  # theta + phi + gamma_hat dt
+        target = out[block]
+        advance_positions(previous, target, heading, chord, fast_trig)
+        wrap_into(turn, target[:, 2])
     return out
 
 
