@@ -14,7 +14,7 @@ seed reproduces a run exactly.
 
 import math
 import sys
-from typing import Callable, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseWithCovarianceStamped, Twist, TwistStamped
@@ -355,3 +355,45 @@ def spoiled_payloads(rng: np.random.Generator, make: Callable[[], object], count
                      ) -> List[Tuple[str, bytes]]:
     """Return ``count`` ``(mutation, bytes)`` pairs, each a fresh ``make()`` message spoiled."""
     return [mutate_cdr(rng, data) for data in serialized([make() for _ in range(count)])]
+
+
+# --- parameters ----------------------------------------------------------------------------
+
+#: Values of a wrong type for any parameter (an int is legal for a float parameter).
+WRONG_TYPES = ('1.0', None, [1.0], b'\x01', True, 3, 2.5, 'true', [True], ['odometry'])
+BAD_STRINGS = ('', 'ackermann', 'ODOMETRY', 'normal ', '\x00', 'x' * 1000)
+
+
+def random_parameter_value(rng: np.random.Generator, spec: Any,
+                           ranges: Optional[Dict[str, Tuple[float, float]]] = None
+                           ) -> Tuple[Any, bool]:
+    """
+    Return ``(value, surely_valid)`` for a ``conversions.ParameterSpec``.
+
+    Half the values are legal (within ``ranges[spec.name]`` if given, else the spec's range),
+    a quarter out of range, non-finite or not a choice, a quarter of a wrong type. A value
+    that is not surely valid may still be legal (an int for a float, a bool's 0 or 1).
+    """
+    roll = rng.random()
+    if roll < 0.5:
+        if spec.choices:
+            return spec.choices[int(rng.integers(len(spec.choices)))], True
+        if spec.kind is bool:
+            return bool(rng.integers(2)), True
+        if spec.kind is str:
+            return spec.default, True
+        low, high = (ranges or {}).get(spec.name, (spec.low, spec.high))
+        low = -1e3 if low is None else low
+        high = 1e3 if high is None else high
+        if spec.kind is int:
+            return int(rng.integers(int(low), int(high) + 1)), True
+        return float(rng.uniform(low, high)), True
+    if roll < 0.75:
+        if spec.choices or spec.kind is str:
+            return BAD_STRINGS[int(rng.integers(len(BAD_STRINGS)))], False
+        if spec.kind is bool:
+            return int(rng.integers(2)), False
+        if spec.kind is int:
+            return int(rng.choice([-1, -(2 ** 62), 2 ** 62, 10 ** 8])), False
+        return SPECIAL_FLOATS[int(rng.integers(len(SPECIAL_FLOATS)))], False
+    return WRONG_TYPES[int(rng.integers(len(WRONG_TYPES)))], False

@@ -17,7 +17,7 @@ import signal
 import time
 from typing import Any, Dict, List, Optional, Tuple
 
-from fuzz_messages import mutate_cdr, MessageFuzzer, SPECIAL_FLOATS
+from fuzz_messages import MessageFuzzer, mutate_cdr, random_parameter_value
 from geometry_msgs.msg import PoseWithCovarianceStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -350,36 +350,6 @@ def test_a_non_finite_cloud_is_redrawn():
     assert outcome.reset in _WARNINGS
 
 
-def _random_value(rng: np.random.Generator, spec: conversions.ParameterSpec) -> Tuple[Any, bool]:
-    """Return ``(value, surely_valid)`` for ``spec``: valid, out of range or of a wrong type."""
-    roll = rng.random()
-    if roll < 0.5:  # valid
-        if spec.choices:
-            return spec.choices[int(rng.integers(len(spec.choices)))], True
-        if spec.kind is bool:
-            return bool(rng.integers(2)), True
-        if spec.kind is str:
-            return spec.default, True
-        low = spec.low if spec.low is not None else -1e3
-        high = spec.high if spec.high is not None else 1e3
-        if spec.name == 'num_particles':
-            high = 3000
-        if spec.kind is int:
-            return int(rng.integers(int(low), int(high) + 1)), True
-        return float(rng.uniform(low, high)), True
-    if roll < 0.75:  # out of range or not a choice
-        if spec.choices or spec.kind is str:
-            return ['', 'ackermann', 'ODOMETRY', 'normal ', '\x00'][int(rng.integers(5))], False
-        if spec.kind is bool:
-            return int(rng.integers(2)), False
-        special = SPECIAL_FLOATS[int(rng.integers(len(SPECIAL_FLOATS)))]
-        if spec.kind is int:
-            return int(rng.choice([-1, -(2 ** 62), 2 ** 62, 10 ** 8])), False
-        return special, False
-    wrong = ['1.0', None, [1.0], b'\x01', True, 3, 2.5, 'true']  # wrong types
-    return wrong[int(rng.integers(len(wrong)))], False
-
-
 def test_fuzzed_parameter_sets_are_refused_whole_or_taken_exactly():
     rng = np.random.default_rng(2024)
     engine = MotionPredictor(PredictorConfig(num_particles=100, random_seed=1))
@@ -393,7 +363,7 @@ def test_fuzzed_parameter_sets_are_refused_whole_or_taken_exactly():
             change, surely_valid = {}, True
             for index in names:
                 spec = conversions.PARAMETERS[index]
-                value, valid = _random_value(rng, spec)
+                value, valid = random_parameter_value(rng, spec, {'num_particles': (1, 3000)})
                 change[spec.name] = value
                 surely_valid &= valid
             try:
