@@ -21,7 +21,8 @@ being handled. Hence (:class:`MessageHandler`):
 * an unstamped ``Twist`` holds from its record time (the node stamps it with its clock on
   receipt, which with ``/clock`` is the record time up to the clock's granularity);
 * the node's timer, which calls ``advance(now - 1 / update_rate)`` on the ROS clock, fires at
-  every multiple of its period that the bag clock passes (:class:`TimerEmulation`); after the
+  every multiple of its period that the bag clock passes (:class:`TimerEmulation`, reading
+  the clock 1 us past the multiple, as the node reads the first ``/clock`` after it); after the
   last message the clock runs on until no command can be in force any more
   (``cmd_vel_timeout`` + 3 periods), as it does online while the replay settles.
 
@@ -91,6 +92,11 @@ POSE_WITH_COVARIANCE_TYPE = 'geometry_msgs/msg/PoseWithCovarianceStamped'
 #: What the node publishes (relative names in the root namespace).
 CLOUD_TOPIC = '/particlecloud'
 ESTIMATE_TOPIC = '/pose_estimate'
+#: The emulated timer reads the clock this long (ns) after the multiple of its period at
+#: which it fires, as the node reads the first /clock value past it: ``now - period`` then
+#: lies past the grid time one period back despite float rounding, so each firing processes
+#: exactly one grid time (fired exactly at the multiple, rounding could leave it for the next).
+TIMER_READING_DELAY_NS = 1000
 #: Period of the progress line (s).
 PROGRESS_PERIOD = 1.0
 #: Depths of the node's publishers (``node.CLOUD_QOS``, ``node.POSE_ESTIMATE_QOS``).
@@ -532,7 +538,7 @@ class TimerEmulation:
     rclpy's timer fires when the clock passes its next call time; call times lie on the
     multiples of the period (``int(1 / update_rate * 1e9)`` ns, as ``create_timer`` rounds
     it) counted from the clock at creation, which with ``use_sim_time`` is 0. Here each
-    multiple the bag clock passes fires once, with the clock at that multiple. Where the clock
+    multiple the bag clock passes fires once (``fire`` gets the multiple). Where the clock
     jumps over more than ``max_fires`` multiples at once (a long gap), the first ones and the
     last one fire: after ``cmd_vel_timeout`` no command is in force, the engine skips idle grid
     times, and the particles are the same either way.
@@ -790,7 +796,7 @@ class OfflinePredictor:
                                    int(math.ceil(span * self.config.update_rate)) + 2)
 
             def fire(clock_ns: int) -> None:
-                clock[0] = clock_ns
+                clock[0] = clock_ns + TIMER_READING_DELAY_NS
                 handler.timer(timer.period)
             timer.fire = fire
         dispatch = {topic: (msgtype, getattr(handler, method))

@@ -166,9 +166,10 @@ def bags(tmp_path_factory):
 @pytest.mark.parametrize('storage', ['sqlite3', 'mcap'])
 @pytest.mark.parametrize('model', ['odometry', 'velocity_odom'])
 def test_replay_through_node_matches_offline(bags, tmp_path, model, storage):
+    # a 5 Hz grid: the node has one period (50 ms at RATE) to handle each odometry message
     parameters = {'random_seed': SEED, 'num_particles': PARTICLES,
                   'update_min_d': 0.1, 'update_min_a': 0.1, **NARROW_START,
-                  **(VELOCITY_ODOM if model == 'velocity_odom' else {})}
+                  **({**VELOCITY_ODOM, 'update_rate': 5.0} if model == 'velocity_odom' else {})}
     bag = bags[storage]
     recorded, wall = online(bag, tmp_path / 'online', parameters, storage=storage)
     offline_stats = run_offline(bag, tmp_path / 'offline', parameters, storage=storage)
@@ -239,13 +240,13 @@ def test_real_recording_through_node(tmp_path, model):
     """
     The Neato recording (Humble, best-effort /odom) through the node with both models.
 
-    The velocity model's grid runs at 2 Hz here: the recording's odometry arrives up to
+    The velocity model's grid runs at 1 Hz here: the recording's odometry arrives up to
     0.32 s after its stamp, and the node's timer waits one period for late messages.
     """
     if not REAL_BAG.is_dir():
         pytest.skip(f'real recording not present at {REAL_BAG}')
     parameters = {'random_seed': SEED, 'num_particles': 2000,
-                  **({**VELOCITY_ODOM, 'update_rate': 2.0} if model != 'odometry' else {})}
+                  **({**VELOCITY_ODOM, 'update_rate': 1.0} if model != 'odometry' else {})}
     recorded, wall = online(REAL_BAG, tmp_path / 'online', parameters, rate=10.0,
                             settle=0.5)
     stats = run_offline(REAL_BAG, tmp_path / 'offline', parameters)
@@ -259,7 +260,7 @@ def test_real_recording_through_node(tmp_path, model):
     else:
         with Reader(REAL_BAG) as reader:
             span = reader.duration / 1e9
-        assert expected <= span * 2.0 + 3
+        assert 0.5 * span <= expected <= span + 3  # 1 Hz while the odometry moves
     assert expected == stats.clouds
     assert all(np.isfinite(decode_pose_array(d)[3]).all() for d in clouds)
     assert estimates_finite(recorded)
