@@ -1,53 +1,40 @@
+#!/usr/bin/env python3
 """
-Benchmark: CDR-encode a particle cloud from numpy vs. build PoseArray objects and serialise.
+Benchmark cloud publication: CDR-encode a particle cloud from numpy vs. Python message objects.
 
-Prints ns per pose of ``motion_model_ros.cdr.encode_pose_array`` (and of ``decode_pose_array``)
-and of the baseline: a geometry_msgs/PoseArray built from Python message objects followed by
-``rclpy.serialization.serialize_message``.  Nothing is published and rclpy.init is never
-called, but the environment is still pinned to localhost DDS in case that changes.
+Measures ns per pose of ``motion_model_ros.cdr.encode_pose_array`` (float64, and
+``fast_trig``: float32 quaternion trigonometry) and of the baseline: a geometry_msgs/PoseArray
+built from Python message objects and serialised with ``rclpy.serialization
+.serialize_message``. Checks that the encoding equals ``serialize_message`` outside the
+alignment padding, and measures two floors in the same run: libm's float64 ``sin`` and ``cos``
+of the half yaws (what the float64 encoding must compute), and creating a fresh ``bytes``
+message of 56 bytes a pose and writing it once (memory and page faults). Nothing is
+published and rclpy.init is never called, but the environment is pinned to localhost DDS.
 
-Usage: python benchmarks/bench_cdr.py [--quick]
+Usage: ``python benchmarks/bench_cdr.py [--quick]``.
 """
 
-import os
+import argparse
+import math
 import sys
-import tempfile
+from typing import Dict, List, Sequence, Tuple
 
-# Before rclpy (or anything importing it) is loaded.
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.setdefault('ROS_DOMAIN_ID', '61')
-os.environ.setdefault('ROS_LOG_DIR', os.path.join(tempfile.gettempdir(), 'roslog_bench_cdr'))
-# The project runs with field checks on; they make the baseline slower.  Override to compare.
-os.environ.setdefault('ROS_PYTHON_CHECK_FIELDS', '1')
+import _common  # noqa: F401  (environment and sys.path first)
+from _common import best_seconds, Figure, interleaved_best, print_table  # noqa: I100
+import numpy as np
 
-import math  # noqa: E402
-import time  # noqa: E402
-from typing import Callable  # noqa: E402
+from motion_model_ros import cdr  # noqa: I100
+from motion_model_ros.cdr import decode_pose_array, encode_pose_array
 
-from geometry_msgs.msg import Pose, PoseArray  # noqa: E402
-import numpy as np  # noqa: E402
-from rclpy.serialization import serialize_message  # noqa: E402
-
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from motion_model_ros.cdr import decode_pose_array, encode_pose_array  # noqa: E402
-
-SIZES = (1_000, 10_000, 100_000, 1_000_000)
-BASELINE_MAX_N = 100_000  # the baseline takes ~1 s at 1e5 poses; 1e6 reuses that figure
-
-
-def best_seconds(function: Callable[[], object], repeats: int) -> float:
-    """Return the fastest of ``repeats`` wall-clock timings of ``function()`` (s)."""
-    function()  # warm up allocator, caches and lazy imports
-    best = math.inf
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        best = min(best, time.perf_counter() - start)
-    return best
+SECTION = 'cloud CDR'
+TARGET_NS = 5.0
+TARGET_SPEEDUP = 500.0
 
 
 def baseline(poses: np.ndarray, frame_id: str, sec: int, nanosec: int) -> bytes:
     """Build a PoseArray from Python message objects and serialise it, as a naive node would."""
+    from geometry_msgs.msg import Pose, PoseArray
+    from rclpy.serialization import serialize_message
     message = PoseArray()
     message.header.frame_id = frame_id
     message.header.stamp.sec = sec
@@ -64,34 +51,111 @@ def baseline(poses: np.ndarray, frame_id: str, sec: int, nanosec: int) -> bytes:
     return serialize_message(message)
 
 
-def main() -> None:
-    """Time both encoders for each size and print a table."""
-    quick = '--quick' in sys.argv[1:]
-    rng = np.random.default_rng(0)
-    print(f'ROS_PYTHON_CHECK_FIELDS={os.environ["ROS_PYTHON_CHECK_FIELDS"]!r}, '
-          f'numpy {np.__version__}, best of several runs (time.perf_counter)')
-    print(f'{"N":>9} {"encode ns/pose":>15} {"decode ns/pose":>15} '
-          f'{"baseline ns/pose":>17} {"baseline/encode":>16}')
-    baseline_ns = {}
-    for n in SIZES:
-        poses = np.column_stack([rng.uniform(-50.0, 50.0, (n, 2)),
-                                 rng.uniform(-math.pi, math.pi, n)])
-        repeats = 5 if quick else (25 if n <= 100_000 else 9)
+def identical_outside_padding(poses: np.ndarray) -> bool:
+    """Whether our bytes equal ``serialize_message``'s except in the alignment padding."""
+    ours = np.frombuffer(encode_pose_array(poses, 'map', 1, 2), np.uint8)
+    theirs = np.frombuffer(baseline(poses, 'map', 1, 2), np.uint8)
+    if ours.shape != theirs.shape:
+        return False
+    count_offset, poses_offset, _ = cdr.pose_array_layout(3, len(poses))
+    mask = np.ones(ours.shape, bool)
+    mask[4 + 12 + 3 + 1:count_offset] = False
+    mask[count_offset + 4:poses_offset] = False
+    return bool(np.array_equal(ours[mask], theirs[mask]))
+
+
+def random_poses(n: int, seed: int = 0) -> np.ndarray:
+    """Return ``n`` poses: x, y uniform in [-50, 50) m, yaw in [-pi, pi)."""
+    rng = np.random.default_rng(seed)
+    return np.column_stack([rng.uniform(-50.0, 50.0, (n, 2)), rng.uniform(-math.pi, math.pi, n)])
+
+
+def measure(sizes: Sequence[int], quick: bool, baseline_max: int
+            ) -> Dict[str, Dict[int, float]]:
+    """Return ``{variant: {N: best ns per pose}}``."""
+    series: Dict[str, Dict[int, float]] = {}
+    source = np.zeros(56 * max(sizes) + 64, np.uint8)
+    for n in sizes:
+        poses = random_poses(n)
         encoded = encode_pose_array(poses, 'map', 1, 2)
-        encode_ns = best_seconds(lambda: encode_pose_array(poses, 'map', 1, 2), repeats) / n * 1e9
-        decode_ns = best_seconds(lambda: decode_pose_array(encoded), repeats) / n * 1e9
-        note = ''
-        if n <= BASELINE_MAX_N:
-            base_repeats = 2 if quick else (3 if n >= 100_000 else 7)
-            base_seconds = best_seconds(lambda: baseline(poses, 'map', 1, 2), base_repeats)
-            baseline_ns[n] = base_seconds / n * 1e9
-            base = baseline_ns[n]
-        else:
-            base = baseline_ns[BASELINE_MAX_N]
-            note = f'  (baseline measured at N={BASELINE_MAX_N})'
-        print(f'{n:>9} {encode_ns:>15.1f} {decode_ns:>15.1f} {base:>17.0f} '
-              f'{base / encode_ns:>15.0f}x{note}')
+        half = np.empty(n)
+        trig = np.empty(n)
+        size = len(encoded)
+
+        def trig_floor():
+            np.multiply(poses[:, 2], 0.5, out=half)
+            np.sin(half, out=trig)
+            np.cos(half, out=trig)
+
+        def fresh_message():
+            message, view = cdr._new_message(size)
+            cdr._advise_huge_pages(view)  # as the encoder does, before the first touch
+            view[:] = source[:size]
+            del view
+
+        rounds = (5 if quick else 15) if n >= 1_000_000 else (9 if quick else 41)
+        best = interleaved_best({
+            'encode float64': lambda: encode_pose_array(poses, 'map', 1, 2),
+            'encode fast_trig': lambda: encode_pose_array(poses, 'map', 1, 2, fast_trig=True),
+            'decode': lambda: decode_pose_array(encoded),
+            'floor: libm sin+cos of yaw/2': trig_floor,
+            'floor: fresh bytes, written once': fresh_message,
+        }, rounds)
+        for name, seconds in best.items():
+            series.setdefault(name, {})[n] = seconds * 1e9 / n
+        if n <= baseline_max:
+            seconds = best_seconds(lambda: baseline(poses, 'map', 1, 2),
+                                   1 if n >= 100_000 else (2 if quick else 3))
+            series.setdefault('Python message objects + serialize_message', {})[n] = (
+                seconds * 1e9 / n)
+    return series
+
+
+def run(quick: bool = False, sizes: Sequence[int] = (1_000, 10_000, 100_000, 1_000_000)
+        ) -> Tuple[List[Figure], Dict[str, Dict[int, float]]]:
+    """Measure everything; return the table's figures and the series for the plot."""
+    baseline_max = 100_000
+    series = measure(sizes, quick, baseline_max)
+    figures: List[Figure] = []
+    identical = identical_outside_padding(random_poses(1000, 3))
+    base_key = 'Python message objects + serialize_message'
+    for n in [n for n in sizes if n >= 100_000]:
+        at = f'N={n:.0e}'.replace('e+0', 'e')
+        base_n = max(m for m in series[base_key] if m <= n)
+        base = series[base_key][base_n]
+        base_label = 'Python message objects' + ('' if base_n == n else f' (N={base_n:.0e})')
+        for variant in ('encode float64', 'encode fast_trig'):
+            value = series[variant][n]
+            figures.append(Figure(
+                SECTION, f'{variant}, {at}', value, 'ns/pose',
+                baseline=base_label.replace('e+0', 'e'), baseline_value=base,
+                ratio_label='x faster', ratio=base / value,
+                target=f'<= {TARGET_NS:g} ns/pose, >= {TARGET_SPEEDUP:g}x',
+                met=value <= TARGET_NS and base / value >= TARGET_SPEEDUP))
+        for floor in ('floor: libm sin+cos of yaw/2', 'floor: fresh bytes, written once'):
+            figures.append(Figure(SECTION, f'{floor}, {at}', series[floor][n], 'ns/pose'))
+        figures.append(Figure(SECTION, f'decode (test subscribers), {at}',
+                              series['decode'][n], 'ns/pose'))
+    figures.append(Figure(SECTION, 'bytes equal serialize_message outside padding (N=1000)',
+                          float(identical), '', target='1 (identical)', met=identical))
+    return figures, series
+
+
+def main(argv=None) -> int:
+    """Run the benchmark and print the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--quick', action='store_true')
+    parser.add_argument('--sizes', type=int, nargs='+',
+                        default=[1_000, 10_000, 100_000, 1_000_000])
+    args = parser.parse_args(argv)
+    figures, series = run(args.quick, args.sizes)
+    print_table(figures)
+    print()
+    print('ns per pose by N:')
+    for name, by_size in series.items():
+        print(f'  {name:<44}' + ''.join(f' {n:>8}: {ns:8.1f}' for n, ns in by_size.items()))
+    return 0
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

@@ -1,50 +1,48 @@
 #!/usr/bin/env python3
 """
-Benchmark the vectorised samplers against a per-particle Python loop and the noise floor.
+Benchmark the vectorised samplers against the normal-draw floor, a Python loop and C++.
 
-Prints ns per particle of ``sample_motion_model_odometry`` (Table 5.6) and
-``sample_motion_model_velocity`` (Table 5.3) at N = 10^4, 10^5, 10^6, in float64 and with
-float32 trigonometry (``fast_trig``), next to two baselines measured in the same run:
+Measures ns per particle of ``sample_motion_model_odometry`` (Table 5.6) and
+``sample_motion_model_velocity`` (Table 5.3), float64 and ``fast_trig`` (float32
+trigonometry), with their noise drawn inline (one core does everything) and with the noise
+drawn ahead (``prepared_noise``: what the main thread still does when the engine's
+NoisePrefetcher draws on a second core). Baselines measured in the same run:
 
-* the floor: drawing the sampler's three normal numbers per particle alone
-  (``Generator.standard_normal`` into a preallocated buffer);
-* a per-particle Python loop of the same table (``random.gauss``, ``math``), timed at
-  N = 10^4 (it is linear in N: 10^6 particles would take seconds).
+* the floor: drawing the three normal numbers per particle alone, exactly as the sampler
+  draws them (``draw_sampler_noise`` into a preallocated buffer), timed in the same
+  interleaved rounds as the samplers;
+* a straightforward whole-array numpy version (``np.cos``/``np.sin``, fresh temporaries);
+* a per-particle Python loop of the same table (``random.gauss``, ``math``);
+* the AMCL-like per-particle C++ loop (``cpp_baseline.py``), if g++ is available.
 
-Single process, single thread; best of several repeats. Usage:
-``python benchmarks/bench_samplers.py [--repeats 7] [--sizes 10000 100000 1000000]``.
+Also checks that float32 trigonometry changes the cloud by far less than its statistical
+error. Single thread; best of interleaved rounds. Usage:
+``python benchmarks/bench_samplers.py [--quick] [--sizes 1000 10000 100000 1000000]``.
 """
 
 import argparse
 import math
-import os
 import random
 import sys
-import time
+from typing import Dict, List, Sequence, Tuple
 
+import _common  # noqa: F401  (environment and sys.path first)
+from _common import Figure, interleaved_best, print_table  # noqa: I100
+import cpp_baseline
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
-
-from motion_model_ros import (sample_motion_model_odometry,  # noqa: E402
+from motion_model_ros import (draw_sampler_noise, sample_motion_model_odometry,  # noqa: I100
                               sample_motion_model_velocity)
 
+SECTION = 'samplers'
 ODOMETRY_ALPHAS = (0.2, 0.2, 0.2, 0.2)
 VELOCITY_ALPHAS = (0.1, 0.05, 0.05, 0.1, 0.02, 0.02)
 ODOMETRY_CONTROL = np.array([[0.0, 0.0, 0.0], [0.2, 0.05, 0.1]])
 VELOCITY_CONTROL = (0.5, 0.3)
 DT = 0.1
-
-
-def best_seconds(function, repeats: int) -> float:
-    """Return the fastest of ``repeats`` calls of ``function`` (seconds), after a warm-up."""
-    function()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return min(times)
+TARGET_FLOOR = 1.5
+TARGET_CPP = 4.0
+TARGET_N = 1_000_000
 
 
 def odometry_loop(poses: list, rng: random.Random) -> list:
@@ -92,50 +90,205 @@ def velocity_loop(poses: list, rng: random.Random) -> list:
     return out
 
 
+def straightforward_odometry(particles: np.ndarray, rng: np.random.Generator) -> None:
+    """Table 5.6 as one would first write it in numpy: whole arrays, np.cos/np.sin, temporaries."""
+    a1, a2, a3, a4 = ODOMETRY_ALPHAS
+    (xb, yb, tb), (xb2, yb2, tb2) = ODOMETRY_CONTROL.tolist()
+    trans = math.hypot(xb2 - xb, yb2 - yb)
+    rot1 = math.atan2(yb2 - yb, xb2 - xb) - tb
+    rot2 = tb2 - tb - rot1
+    n = particles.shape[0]
+    rot1_hat = rot1 - rng.normal(0.0, math.sqrt(a1 * rot1 ** 2 + a2 * trans ** 2), n)
+    trans_hat = trans - rng.normal(0.0, math.sqrt(a3 * trans ** 2 + a4 * (rot1 ** 2 + rot2 ** 2)),
+                                   n)
+    rot2_hat = rot2 - rng.normal(0.0, math.sqrt(a1 * rot2 ** 2 + a2 * trans ** 2), n)
+    heading = particles[:, 2] + rot1_hat
+    particles[:, 0] += trans_hat * np.cos(heading)
+    particles[:, 1] += trans_hat * np.sin(heading)
+    particles[:, 2] = (heading + rot2_hat + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _rounds(n: int, quick: bool) -> int:
+    work = max(1, n // 10_000)
+    rounds = int(400 / work) if n < 1_000_000 else 9
+    rounds = max(5, min(200, rounds))
+    return max(3, rounds // 3) if quick else rounds
+
+
+def measure_numpy(sizes: Sequence[int], quick: bool) -> Dict[str, Dict[int, float]]:
+    """Return ``{variant: {N: best ns per particle}}`` of the numpy code, interleaved rounds."""
+    rng = np.random.default_rng(1)
+    series: Dict[str, Dict[int, float]] = {}
+    for n in sizes:
+        start = np.column_stack([rng.uniform(-5.0, 5.0, (n, 2)), rng.uniform(-3.0, 3.0, n)])
+        particles = start.copy()
+        noise = np.empty(3 * n)
+        fresh = rng.standard_normal(3 * n)
+
+        def restore():
+            np.copyto(particles, start)
+
+        def restore_noise():
+            np.copyto(particles, start)
+            np.copyto(noise, fresh)
+
+        functions = {'normal floor': lambda: draw_sampler_noise(rng, 'normal', n, out=noise)}
+        setups = {}
+        for fast in (False, True):
+            label = 'float32' if fast else 'float64'
+
+            def odometry(fast=fast, prepared=False):
+                sample_motion_model_odometry(
+                    ODOMETRY_CONTROL, particles, ODOMETRY_ALPHAS, rng, out=particles,
+                    check_finite=False, fast_trig=fast,
+                    prepared_noise=noise if prepared else None)
+
+            def velocity(fast=fast, prepared=False):
+                sample_motion_model_velocity(
+                    VELOCITY_CONTROL, particles, DT, VELOCITY_ALPHAS, rng, out=particles,
+                    check_finite=False, fast_trig=fast,
+                    prepared_noise=noise if prepared else None)
+
+            for model, function in (('odometry', odometry), ('velocity', velocity)):
+                functions[f'{model} {label}'] = function
+                setups[f'{model} {label}'] = restore
+                functions[f'{model} {label} noise drawn ahead'] = (
+                    lambda function=function: function(prepared=True))
+                setups[f'{model} {label} noise drawn ahead'] = restore_noise
+        functions['odometry straightforward numpy'] = lambda: straightforward_odometry(
+            particles, rng)
+        setups['odometry straightforward numpy'] = restore
+        best = interleaved_best(functions, _rounds(n, quick), setups)
+        for name, seconds in best.items():
+            series.setdefault(name, {})[n] = seconds * 1e9 / n
+    return series
+
+
+def measure_python_loop(sizes: Sequence[int]) -> Dict[str, Dict[int, float]]:
+    """Return the per-particle Python loops' ns per particle (best of 3, 2 for N >= 1e5)."""
+    rng = random.Random(1)
+    series: Dict[str, Dict[int, float]] = {}
+    for n in sizes:
+        poses = [(0.1 * (i % 7), 0.2 * (i % 5), 0.3 * (i % 11) - 1.5) for i in range(n)]
+        best = interleaved_best({'odometry Python loop': lambda: odometry_loop(poses, rng),
+                                 'velocity Python loop': lambda: velocity_loop(poses, rng)},
+                                2 if n >= 100_000 else 3)
+        for name, seconds in best.items():
+            series.setdefault(name, {})[n] = seconds * 1e9 / n
+    return series
+
+
+def float32_agreement(n: int = 1_000_000, updates: int = 10) -> Dict[str, float]:
+    """
+    Compare ``fast_trig`` with float64 on the same noise, against the statistical error.
+
+    Both clouds start equal and take ``updates`` odometry and velocity updates from the same
+    seed. Returns the largest position difference relative to the distance driven, and the
+    difference of the cloud means in units of their standard error (std / sqrt(N)).
+    """
+    result = {}
+    for model in ('odometry', 'velocity'):
+        clouds = []
+        for fast in (False, True):
+            rng = np.random.default_rng(7)
+            particles = np.zeros((n, 3))
+            for _ in range(updates):
+                if model == 'odometry':
+                    sample_motion_model_odometry(ODOMETRY_CONTROL, particles, ODOMETRY_ALPHAS,
+                                                 rng, out=particles, fast_trig=fast)
+                else:
+                    sample_motion_model_velocity(VELOCITY_CONTROL, particles, DT,
+                                                 VELOCITY_ALPHAS, rng, out=particles,
+                                                 fast_trig=fast)
+            clouds.append(particles)
+        exact, fast = clouds
+        path = np.hypot(*exact[:, :2].T).max()
+        error = np.hypot(*(fast[:, :2] - exact[:, :2]).T).max()
+        standard_error = exact[:, :2].std(axis=0) / math.sqrt(n)
+        mean_shift = np.abs(fast[:, :2].mean(axis=0) - exact[:, :2].mean(axis=0))
+        result[f'{model} max position difference / distance'] = error / path
+        result[f'{model} mean shift / standard error'] = float(
+            np.max(mean_shift / standard_error))
+    return result
+
+
+def run(quick: bool = False, sizes: Sequence[int] = (1_000, 10_000, 100_000, 1_000_000)
+        ) -> Tuple[List[Figure], Dict[str, Dict[int, float]]]:
+    """Measure everything; return the table's figures and the series for the plot."""
+    series = measure_numpy(sizes, quick)
+    loop_sizes = [n for n in sizes if n <= (10_000 if quick else 100_000)]
+    series.update(measure_python_loop(loop_sizes))
+    cpp = cpp_baseline.run(sizes, repeats=3 if quick else 7)
+    for name, by_size in cpp.items():
+        series[f'C++ {name}'] = by_size
+    agreement = float32_agreement(200_000 if quick else 1_000_000)
+
+    figures: List[Figure] = []
+    n = max(sizes) if TARGET_N not in sizes else TARGET_N
+    at = f'N={n:.0e}'.replace('e+0', 'e')
+    floor = series['normal floor'][n]
+    figures.append(Figure(SECTION, f'floor: 3 normal draws / particle, {at}', floor,
+                          'ns/particle', note='numpy PCG64, draw_sampler_noise'))
+    loop_n = max(loop_sizes)
+    for model in ('odometry', 'velocity'):
+        cpp_key = f'C++ {model}_polar'
+        for label in ('float64', 'float32'):
+            value = series[f'{model} {label}'][n]
+            figures.append(Figure(
+                SECTION, f'{model} {label}, {at}, one core', value, 'ns/particle',
+                baseline='floor', baseline_value=floor, ratio_label='x floor',
+                ratio=value / floor, target=f'<= {TARGET_FLOOR} x floor',
+                met=value <= TARGET_FLOOR * floor))
+            if cpp_key in series and n in series[cpp_key]:
+                base = series[cpp_key][n]
+                target = f'>= {TARGET_CPP:g}x faster' if model == 'odometry' else ''
+                figures.append(Figure(
+                    SECTION, f'{model} {label} vs C++ loop, {at}', value, 'ns/particle',
+                    baseline='C++ AMCL-like loop' if model == 'odometry' else
+                    'C++ Table 5.3 loop', baseline_value=base, ratio_label='x faster',
+                    ratio=base / value, target=target,
+                    met=base / value >= TARGET_CPP if target else None))
+        value = series[f'{model} float64'][n]
+        base = series[f'{model} Python loop'][loop_n]
+        figures.append(Figure(
+            SECTION, f'{model} float64 vs Python loop', value, 'ns/particle',
+            baseline=f'per-particle Python loop (N={loop_n})', baseline_value=base,
+            ratio_label='x faster', ratio=base / value))
+        for label in ('float64', 'float32'):
+            value = series[f'{model} {label} noise drawn ahead'][n]
+            figures.append(Figure(
+                SECTION, f'{model} {label}, noise drawn ahead (main thread), {at}', value,
+                'ns/particle', baseline='floor', baseline_value=floor,
+                ratio_label='x floor', ratio=value / floor,
+                note='the NoisePrefetcher draws on another core'))
+    value = series['odometry straightforward numpy'][n]
+    figures.append(Figure(
+        SECTION, f'straightforward numpy odometry, {at}', value, 'ns/particle',
+        baseline='floor', baseline_value=floor, ratio_label='x floor', ratio=value / floor))
+    if 'C++ noise_polar' in series:
+        figures.append(Figure(
+            SECTION, f'C++: 3 polar Box-Muller draws / particle, {at}',
+            series['C++ noise_polar'][n], 'ns/particle', note='drand48, as pf_ran_gaussian'))
+    for name, value in agreement.items():
+        figures.append(Figure(SECTION, f'float32 vs float64: {name}', value, '',
+                              target='<< 1' if 'standard error' in name else '',
+                              met=value < 0.1 if 'standard error' in name else None))
+    return figures, series
+
+
 def main(argv=None) -> int:
     """Run the benchmark and print the table."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--repeats', type=int, default=7)
-    parser.add_argument('--sizes', type=int, nargs='+', default=[10_000, 100_000, 1_000_000])
-    parser.add_argument('--loop-size', type=int, default=10_000)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--quick', action='store_true')
+    parser.add_argument('--sizes', type=int, nargs='+',
+                        default=[1_000, 10_000, 100_000, 1_000_000])
     args = parser.parse_args(argv)
-
-    rng = np.random.default_rng(1)
-    loop_rng = random.Random(1)
-    loop_poses = [(0.0, 0.0, 0.0)] * args.loop_size
-    loop_ns = {
-        'odometry': best_seconds(lambda: odometry_loop(loop_poses, loop_rng), 3)
-        * 1e9 / args.loop_size,
-        'velocity': best_seconds(lambda: velocity_loop(loop_poses, loop_rng), 3)
-        * 1e9 / args.loop_size,
-    }
-    print(f'numpy {np.__version__}, Python {sys.version.split()[0]}, one thread; '
-          f'Python loop timed at N = {args.loop_size}')
-    header = (f'{"sampler":<10} {"N":>9} {"trig":>7} {"ns/particle":>12} {"floor ns":>9} '
-              f'{"x floor":>8} {"loop ns":>9} {"x faster":>9}')
-    print(header)
-    print('-' * len(header))
-    for n in args.sizes:
-        particles = rng.standard_normal((n, 3))
-        floor_buffer = np.empty((3, n))
-        floor = best_seconds(lambda: rng.standard_normal(out=floor_buffer), args.repeats)
-        floor_ns = floor * 1e9 / n
-        for name in ('odometry', 'velocity'):
-            for fast in (False, True):
-                if name == 'odometry':
-                    def run():
-                        sample_motion_model_odometry(
-                            ODOMETRY_CONTROL, particles, ODOMETRY_ALPHAS, rng, out=particles,
-                            check_finite=False, fast_trig=fast)
-                else:
-                    def run():
-                        sample_motion_model_velocity(
-                            VELOCITY_CONTROL, particles, DT, VELOCITY_ALPHAS, rng,
-                            out=particles, check_finite=False, fast_trig=fast)
-                ns = best_seconds(run, args.repeats) * 1e9 / n
-                print(f'{name:<10} {n:>9} {"float32" if fast else "float64":>7} {ns:>12.1f} '
-                      f'{floor_ns:>9.1f} {ns / floor_ns:>8.2f} {loop_ns[name]:>9.0f} '
-                      f'{loop_ns[name] / ns:>9.0f}')
+    figures, series = run(args.quick, args.sizes)
+    print_table(figures)
+    print()
+    print('ns per particle by N:')
+    for name, by_size in series.items():
+        print(f'  {name:<42}' + ''.join(f' {n:>8}: {ns:8.1f}' for n, ns in by_size.items()))
     return 0
 
 

@@ -1,0 +1,428 @@
+#!/usr/bin/env python3
+"""
+End-to-end benchmark over DDS on localhost: odometry in, particle cloud out, three processes.
+
+* the node under test: ``python -m motion_model_ros.node --ros-args -p ...`` (odometry model,
+  ``update_min_d = update_min_a = 0`` so that every odometry message is an update,
+  ``max_publish_rate = 0`` so that every update is published);
+* a driver process publishing ``nav_msgs/Odometry`` on ``odom`` at the target rate, each
+  message with a unique header stamp, recording when it published each one;
+* a subscriber process taking ``particlecloud`` raw (``raw=True``: serialised bytes, no
+  message objects), reading only the header stamp bytes, recording when each cloud arrived.
+
+Per scenario: latency from an odometry message's publication to the arrival of the cloud
+with its stamp (median, p90, max), odometry messages sent vs updates made vs clouds
+received, how far behind the node is at the end (messages not yet answered when the last
+odometry message went out, and how long after it its cloud arrived), the node process's CPU
+use (user + sys seconds per second, from /proc/PID/stat) and its peak memory (VmHWM from
+/proc/PID/status) per particle.
+
+All processes run with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the benchmark's
+``ROS_DOMAIN_ID`` (``MOTION_MODEL_BENCH_DOMAIN_ID``, default 65). Usage:
+``python benchmarks/bench_e2e.py [--quick] [--scenario N:RATE[:MAX_POSES[:fast]]] ...``.
+"""
+
+import argparse
+from dataclasses import dataclass
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import _common  # noqa: F401  (environment and sys.path first)
+from _common import Figure, median, percentile, print_table, REPO_ROOT  # noqa: I100
+
+SECTION = 'end to end (DDS)'
+HERE = os.path.dirname(os.path.abspath(__file__))
+CLK_TCK = os.sysconf('SC_CLK_TCK')
+STAMP_BASE_SEC = 1_000_000  # synthetic header stamps: base + k / rate
+LATENCY_TARGET_MS = 15.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One end-to-end configuration."""
+
+    particles: int
+    rate: float  # odometry messages per second
+    max_published_poses: int = 0  # 0: all
+    fast_trig: bool = False
+    target_latency: bool = False  # whether the 15 ms median latency target applies
+
+    @property
+    def label(self) -> str:
+        """Short description for the table."""
+        text = f'N={self.particles:.0e} @ {self.rate:g} Hz'.replace('e+0', 'e')
+        if self.max_published_poses:
+            text += f', {self.max_published_poses} poses published'
+        if self.fast_trig:
+            text += ', fast_trig'
+        return text
+
+
+SCENARIOS = (
+    Scenario(100_000, 50.0, target_latency=True),
+    Scenario(1_000_000, 10.0),
+    Scenario(1_000_000, 10.0, max_published_poses=10_000),
+)
+
+
+# --- the driver and subscriber processes ----------------------------------------------------
+
+def _wait_for(condition, timeout: float, spin=None) -> bool:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        if spin is not None:
+            spin(0.05)
+        else:
+            time.sleep(0.05)
+    return True
+
+
+def driver_main(args: argparse.Namespace) -> int:
+    """Publish odometry at ``args.rate`` for ``args.duration`` s; write what was sent."""
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    rclpy.init()
+    node = rclpy.create_node(f'bench_driver_{os.getpid()}')
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
+                     reliability=ReliabilityPolicy.BEST_EFFORT)
+    publisher = node.create_publisher(Odometry, 'odom', qos)
+    sent = []
+    published = 0
+    status = 'ok'
+    try:
+        if not _wait_for(lambda: publisher.get_subscription_count() >= 1, 60.0):
+            status = 'the node never subscribed to odom'
+        elif not _wait_for(lambda: os.path.exists(args.ready), 60.0):
+            status = 'the subscriber never matched the cloud publisher'
+        period = 1.0 / args.rate
+        speed = 0.5  # m/s forward, turning at 0.2 rad/s: every message moves the robot
+        message = Odometry()
+        message.header.frame_id = 'odom'
+        message.child_frame_id = 'base_link'
+        total = int(round(args.duration * args.rate))
+        warm_up = max(5, int(args.rate))  # one second: the first message anchors the cloud
+        start = time.monotonic() + 0.2
+        for k in range(warm_up + total if status == 'ok' else 0):
+            due = start + k * period
+            while True:
+                left = due - time.monotonic()
+                if left <= 0.0:
+                    break
+                time.sleep(min(left, 0.002) if left < 0.004 else left - 0.002)
+            t = k * period
+            yaw = 0.2 * t
+            stamp_ns = STAMP_BASE_SEC * 1_000_000_000 + int(round(t * 1e9))
+            message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp_ns,
+                                                                            1_000_000_000)
+            message.pose.pose.position.x = speed * t * math.cos(0.1 * t)
+            message.pose.pose.position.y = speed * t * math.sin(0.1 * t)
+            message.pose.pose.orientation.z = math.sin(yaw / 2.0)
+            message.pose.pose.orientation.w = math.cos(yaw / 2.0)
+            message.twist.twist.linear.x = speed
+            message.twist.twist.angular.z = 0.2
+            published_at = time.monotonic_ns()
+            publisher.publish(message)
+            published += 1
+            if k >= warm_up:
+                sent.append((stamp_ns, published_at))
+        time.sleep(args.settle)
+    finally:
+        with open(args.out, 'w') as out:
+            json.dump({'status': status, 'sent': sent, 'published': published}, out)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0 if status == 'ok' else 1
+
+
+def subscriber_main(args: argparse.Namespace) -> int:
+    """Take clouds raw until ``args.stop`` exists; write each one's stamp and arrival time."""
+    import struct
+
+    from geometry_msgs.msg import PoseArray
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    rclpy.init()
+    node = rclpy.create_node(f'bench_subscriber_{os.getpid()}')
+    received = []
+
+    def on_cloud(data: bytes) -> None:
+        arrived = time.monotonic_ns()
+        sec, nanosec = struct.unpack_from('<iI', data, 4)  # the header stamp, after the
+        received.append((sec * 1_000_000_000 + nanosec, arrived, len(data)))  # encapsulation
+
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                     reliability=ReliabilityPolicy.RELIABLE)
+    subscription = node.create_subscription(PoseArray, 'particlecloud', on_cloud, qos,
+                                            raw=True)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        _wait_for(lambda: subscription.get_publisher_count() >= 1, 60.0,
+                  spin=lambda t: executor.spin_once(timeout_sec=t))
+        with open(args.ready, 'w') as ready:
+            ready.write('ready\n')
+        while not os.path.exists(args.stop):
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        with open(args.out, 'w') as out:
+            json.dump({'received': received}, out)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+# --- the orchestrator -----------------------------------------------------------------------
+
+def _proc_sample(pid: int) -> Optional[Tuple[float, float, int]]:
+    """Return ``(cpu seconds, VmHWM bytes, VmRSS bytes)`` of process ``pid``, None if gone."""
+    try:
+        with open(f'/proc/{pid}/stat') as stat:
+            fields = stat.read().rsplit(')', 1)[1].split()
+        cpu = (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime + stime
+        hwm = rss = 0
+        with open(f'/proc/{pid}/status') as status:
+            for line in status:
+                if line.startswith('VmHWM:'):
+                    hwm = int(line.split()[1]) * 1024
+                elif line.startswith('VmRSS:'):
+                    rss = int(line.split()[1]) * 1024
+        return cpu, hwm, rss
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+class ProcessMonitor(threading.Thread):
+    """Sample a process's CPU time and memory every ``period`` seconds (monotonic ns)."""
+
+    def __init__(self, pid: int, period: float = 0.05) -> None:
+        super().__init__(daemon=True)
+        self.pid = pid
+        self.period = period
+        self.samples: List[Tuple[int, float, int, int]] = []
+        self._stop_event = threading.Event()
+
+    def run(self) -> None:
+        while not self._stop_event.is_set():
+            sample = _proc_sample(self.pid)
+            if sample is None:
+                return
+            self.samples.append((time.monotonic_ns(), *sample))
+            self._stop_event.wait(self.period)
+
+    def stop(self) -> None:
+        self._stop_event.set()
+        self.join(2.0)
+
+    def cpu_between(self, start_ns: int, stop_ns: int) -> float:
+        """CPU seconds per second between two monotonic times (interpolated), NaN if unknown."""
+        def cpu_at(t: int) -> float:
+            points = self.samples
+            for (t0, c0, _, _), (t1, c1, _, _) in zip(points, points[1:]):
+                if t0 <= t <= t1:
+                    return c0 + (c1 - c0) * (t - t0) / max(1, t1 - t0)
+            return math.nan
+        seconds = (stop_ns - start_ns) / 1e9
+        return (cpu_at(stop_ns) - cpu_at(start_ns)) / seconds if seconds > 0 else math.nan
+
+    @property
+    def peak_memory(self) -> int:
+        """Return the peak resident memory (VmHWM, bytes) seen by the samples."""
+        return max((s[2] for s in self.samples), default=0)
+
+
+def _spawn(arguments: List[str], log_path: str) -> subprocess.Popen:
+    log = open(log_path, 'w')
+    process = subprocess.Popen(arguments, cwd=REPO_ROOT, stdout=log, stderr=subprocess.STDOUT,
+                               env=dict(os.environ, PYTHONUNBUFFERED='1'))
+    log.close()
+    return process
+
+
+def _stop(process: subprocess.Popen, timeout: float = 20.0) -> None:
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+def run_scenario(scenario: Scenario, duration: float, directory: str) -> Dict[str, float]:
+    """Run one scenario; return its measured figures (see the module docstring)."""
+    name = f'n{scenario.particles}_r{scenario.rate:g}_p{scenario.max_published_poses}' + (
+        '_fast' if scenario.fast_trig else '')
+    paths = {key: os.path.join(directory, f'{name}_{key}') for key in (
+        'ready', 'stop', 'sent.json', 'received.json', 'node.log', 'driver.log',
+        'subscriber.log')}
+    parameters = {
+        'num_particles': scenario.particles, 'update_min_d': 0.0, 'update_min_a': 0.0,
+        'max_publish_rate': 0.0, 'max_published_poses': scenario.max_published_poses,
+        'random_seed': 1, 'fast_trig': scenario.fast_trig,
+    }
+    node_arguments = [sys.executable, '-m', 'motion_model_ros.node', '--ros-args']
+    for key, value in parameters.items():
+        text = str(value).lower() if isinstance(value, bool) else str(value)
+        node_arguments += ['-p', f'{key}:={text}']
+    script = os.path.abspath(__file__)
+    node = _spawn(node_arguments, paths['node.log'])
+    monitor = ProcessMonitor(node.pid)
+    monitor.start()
+    subscriber = _spawn([sys.executable, script, '--role', 'subscriber', '--ready',
+                         paths['ready'], '--stop', paths['stop'], '--out',
+                         paths['received.json']], paths['subscriber.log'])
+    driver = _spawn([sys.executable, script, '--role', 'driver', '--rate', str(scenario.rate),
+                     '--duration', str(duration), '--settle', '3.0', '--ready', paths['ready'],
+                     '--out', paths['sent.json']], paths['driver.log'])
+    try:
+        driver.wait(duration + 180.0)
+    except subprocess.TimeoutExpired:
+        driver.kill()
+    with open(paths['stop'], 'w'):
+        pass
+    try:
+        subscriber.wait(30.0)
+    except subprocess.TimeoutExpired:
+        subscriber.kill()
+    peak = monitor.peak_memory
+    monitor.stop()
+    _stop(node)
+    with open(paths['sent.json']) as sent_file:
+        sent_data = json.load(sent_file)
+    received = []
+    if os.path.exists(paths['received.json']):
+        with open(paths['received.json']) as received_file:
+            received = json.load(received_file)['received']
+    with open(paths['node.log']) as log:
+        node_log = log.read()
+    return analyse(scenario, sent_data, received, node_log, monitor, peak)
+
+
+def analyse(scenario: Scenario, sent_data: dict, received: list, node_log: str,
+            monitor: ProcessMonitor, peak: int) -> Dict[str, float]:
+    """Turn the raw records into the scenario's figures."""
+    sent = sent_data['sent']
+    result: Dict[str, float] = {'status_ok': float(sent_data['status'] == 'ok'),
+                                'sent': float(len(sent))}
+    if not sent:
+        return result
+    arrival: Dict[int, int] = {}
+    for stamp, arrived, _ in received:
+        arrival.setdefault(stamp, arrived)
+    latencies = [(arrival[stamp] - published) / 1e6 for stamp, published in sent
+                 if stamp in arrival]
+    result['received'] = float(len(latencies))
+    result['latency_median_ms'] = median(latencies)
+    result['latency_p90_ms'] = percentile(latencies, 0.9)
+    result['latency_max_ms'] = max(latencies) if latencies else math.nan
+    last_stamp, last_published = sent[-1]
+    index = {stamp: k for k, (stamp, _) in enumerate(sent)}
+    answered = [index[stamp] for stamp, arrived, _ in received
+                if stamp in index and arrived <= last_published]
+    result['behind_at_end_msgs'] = float(len(sent) - 1 - max(answered)) if answered else math.nan
+    result['last_cloud_after_ms'] = ((arrival[last_stamp] - last_published) / 1e6
+                                     if last_stamp in arrival else math.nan)
+    match = re.search(r'\bupdates=(\d+)', node_log)
+    # every message is an update except the first, which anchors the cloud
+    result['node_updates'] = float(int(match.group(1))) if match else math.nan
+    result['updates_expected'] = float(sent_data['published'] - 1)
+    result['cpu_per_s'] = monitor.cpu_between(sent[0][1], last_published)
+    result['peak_bytes'] = float(peak)
+    result['peak_bytes_per_particle'] = peak / scenario.particles
+    sizes = [size for _, _, size in received]
+    result['cloud_bytes'] = float(max(sizes)) if sizes else math.nan
+    return result
+
+
+def run(quick: bool = False, scenarios: Sequence[Scenario] = SCENARIOS,
+        duration: Optional[float] = None) -> Tuple[List[Figure], Dict[str, Dict[str, float]]]:
+    """Run every scenario; return the table's figures and the raw results by label."""
+    duration = duration or (4.0 if quick else 10.0)
+    figures: List[Figure] = []
+    raw: Dict[str, Dict[str, float]] = {}
+    with tempfile.TemporaryDirectory(prefix='motion_model_e2e_') as directory:
+        for scenario in scenarios:
+            result = run_scenario(scenario, duration, directory)
+            raw[scenario.label] = result
+            figures.extend(scenario_figures(scenario, result))
+    return figures, raw
+
+
+def scenario_figures(scenario: Scenario, r: Dict[str, float]) -> List[Figure]:
+    """Return the table rows of one scenario."""
+    label = scenario.label
+    if r.get('status_ok') != 1.0 or 'received' not in r:
+        return [Figure(SECTION, f'{label}: did not run', math.nan, '', met=False,
+                       note='see the driver log')]
+    sent, received = r['sent'], r['received']
+    updates, expected = r['node_updates'], r['updates_expected']
+    keeps_up = (received == sent and updates == expected and r['behind_at_end_msgs'] <= 1)
+    figures = [
+        Figure(SECTION, f'{label}: odom -> cloud latency, median', r['latency_median_ms'],
+               'ms', note=f'p90 {r["latency_p90_ms"]:.1f} ms, max {r["latency_max_ms"]:.1f} ms',
+               target=f'<= {LATENCY_TARGET_MS:g} ms' if scenario.target_latency else '',
+               met=(r['latency_median_ms'] <= LATENCY_TARGET_MS
+                    if scenario.target_latency else None)),
+        Figure(SECTION, f'{label}: clouds received / odom sent', received, 'msgs',
+               baseline='odom sent', baseline_value=sent, ratio_label='of sent',
+               ratio=received / sent if sent else math.nan,
+               note=f'node updates {updates:.0f} of {expected:.0f}, behind at the end '
+                    f'{r["behind_at_end_msgs"]:.0f} msgs, last cloud '
+                    f'{r["last_cloud_after_ms"]:.0f} ms after the last odom',
+               target=f'sustains {scenario.rate:g} Hz', met=keeps_up),
+        Figure(SECTION, f'{label}: node CPU', r['cpu_per_s'], 'CPU s/s',
+               note=f'cloud {r["cloud_bytes"] / 1e6:.2f} MB'),
+        Figure(SECTION, f'{label}: node peak memory (VmHWM) per particle',
+               r['peak_bytes_per_particle'], 'B/particle',
+               note=f'VmHWM {r["peak_bytes"] / 2 ** 20:.0f} MiB'),
+    ]
+    return figures
+
+
+def _parse_scenario(text: str) -> Scenario:
+    parts = text.split(':')
+    return Scenario(int(float(parts[0])), float(parts[1]),
+                    int(parts[2]) if len(parts) > 2 and parts[2] else 0,
+                    len(parts) > 3 and parts[3] == 'fast', target_latency=False)
+
+
+def main(argv=None) -> int:
+    """Run the benchmark (or one of its helper processes)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--quick', action='store_true')
+    parser.add_argument('--duration', type=float, default=None,
+                        help='seconds of measured odometry per scenario')
+    parser.add_argument('--scenario', action='append', type=_parse_scenario,
+                        help='N:RATE[:MAX_POSES[:fast]], repeatable (default: the targets)')
+    parser.add_argument('--role', choices=('driver', 'subscriber'), help=argparse.SUPPRESS)
+    parser.add_argument('--rate', type=float, help=argparse.SUPPRESS)
+    parser.add_argument('--settle', type=float, default=3.0, help=argparse.SUPPRESS)
+    parser.add_argument('--ready', help=argparse.SUPPRESS)
+    parser.add_argument('--stop', help=argparse.SUPPRESS)
+    parser.add_argument('--out', help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.role == 'driver':
+        return driver_main(args)
+    if args.role == 'subscriber':
+        return subscriber_main(args)
+    figures, _ = run(args.quick, args.scenario or SCENARIOS, args.duration)
+    print_table(figures)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,201 @@
+#!/usr/bin/env python3
+"""
+Benchmark offline bag processing: the node's prediction over the sample bag, without DDS.
+
+Writes the package's sample bag (``motion_model_ros.sample_bag``: the Figure 5.10 loop,
+odometry at 50 Hz) into a temporary directory and runs ``motion_model_ros.offline`` over it,
+in a child process pinned to one CPU (``os.sched_setaffinity``: the noise prefetch thread
+then shares that core) and, for comparison, on all CPUs. Reports particle-updates per wall
+second (updates x particles / wall time), the bag-time speed-up (bag seconds per wall
+second) and where the time went (engine, cloud and estimate encoding, the rest: reading and
+writing bags). If ``motion_model_ros.offline`` is missing, the engine is driven directly
+with the bag's odometry (rosbags + ``conversions.odometry_event``).
+
+Usage: ``python benchmarks/bench_offline.py [--quick]``.
+"""
+
+import argparse
+from dataclasses import dataclass, field
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Dict, List, Optional, Tuple
+
+import _common  # noqa: F401  (environment and sys.path first)
+from _common import Figure, print_table, REPO_ROOT  # noqa: I100
+
+SECTION = 'offline bag'
+TARGET = 1e8  # particle-updates per wall second on one core
+
+
+@dataclass(frozen=True)
+class Case:
+    """One offline configuration."""
+
+    label: str
+    particles: int
+    parameters: Dict[str, object] = field(default_factory=dict)
+    one_core: bool = True
+    write: bool = True  # write the output bag (else only iterate the clouds)
+    target: bool = False
+
+
+CASES = (
+    Case('default gates, full clouds written', 100_000),
+    Case('every odom message an update, 1000 poses per cloud', 100_000,
+         {'update_min_d': 0.0, 'update_min_a': 0.0, 'max_published_poses': 1000},
+         target=True),
+    Case('every odom message an update, 1000 poses per cloud, all CPUs', 100_000,
+         {'update_min_d': 0.0, 'update_min_a': 0.0, 'max_published_poses': 1000},
+         one_core=False),
+)
+
+
+def child_main(args: argparse.Namespace) -> int:
+    """Run one case in this (possibly pinned) process; write its figures as JSON."""
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})
+    parameters = json.loads(args.parameters)
+    parameters['num_particles'] = args.particles
+    parameters.setdefault('random_seed', 1)
+    result: Dict[str, object] = {}
+    try:
+        from motion_model_ros import offline
+    except ImportError:
+        offline = None
+    started = time.monotonic()
+    if offline is not None and args.write:
+        stats = offline.run_offline(args.bag, args.out, parameters, overwrite=True)
+        result.update(_stats(stats), mode='motion_model_ros.offline.run_offline')
+    elif offline is not None:
+        predictor = offline.OfflinePredictor(args.bag, parameters)
+        try:
+            for _ in predictor.clouds():
+                pass
+        finally:
+            predictor.close()
+        predictor.stats.wall_time = time.monotonic() - started
+        result.update(_stats(predictor.stats), mode='OfflinePredictor.clouds')
+    else:
+        result.update(_engine_only(args.bag, parameters), mode='engine over the bag odometry')
+    result['cpus'] = sorted(os.sched_getaffinity(0))
+    with open(args.json, 'w') as out:
+        json.dump(result, out)
+    return 0
+
+
+def _stats(stats) -> Dict[str, float]:
+    return {'updates': stats.updates, 'particles': stats.particles, 'clouds': stats.clouds,
+            'wall': stats.wall_time, 'engine': stats.engine_time,
+            'encode': stats.encode_time, 'bag_time': stats.bag_time,
+            'messages': stats.messages}
+
+
+def _engine_only(bag: str, parameters: Dict[str, object]) -> Dict[str, float]:
+    """Fallback without the offline module: feed the bag's odometry to the engine."""
+    from rosbags.highlevel import AnyReader
+    from motion_model_ros import conversions
+    from motion_model_ros.prediction import MotionPredictor
+    from pathlib import Path
+    config = conversions.config_from_parameters({
+        spec.name: parameters.get(spec.name, spec.default) for spec in conversions.PARAMETERS})
+    engine = MotionPredictor(config)
+    started = time.monotonic()
+    engine_time = 0.0
+    first = last = None
+    messages = 0
+    with AnyReader([Path(bag)]) as reader:
+        connections = [c for c in reader.connections if c.topic == '/odom']
+        for connection, timestamp, raw in reader.messages(connections=connections):
+            msg = reader.deserialize(raw, connection.msgtype)
+            event = conversions.odometry_event(msg)
+            tic = time.perf_counter()
+            engine.handle_odometry(*event)
+            engine_time += time.perf_counter() - tic
+            first = timestamp if first is None else first
+            last = timestamp
+            messages += 1
+    engine.close()
+    return {'updates': engine.update_count, 'particles': config.num_particles, 'clouds': 0,
+            'wall': time.monotonic() - started, 'engine': engine_time, 'encode': 0.0,
+            'bag_time': (last - first) / 1e9 if first is not None else 0.0,
+            'messages': messages}
+
+
+def run_case(case: Case, bag: str, directory: str) -> Dict[str, float]:
+    """Run ``case`` in a child process; return its JSON figures."""
+    out_json = os.path.join(directory, 'result.json')
+    arguments = [sys.executable, os.path.abspath(__file__), '--child', '--bag', bag,
+                 '--out', os.path.join(directory, 'out_bag'), '--json', out_json,
+                 '--particles', str(case.particles),
+                 '--parameters', json.dumps(case.parameters)]
+    if case.one_core:
+        arguments += ['--cpu', str(min(os.sched_getaffinity(0)))]
+    if case.write:
+        arguments.append('--write')
+    subprocess.run(arguments, cwd=REPO_ROOT, check=True)
+    with open(out_json) as result:
+        return json.load(result)
+
+
+def write_bag(directory: str, duration: Optional[float]) -> Tuple[str, float]:
+    """Write the sample bag; return its path and the time it took (s)."""
+    from motion_model_ros.sample_bag import write_sample_bag
+    path = os.path.join(directory, 'sample_bag')
+    started = time.monotonic()
+    write_sample_bag(path, duration=duration)
+    return path, time.monotonic() - started
+
+
+def run(quick: bool = False) -> Tuple[List[Figure], Dict[str, Dict[str, float]]]:
+    """Run every case; return the table's figures and the raw results by label."""
+    figures: List[Figure] = []
+    raw: Dict[str, Dict[str, float]] = {}
+    with tempfile.TemporaryDirectory(prefix='motion_model_offline_bench_') as directory:
+        bag, _ = write_bag(directory, 15.0 if quick else None)
+        for case in CASES:
+            r = run_case(case, bag, directory)
+            raw[case.label] = r
+            rate = r['updates'] * r['particles'] / r['wall']
+            engine_rate = r['updates'] * r['particles'] / r['engine'] if r['engine'] else 0.0
+            cores = 'one core' if case.one_core else f'{len(r["cpus"])} CPUs'
+            n = f'N={case.particles:.0e}'.replace('e+0', 'e')
+            note = (f'{r["updates"]} updates in {r["wall"]:.2f} s over {r["bag_time"]:.1f} s '
+                    f'of bag: engine {r["engine"]:.2f} s, encoding clouds and estimates '
+                    f'{r["encode"]:.2f} s; {r["mode"]}')
+            figures.append(Figure(
+                SECTION, f'{case.label}, {n}, {cores}: particle-updates per wall s', rate,
+                'updates/s', note=note, target=f'>= {TARGET:.0e}/s' if case.target else '',
+                met=rate >= TARGET if case.target else None))
+            figures.append(Figure(
+                SECTION, f'{case.label}, {n}, {cores}: bag-time speed-up',
+                r['bag_time'] / r['wall'], 'x real time',
+                note=f'engine alone {engine_rate:.2e} particle-updates/s'))
+    return figures, raw
+
+
+def main(argv=None) -> int:
+    """Run the benchmark (or one case, as the child process)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--quick', action='store_true')
+    parser.add_argument('--child', action='store_true', help=argparse.SUPPRESS)
+    parser.add_argument('--bag', help=argparse.SUPPRESS)
+    parser.add_argument('--out', help=argparse.SUPPRESS)
+    parser.add_argument('--json', help=argparse.SUPPRESS)
+    parser.add_argument('--particles', type=int, help=argparse.SUPPRESS)
+    parser.add_argument('--parameters', default='{}', help=argparse.SUPPRESS)
+    parser.add_argument('--cpu', type=int, help=argparse.SUPPRESS)
+    parser.add_argument('--write', action='store_true', help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child:
+        return child_main(args)
+    figures, _ = run(args.quick)
+    print_table(figures)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
