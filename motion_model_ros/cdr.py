@@ -224,9 +224,10 @@ def encode_pose_array(poses: np.ndarray, frame_id: str, stamp_sec: int,
     :param stamp_sec: header stamp seconds, int32 range (s)
     :param stamp_nanosec: header stamp nanoseconds, uint32 range (ns)
     :param fast_trig: compute the quaternion's sin and cos in float32 (SIMD, about 10 times
-        cheaper than numpy's float64 libm calls); components then differ from the float64
-        values by at most 1.2e-7 (a yaw error below 2.4e-7 rad, far below any particle's
-        meaning). The default is float64 and bit-identical to ``math.sin``/``math.cos``.
+        cheaper than numpy's float64 libm calls); for yaws in ``[-pi, pi)`` (the engine's)
+        components then differ from the float64 values by at most 1.2e-7 (a yaw error below
+        2.4e-7 rad, far below any particle's meaning), for larger ones by up to 2^-24 of the
+        yaw. The default is float64 and bit-identical to ``math.sin``/``math.cos``.
     :returns: the serialised message, encapsulation header included
     :raises ValueError: on a wrongly shaped, non-float or non-finite ``poses``, a non-str
         ``frame_id`` or a stamp that is not an integer in range
@@ -261,6 +262,7 @@ def _encode_poses(poses: np.ndarray, out: np.ndarray, fast_trig: bool) -> None:
     table, half = scratch.table, scratch.half
     table_bytes = table.reshape(-1).view(np.uint8)
     xy_table = table[:, :2].view('V16')[:, 0]
+    quaternion_table = table[:, 5:].view('V16')[:, 0]
     xy_poses = poses[:, :2].view('V16')[:, 0]
     _advise_huge_pages(out)
     count = poses.shape[0]
@@ -272,13 +274,13 @@ def _encode_poses(poses: np.ndarray, out: np.ndarray, fast_trig: bool) -> None:
             raise ValueError('poses must be finite (no NaN or inf)')
         np.copyto(xy_table[:size], xy_poses[start:stop])
         np.multiply(chunk[:, 2], 0.5, out=half[:size])
-        if fast_trig:
-            half32, trig32 = scratch.half32[:size], scratch.trig32[:size]
+        if fast_trig:  # (sin, cos) pairs in float32, widened at once, one 16-byte store
+            half32, pairs32 = scratch.half32[:size], scratch.pairs32[:size]
             np.copyto(half32, half[:size], casting='same_kind')
-            np.sin(half32, out=trig32)
-            np.copyto(table[:size, 5], trig32)
-            np.cos(half32, out=trig32)
-            np.copyto(table[:size, 6], trig32)
+            np.sin(half32, out=pairs32[:, 0])
+            np.cos(half32, out=pairs32[:, 1])
+            np.copyto(scratch.pairs[:size], pairs32)
+            np.copyto(quaternion_table[:size], scratch.pair_items[:size])
         else:
             np.sin(half[:size], out=table[:size, 5])
             np.cos(half[:size], out=table[:size, 6])
@@ -292,7 +294,9 @@ class _Scratch:
         self.table = np.zeros((_CHUNK_POSES, _POSE_DOUBLES))
         self.half = np.empty(_CHUNK_POSES)
         self.half32 = np.empty(_CHUNK_POSES, dtype=np.float32)
-        self.trig32 = np.empty(_CHUNK_POSES, dtype=np.float32)
+        self.pairs32 = np.empty((_CHUNK_POSES, 2), dtype=np.float32)
+        self.pairs = np.empty((_CHUNK_POSES, 2))
+        self.pair_items = self.pairs.view('V16')[:, 0]
 
 
 def _scratch() -> _Scratch:
