@@ -25,7 +25,7 @@ import time
 from typing import Dict, List, Optional, Tuple
 
 import _common  # noqa: F401  (environment and sys.path first)
-from _common import Figure, print_table, REPO_ROOT  # noqa: I100
+from _common import best_seconds, Figure, print_table, REPO_ROOT  # noqa: I100
 
 SECTION = 'offline bag'
 TARGET = 1e8  # particle-updates per wall second on one core
@@ -150,9 +150,21 @@ def write_bag(directory: str, duration: Optional[float]) -> Tuple[str, float]:
     return path, time.monotonic() - started
 
 
+def floor_rate(n: int = 100_000) -> float:
+    """Return the particle-updates per second that the normal draws alone allow on one core."""
+    import numpy as np
+    from motion_model_ros import draw_sampler_noise
+    rng = np.random.default_rng(0)
+    noise = np.empty(3 * n)
+    return n / best_seconds(lambda: draw_sampler_noise(rng, 'normal', n, out=noise), 15)
+
+
 def run(quick: bool = False) -> Tuple[List[Figure], Dict[str, Dict[str, float]]]:
     """Run every case; return the table's figures and the raw results by label."""
-    figures: List[Figure] = []
+    bound = floor_rate()
+    figures: List[Figure] = [Figure(
+        SECTION, 'bound: 3 normal draws / particle-update, one core', bound, 'updates/s',
+        note='numpy PCG64; the sampler cannot be faster on one core')]
     raw: Dict[str, Dict[str, float]] = {}
     with tempfile.TemporaryDirectory(prefix='motion_model_offline_bench_') as directory:
         bag, _ = write_bag(directory, 15.0 if quick else None)
@@ -168,7 +180,9 @@ def run(quick: bool = False) -> Tuple[List[Figure], Dict[str, Dict[str, float]]]
                     f'{r["encode"]:.2f} s; {r["mode"]}')
             figures.append(Figure(
                 SECTION, f'{case.label}, {n}, {cores}: particle-updates per wall s', rate,
-                'updates/s', note=note, target=f'>= {TARGET:.0e}/s' if case.target else '',
+                'updates/s', baseline='normal-draw bound', baseline_value=bound,
+                ratio_label='of the bound', ratio=rate / bound, note=note,
+                target=f'>= {TARGET:.0e}/s' if case.target else '',
                 met=rate >= TARGET if case.target else None))
             figures.append(Figure(
                 SECTION, f'{case.label}, {n}, {cores}: bag-time speed-up',

@@ -144,7 +144,7 @@ def advance_positions(x_prev: np.ndarray, out: np.ndarray, heading: np.ndarray, 
     else:
         step = None
         step_x, step_y = scratch('step_x', size), scratch('step_y', size)
-    tangent = scratch('tangent', size)
+    tangent = scratch('temporary_a', size)
     if fast_trig:  # the tangent in float32, the rest as below
         half32 = scratch('half32', size, np.float32)
         np.multiply(heading, 0.5, out=half32, casting='same_kind')
@@ -153,7 +153,7 @@ def advance_positions(x_prev: np.ndarray, out: np.ndarray, heading: np.ndarray, 
     else:
         np.multiply(heading, 0.5, out=tangent)
         np.tan(tangent, out=tangent)
-    scaled = np.square(tangent, out=scratch('scaled', size))
+    scaled = np.square(tangent, out=scratch('temporary_b', size))
     scaled *= 0.5
     scaled += 0.5
     np.divide(length, scaled, out=scaled)  # b = 2 length / (1 + t^2)
@@ -173,7 +173,7 @@ def wrap_into(angle: np.ndarray, out: np.ndarray) -> None:
     The same arithmetic as :func:`~motion_model_ros.angles.wrap_angle`, without its per-call
     ``errstate``, on contiguous scratch before one strided store.
     """
-    turns = np.multiply(angle, _INV_TWO_PI, out=scratch('turns', angle.shape[0]))
+    turns = np.multiply(angle, _INV_TWO_PI, out=scratch('temporary_a', angle.shape[0]))
     turns += 0.5
     np.floor(turns, out=turns)
     turns *= _TWO_PI

@@ -84,7 +84,7 @@ def _half_chord(half_turn: np.ndarray, fast_trig: bool) -> np.ndarray:
     """
     size = half_turn.shape[0]
     ratio = scratch('chord', size)
-    square = np.square(half_turn, out=scratch('square', size))
+    square = np.square(half_turn, out=scratch('temporary_a', size))
     largest = float(np.maximum.reduce(square)) if size else 0.0
     for terms, limit in enumerate(_SINC_LIMITS):
         if largest <= limit:
