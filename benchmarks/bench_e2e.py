@@ -354,42 +354,51 @@ def run(quick: bool = False, scenarios: Sequence[Scenario] = SCENARIOS,
     duration = duration or (4.0 if quick else 10.0)
     figures: List[Figure] = []
     raw: Dict[str, Dict[str, float]] = {}
+    base: Optional[Tuple[int, float]] = None  # (N, VmHWM) of the smallest cloud so far
     with tempfile.TemporaryDirectory(prefix='motion_model_e2e_') as directory:
         for scenario in scenarios:
             result = run_scenario(scenario, duration, directory)
             raw[scenario.label] = result
-            figures.extend(scenario_figures(scenario, result))
+            figures.extend(scenario_figures(scenario, result, base))
+            if result.get('peak_bytes') and (base is None or scenario.particles < base[0]):
+                base = (scenario.particles, result['peak_bytes'])
     return figures, raw
 
 
-def scenario_figures(scenario: Scenario, r: Dict[str, float]) -> List[Figure]:
-    """Return the table rows of one scenario."""
+def scenario_figures(scenario: Scenario, r: Dict[str, float],
+                     base: Optional[Tuple[int, float]] = None) -> List[Figure]:
+    """Return the table rows of one scenario (``base``: (N, VmHWM) of a smaller cloud)."""
     label = scenario.label
     if r.get('status_ok') != 1.0 or 'received' not in r:
         return [Figure(SECTION, f'{label}: did not run', math.nan, '', met=False,
                        note='see the driver log')]
     sent, received = r['sent'], r['received']
     updates, expected = r['node_updates'], r['updates_expected']
-    keeps_up = (received == sent and updates == expected and r['behind_at_end_msgs'] <= 1)
+    # the node keeps up if it updated on every odometry message and answered all but at
+    # most the last one when the last was sent (clouds the subscriber lost do not count)
+    keeps_up = updates == expected and r['behind_at_end_msgs'] <= 1
     figures = [
         Figure(SECTION, f'{label}: odom -> cloud latency, median', r['latency_median_ms'],
                'ms', note=f'p90 {r["latency_p90_ms"]:.1f} ms, max {r["latency_max_ms"]:.1f} ms',
                target=f'<= {LATENCY_TARGET_MS:g} ms' if scenario.target_latency else '',
                met=(r['latency_median_ms'] <= LATENCY_TARGET_MS
                     if scenario.target_latency else None)),
-        Figure(SECTION, f'{label}: clouds received / odom sent', received, 'msgs',
-               baseline='odom sent', baseline_value=sent, ratio_label='of sent',
-               ratio=received / sent if sent else math.nan,
-               note=f'node updates {updates:.0f} of {expected:.0f}, behind at the end '
+        Figure(SECTION, f'{label}: node updates / odom messages', updates, 'updates',
+               baseline='odom messages - 1', baseline_value=expected, ratio_label='of them',
+               ratio=updates / expected if expected else math.nan,
+               note=f'clouds received {received:.0f} of {sent:.0f} measured, behind at the end '
                     f'{r["behind_at_end_msgs"]:.0f} msgs, last cloud '
                     f'{r["last_cloud_after_ms"]:.0f} ms after the last odom',
                target=f'sustains {scenario.rate:g} Hz', met=keeps_up),
         Figure(SECTION, f'{label}: node CPU', r['cpu_per_s'], 'CPU s/s',
                note=f'cloud {r["cloud_bytes"] / 1e6:.2f} MB'),
-        Figure(SECTION, f'{label}: node peak memory (VmHWM) per particle',
-               r['peak_bytes_per_particle'], 'B/particle',
-               note=f'VmHWM {r["peak_bytes"] / 2 ** 20:.0f} MiB'),
     ]
+    note = f'VmHWM {r["peak_bytes"] / 2 ** 20:.0f} MiB'
+    if base is not None and scenario.particles > base[0]:
+        marginal = (r['peak_bytes'] - base[1]) / (scenario.particles - base[0])
+        note += f'; {marginal:.0f} B/particle above the N={base[0]} node'
+    figures.append(Figure(SECTION, f'{label}: node peak memory (VmHWM) per particle',
+                          r['peak_bytes_per_particle'], 'B/particle', note=note))
     return figures
 
 

@@ -52,8 +52,8 @@ def run_e2e(quick: bool) -> List[Figure]:
         ('Fast DDS defaults', None,
          [Scenario(1_000, 50.0), target, large, decimated]),  # 1000: the floor, base memory
         ('fastdds_large_shm.xml', LARGE_SHM_PROFILE,
-         [target, Scenario(100_000, 50.0, fast_trig=True, target_latency=True), large,
-          decimated]),
+         [Scenario(1_000, 50.0), target,
+          Scenario(100_000, 50.0, fast_trig=True, target_latency=True), large, decimated]),
     )
     figures: List[Figure] = []
     previous = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
