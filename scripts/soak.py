@@ -58,6 +58,9 @@ def parse_arguments(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
                         help='duration of the driven run (default 10; 0.5 for a smoke run)')
     parser.add_argument('--rate', type=float, default=50.0, help='odometry rate, Hz')
     parser.add_argument('--particles', type=int, default=100000, help='num_particles')
+    parser.add_argument('--max-poses', type=int, default=0,
+                        help='max_published_poses of the node (0: publish every particle); '
+                        'a small value separates the update cost from moving 5.6 MB clouds')
     parser.add_argument('--bad-every', type=int, default=25,
                         help='every N-th message is bad input (0: none)')
     parser.add_argument('--warmup', type=float, default=5.0,
@@ -167,7 +170,7 @@ class CloudMonitor:
 def start_node(args: argparse.Namespace, log_path: Path) -> subprocess.Popen:
     """Start the node under test; its output goes to ``log_path``."""
     parameters = {'num_particles': args.particles, 'update_min_d': 0.0, 'update_min_a': 0.0,
-                  'random_seed': 1}
+                  'random_seed': 1, 'max_published_poses': args.max_poses}
     command = [sys.executable, '-m', 'motion_model_ros.node', '--ros-args',
                '-r', f'__ns:={NAMESPACE}']
     for name, value in parameters.items():
@@ -213,7 +216,8 @@ def run(args: argparse.Namespace) -> Dict[str, Any]:
     publisher = driver.create_publisher(
         Odometry, 'odom', QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                                      reliability=ReliabilityPolicy.BEST_EFFORT))
-    monitor = CloudMonitor(args.particles)
+    published = args.particles if args.max_poses <= 0 else min(args.particles, args.max_poses)
+    monitor = CloudMonitor(published)
     driver.create_subscription(
         PoseArray, 'particlecloud', monitor,
         QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -233,7 +237,8 @@ def run(args: argparse.Namespace) -> Dict[str, Any]:
     figures: Dict[str, Any] = {'started': started_at.isoformat(timespec='seconds'),
                                'machine': machine(), 'parameters': {
                                    'minutes': args.minutes, 'rate_hz': args.rate,
-                                   'particles': args.particles, 'bad_every': args.bad_every}}
+                                   'particles': args.particles, 'bad_every': args.bad_every,
+                                   'max_published_poses': args.max_poses}}
     samples: List[Dict[str, float]] = []
     sent: Dict[tuple, float] = {}  # stamp of a good message -> monotonic time of publishing
     good = bad = 0
@@ -389,7 +394,9 @@ def summary(figures: Dict[str, Any]) -> str:
     return '\n'.join([
         f"soak: {figures.get('duration_s', 0.0) / 60:.2f} min at {parameters['rate_hz']:g} Hz "
         f"(achieved {figures.get('rate_achieved_hz', 0.0):.1f}), "
-        f"{parameters['particles']} particles",
+        f"{parameters['particles']} particles"
+        + (f" ({parameters['max_published_poses']} published)"
+           if parameters['max_published_poses'] else ''),
         f"messages: {figures.get('messages_good')} good, {figures.get('messages_bad')} bad "
         f"{figures.get('bad_kinds')}",
         f"updates: {figures.get('updates_done')} done, {figures.get('updates_dropped')} dropped;"
