@@ -47,8 +47,8 @@ from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
 from . import conversions
-from .cdr import encode_pose_array, encode_pose_with_covariance_stamped
-from .prediction import MotionPredictor, Outcome, PredictorConfig
+from .handling import encode_cloud, encode_estimate, MessageHandler
+from .prediction import MotionPredictor, PredictorConfig
 
 NODE_NAME = 'motion_model'
 #: Seconds between two reports of the same kind of warning.
@@ -95,8 +95,6 @@ _WARNINGS = {
     'initialpose_invalid': 'ignored an invalid initialpose',
     'cloud_not_published': 'could not encode the cloud',
 }
-# Engine resets after which the cloud differs from the last one published.
-_REDRAWS = ('initialized_from_odometry', 'time_went_backwards')
 
 
 class ThrottledWarnings:
@@ -166,6 +164,11 @@ class MotionModelNode(Node):
         self._last_publish = -math.inf  # time.monotonic() of the last publish
         self._flush_timer = None
         self._estimate_stamp: Optional[Stamp] = None  # of an estimate nobody subscribed to
+        # late-bound callbacks: the clock and the publishing stay the node's
+        self._handler = MessageHandler(
+            self._engine, self._frame_id, lambda: self._now(),
+            lambda stamp: self._request_publish(stamp), warn=self._warnings.warn,
+            info=lambda text: self.get_logger().info(text))
 
         self._cloud_pub = self.create_publisher(PoseArray, 'particlecloud', CLOUD_QOS)
         self._pose_pub = self.create_publisher(PoseWithCovarianceStamped, 'pose_estimate',
@@ -187,8 +190,7 @@ class MotionModelNode(Node):
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
-        if not config.initial_pose_from_odom:
-            self._request_publish(self._now_stamp())  # transient local: late joiners get it
+        self._handler.start()  # the initial cloud, unless it waits for the first odometry
         self.get_logger().info(
             f'{config.model} model, {config.num_particles} particles in frame '
             f"'{self._frame_id}'" + (', waiting for the first odometry pose'
@@ -315,86 +317,27 @@ class MotionModelNode(Node):
             handler(msg)
         self.create_subscription(msg_type, topic, on_bytes, qos, raw=True)
 
+    # The handling itself is handling.MessageHandler, shared with the offline mode.
     def _on_odometry(self, msg: Odometry) -> None:
-        try:
-            event = conversions.odometry_event(msg)
-        except conversions.InvalidOrientation as error:
-            self._warnings.warn('invalid_quaternion', str(error))
-            return
-        seconds, stamp = self._stamp_of(msg)
-        self._handle(self._engine.handle_odometry(seconds, *event[1:]), seconds, stamp)
+        self._handler.odometry(msg)
 
     def _on_twist(self, msg: Twist) -> None:
-        seconds, stamp = self._now()  # a Twist has no stamp: it holds from its receipt on
-        self._handle(self._engine.handle_command(seconds, *conversions.twist_command(msg)),
-                     seconds, stamp)
+        self._handler.twist(msg)  # a Twist has no stamp: it holds from its receipt on
 
     def _on_twist_stamped(self, msg: TwistStamped) -> None:
-        _, v, omega = conversions.twist_stamped_command(msg)
-        seconds, stamp = self._stamp_of(msg)
-        self._handle(self._engine.handle_command(seconds, v, omega), seconds, stamp)
-
-    def _stamp_of(self, msg: Any) -> Tuple[float, Stamp]:
-        """Return the header stamp of ``msg`` (s, and exact), or the receipt time if unset."""
-        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        if stamp == (0, 0):  # many drivers leave the header empty: 0 is no time
-            self._warnings.warn('zero_stamp')
-            return self._now()
-        if stamp[1] >= 1_000_000_000:  # not canonical: echo the same instant canonically
-            stamp = divmod(stamp[0] * 1_000_000_000 + stamp[1], 1_000_000_000)
-        return conversions.stamp_to_seconds(msg.header.stamp), stamp
+        self._handler.twist_stamped(msg)
 
     def _on_timer(self) -> None:
-        # One period behind the clock: a grid time is processed by the messages around it
-        # when they flow (they may arrive a little late); the timer takes over when they stop.
-        seconds, _ = self._now()
-        self._handle(self._engine.advance(seconds - self._period), None, None)
+        self._handler.timer(self._period)
 
     def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
-        try:
-            frame_id, mean, cov = conversions.initial_pose_event(msg)
-        except ValueError as error:
-            self._warnings.warn('initialpose_invalid', str(error))
-            return
-        if frame_id and frame_id != self._frame_id:
-            self._warnings.warn('initialpose_frame',
-                                f"frame '{frame_id}', expected '{self._frame_id}'")
-            return
-        try:
-            self._engine.initialize(mean, cov)
-        except ValueError as error:
-            self._warnings.warn('initialpose_invalid', str(error))
-            return
-        self.get_logger().info(
-            f'initial pose ({mean[0]:.3f} m, {mean[1]:.3f} m, {mean[2]:.3f} rad): cloud re-drawn')
-        self._request_publish(self._now_stamp())
+        self._handler.initial_pose(msg)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
-        self._engine.reset()
-        self._request_publish(self._now_stamp())
+        response.message = self._handler.reset()
         response.success = True
-        response.message = f'cloud of {len(self._engine.particles)} particles re-drawn'
         return response
-
-    def _handle(self, outcome: Outcome, event_seconds: Optional[float],
-                event_stamp: Optional[Stamp]) -> None:
-        """Log what the engine rejected or reset, and publish a changed cloud."""
-        if outcome.rejected:
-            self._warnings.warn(outcome.rejected, outcome.detail)
-        if outcome.reset == 'initialized_from_odometry':
-            self.get_logger().info('cloud initialised at the first odometry pose')
-        elif outcome.reset:
-            self._warnings.warn(outcome.reset, outcome.detail)
-        if outcome.updated:
-            self._stats['updates'] += len(outcome.update_stamps)
-            seconds = outcome.update_stamps[-1]
-            # echo the message's own stamp exactly when it triggered the update
-            stamp = (event_stamp if seconds == event_seconds and event_stamp is not None
-                     else conversions.seconds_to_stamp(seconds))
-            self._request_publish(stamp)
-        elif outcome.reset in _REDRAWS and event_stamp is not None:
-            self._request_publish(event_stamp)
 
     # --- output ----------------------------------------------------------------------------
 
@@ -420,13 +363,9 @@ class MotionModelNode(Node):
     def _publish_pending(self) -> None:
         stamp, self._pending = self._pending, None
         self._last_publish = time.monotonic()
-        poses = self._engine.particles.poses
         if self._cloud_pub.get_subscription_count() > 0:
-            picks = conversions.decimation_indices(len(poses), self._max_poses)
             try:
-                data = encode_pose_array(poses if picks is None else poses[picks],
-                                         self._frame_id, *stamp,
-                                         fast_trig=self._engine.config.fast_trig)
+                data = encode_cloud(self._engine, self._frame_id, self._max_poses, stamp)
             except ValueError as error:  # the engine keeps particles finite: never NaN out
                 self._warnings.warn('cloud_not_published', str(error))
             else:
@@ -443,11 +382,8 @@ class MotionModelNode(Node):
 
     def _publish_estimate(self, stamp: Stamp) -> None:
         self._estimate_stamp = None
-        particles = self._engine.particles
-        mean = particles.mean()
-        covariance = conversions.pose_covariance_6x6(particles.covariance(mean))
         try:
-            data = encode_pose_with_covariance_stamped(mean, covariance, self._frame_id, *stamp)
+            data = encode_estimate(self._engine, self._frame_id, stamp)
         except ValueError as error:  # e.g. a covariance that overflowed
             self._warnings.warn('cloud_not_published', str(error))
             return
@@ -475,6 +411,7 @@ class MotionModelNode(Node):
 
     def log_statistics(self) -> None:
         """Log what the node did: updates, clouds published or skipped, warnings by kind."""
+        self._stats['updates'] = self._handler.updates
         stats = ', '.join(f'{name}={value}' for name, value in self._stats.items())
         warnings = ', '.join(f'{kind}={count}'
                              for kind, count in sorted(self._warnings.counts.items()))

@@ -360,7 +360,7 @@ def test_node_constants_match():
     assert offline.DEFAULT_NODE_NAME == node.NODE_NAME
     assert offline.CLOUD_DEPTH == node.CLOUD_QOS.depth
     assert offline.ESTIMATE_DEPTH == node.POSE_ESTIMATE_QOS.depth
-    assert offline.REDRAWS == node._REDRAWS
+    assert node.MessageHandler is offline.MessageHandler  # one copy of the handling
 
 
 # --------------------------------------------------------------------------------------------
