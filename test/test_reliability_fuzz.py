@@ -1,21 +1,22 @@
 """
 Fast in-process fuzzing of the node's input path: conversions and the engine, no DDS.
 
-A :class:`Pipeline` follows the node's callbacks step by step (message to event with
-:mod:`motion_model_ros.conversions`, :class:`MotionPredictor`, the node's
-:class:`ThrottledWarnings`), fed by the seeded :class:`fuzz_messages.MessageFuzzer`: good and
-spoiled odometry, commands and initial poses, timer ticks, resets, clock jumps and malformed
-CDR bytes. After every event the particles must be finite and as many as configured, every
-cloud the node would publish must encode, no event may take long (a hang is a failure), and
-the warnings must be exactly one line per kind per throttle period. A good trajectory after
-the abuse must still move the cloud. Parameter sets are fuzzed the same way: an invalid set
-is refused whole, a valid one is taken exactly and works at the next update.
+A :class:`Pipeline` runs the node's own input handling without rclpy (its raw-bytes
+deserialisation step, then :class:`~motion_model_ros.handling.MessageHandler`: conversions,
+:class:`MotionPredictor`, the node's :class:`ThrottledWarnings`), fed by the seeded
+:class:`fuzz_messages.MessageFuzzer`: good and spoiled odometry, commands and initial poses,
+timer ticks, resets, clock jumps and malformed CDR bytes. After every event the particles
+must be finite and as many as configured, every cloud the node would publish must encode, no
+event may take long (a hang is a failure), and the warnings must be exactly one line per kind
+per throttle period. A good trajectory after the abuse must still move the cloud. Parameter
+sets are fuzzed the same way: an invalid set is refused whole, a valid one is taken exactly
+and works at the next update.
 """
 
 import math
 import signal
 import time
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Tuple
 
 from fuzz_messages import MessageFuzzer, mutate_cdr, random_parameter_value
 from geometry_msgs.msg import PoseWithCovarianceStamped, Twist, TwistStamped
@@ -25,9 +26,9 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
 from motion_model_ros import conversions
-from motion_model_ros.cdr import encode_pose_array, encode_pose_with_covariance_stamped
+from motion_model_ros.handling import encode_cloud, encode_estimate, MessageHandler
 from motion_model_ros.node import _WARNINGS, ThrottledWarnings, WARNING_PERIOD
-from motion_model_ros.prediction import MotionPredictor, Outcome, PredictorConfig
+from motion_model_ros.prediction import MotionPredictor, PredictorConfig
 
 EVENTS_PER_CONFIG = 2000
 MAX_EVENT_SECONDS = 0.5
@@ -60,10 +61,11 @@ class ListLogger:
 
 class Pipeline:
     """
-    The node's callbacks without rclpy: the same conversions, engine calls and warnings.
+    The node's input path without rclpy: its raw-bytes step, then its own MessageHandler.
 
     ``now`` is the node clock (s; it may jump back like a looped /clock); ``wall`` is the
-    monotonic clock of the warning throttle.
+    monotonic clock of the warning throttle. Every cloud the node would publish is encoded as
+    the node encodes it.
     """
 
     def __init__(self, config: PredictorConfig, now: float) -> None:
@@ -75,64 +77,37 @@ class Pipeline:
         self.occurrences: Dict[str, List[float]] = {}  # kind -> wall times
         self.published = 0
         self.estimates_failed = 0
-        self.updates = 0
+        self.handler = MessageHandler(
+            self.engine, 'odom', lambda: (self.now, conversions.seconds_to_stamp(self.now)),
+            self.publish, warn=self.warn)
+        self.handler.start()
+
+    @property
+    def updates(self) -> int:
+        return self.handler.updates
 
     def warn(self, kind: str, detail: str = '') -> None:
         assert kind in _WARNINGS, f'the node has no message for kind {kind!r}'
         self.occurrences.setdefault(kind, []).append(self.wall)
         self.warnings.warn(kind, detail)
 
-    # --- the node's callbacks -------------------------------------------------------------
-
-    def stamp_of(self, msg: Any) -> Tuple[float, Tuple[int, int]]:
-        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        if stamp == (0, 0):
-            self.warn('zero_stamp')
-            return self.now, conversions.seconds_to_stamp(self.now)
-        if stamp[1] >= 1_000_000_000:
-            stamp = divmod(stamp[0] * 1_000_000_000 + stamp[1], 1_000_000_000)
-        return conversions.stamp_to_seconds(msg.header.stamp), stamp
-
     def odometry(self, msg: Odometry) -> None:
-        try:
-            event = conversions.odometry_event(msg)
-        except conversions.InvalidOrientation as error:
-            self.warn('invalid_quaternion', str(error))
-            return
-        seconds, stamp = self.stamp_of(msg)
-        self.handle(self.engine.handle_odometry(seconds, *event[1:]), stamp)
+        self.handler.odometry(msg)
 
     def twist(self, msg: Twist) -> None:
-        self.handle(self.engine.handle_command(self.now, *conversions.twist_command(msg)),
-                    conversions.seconds_to_stamp(self.now))
+        self.handler.twist(msg)
 
     def twist_stamped(self, msg: TwistStamped) -> None:
-        _, v, omega = conversions.twist_stamped_command(msg)
-        seconds, stamp = self.stamp_of(msg)
-        self.handle(self.engine.handle_command(seconds, v, omega), stamp)
+        self.handler.twist_stamped(msg)
 
     def initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
-        try:
-            frame_id, mean, cov = conversions.initial_pose_event(msg)
-        except ValueError as error:
-            self.warn('initialpose_invalid', str(error))
-            return
-        if frame_id and frame_id != 'odom':
-            self.warn('initialpose_frame', frame_id)
-            return
-        try:
-            self.engine.initialize(mean, cov)
-        except ValueError as error:
-            self.warn('initialpose_invalid', str(error))
-            return
-        self.publish(conversions.seconds_to_stamp(self.now))
+        self.handler.initial_pose(msg)
 
     def timer(self) -> None:
-        self.handle(self.engine.advance(self.now - TIMER_PERIOD), None)
+        self.handler.timer(TIMER_PERIOD)
 
     def reset(self) -> None:
-        self.engine.reset()
-        self.publish(conversions.seconds_to_stamp(self.now))
+        self.handler.reset()
 
     def raw(self, msg_type: Any, data: bytes) -> None:
         try:
@@ -143,27 +118,12 @@ class Pipeline:
         {Odometry: self.odometry, Twist: self.twist, TwistStamped: self.twist_stamped,
          PoseWithCovarianceStamped: self.initial_pose}[msg_type](msg)
 
-    def handle(self, outcome: Outcome, stamp: Optional[Tuple[int, int]]) -> None:
-        if outcome.rejected:
-            self.warn(outcome.rejected, outcome.detail)
-        if outcome.reset and outcome.reset != 'initialized_from_odometry':
-            self.warn(outcome.reset, outcome.detail)
-        if outcome.updated:
-            self.updates += len(outcome.update_stamps)
-            self.publish(conversions.seconds_to_stamp(outcome.update_stamps[-1]))
-        elif outcome.reset in ('initialized_from_odometry', 'time_went_backwards') and stamp:
-            self.publish(stamp)
-
     def publish(self, stamp: Tuple[int, int]) -> None:
         """Encode the cloud and the estimate as the node does; the cloud must always encode."""
-        poses = self.engine.particles.poses
-        sec = max(-2 ** 31, min(2 ** 31 - 1, stamp[0]))
-        encode_pose_array(poses, 'odom', sec, stamp[1])  # raises on a non-finite particle
+        encode_cloud(self.engine, 'odom', 0, stamp)  # raises on a non-finite particle
         self.published += 1
-        mean = self.engine.particles.mean()
-        covariance = conversions.pose_covariance_6x6(self.engine.particles.covariance(mean))
         try:
-            encode_pose_with_covariance_stamped(mean, covariance, 'odom', sec, stamp[1])
+            encode_estimate(self.engine, 'odom', stamp)
         except ValueError:
             self.estimates_failed += 1  # the node warns 'cloud_not_published' and skips it
 
