@@ -68,13 +68,13 @@ from pathlib import Path
 import queue
 import re
 import shutil
-import signal
 import sys
 import threading
 import time
 from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Sequence, TextIO, Tuple
 
-from . import conversions
+from . import cli_common, conversions
+from .cli_common import one_line, run_tool, ToolError
 from .handling import (clock_reading, encode_cloud, encode_estimate, MessageHandler,  # noqa: F401
                        REDRAWS)
 from .prediction import MotionPredictor
@@ -109,13 +109,11 @@ _NS = 1_000_000_000
 _STORAGES = ('sqlite3', 'mcap')
 
 
-class OfflineError(Exception):
+class OfflineError(ToolError):
     """A user-facing error: one line on stderr, exit code 2."""
 
 
-def _one_line(exc: BaseException) -> str:
-    text = ' '.join(str(exc).split())
-    return text or type(exc).__name__
+_one_line = one_line
 
 
 # --------------------------------------------------------------------------------------------
@@ -415,18 +413,7 @@ def open_bag(path: os.PathLike):
 
     :raises OfflineError: missing path, not a bag, corrupt or unreadable.
     """
-    from rosbags.rosbag2 import Reader
-    path = Path(path)
-    if not path.exists():
-        raise OfflineError(f'bag {str(path)!r} does not exist')
-    if path.is_dir() and not (path / 'metadata.yaml').exists():
-        raise OfflineError(f'{str(path)!r} is not a rosbag2 directory (no metadata.yaml)')
-    try:
-        reader = Reader(path)
-        reader.open()
-    except Exception as exc:  # noqa: B902 - rosbags, apsw, mcap and OS errors alike
-        raise OfflineError(f'cannot read bag {str(path)!r}: {_one_line(exc)}') from None
-    return reader
+    return cli_common.open_bag(path, OfflineError)
 
 
 def _absolute(name: str) -> str:
@@ -1013,23 +1000,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _install_signal_handlers() -> Dict[int, Any]:
-    """Make SIGINT and SIGTERM raise KeyboardInterrupt (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Console entry point; returns the exit code (0, 2 on errors, 130 on Ctrl-C)."""
     args = build_parser().parse_args(argv)
-    previous = _install_signal_handlers()
-    stream = None if args.quiet else sys.stderr
-    try:
+
+    def body() -> int:
+        stream = None if args.quiet else sys.stderr
         values = parameters_from_sources(args.sources or [], args.node_name)
         resolved = resolve_parameters(values)
         stats = run_offline(args.bag, args.out_bag, values, odom_topic=args.odom_topic,
@@ -1040,21 +1016,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             for line in summary(stats, resolved):
                 print(line, file=stream, flush=True)
         return 0
-    except OfflineError as exc:
-        print(f'{PROG}: error: {exc}', file=sys.stderr, flush=True)
-        return 2
-    except KeyboardInterrupt:
-        print(f'{PROG}: interrupted (no output bag written)', file=sys.stderr, flush=True)
-        return 130
-    except Exception as exc:  # noqa: B902 - a bug: still one line unless debugging
-        if os.environ.get('MOTION_MODEL_OFFLINE_DEBUG'):
-            raise
-        print(f'{PROG}: internal error: {type(exc).__name__}: {_one_line(exc)} (set '
-              'MOTION_MODEL_OFFLINE_DEBUG=1 for a traceback)', file=sys.stderr, flush=True)
-        return 1
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+
+    return run_tool(PROG, body, 'MOTION_MODEL_OFFLINE_DEBUG',
+                    interrupted='interrupted (no output bag written)')
 
 
 if __name__ == '__main__':

@@ -36,7 +36,6 @@ import os
 from pathlib import Path
 import queue
 import shutil
-import signal
 import sys
 import threading
 import time
@@ -54,6 +53,9 @@ from rosbags.interfaces import (
     Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
+
+from . import cli_common
+from .cli_common import one_line, run_tool, ToolError
 
 PROG = 'motion_model_replay'
 #: History depth used when a bag records none (Humble-era bags record depth 0).
@@ -83,7 +85,7 @@ _STORAGES = {'sqlite3': StoragePlugin.SQLITE3, 'mcap': StoragePlugin.MCAP}
 _NS = 1_000_000_000
 
 
-class ReplayError(Exception):
+class ReplayError(ToolError):
     """A user-facing error: one line on stderr, exit code 2."""
 
 
@@ -313,22 +315,10 @@ def open_bag(path: PathLike) -> Reader:
 
     :raises ReplayError: the path does not exist, is not a bag, or the bag is corrupt.
     """
-    path = Path(path)
-    if not path.exists():
-        raise ReplayError(f'bag {str(path)!r} does not exist')
-    if path.is_dir() and not (path / 'metadata.yaml').exists():
-        raise ReplayError(f'{str(path)!r} is not a rosbag2 directory (no metadata.yaml)')
-    try:
-        reader = Reader(path)
-        reader.open()
-    except Exception as exc:  # noqa: B902 - rosbags, apsw, mcap and OS errors alike
-        raise ReplayError(f'cannot read bag {str(path)!r}: {_one_line(exc)}') from None
-    return reader
+    return cli_common.open_bag(path, ReplayError)
 
 
-def _one_line(exc: BaseException) -> str:
-    text = ' '.join(str(exc).split())
-    return text or type(exc).__name__
+_one_line = one_line
 
 
 @dataclass
@@ -1023,22 +1013,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _install_signal_handlers() -> Dict[int, object]:
-    """
-    Make SIGINT and SIGTERM raise KeyboardInterrupt (main thread only).
-
-    SIGINT is set explicitly because a shell starts background jobs with SIGINT ignored, and
-    ``kill -INT`` must still stop a replay cleanly.  Returns the previous handlers.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-
-
 def run(args: argparse.Namespace, stream: TextIO = sys.stderr) -> int:
     """
     Run the console tool for parsed ``args``; returns the exit code.
@@ -1156,26 +1130,8 @@ def _wait_own(topics: List[PlayTopic], timeout: float) -> None:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Console entry point; returns the process exit code (0, 2 on errors, 130 on Ctrl-C)."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    previous = _install_signal_handlers()
-    try:
-        return run(args)
-    except ReplayError as exc:
-        print(f'{PROG}: error: {exc}', file=sys.stderr, flush=True)
-        return 2
-    except KeyboardInterrupt:
-        print(f'{PROG}: interrupted', file=sys.stderr, flush=True)
-        return 130
-    except Exception as exc:  # noqa: B902 - a bug: still one line unless debugging
-        if os.environ.get('MOTION_MODEL_REPLAY_DEBUG'):
-            raise
-        print(f'{PROG}: internal error: {type(exc).__name__}: {_one_line(exc)} (set '
-              'MOTION_MODEL_REPLAY_DEBUG=1 for a traceback)', file=sys.stderr, flush=True)
-        return 1
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    args = build_parser().parse_args(argv)
+    return run_tool(PROG, lambda: run(args), 'MOTION_MODEL_REPLAY_DEBUG')
 
 
 if __name__ == '__main__':
