@@ -123,6 +123,28 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def _cpu_details() -> str:
+    """Return the clock and the widest SIMD numpy uses, e.g. ``', 2600 MHz, AVX512_SKX'``."""
+    details = ''
+    try:
+        with open('/proc/cpuinfo') as cpuinfo:
+            for line in cpuinfo:
+                if line.startswith('cpu MHz'):
+                    details += f', {float(line.split(":", 1)[1]):.0f} MHz'
+                    break
+    except (OSError, ValueError):
+        pass
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+        for name in ('AVX512_SPR', 'AVX512_ICL', 'AVX512_SKX', 'AVX512F', 'AVX2', 'NEON'):
+            if features.get(name):
+                details += f', numpy SIMD up to {name}'
+                break
+    except ImportError:
+        pass
+    return details
+
+
 def machine_info() -> Dict[str, str]:
     """Describe the machine and software the figures were measured on."""
     import numpy
@@ -131,7 +153,7 @@ def machine_info() -> Dict[str, str]:
     except AttributeError:
         cores = os.cpu_count() or 0
     info = {
-        'CPU': cpu_model(),
+        'CPU': cpu_model() + _cpu_details(),
         'cores': f'{cores} usable of {os.cpu_count()}',
         'Python': platform.python_version(),
         'numpy': numpy.__version__,

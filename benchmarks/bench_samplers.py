@@ -110,7 +110,7 @@ def straightforward_odometry(particles: np.ndarray, rng: np.random.Generator) ->
 
 def _rounds(n: int, quick: bool) -> int:
     work = max(1, n // 10_000)
-    rounds = int(400 / work) if n < 1_000_000 else 9
+    rounds = int(400 / work) if n < 1_000_000 else 15
     rounds = max(5, min(200, rounds))
     return max(3, rounds // 3) if quick else rounds
 

@@ -128,7 +128,10 @@ def write_markdown(path: str, figures: List[Figure], info: Dict[str, str], comma
     lines += [f'- {name}: {value}' for name, value in info.items()]
     lines += ['', 'Each figure is measured against its baseline in the same run (interleaved '
               'rounds where possible); `load` is the 1-minute load average when it was '
-              'measured. Latencies are medians; throughputs best of N.', '',
+              'measured, including the benchmark processes themselves (about 1 for in-process '
+              'sections, 1.3 to 2 during the DDS runs: node, driver, subscriber), so other '
+              'work on the machine is roughly load minus that. Latencies are medians; '
+              'costs and throughputs best of N.', '',
               markdown_table(figures)]
     if plot_path:
         relative = os.path.relpath(plot_path, os.path.dirname(os.path.abspath(path)))
