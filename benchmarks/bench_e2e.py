@@ -15,7 +15,10 @@ with its stamp (median, p90, max), odometry messages sent vs updates made vs clo
 received, how far behind the node is at the end (messages not yet answered when the last
 odometry message went out, and how long after it its cloud arrived), the node process's CPU
 use (user + sys seconds per second, from /proc/PID/stat) and its peak memory (VmHWM from
-/proc/PID/status) per particle.
+/proc/PID/status) per particle. The node sustains the rate if every odometry message made an
+update, at least 99% of the clouds arrived and the latency did not grow by more than two
+periods from the first fifth of the run to the last. "DDS alone" scenarios publish the same
+clouds (encoded once) without a node: the transport's share of the latency.
 
 All processes run with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the benchmark's
 ``ROS_DOMAIN_ID`` (``MOTION_MODEL_BENCH_DOMAIN_ID``, default 65). Usage:
@@ -55,11 +58,15 @@ class Scenario:
     max_published_poses: int = 0  # 0: all
     fast_trig: bool = False
     target_latency: bool = False  # whether the 15 ms median latency target applies
+    dds_only: bool = False  # no node: clouds encoded once, published raw at the rate
 
     @property
     def label(self) -> str:
         """Short description for the table."""
         text = f'N={self.particles:.0e} @ {self.rate:g} Hz'.replace('e+0', 'e')
+        if self.dds_only:
+            text = 'DDS alone, ' + text.replace('N=', 'clouds of ') + ' (no node)'
+            return text
         if self.max_published_poses:
             text += f', {self.max_published_poses} poses published'
         if self.fast_trig:
@@ -141,6 +148,48 @@ def driver_main(args: argparse.Namespace) -> int:
     finally:
         with open(args.out, 'w') as out:
             json.dump({'status': status, 'sent': sent, 'published': published}, out)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0 if status == 'ok' else 1
+
+
+def cloud_publisher_main(args: argparse.Namespace) -> int:
+    """Publish a pre-encoded cloud of ``args.particles`` poses at ``args.rate``, no node."""
+    import numpy as np
+    import rclpy
+    from geometry_msgs.msg import PoseArray
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from motion_model_ros.cdr import encode_pose_array
+    rclpy.init()
+    node = rclpy.create_node(f'bench_cloud_publisher_{os.getpid()}')
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,  # as the node's cloud
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+    publisher = node.create_publisher(PoseArray, 'particlecloud', qos)
+    poses = np.random.default_rng(0).standard_normal((args.particles, 3))
+    sent = []
+    status = 'ok'
+    try:
+        if not _wait_for(lambda: os.path.exists(args.ready), 60.0):
+            status = 'the subscriber never matched the cloud publisher'
+        total = int(round(args.duration * args.rate))
+        warm_up = max(5, int(args.rate))
+        start = time.monotonic() + 0.2
+        for k in range(warm_up + total if status == 'ok' else 0):
+            due = start + k / args.rate
+            while time.monotonic() < due:
+                time.sleep(min(0.002, max(0.0, due - time.monotonic())))
+            stamp_ns = STAMP_BASE_SEC * 1_000_000_000 + k
+            data = encode_pose_array(poses, 'odom', *divmod(stamp_ns, 1_000_000_000))
+            published_at = time.monotonic_ns()
+            publisher.publish(data)
+            if k >= warm_up:
+                sent.append((stamp_ns, published_at))
+        time.sleep(args.settle)
+    finally:
+        with open(args.out, 'w') as out:
+            json.dump({'status': status, 'sent': sent, 'published': len(sent)}, out)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0 if status == 'ok' else 1
@@ -265,10 +314,13 @@ def _stop(process: subprocess.Popen, timeout: float = 20.0) -> None:
 def run_scenario(scenario: Scenario, duration: float, directory: str) -> Dict[str, float]:
     """Run one scenario; return its measured figures (see the module docstring)."""
     name = f'n{scenario.particles}_r{scenario.rate:g}_p{scenario.max_published_poses}' + (
-        '_fast' if scenario.fast_trig else '')
+        '_fast' if scenario.fast_trig else '') + ('_dds' if scenario.dds_only else '')
     paths = {key: os.path.join(directory, f'{name}_{key}') for key in (
         'ready', 'stop', 'sent.json', 'received.json', 'node.log', 'driver.log',
         'subscriber.log')}
+    for path in paths.values():  # a scenario may run twice (another DDS profile)
+        if os.path.exists(path):
+            os.remove(path)
     parameters = {
         'num_particles': scenario.particles, 'update_min_d': 0.0, 'update_min_a': 0.0,
         'max_publish_rate': 0.0, 'max_published_poses': scenario.max_published_poses,
@@ -279,15 +331,22 @@ def run_scenario(scenario: Scenario, duration: float, directory: str) -> Dict[st
         text = str(value).lower() if isinstance(value, bool) else str(value)
         node_arguments += ['-p', f'{key}:={text}']
     script = os.path.abspath(__file__)
-    node = _spawn(node_arguments, paths['node.log'])
+    if scenario.dds_only:  # the cloud publisher stands in for the node
+        node = _spawn([sys.executable, script, '--role', 'cloud_publisher', '--particles',
+                       str(scenario.particles), '--rate', str(scenario.rate), '--duration',
+                       str(duration), '--settle', '3.0', '--ready', paths['ready'], '--out',
+                       paths['sent.json']], paths['node.log'])
+    else:
+        node = _spawn(node_arguments, paths['node.log'])
     monitor = ProcessMonitor(node.pid)
     monitor.start()
     subscriber = _spawn([sys.executable, script, '--role', 'subscriber', '--ready',
                          paths['ready'], '--stop', paths['stop'], '--out',
                          paths['received.json']], paths['subscriber.log'])
-    driver = _spawn([sys.executable, script, '--role', 'driver', '--rate', str(scenario.rate),
-                     '--duration', str(duration), '--settle', '3.0', '--ready', paths['ready'],
-                     '--out', paths['sent.json']], paths['driver.log'])
+    driver = node if scenario.dds_only else _spawn(
+        [sys.executable, script, '--role', 'driver', '--rate', str(scenario.rate),
+         '--duration', str(duration), '--settle', '3.0', '--ready', paths['ready'],
+         '--out', paths['sent.json']], paths['driver.log'])
     try:
         driver.wait(duration + 180.0)
     except subprocess.TimeoutExpired:
@@ -329,6 +388,9 @@ def analyse(scenario: Scenario, sent_data: dict, received: list, node_log: str,
     result['latency_median_ms'] = median(latencies)
     result['latency_p90_ms'] = percentile(latencies, 0.9)
     result['latency_max_ms'] = max(latencies) if latencies else math.nan
+    fifth = max(1, len(latencies) // 5)  # a growing latency is a node falling behind
+    result['latency_drift_ms'] = (median(latencies[-fifth:]) - median(latencies[:fifth])
+                                  if latencies else math.nan)
     last_stamp, last_published = sent[-1]
     index = {stamp: k for k, (stamp, _) in enumerate(sent)}
     answered = [index[stamp] for stamp, arrived, _ in received
@@ -373,10 +435,18 @@ def scenario_figures(scenario: Scenario, r: Dict[str, float],
         return [Figure(SECTION, f'{label}: did not run', math.nan, '', met=False,
                        note='see the driver log')]
     sent, received = r['sent'], r['received']
+    if scenario.dds_only:
+        return [Figure(SECTION, f'{label}: publish -> arrival latency, median',
+                       r['latency_median_ms'], 'ms',
+                       note=f'p90 {r["latency_p90_ms"]:.1f} ms, received {received:.0f} of '
+                            f'{sent:.0f}, publisher CPU {r["cpu_per_s"]:.2f} s/s')]
     updates, expected = r['node_updates'], r['updates_expected']
-    # the node keeps up if it updated on every odometry message and answered all but at
-    # most the last one when the last was sent (clouds the subscriber lost do not count)
-    keeps_up = updates == expected and r['behind_at_end_msgs'] <= 1
+    # the node keeps up if it updated on every odometry message, (nearly) every cloud
+    # arrived, and the latency did not grow by more than two periods from the first fifth
+    # of the run to the last (a constant backlog of a message or two is latency, not lag)
+    period_ms = 1e3 / scenario.rate
+    keeps_up = (updates == expected and received >= 0.99 * sent
+                and r['latency_drift_ms'] <= 2 * period_ms)
     figures = [
         Figure(SECTION, f'{label}: odom -> cloud latency, median', r['latency_median_ms'],
                'ms', note=f'p90 {r["latency_p90_ms"]:.1f} ms, max {r["latency_max_ms"]:.1f} ms',
@@ -386,8 +456,9 @@ def scenario_figures(scenario: Scenario, r: Dict[str, float],
         Figure(SECTION, f'{label}: node updates / odom messages', updates, 'updates',
                baseline='odom messages - 1', baseline_value=expected, ratio_label='of them',
                ratio=updates / expected if expected else math.nan,
-               note=f'clouds received {received:.0f} of {sent:.0f} measured, behind at the end '
-                    f'{r["behind_at_end_msgs"]:.0f} msgs, last cloud '
+               note=f'clouds received {received:.0f} of {sent:.0f} measured; latency grew '
+                    f'{r["latency_drift_ms"]:.0f} ms from the first fifth to the last; behind '
+                    f'at the end {r["behind_at_end_msgs"]:.0f} msgs, last cloud '
                     f'{r["last_cloud_after_ms"]:.0f} ms after the last odom',
                target=f'sustains {scenario.rate:g} Hz', met=keeps_up),
         Figure(SECTION, f'{label}: node CPU', r['cpu_per_s'], 'CPU s/s',
@@ -417,7 +488,9 @@ def main(argv=None) -> int:
                         help='seconds of measured odometry per scenario')
     parser.add_argument('--scenario', action='append', type=_parse_scenario,
                         help='N:RATE[:MAX_POSES[:fast]], repeatable (default: the targets)')
-    parser.add_argument('--role', choices=('driver', 'subscriber'), help=argparse.SUPPRESS)
+    parser.add_argument('--role', choices=('driver', 'subscriber', 'cloud_publisher'),
+                        help=argparse.SUPPRESS)
+    parser.add_argument('--particles', type=int, help=argparse.SUPPRESS)
     parser.add_argument('--rate', type=float, help=argparse.SUPPRESS)
     parser.add_argument('--settle', type=float, default=3.0, help=argparse.SUPPRESS)
     parser.add_argument('--ready', help=argparse.SUPPRESS)
@@ -428,6 +501,8 @@ def main(argv=None) -> int:
         return driver_main(args)
     if args.role == 'subscriber':
         return subscriber_main(args)
+    if args.role == 'cloud_publisher':
+        return cloud_publisher_main(args)
     figures, _ = run(args.quick, args.scenario or SCENARIOS, args.duration)
     print_table(figures)
     return 0

@@ -48,12 +48,15 @@ def run_e2e(quick: bool) -> List[Figure]:
     import bench_e2e
     from bench_e2e import Scenario
     target, large, decimated = bench_e2e.SCENARIOS
+    # N=1000: the small-message floor and the base memory; "DDS alone": the transport's
+    # share, the same clouds published without a node
+    floors = [Scenario(1_000, 50.0), Scenario(100_000, 50.0, dds_only=True),
+              Scenario(1_000_000, 10.0, dds_only=True)]
     runs = (
-        ('Fast DDS defaults', None,
-         [Scenario(1_000, 50.0), target, large, decimated]),  # 1000: the floor, base memory
+        ('Fast DDS defaults', None, floors + [target, large, decimated]),
         ('fastdds_large_shm.xml', LARGE_SHM_PROFILE,
-         [Scenario(1_000, 50.0), target,
-          Scenario(100_000, 50.0, fast_trig=True, target_latency=True), large, decimated]),
+         floors + [target, Scenario(100_000, 50.0, fast_trig=True, target_latency=True),
+                   large, decimated]),
     )
     figures: List[Figure] = []
     previous = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
