@@ -126,7 +126,7 @@ def sample_motion_model_odometry(u_t, x_prev, alphas: AlphasLike,
         ``advance_positions``): step error below 1e-6 of the step length. The float64 default
         is nearly as fast (a SIMD tangent of the half angle instead of libm's sin and cos).
     :param prepared_noise: the standardised noise for this call from
-        :func:`~motion_model_ros.noise.draw_sampler_noise` (drawn ahead, e.g. on another
+        :func:`motion_model_ros.draw_sampler_noise` (drawn ahead, e.g. on another
         thread); it is consumed (overwritten) and gives the same result as drawing here.
     :param check_finite: reject non-finite particles (the node's particles are always finite).
     :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.
