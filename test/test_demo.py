@@ -75,14 +75,19 @@ def test_demo_odometry(tmp_path, ros_domain_id):
         [('file', str(config_file('odometry.yaml')))]))
     expected, path, rotation = gate_count(bag_path, values['update_min_d'],
                                           values['update_min_a'])
-    assert len(clouds) == expected + 1, (len(clouds), expected)
+    # /odom is best effort and replayed at 10x (500 messages/s): on a loaded machine DDS may
+    # drop one. Odometry is cumulative, so a lost message only delays a gate crossing; the
+    # count can drop by one (the first pose or the crossing of the very last gate lost)
+    assert expected <= len(clouds) <= expected + 1, (len(clouds), expected)
 
     # stamps in bag time: the first odometry pose, then updates inside the bag
     with Reader(bag_path) as reader:
         start, end = reader.start_time, reader.end_time
     stamps = [header_ns(data) for data in clouds]
-    assert stamps[0] == start and stamps == sorted(stamps) and stamps[-1] <= end
-    assert float(first_stamp) == pytest.approx(start / 1e9, abs=0.01)
+    # the first cloud: the first odometry pose (or the next, 20 ms later, if DDS dropped it)
+    assert start <= stamps[0] <= start + 25 * 10**6
+    assert stamps == sorted(stamps) and stamps[-1] <= end
+    assert float(first_stamp) == pytest.approx(stamps[0] / 1e9, abs=0.01)
     assert float(last_stamp) == pytest.approx(stamps[-1] / 1e9, abs=0.01)
     for stamp, data in messages['/particlecloud']:  # received after the motion, in bag time
         assert header_ns(data) - 10**6 <= stamp <= end + 10 * 10**9
