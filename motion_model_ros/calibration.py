@@ -153,6 +153,30 @@ def se2_interpolate(pose_a, pose_b, fraction) -> np.ndarray:
 
 # --- streams ----------------------------------------------------------------------------------
 
+def _clean_stream(stamps: np.ndarray, values: np.ndarray, notes: Dict[str, int],
+                  keep: str) -> Tuple[np.ndarray, np.ndarray, Dict[str, int]]:
+    """
+    Drop non-finite rows, sort by stamp, drop duplicate stamps; count what was removed.
+
+    :param keep: ``'first'`` or ``'last'``: which of the rows with one stamp stays.
+    """
+    notes = Counter(notes)
+    finite = np.isfinite(stamps) & np.all(np.isfinite(values), axis=1)
+    if not np.all(finite):
+        notes['non_finite'] += int(np.count_nonzero(~finite))
+    stamps, values = stamps[finite], values[finite]
+    if np.any(np.diff(stamps) < 0.0):
+        notes['out_of_order'] += int(np.count_nonzero(np.diff(stamps) < 0.0))
+        order = np.argsort(stamps, kind='stable')
+        stamps, values = stamps[order], values[order]
+    same = np.diff(stamps) == 0.0
+    duplicate = np.concatenate([[False], same] if keep == 'first' else [same, [False]])
+    if np.any(duplicate):
+        notes['duplicate_stamp'] += int(np.count_nonzero(duplicate))
+        stamps, values = stamps[~duplicate], values[~duplicate]
+    return stamps, values, dict(notes)
+
+
 @dataclass(frozen=True)
 class PoseStream:
     """
@@ -173,24 +197,12 @@ class PoseStream:
         if poses.ndim != 2 or poses.shape[1] != 3 or poses.shape[0] != stamps.shape[0]:
             raise CalibrationError(f'a pose stream needs stamps (n,) and poses (n, 3), got '
                                    f'{stamps.shape} and {poses.shape}')
-        notes = Counter(self.notes)
-        finite = np.isfinite(stamps) & np.all(np.isfinite(poses), axis=1)
-        if not np.all(finite):
-            notes['non_finite'] += int(np.count_nonzero(~finite))
-        stamps, poses = stamps[finite], poses[finite]
-        if np.any(np.diff(stamps) < 0.0):
-            notes['out_of_order'] += int(np.count_nonzero(np.diff(stamps) < 0.0))
-            order = np.argsort(stamps, kind='stable')
-            stamps, poses = stamps[order], poses[order]
-        duplicate = np.concatenate([[False], np.diff(stamps) == 0.0])
-        if np.any(duplicate):
-            notes['duplicate_stamp'] += int(np.count_nonzero(duplicate))
-            stamps, poses = stamps[~duplicate], poses[~duplicate]
+        stamps, poses, notes = _clean_stream(stamps, poses, self.notes, keep='first')
         poses = poses.copy()
         poses[:, 2] = wrap_angle(poses[:, 2])
         object.__setattr__(self, 'stamps', stamps)
         object.__setattr__(self, 'poses', poses)
-        object.__setattr__(self, 'notes', dict(notes))
+        object.__setattr__(self, 'notes', notes)
 
     def __len__(self) -> int:
         """Return the number of poses."""
@@ -218,22 +230,11 @@ class VelocityStream:
                 velocities.shape[0] != stamps.shape[0]:
             raise CalibrationError(f'a velocity stream needs stamps (n,) and velocities (n, 2), '
                                    f'got {stamps.shape} and {velocities.shape}')
-        notes = Counter(self.notes)
-        finite = np.isfinite(stamps) & np.all(np.isfinite(velocities), axis=1)
-        if not np.all(finite):
-            notes['non_finite'] += int(np.count_nonzero(~finite))
-        stamps, velocities = stamps[finite], velocities[finite]
-        if np.any(np.diff(stamps) < 0.0):
-            notes['out_of_order'] += int(np.count_nonzero(np.diff(stamps) < 0.0))
-            order = np.argsort(stamps, kind='stable')
-            stamps, velocities = stamps[order], velocities[order]
-        duplicate = np.concatenate([np.diff(stamps) == 0.0, [False]])  # the newest one wins
-        if np.any(duplicate):
-            notes['duplicate_stamp'] += int(np.count_nonzero(duplicate))
-            stamps, velocities = stamps[~duplicate], velocities[~duplicate]
+        # of two commands with one stamp, the newest one wins
+        stamps, velocities, notes = _clean_stream(stamps, velocities, self.notes, keep='last')
         object.__setattr__(self, 'stamps', stamps)
         object.__setattr__(self, 'velocities', velocities.copy())
-        object.__setattr__(self, 'notes', dict(notes))
+        object.__setattr__(self, 'notes', notes)
 
     def __len__(self) -> int:
         """Return the number of velocities."""

@@ -258,10 +258,10 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
                   'Upper bound on the publishing rate (Hz, 0 = every update); an update inside '
                   'the window is published when the window ends, never dropped.', 0.0, 1000.0),
     ParameterSpec('fast_trig', _DEFAULT.fast_trig,
-                  'Evaluate the samplers\' and the cloud encoder\'s sin/cos in float32 '
-                  '(SIMD): about 1.4 times faster updates and 2 times faster publishing; '
-                  'position steps change by less than 1e-6 of their length, quaternions by '
-                  'less than 1.2e-7.'),
+                  'Evaluate the cloud encoder\'s and the samplers\' sin/cos in float32 '
+                  '(SIMD): about 2 times faster publishing (the float64 samplers are as fast '
+                  'already); position steps change by less than 1e-6 of their length, '
+                  'quaternions by less than 1.2e-7.'),
     ParameterSpec('odom_jump.max_distance', _DEFAULT.max_odom_jump_distance,
                   'A larger odometry step (m) in one message is a reset of the odometry: '
                   're-anchor, do not move the particles.', 0.001, 1.0e6),
