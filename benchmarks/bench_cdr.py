@@ -5,11 +5,13 @@ Benchmark cloud publication: CDR-encode a particle cloud from numpy vs. Python m
 Measures ns per pose of ``motion_model_ros.cdr.encode_pose_array`` (float64, and
 ``fast_trig``: float32 quaternion trigonometry) and of the baseline: a geometry_msgs/PoseArray
 built from Python message objects and serialised with ``rclpy.serialization
-.serialize_message``. Checks that the encoding equals ``serialize_message`` outside the
-alignment padding, and measures two floors in the same run: libm's float64 ``sin`` and ``cos``
-of the half yaws (what the float64 encoding must compute), and creating a fresh ``bytes``
-message of 56 bytes a pose and writing it once (memory and page faults). Nothing is
-published and rclpy.init is never called, but the environment is pinned to localhost DDS.
+.serialize_message``. The encoder's steady state in a node rewrites the previous (dropped)
+message in place; ``result kept`` holds every result, so each call fills fresh memory. Checks
+that the encoding equals ``serialize_message`` outside the alignment padding, and measures
+floors in the same run: the yaw quaternions alone (a SIMD tangent of yaw/4, and libm's
+``sin`` and ``cos`` of yaw/2 for comparison), and writing 56 bytes a pose once, into fresh
+memory (page faults) and into a reused buffer. Nothing is published and rclpy.init is never
+called, but the environment is pinned to localhost DDS.
 
 Usage: ``python benchmarks/bench_cdr.py [--quick]``.
 """
@@ -31,8 +33,13 @@ TARGET_NS = 5.0
 TARGET_SPEEDUP = 500.0
 
 
-def baseline(poses: np.ndarray, frame_id: str, sec: int, nanosec: int) -> bytes:
-    """Build a PoseArray from Python message objects and serialise it, as a naive node would."""
+def baseline(poses: np.ndarray, frame_id: str, sec: int, nanosec: int,
+             quaternions=None) -> bytes:
+    """
+    Build a PoseArray from Python message objects and serialise it, as a naive node would.
+
+    ``quaternions``: optional ``(qz, qw)`` arrays to use instead of ``math.sin``/``math.cos``.
+    """
     from geometry_msgs.msg import Pose, PoseArray
     from rclpy.serialization import serialize_message
     message = PoseArray()
@@ -40,21 +47,30 @@ def baseline(poses: np.ndarray, frame_id: str, sec: int, nanosec: int) -> bytes:
     message.header.stamp.sec = sec
     message.header.stamp.nanosec = nanosec
     out = []
-    for x, y, theta in poses.tolist():
+    for index, (x, y, theta) in enumerate(poses.tolist()):
         pose = Pose()
         pose.position.x = x
         pose.position.y = y
-        pose.orientation.z = math.sin(theta / 2.0)
-        pose.orientation.w = math.cos(theta / 2.0)
+        if quaternions is None:
+            pose.orientation.z = math.sin(theta / 2.0)
+            pose.orientation.w = math.cos(theta / 2.0)
+        else:
+            pose.orientation.z = float(quaternions[0][index])
+            pose.orientation.w = float(quaternions[1][index])
         out.append(pose)
     message.poses = out
     return serialize_message(message)
 
 
 def identical_outside_padding(poses: np.ndarray) -> bool:
-    """Whether our bytes equal ``serialize_message``'s except in the alignment padding."""
+    """
+    Whether our bytes equal ``serialize_message``'s except in the alignment padding.
+
+    The same message content: the reference's quaternions are :func:`cdr.yaw_quaternions`'s.
+    """
     ours = np.frombuffer(encode_pose_array(poses, 'map', 1, 2), np.uint8)
-    theirs = np.frombuffer(baseline(poses, 'map', 1, 2), np.uint8)
+    theirs = np.frombuffer(baseline(poses, 'map', 1, 2, cdr.yaw_quaternions(poses[:, 2])),
+                           np.uint8)
     if ours.shape != theirs.shape:
         return False
     count_offset, poses_offset, _ = cdr.pose_array_layout(3, len(poses))
@@ -80,9 +96,13 @@ def measure(sizes: Sequence[int], quick: bool, baseline_max: int
         encoded = encode_pose_array(poses, 'map', 1, 2)
         half = np.empty(n)
         trig = np.empty(n)
+        quaternion = np.empty((2, n))
+        work = np.empty((2, n))
         size = len(encoded)
+        reused = np.empty(size, np.uint8)
+        held = [None]
 
-        def trig_floor():
+        def libm_trig():
             np.multiply(poses[:, 2], 0.5, out=half)
             np.sin(half, out=trig)
             np.cos(half, out=trig)
@@ -93,13 +113,20 @@ def measure(sizes: Sequence[int], quick: bool, baseline_max: int
             view[:] = source[:size]
             del view
 
+        def encode_kept():  # the previous result is still held: never reused
+            held[0] = encode_pose_array(poses, 'map', 1, 2)
+
         rounds = (5 if quick else 15) if n >= 1_000_000 else (9 if quick else 41)
         best = interleaved_best({
             'encode float64': lambda: encode_pose_array(poses, 'map', 1, 2),
             'encode fast_trig': lambda: encode_pose_array(poses, 'map', 1, 2, fast_trig=True),
+            'encode float64, result kept': encode_kept,
             'decode': lambda: decode_pose_array(encoded),
-            'floor: libm sin+cos of yaw/2': trig_floor,
+            'floor: yaw quaternions (SIMD tan of yaw/4)': lambda: cdr._yaw_quaternions_into(
+                poses[:, 2], quaternion[0], quaternion[1], False, work),
+            'libm sin+cos of yaw/2 (for comparison)': libm_trig,
             'floor: fresh bytes, written once': fresh_message,
+            'floor: reused bytes, written once': lambda: np.copyto(reused, source[:size]),
         }, rounds)
         for name, seconds in best.items():
             series.setdefault(name, {})[n] = seconds * 1e9 / n
@@ -132,7 +159,10 @@ def run(quick: bool = False, sizes: Sequence[int] = (1_000, 10_000, 100_000, 1_0
                 ratio_label='x faster', ratio=base / value,
                 target=f'<= {TARGET_NS:g} ns/pose, >= {TARGET_SPEEDUP:g}x',
                 met=value <= TARGET_NS and base / value >= TARGET_SPEEDUP))
-        for floor in ('floor: libm sin+cos of yaw/2', 'floor: fresh bytes, written once'):
+        for floor in ('encode float64, result kept',
+                      'floor: yaw quaternions (SIMD tan of yaw/4)',
+                      'libm sin+cos of yaw/2 (for comparison)',
+                      'floor: fresh bytes, written once', 'floor: reused bytes, written once'):
             figures.append(Figure(SECTION, f'{floor}, {at}', series[floor][n], 'ns/pose'))
         figures.append(Figure(SECTION, f'decode (test subscribers), {at}',
                               series['decode'][n], 'ns/pose'))

@@ -32,6 +32,7 @@ __all__ = [
     'encode_pose_with_covariance_stamped',
     'pose_array_layout',
     'pose_with_covariance_stamped_layout',
+    'yaw_quaternions',
 ]
 
 # Encapsulation header of plain CDR, little endian (RTPS CDR_LE), options zero.
@@ -103,6 +104,94 @@ def _new_message(size: int) -> Tuple[Any, np.ndarray]:
         return message, view
     message = bytearray(size)
     return message, np.frombuffer(message, dtype=np.uint8)
+
+
+# A message of at least this many bytes (about 19k poses) is kept and rewritten in place by the
+# next encoding of the same layout, if nobody else holds it by then (see _reused_message).
+_REUSE_MIN_BYTES = 2 ** 20
+_REUSE = threading.local()
+
+
+def _hash_field_offset() -> Optional[int]:
+    """
+    Return the offset of a ``bytes`` object's cached hash if this interpreter has it, or None.
+
+    Rewriting a message in place needs two CPython details, both checked here on a live
+    object: the data follows a 32-byte header, and the hash is cached at offset 24
+    (``ob_shash``: -1 until first computed), so that a rewritten message can forget a hash
+    computed from its old contents. None (never reuse) on any other layout, or with the GIL
+    disabled, where reference counts are not a reliable test of who holds an object.
+    """
+    if _BYTES_API is None or not getattr(sys, '_is_gil_enabled', lambda: True)():
+        return None
+    try:
+        import ctypes
+        probe = _BYTES_API[0](b'motion_model_ros', 16)
+        if _BYTES_API[1](probe) != id(probe) + 32:
+            return None
+        field = ctypes.c_ssize_t.from_address(id(probe) + 24)
+        if field.value != -1:
+            return None
+        computed = hash(probe)
+        if field.value != computed:
+            return None
+        return 24
+    except (ImportError, AttributeError, OSError, ValueError):
+        return None
+
+
+_HASH_OFFSET = _hash_field_offset()
+
+
+def _references(message: Any) -> int:
+    """Return ``sys.getrefcount`` of a cached message as seen from :func:`_reused_message`."""
+    return sys.getrefcount(message)
+
+
+def _unshared_references() -> int:
+    """Return what :func:`_references` reports when only the cache holds a message."""
+    holder = threading.local()
+    holder.message = bytes(bytearray(16))
+    return _references(holder.message)
+
+
+_UNSHARED = _unshared_references()
+
+
+def _reused_message(layout: Tuple[int, int]) -> Optional[Tuple[bytes, np.ndarray]]:
+    """
+    Return this thread's last message and a writable view if it may be rewritten, else None.
+
+    Building a message of 10^6 poses in fresh memory costs more in page faults than the
+    encoding itself (56 MB, tens of milliseconds), and a node publishes one such message per
+    update and drops it: rclpy's ``publish`` copies the bytes before it returns. So the last
+    large message is kept, and rewritten for the next one of the same ``layout``
+    (``(poses_offset, total)``) only if its reference count shows that nobody but this cache
+    holds it: whoever still holds a reference (a list of clouds, a bag writer's queue) keeps
+    an immutable ``bytes`` and the encoder makes a new one. Its cached hash is reset. This is
+    what CPython itself does when it resizes a string or bytes object in place, and only on
+    the checked CPython layout (see :func:`_hash_field_offset`).
+    """
+    # Counted before any local name refers to it: the count must be the cache's alone.
+    if (getattr(_REUSE, 'message', None) is None or _REUSE.layout != layout
+            or _references(_REUSE.message) != _UNSHARED):
+        return None
+    message = _REUSE.message
+    import ctypes
+    ctypes.c_ssize_t.from_address(id(message) + _HASH_OFFSET).value = -1
+    size = layout[1]
+    view = np.frombuffer((_BYTES_API[2] * size).from_address(_BYTES_API[1](message)),
+                         dtype=np.uint8)
+    return message, view
+
+
+def _remember_message(message: Any, layout: Tuple[int, int]) -> None:
+    """Keep ``message`` for :func:`_reused_message` if it is large and reuse is possible."""
+    if _HASH_OFFSET is not None and isinstance(message, bytes) \
+            and layout[1] >= _REUSE_MIN_BYTES:
+        _REUSE.message, _REUSE.layout = message, layout
+    elif getattr(_REUSE, 'message', None) is not None:
+        _REUSE.message = _REUSE.layout = None  # do not pin a large message needlessly
 
 
 def _check_stamp(stamp_sec: Any, stamp_nanosec: Any) -> Tuple[int, int]:
@@ -214,20 +303,23 @@ def encode_pose_array(poses: np.ndarray, frame_id: str, stamp_sec: int,
     Serialise planar poses as a geometry_msgs/PoseArray in CDR (XCDR1, little endian).
 
     Position z is 0 and the orientation is the yaw quaternion
-    ``(0, 0, sin(theta / 2), cos(theta / 2))``.  The result can be passed to
-    ``publisher.publish()`` of a PoseArray publisher, or to
-    ``rclpy.serialization.deserialize_message``.
+    ``(0, 0, sin(theta / 2), cos(theta / 2))``, computed by :func:`yaw_quaternions` (within
+    4e-16 of the exact values). The result can be passed to ``publisher.publish()`` of a
+    PoseArray publisher, or to ``rclpy.serialization.deserialize_message``.
+
+    A message of at least 1 MiB is rewritten in place by the next call with the same layout
+    once the caller has dropped every reference to it (see :func:`_reused_message`): a
+    message that is still referenced anywhere never changes.
 
     :param poses: ``(N, 3)`` finite float array of ``(x, y, theta)``: metres, metres, radians.
         N may be 0.
     :param frame_id: header frame id (no NUL characters)
     :param stamp_sec: header stamp seconds, int32 range (s)
     :param stamp_nanosec: header stamp nanoseconds, uint32 range (ns)
-    :param fast_trig: compute the quaternion's sin and cos in float32 (SIMD, about 10 times
-        cheaper than numpy's float64 libm calls); for yaws in ``[-pi, pi)`` (the engine's)
-        components then differ from the float64 values by at most 1.2e-7 (a yaw error below
-        2.4e-7 rad, far below any particle's meaning), for larger ones by up to 2^-24 of the
-        yaw. The default is float64 and bit-identical to ``math.sin``/``math.cos``.
+    :param fast_trig: compute the quaternion in float32 (see :func:`yaw_quaternions`); for
+        yaws in ``[-pi, pi)`` (the engine's) components then differ from the exact values by
+        at most 1.2e-7 (a yaw error below 2.4e-7 rad), for larger ones by up to 2^-24 of the
+        yaw.
     :returns: the serialised message, encapsulation header included
     :raises ValueError: on a wrongly shaped, non-float or non-finite ``poses``, a non-str
         ``frame_id`` or a stamp that is not an integer in range
@@ -239,14 +331,62 @@ def encode_pose_array(poses: np.ndarray, frame_id: str, stamp_sec: int,
     if n_poses > _UINT32_MAX:
         raise ValueError(f'too many poses for a CDR sequence: {n_poses}')
     count_offset, poses_offset, total = pose_array_layout(len(frame), n_poses)
-    message, view = _new_message(total)
-    view[:poses_offset] = 0  # the header's padding
+    layout = (poses_offset, total)
+    reused = _reused_message(layout) if total >= _REUSE_MIN_BYTES else None
+    message, view = _new_message(total) if reused is None else reused
+    view[:poses_offset] = 0  # the header's padding (and a reused message's old frame_id)
     _pack_header(view, frame, stamp_sec, stamp_nanosec)
     struct.pack_into('<I', view, count_offset, n_poses)
     if n_poses:
         _encode_poses(poses, view[poses_offset:], fast_trig)
     del view  # nothing may keep a view of the message once it is returned
-    return message if isinstance(message, bytes) else bytes(message)
+    message = message if isinstance(message, bytes) else bytes(message)
+    _remember_message(message, layout)
+    return message
+
+
+def yaw_quaternions(theta: np.ndarray, fast_trig: bool = False) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Return the z and w components of the planar yaw quaternions, ``(sin(theta/2), cos(theta/2))``.
+
+    This is what :func:`encode_pose_array` writes into every pose's orientation (x and y are
+    zero). float64 takes both from one tangent, ``t = tan(theta / 4)``: ``sin(theta/2) =
+    t w`` and ``cos(theta/2) = w - 1`` with ``w = 2 / (1 + t^2)``. numpy evaluates float64
+    ``tan`` with SIMD (about 1.5 ns) but ``sin`` and ``cos`` with scalar libm calls (8 to 18 ns
+    each); the components differ from the correctly rounded values by at most 4e-16 (a
+    yaw error below 6e-16 rad, about one float64 spacing at pi) for every finite yaw, and never
+    overflow (no double is closer to an odd multiple of ``pi`` than about ``1e-19``, so
+    ``|t| < 1e20``). ``fast_trig`` evaluates ``sin`` and ``cos`` in float32 (SIMD) instead:
+    for yaws in ``[-pi, pi)`` (the engine's) the components then differ by at most 1.2e-7.
+
+    :param theta: float array of yaws (rad), any shape, finite
+    :param fast_trig: use float32 trigonometry (see above)
+    :returns: ``(qz, qw)``, new float64 arrays of ``theta``'s shape
+    """
+    theta = np.asarray(theta, dtype=np.float64)
+    qz, qw = np.empty_like(theta), np.empty_like(theta)
+    _yaw_quaternions_into(theta.reshape(-1), qz.reshape(-1), qw.reshape(-1), fast_trig,
+                          np.empty((2, theta.size)))
+    return qz, qw
+
+
+def _yaw_quaternions_into(theta: np.ndarray, qz: np.ndarray, qw: np.ndarray, fast_trig: bool,
+                          work: np.ndarray) -> None:
+    """Write :func:`yaw_quaternions` of 1-D ``theta`` into ``qz``, ``qw`` (``work``: scratch)."""
+    if fast_trig:
+        half32 = theta.astype(np.float32)
+        half32 *= 0.5  # exact: a power of two
+        np.sin(half32, out=qz, casting='unsafe')
+        np.cos(half32, out=qw, casting='unsafe')
+        return
+    # Contiguous scratch first: qz and qw may be strided columns, each written once.
+    tangent, scale = np.multiply(theta, 0.25, out=work[0]), work[1]
+    np.tan(tangent, out=tangent)
+    np.multiply(tangent, tangent, out=scale)
+    scale += 1.0
+    np.divide(2.0, scale, out=scale)  # w = 2 / (1 + t^2) = 1 + cos(theta / 2)
+    np.multiply(tangent, scale, out=qz)
+    np.subtract(scale, 1.0, out=qw)
 
 
 def _encode_poses(poses: np.ndarray, out: np.ndarray, fast_trig: bool) -> None:
@@ -254,37 +394,31 @@ def _encode_poses(poses: np.ndarray, out: np.ndarray, fast_trig: bool) -> None:
     Write the ``(N, 7)`` float64 table of ``poses`` into the uint8 array ``out``.
 
     Chunk by chunk, in cache: check the poses are finite, fill the scratch table (x, y as one
-    16-byte item per pose, the yaw quaternion's z and w; z, qx, qy stay zero), then copy its
+    complex128 per pose, the yaw quaternion's z and w; z, qx, qy stay zero), then copy its
     bytes to ``out``, whose float64 are 4 mod 8 aligned (the encapsulation header), which
     numpy would otherwise write through slow buffered loops.
     """
     scratch = _scratch()
-    table, half = scratch.table, scratch.half
+    table = scratch.table
     table_bytes = table.reshape(-1).view(np.uint8)
-    xy_table = table[:, :2].view('V16')[:, 0]
-    quaternion_table = table[:, 5:].view('V16')[:, 0]
-    xy_poses = poses[:, :2].view('V16')[:, 0]
+    xy_table = table[:, :2].view(np.complex128)[:, 0]
+    xy_poses = poses[:, :2].view(np.complex128)[:, 0]
     _advise_huge_pages(out)
     count = poses.shape[0]
-    for start in range(0, count, _CHUNK_POSES):
-        stop = min(start + _CHUNK_POSES, count)
-        size = stop - start
-        chunk = poses[start:stop]
-        if not np.isfinite(chunk).all():
-            raise ValueError('poses must be finite (no NaN or inf)')
-        np.copyto(xy_table[:size], xy_poses[start:stop])
-        np.multiply(chunk[:, 2], 0.5, out=half[:size])
-        if fast_trig:  # (sin, cos) pairs in float32, widened at once, one 16-byte store
-            half32, pairs32 = scratch.half32[:size], scratch.pairs32[:size]
-            np.copyto(half32, half[:size], casting='same_kind')
-            np.sin(half32, out=pairs32[:, 0])
-            np.cos(half32, out=pairs32[:, 1])
-            np.copyto(scratch.pairs[:size], pairs32)
-            np.copyto(quaternion_table[:size], scratch.pair_items[:size])
-        else:
-            np.sin(half[:size], out=table[:size, 5])
-            np.cos(half[:size], out=table[:size, 6])
-        np.copyto(out[_POSE_SIZE * start:_POSE_SIZE * stop], table_bytes[:_POSE_SIZE * size])
+    with np.errstate(over='ignore'):  # a sum below may overflow: the exact test then decides
+        for start in range(0, count, _CHUNK_POSES):
+            stop = min(start + _CHUNK_POSES, count)
+            size = stop - start
+            chunk = poses[start:stop]
+            # One sum costs much less than isfinite, and any NaN or inf makes it non-finite.
+            if (not math.isfinite(np.add.reduce(chunk, axis=None))
+                    and not np.isfinite(chunk).all()):
+                raise ValueError('poses must be finite (no NaN or inf)')
+            np.copyto(xy_table[:size], xy_poses[start:stop])
+            _yaw_quaternions_into(chunk[:, 2], table[:size, 5], table[:size, 6], fast_trig,
+                                  scratch.work[:, :size])
+            np.copyto(out[_POSE_SIZE * start:_POSE_SIZE * stop],
+                      table_bytes[:_POSE_SIZE * size])
 
 
 class _Scratch:
@@ -292,11 +426,7 @@ class _Scratch:
 
     def __init__(self) -> None:
         self.table = np.zeros((_CHUNK_POSES, _POSE_DOUBLES))
-        self.half = np.empty(_CHUNK_POSES)
-        self.half32 = np.empty(_CHUNK_POSES, dtype=np.float32)
-        self.pairs32 = np.empty((_CHUNK_POSES, 2), dtype=np.float32)
-        self.pairs = np.empty((_CHUNK_POSES, 2))
-        self.pair_items = self.pairs.view('V16')[:, 0]
+        self.work = np.empty((2, _CHUNK_POSES))
 
 
 def _scratch() -> _Scratch:

@@ -258,9 +258,9 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
                   'Upper bound on the publishing rate (Hz, 0 = every update); an update inside '
                   'the window is published when the window ends, never dropped.', 0.0, 1000.0),
     ParameterSpec('fast_trig', _DEFAULT.fast_trig,
-                  'Evaluate the cloud encoder\'s and the samplers\' sin/cos in float32 '
-                  '(SIMD): about 2 times faster publishing (the float64 samplers are as fast '
-                  'already); position steps change by less than 1e-6 of their length, '
+                  'Evaluate the cloud encoder\'s and the samplers\' trigonometry in float32 '
+                  '(SIMD): 10 to 20 % faster cloud encoding (the float64 samplers are as '
+                  'fast already); position steps change by less than 1e-6 of their length, '
                   'quaternions by less than 1.2e-7.'),
     ParameterSpec('odom_jump.max_distance', _DEFAULT.max_odom_jump_distance,
                   'A larger odometry step (m) in one message is a reset of the odometry: '

@@ -62,28 +62,36 @@ def assert_equal_except_padding(ours: bytes, reference: bytes, padding: list) ->
     assert not a[padding].any(), f'non-zero padding: {a[padding].tolist()}'
 
 
-def make_pose(x: float, y: float, theta: float):
-    """Build a geometry_msgs/Pose from Python objects, the way a node would."""
+def make_pose(x: float, y: float, theta: float, quaternion=None):
+    """
+    Build a geometry_msgs/Pose from Python objects, the way a node would.
+
+    The orientation is ``quaternion`` ``(qz, qw)``, by default ``math.sin``/``math.cos`` of
+    the half yaw.
+    """
     from geometry_msgs.msg import Pose
+    if quaternion is None:
+        quaternion = (math.sin(float(theta) / 2.0), math.cos(float(theta) / 2.0))
     pose = Pose()
     pose.position.x = float(x)
     pose.position.y = float(y)
     pose.position.z = 0.0
     pose.orientation.x = 0.0
     pose.orientation.y = 0.0
-    pose.orientation.z = math.sin(float(theta) / 2.0)
-    pose.orientation.w = math.cos(float(theta) / 2.0)
+    pose.orientation.z, pose.orientation.w = (float(value) for value in quaternion)
     return pose
 
 
 def make_pose_array(poses: np.ndarray, frame_id: str, sec: int, nanosec: int):
-    """Build a geometry_msgs/PoseArray from Python objects."""
+    """Build a geometry_msgs/PoseArray from Python objects, quaternions from yaw_quaternions."""
     from geometry_msgs.msg import PoseArray
     message = PoseArray()
     message.header.frame_id = frame_id
     message.header.stamp.sec = sec
     message.header.stamp.nanosec = nanosec
-    message.poses = [make_pose(x, y, theta) for x, y, theta in poses.tolist()]
+    qz, qw = cdr.yaw_quaternions(poses[:, 2])
+    message.poses = [make_pose(x, y, theta, quaternion) for (x, y, theta), quaternion
+                     in zip(poses.tolist(), zip(qz.tolist(), qw.tolist()))]
     return message
 
 
@@ -109,8 +117,7 @@ def assert_pose_array_matches(message, poses: np.ndarray, frame_id: str, sec: in
                      p.orientation.y, p.orientation.z, p.orientation.w]
                     for p in message.poses]).reshape(-1, 7)
     want = np.column_stack([poses[:, 0], poses[:, 1], np.zeros((len(poses), 3)),
-                            [math.sin(t / 2.0) for t in poses[:, 2]],
-                            [math.cos(t / 2.0) for t in poses[:, 2]]]).reshape(-1, 7)
+                            *cdr.yaw_quaternions(poses[:, 2])]).reshape(-1, 7)
     np.testing.assert_array_equal(got, want)
 
 
@@ -158,8 +165,10 @@ def test_decode_keeps_in_range_angles_nearly_exact():
 def test_decode_wraps_pi_to_minus_pi():
     poses = np.array([[0.0, 0.0, math.pi], [0.0, 0.0, 2.0 * math.pi], [0.0, 0.0, -math.pi]])
     decoded = cdr.decode_pose_array(cdr.encode_pose_array(poses, '', 0, 0))[3]
-    np.testing.assert_allclose(decoded[:, 2], [-math.pi, 0.0, -math.pi], atol=1e-15)
-    assert np.all(decoded[:, 2] < math.pi)
+    # On the circle: the quaternion of pi may decode one float64 spacing below pi.
+    np.testing.assert_allclose(wrap(decoded[:, 2] - [-math.pi, 0.0, -math.pi] + 1.0) - 1.0,
+                               0.0, atol=1e-15)
+    assert np.all((decoded[:, 2] >= -math.pi) & (decoded[:, 2] < math.pi))
 
 
 def test_decode_big_endian():
@@ -422,3 +431,91 @@ def test_publish_encoded_bytes_over_dds(ros_context, n):
     finally:
         executor.shutdown()
         node.destroy_node()
+
+
+# --- yaw quaternions and message reuse -------------------------------------------------
+
+
+YAW_EDGES = [0.0, -0.0, 1e-300, -1e-20, math.pi, -math.pi, math.nextafter(math.pi, 0.0),
+             2.0 * math.pi, -2.0 * math.pi, 3.0 * math.pi, 0.5 * math.pi, 1e12, -1e12]
+
+
+@pytest.mark.parametrize('scale', [3.0 * math.pi, 1e6, 1e12])
+def test_yaw_quaternions_within_documented_error(scale):
+    """float64: each component within 4e-16 of the exact sin/cos of half the double yaw."""
+    theta = np.concatenate([np.random.default_rng(5).uniform(-scale, scale, 200_000),
+                            YAW_EDGES])
+    qz, qw = cdr.yaw_quaternions(theta)
+    half = theta.astype(np.longdouble) / 2  # x87 extended precision: 11 more bits
+    assert np.abs(qz - np.sin(half)).max() <= 4e-16
+    assert np.abs(qw - np.cos(half)).max() <= 4e-16
+    assert np.all(np.isfinite(qz)) and np.all(np.isfinite(qw))
+    # the signed zero of a zero yaw survives
+    zero_z, zero_w = cdr.yaw_quaternions(np.array([-0.0, 0.0]))
+    assert math.copysign(1.0, zero_z[0]) == -1.0 and zero_w.tolist() == [1.0, 1.0]
+
+
+def test_yaw_quaternions_fast_trig_within_documented_error():
+    theta = np.concatenate([np.random.default_rng(6).uniform(-math.pi, math.pi, 200_000),
+                            [-math.pi, math.nextafter(math.pi, 0.0), 0.0]])
+    qz, qw = cdr.yaw_quaternions(theta, fast_trig=True)
+    half = theta.astype(np.longdouble) / 2
+    assert np.abs(qz - np.sin(half)).max() <= 1.2e-7
+    assert np.abs(qw - np.cos(half)).max() <= 1.2e-7
+
+
+def test_yaw_quaternions_keep_shape():
+    theta = np.linspace(-3.0, 3.0, 12).reshape(3, 4)
+    qz, qw = cdr.yaw_quaternions(theta)
+    assert qz.shape == qw.shape == (3, 4)
+    np.testing.assert_allclose(qz, np.sin(theta / 2), rtol=0, atol=4e-16)
+
+
+LARGE = 20_000  # 1.12 MB of poses: above the size from which messages are reused
+
+
+def test_large_message_held_by_caller_is_never_rewritten():
+    first = cdr.encode_pose_array(random_poses(LARGE, seed=1), 'map', 1, 1)
+    snapshot = bytearray(first)
+    first_hash = hash(first)
+    for seed in range(2, 5):  # same layout each time: would be reused if nobody held it
+        cdr.encode_pose_array(random_poses(LARGE, seed=seed), 'map', seed, seed)
+    assert first == snapshot and hash(first) == first_hash
+
+
+def test_large_message_held_through_a_view_is_never_rewritten():
+    view = np.frombuffer(cdr.encode_pose_array(random_poses(LARGE, seed=1), 'map', 1, 1),
+                         np.uint8)
+    snapshot = view.copy()
+    cdr.encode_pose_array(random_poses(LARGE, seed=2), 'map', 2, 2)
+    np.testing.assert_array_equal(view, snapshot)
+
+
+def test_dropped_large_message_is_reused_and_rewritten_in_full():
+    poses_a, poses_b = random_poses(LARGE, seed=1), random_poses(LARGE, seed=2)
+    message = cdr.encode_pose_array(poses_a, 'odom_', 7, 8)  # longer frame_id, same layout
+    assert cdr.pose_array_layout(5, LARGE) == cdr.pose_array_layout(4, LARGE)
+    address = id(message)
+    hash(message)  # cached in the object: must be forgotten when it is rewritten
+    del message
+    reused = cdr.encode_pose_array(poses_b, 'base', 9, 10)
+    if cdr._HASH_OFFSET is not None:  # CPython with the checked layout
+        assert id(reused) == address
+    fresh = bytes(bytearray(reused))  # an independent copy with equal contents
+    assert reused == cdr.encode_pose_array(poses_b, 'base', 9, 10)
+    assert hash(reused) == hash(fresh)
+    assert cdr.decode_pose_array(reused)[:3] == (9, 10, 'base')
+    np.testing.assert_array_equal(cdr.decode_pose_array(reused)[3][:, :2], poses_b[:, :2])
+
+
+def test_finite_check_covers_every_chunk_and_accepts_huge_finite_poses():
+    poses = random_poses(3 * cdr._CHUNK_POSES + 5, seed=3)
+    for row, column, value in ((2 * cdr._CHUNK_POSES + 1, 2, math.nan),
+                               (3 * cdr._CHUNK_POSES + 4, 0, -math.inf)):
+        bad = poses.copy()
+        bad[row, column] = value
+        with pytest.raises(ValueError, match='finite'):
+            cdr.encode_pose_array(bad, 'map', 0, 0)
+    huge = np.array([[1.7e308, 1.7e308, 0.1], [1.7e308, -1e308, 1.0]])  # the sums overflow
+    np.testing.assert_array_equal(
+        cdr.decode_pose_array(cdr.encode_pose_array(huge, 'map', 0, 0))[3][:, :2], huge[:, :2])
