@@ -12,8 +12,8 @@ against its baseline in the same run:
 * ``cdr``: PoseArray CDR encoding vs Python message objects + ``serialize_message``;
 * ``prefetch``: the engine's update latency with and without the noise prefetch thread;
 * ``e2e``: over DDS on localhost, node + odometry driver + raw cloud subscriber processes,
-  with Fast DDS's default transports and with ``fastdds_large_shm.xml`` (large shared-memory
-  segments);
+  with Fast DDS's default transports and with ``config/fastdds_single_host.xml`` (large
+  shared-memory segments);
 * ``offline``: ``motion_model_ros.offline`` over the sample bag, on one core.
 
 Prints a table (figure, baseline, ratio, target, met or not, 1-minute load average when it
@@ -40,7 +40,7 @@ from _common import Figure, machine_info, markdown_table, print_table, REPO_ROOT
 SECTIONS = ('samplers', 'cdr', 'prefetch', 'e2e', 'offline')
 DEFAULT_OUTPUT = os.path.join(REPO_ROOT, 'benchmarks', 'results.md')
 DEFAULT_PLOT = os.path.join(REPO_ROOT, 'docs', 'images', 'benchmark_scaling.png')
-LARGE_SHM_PROFILE = os.path.join(REPO_ROOT, 'benchmarks', 'fastdds_large_shm.xml')
+LARGE_SHM_PROFILE = os.path.join(REPO_ROOT, 'config', 'fastdds_single_host.xml')
 
 
 def run_e2e(quick: bool) -> List[Figure]:
@@ -54,7 +54,7 @@ def run_e2e(quick: bool) -> List[Figure]:
               Scenario(1_000_000, 10.0, dds_only=True)]
     runs = (
         ('Fast DDS defaults', None, floors + [target, large, decimated]),
-        ('fastdds_large_shm.xml', LARGE_SHM_PROFILE,
+        ('config/fastdds_single_host.xml', LARGE_SHM_PROFILE,
          floors + [target, Scenario(100_000, 50.0, fast_trig=True, target_latency=True),
                    large, decimated]),
     )

@@ -433,6 +433,52 @@ def test_publish_encoded_bytes_over_dds(ros_context, n):
         node.destroy_node()
 
 
+SINGLE_HOST_PROBE = """
+import sys, time
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from motion_model_ros import cdr
+
+rclpy.init()
+node = rclpy.create_node('single_host_probe')
+executor = SingleThreadedExecutor()
+executor.add_node(node)
+qos = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
+received = []
+node.create_subscription(PoseArray, 'probe_cloud', received.append, qos, raw=True)
+publisher = node.create_publisher(PoseArray, 'probe_cloud', qos)
+deadline = time.monotonic() + 20.0
+while publisher.get_subscription_count() < 1 and time.monotonic() < deadline:
+    executor.spin_once(timeout_sec=0.05)
+poses = np.random.default_rng(1).uniform(-3.0, 3.0, (int(sys.argv[1]), 3))
+data = cdr.encode_pose_array(poses, 'map', 1, 2)
+expected = bytes(bytearray(data))
+publisher.publish(data)
+while not received and time.monotonic() < deadline:
+    executor.spin_once(timeout_sec=0.05)
+assert received and received[0] == expected, 'cloud lost or changed'
+print('received', len(received[0]))
+"""
+
+
+@pytest.mark.ros
+def test_single_host_profile_carries_full_clouds(tmp_path):
+    """config/fastdds_single_host.xml loads and moves a 10^5-pose cloud (5.6 MB) intact."""
+    profile = os.path.join(REPO_ROOT, 'config', 'fastdds_single_host.xml')
+    env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=profile,
+               PYTHONPATH=REPO_ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'  # set by conftest
+    result = subprocess.run([sys.executable, '-c', SINGLE_HOST_PROBE, '100000'], env=env,
+                            cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert 'received 5600028' in result.stdout
+    # Fast DDS reports a profile it cannot parse on stderr, and would fall back silently
+    assert 'XMLPARSER' not in result.stderr and 'Error' not in result.stderr, result.stderr
+
+
 # --- yaw quaternions and message reuse -------------------------------------------------
 
 

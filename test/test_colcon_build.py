@@ -47,6 +47,7 @@ def test_colcon_build_installs_a_working_node(tmp_path):
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / PACKAGE).is_file()
     configs = sorted(p.name for p in (prefix / 'share' / PACKAGE / 'config').glob('*.yaml'))
     assert {'motion_model.yaml', 'odometry.yaml', 'velocity.yaml'} <= set(configs)
+    assert (prefix / 'share' / PACKAGE / 'config' / 'fastdds_single_host.xml').is_file()
     (site,) = (prefix / 'lib').glob('python3*/site-packages')
 
     # the installed package, not the repository, is what runs
