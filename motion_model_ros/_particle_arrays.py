@@ -2,7 +2,7 @@
 
 import math
 import threading
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 
@@ -117,33 +117,28 @@ def _xy(poses: np.ndarray) -> Optional[np.ndarray]:
     return poses[:, :2].view(np.complex128)[:, 0]
 
 
-def advance_positions(x_prev: np.ndarray, out: np.ndarray, heading: np.ndarray, length,
-                      fast_trig: bool) -> None:
+def half_angle_step(heading: np.ndarray, length,
+                    fast_trig: bool = False) -> Tuple[np.ndarray, np.ndarray]:
     """
-    Set ``out[:, :2] = x_prev[:, :2] + length * (cos(heading), sin(heading))``.
+    Return ``(t, b)``: ``t = tan(h / 2)`` and ``b = length / (1/2 + t^2 / 2)``, in scratch.
 
-    float64 (the default) takes both from one tangent of the half angle, ``t = tan(h / 2)``:
-    ``cos h = 2 / (1 + t^2) - 1`` and ``sin h = 2 t / (1 + t^2)``, so the step is
-    ``(b - length, t b)`` with ``b = length / (1/2 + t^2 / 2)``. numpy evaluates float64
+    Then ``length cos h = b - length`` and ``length sin h = t b``, because
+    ``cos h = 2 / (1 + t^2) - 1`` and ``sin h = 2 t / (1 + t^2)``. numpy evaluates float64
     ``tan`` with SIMD (about 1.5 ns) but ``sin`` and ``cos`` with scalar libm calls (8 to 18 ns
-    each); the step agrees with ``length * (cos h, sin h)`` to within ``6e-16 |length|``
-    (a few float64 roundings) for every finite heading, and ``t`` never overflows (no double
-    is closer to an odd multiple of ``pi`` than about ``1e-19``).
+    each); the two agree with ``length * (cos h, sin h)`` to within ``6e-16 |length|``
+    (a few float64 roundings) for every finite heading (radians), and ``t`` never overflows
+    (no double is closer to an odd multiple of ``pi`` than about ``1e-19``).
 
-    ``fast_trig`` evaluates ``cos`` and ``sin`` in float32 (SIMD) instead; the step's error is
-    then below ``1e-6 |length|`` (float32 rounding of a heading up to 2 pi and of the
-    trigonometry), orders of magnitude below any motion noise.
+    ``fast_trig`` evaluates the tangent in float32 (SIMD) instead: errors below
+    ``1e-6 |length|`` (float32 rounding of a heading up to 2 pi and of the trigonometry).
 
-    ``(x, y)`` are written as one complex128 per pose (one strided pass instead of two).
+    :param heading: a 1-D float64 array of headings in radians (may be a strided column).
+    :param length: a scalar or an array like ``heading`` (metres for the samplers; 1 for a
+        unit vector).
+    :return: two contiguous scratch arrays (``'temporary_a'`` and ``'temporary_b'``), valid
+        until the next call that uses those names on this thread.
     """
     size = heading.shape[0]
-    xy_prev, xy_out = _xy(x_prev), _xy(out)
-    if xy_prev is not None and xy_out is not None:
-        step = scratch('step', size, np.complex128)
-        step_x, step_y = step.real, step.imag
-    else:
-        step = None
-        step_x, step_y = scratch('step_x', size), scratch('step_y', size)
     tangent = scratch('temporary_a', size)
     if fast_trig:  # the tangent in float32, the rest as below
         half32 = scratch('half32', size, np.float32)
@@ -157,6 +152,34 @@ def advance_positions(x_prev: np.ndarray, out: np.ndarray, heading: np.ndarray, 
     scaled *= 0.5
     scaled += 0.5
     np.divide(length, scaled, out=scaled)  # b = 2 length / (1 + t^2)
+    return tangent, scaled
+
+
+def advance_positions(x_prev: np.ndarray, out: np.ndarray, heading: np.ndarray, length,
+                      fast_trig: bool) -> None:
+    """
+    Set ``out[:, :2] = x_prev[:, :2] + length * (cos(heading), sin(heading))``.
+
+    float64 (the default) takes both from one tangent of the half angle
+    (:func:`half_angle_step`): the step is ``(b - length, t b)`` with ``t = tan(h / 2)`` and
+    ``b = length / (1/2 + t^2 / 2)``, within ``6e-16 |length|`` of ``length * (cos h, sin h)``
+    for every finite heading, several times cheaper than numpy's scalar ``sin`` and ``cos``.
+
+    ``fast_trig`` evaluates the tangent in float32 (SIMD) instead; the step's error is
+    then below ``1e-6 |length|`` (float32 rounding of a heading up to 2 pi and of the
+    trigonometry), orders of magnitude below any motion noise.
+
+    ``(x, y)`` are written as one complex128 per pose (one strided pass instead of two).
+    """
+    size = heading.shape[0]
+    xy_prev, xy_out = _xy(x_prev), _xy(out)
+    if xy_prev is not None and xy_out is not None:
+        step = scratch('step', size, np.complex128)
+        step_x, step_y = step.real, step.imag
+    else:
+        step = None
+        step_x, step_y = scratch('step_x', size), scratch('step_y', size)
+    tangent, scaled = half_angle_step(heading, length, fast_trig)
     np.multiply(tangent, scaled, out=step_y)  # length sin h
     np.subtract(scaled, length, out=step_x)  # length cos h
     if step is not None:

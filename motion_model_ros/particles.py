@@ -5,6 +5,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from ._particle_arrays import _xy, BLOCK_SIZE, blocks, half_angle_step, scratch, wrap_into
 from .angles import wrap_angle
 
 #: An upper bound so no request (a parameter, a service call) can exhaust memory: 10^7
@@ -33,6 +34,11 @@ def pose_covariance_factor(covariance) -> np.ndarray:
         raise ValueError('pose covariance must be positive semi-definite '
                          f'(smallest eigenvalue {eigenvalues[0]:.3g})')
     return eigenvectors * np.sqrt(np.clip(eigenvalues, 0.0, None))
+
+
+def _block_count(count: int) -> int:
+    """Return how many slices :func:`~._particle_arrays.blocks` yields for ``count``."""
+    return -(-count // BLOCK_SIZE)
 
 
 class ParticleSet:
@@ -83,25 +89,81 @@ class ParticleSet:
 
     def mean(self) -> np.ndarray:
         """
-        Return the mean pose ``(x, y, theta)``; theta is the circular mean.
+        Return the mean pose ``(x, y, theta)`` (m, m, rad); theta is the circular mean.
 
-        If the headings cancel out exactly (no preferred direction) theta is 0.
+        theta is ``atan2`` of the mean sine and cosine of the headings; if they cancel out
+        exactly (no preferred direction) theta is 0.
+
+        One pass over the cloud in blocks of ``BLOCK_SIZE`` particles (cache-sized scratch,
+        float64 sums, pairwise within a block and across blocks). Sine and cosine come from one
+        SIMD tangent of the half angle (``half_angle_step``, within ``6e-16`` of libm's);
+        ``(x, y)`` are summed as offsets from the first particle, so a cloud far from the origin
+        keeps its digits.
         """
-        sin_mean = float(np.mean(np.sin(self.poses[:, 2])))
-        cos_mean = float(np.mean(np.cos(self.poses[:, 2])))
+        poses = np.ascontiguousarray(self.poses)  # a no-op for our own array; (x, y) as complex
+        count = poses.shape[0]
+        xy = _xy(poses)
+        origin = complex(xy[0])
+        block_count = _block_count(count)
+        xy_sums = np.empty(block_count, dtype=np.complex128)
+        # per block: the sums of 1 + cos h and of sin h
+        trig_sums = np.empty((2, block_count))
+        with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud gives inf/NaN
+            for index, block in enumerate(blocks(count)):
+                offsets = scratch('estimate_offsets', block.stop - block.start, np.complex128)
+                np.subtract(xy[block], origin, out=offsets)
+                xy_sums[index] = np.add.reduce(offsets)
+                tangent, one_plus_cos = half_angle_step(poses[block, 2], 1.0)
+                trig_sums[0, index] = np.add.reduce(one_plus_cos)
+                trig_sums[1, index] = np.add.reduce(np.multiply(tangent, one_plus_cos,
+                                                                out=tangent))  # sin h
+            offset = complex(np.add.reduce(xy_sums)) / count
+            one_plus_cos_sum, sin_sum = np.add.reduce(trig_sums, axis=1).tolist()
+        sin_mean = sin_sum / count
+        cos_mean = (one_plus_cos_sum - count) / count
         theta = math.atan2(sin_mean, cos_mean) if (sin_mean or cos_mean) else 0.0
-        return np.array([np.mean(self.poses[:, 0]), np.mean(self.poses[:, 1]), theta])
+        return np.array([origin.real + offset.real, origin.imag + offset.imag, theta])
 
     def covariance(self, mean: Optional[np.ndarray] = None) -> np.ndarray:
         """
-        Return the 3x3 covariance of ``(x, y, theta)`` about :meth:`mean`.
+        Return the 3x3 covariance of ``(x, y, theta)`` about :meth:`mean` (or ``mean``).
 
         Heading deviations are wrapped about the circular mean, so a cloud straddling
         ``+-pi`` has a small angular variance, as it should. Population covariance (divides by
         ``N``), units m^2, m rad, rad^2.
+
+        :param mean: the pose ``(x, y, theta)`` (m, m, rad) to take the deviations from; by
+            default :meth:`mean`.
+
+        Two-pass (the mean first, then the sums of products of the deviations from it), so a
+        cloud far from the origin keeps an accurate covariance. This pass runs in blocks of
+        ``BLOCK_SIZE`` particles on cache-sized scratch and sums each product in float64,
+        pairwise within a block and across blocks, with no full-size temporary.
         """
         if mean is None:
             mean = self.mean()
-        deviations = self.poses - mean
-        wrap_angle(deviations[:, 2], out=deviations[:, 2])
-        return deviations.T @ deviations / len(self)
+        center = np.asarray(mean, dtype=np.float64).reshape(3, 1)
+        poses = self.poses
+        count = poses.shape[0]
+        # per block: the sums of dx dx, dx dy, dx dtheta, dy dy, dy dtheta, dtheta dtheta
+        partial = np.empty((6, _block_count(count)))
+        with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud gives inf/NaN
+            for index, block in enumerate(blocks(count)):
+                size = block.stop - block.start
+                deviations = scratch('estimate_deviations', (3, size))
+                np.subtract(poses[block].T, center, out=deviations)  # contiguous rows
+                dx, dy, dtheta = deviations
+                wrap_into(dtheta, dtheta)  # wrap_angle, bit for bit
+                # one product at a time into one buffer: fewer bytes through the cache than
+                # all six at once, which measured slower
+                product = scratch('estimate_product', size)
+                partial[0, index] = np.add.reduce(np.square(dx, out=product))
+                partial[1, index] = np.add.reduce(np.multiply(dx, dy, out=product))
+                partial[2, index] = np.add.reduce(np.multiply(dx, dtheta, out=product))
+                partial[3, index] = np.add.reduce(np.square(dy, out=product))
+                partial[4, index] = np.add.reduce(np.multiply(dy, dtheta, out=product))
+                partial[5, index] = np.add.reduce(np.square(dtheta, out=product))
+            total = np.add.reduce(partial, axis=1)
+            total /= count
+        xx, xy, xt, yy, yt, tt = total.tolist()
+        return np.array([[xx, xy, xt], [xy, yy, yt], [xt, yt, tt]])

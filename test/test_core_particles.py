@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from motion_model_ros._particle_arrays import half_angle_step
+from motion_model_ros.angles import wrap_angle
 from motion_model_ros.particles import MAX_PARTICLES, ParticleSet
 
 P_MIN = 1e-3
@@ -120,3 +122,174 @@ def test_constructor_wraps_heading_and_copies_to_float64():
     assert particles.poses.dtype == np.float64
     np.testing.assert_allclose(particles.poses[:, 2], [4 - 2 * math.pi, 2 * math.pi - 4],
                                atol=1e-15)
+
+
+# --- mean and covariance against the straightforward formulas --------------------------------
+#
+# The references are the old whole-array formulas (np.sin / np.cos, deviations from the mean
+# wrapped with wrap_angle), summed with math.fsum: correctly rounded sums, so the reference
+# errs by one rounding (U relative) per sum. The blocked code forms bit-identical deviations
+# and products, so for the covariance only the summation differs. Its worst-case first-order
+# error is below SUM_BOUND times the sum of |terms|: numpy's pairwise sum of a block of up to
+# 16384 terms (complex: 32768 reals) adds each term along a chain of at most 15 (one of eight
+# accumulators over a 128-element leaf) + 3 (the accumulators' tree) + 7 (leftovers of a leaf)
+# + 8 (halvings) + 1 (first element) = 34 roundings, the sum over at most 8 blocks 7 more, the
+# final division one: 42 U, rounded up to 48 U = 5.3e-15.
+U = 2.0 ** -53
+SUM_BOUND = 48 * U
+#: tan(h / 2)-based sine and cosine against libm's, per heading (test_half_angle_step_...)
+TRIG_BOUND = 6e-16
+BLOCK = 16384
+
+
+def reference_mean(poses: np.ndarray) -> np.ndarray:
+    """Return the old ``mean()``, summed exactly (math.fsum)."""
+    count = len(poses)
+    sin_mean = math.fsum(np.sin(poses[:, 2])) / count
+    cos_mean = math.fsum(np.cos(poses[:, 2])) / count
+    theta = math.atan2(sin_mean, cos_mean) if (sin_mean or cos_mean) else 0.0
+    return np.array([math.fsum(poses[:, 0]) / count, math.fsum(poses[:, 1]) / count, theta])
+
+
+def reference_covariance(poses: np.ndarray, mean: np.ndarray):
+    """Return the old ``covariance(mean)`` summed exactly, and the mean |product| of each entry."""
+    deviations = poses - mean
+    wrap_angle(deviations[:, 2], out=deviations[:, 2])
+    products = deviations[:, :, None] * deviations[:, None, :]  # (N, 3, 3), as float64 rounds
+    count = len(poses)
+    covariance = np.array([[math.fsum(products[:, i, j]) / count for j in range(3)]
+                           for i in range(3)])
+    return covariance, np.abs(products).mean(axis=0)
+
+
+def assert_mean_matches_reference(particles: ParticleSet) -> None:
+    """
+    Check that the blocked mean is within its rounding bound of the exactly summed old one.
+
+    x and y are ``x0 + sum(x - x0) / N``: a rounding of the result, of each offset and of the
+    division, plus SUM_BOUND of the mean |offset|; the reference adds one rounding of the
+    result. theta: the mean sine and cosine each err by TRIG_BOUND per term plus SUM_BOUND of
+    the sum of |terms| (|sin| <= 1, 1 + cos <= 2); the same holds for the reference with libm;
+    atan2 turns an error e of both into at most 2 e / R (R the mean resultant length), plus
+    one rounding of each atan2.
+    """
+    poses = particles.poses
+    mean = particles.mean()
+    expected = reference_mean(poses)
+    for k in range(2):
+        spread = np.mean(np.abs(poses[:, k] - poses[0, k]))
+        tolerance = 3 * U * abs(expected[k]) + (SUM_BOUND + 2 * U) * spread
+        assert abs(mean[k] - expected[k]) <= tolerance, (k, mean[k] - expected[k], tolerance)
+    resultant = math.hypot(np.mean(np.sin(poses[:, 2])), np.mean(np.cos(poses[:, 2])))
+    per_component = TRIG_BOUND + 2 * SUM_BOUND + 4 * U
+    tolerance = 2 * per_component / resultant + 2 * U * math.pi
+    assert abs(mean[2] - expected[2]) <= tolerance, (mean[2] - expected[2], tolerance)
+
+
+def assert_covariance_matches_reference(particles: ParticleSet, mean=None) -> None:
+    """Check the blocked covariance is within SUM_BOUND of the mean |product| (+ a rounding)."""
+    poses = particles.poses
+    mean = particles.mean() if mean is None else mean
+    covariance = particles.covariance(mean)
+    expected, magnitude = reference_covariance(poses, mean)
+    tolerance = SUM_BOUND * magnitude + 2 * U * np.abs(expected)
+    assert np.all(np.abs(covariance - expected) <= tolerance), (covariance - expected, tolerance)
+    assert np.array_equal(covariance, covariance.T)  # symmetric by construction
+    # the bound, relative: below SUM_BOUND + 2 U = 5.6e-15 of sqrt(C_ii C_jj) (Cauchy-Schwarz)
+    scale = np.sqrt(np.outer(np.diag(expected), np.diag(expected)))
+    assert np.all(np.abs(covariance - expected) <= (SUM_BOUND + 2 * U) * scale)
+
+
+def test_half_angle_step_matches_libm_for_every_heading():
+    """The tangent-based unit vector is within TRIG_BOUND of np.cos / np.sin, edges included."""
+    rng = np.random.default_rng(44)
+    edges = [-math.pi, math.nextafter(math.pi, 0.0), math.pi / 2, -math.pi / 2, 0.0, -0.0,
+             1e-300, 5e-324, math.nextafter(-math.pi, 0.0)]
+    heading = np.concatenate([rng.uniform(-math.pi, math.pi, 200_000), edges,
+                              rng.uniform(-100.0, 100.0, 20_000)])  # unwrapped, too
+    tangent, one_plus_cos = half_angle_step(heading, 1.0)
+    assert np.all(np.isfinite(tangent))
+    assert np.max(np.abs(one_plus_cos - 1.0 - np.cos(heading))) <= TRIG_BOUND
+    assert np.max(np.abs(tangent * one_plus_cos - np.sin(heading))) <= TRIG_BOUND
+
+
+@pytest.mark.parametrize('count', [1, 2, 7, BLOCK - 1, BLOCK, BLOCK + 1, 3 * BLOCK + 5,
+                                   100_000])
+def test_mean_and_covariance_match_reference(count):
+    """Any N, multiple of the block size or not (the last block is partial), N = 1 included."""
+    rng = np.random.default_rng(45 + count)
+    particles = ParticleSet.from_gaussian([1.5, -0.7, 2.0], COVARIANCE, count, rng)
+    assert_mean_matches_reference(particles)
+    assert_covariance_matches_reference(particles)
+    # about a given mean, too (a pose off the cloud, heading unwrapped)
+    assert_covariance_matches_reference(particles, np.array([2.0, 0.5, -5.0]))
+
+
+def test_single_particle():
+    pose = np.array([[12.5, -3.25, 3.0]])
+    particles = ParticleSet(pose)
+    mean = particles.mean()
+    assert mean[0] == 12.5 and mean[1] == -3.25  # x0 + 0 / 1: exact
+    assert abs(mean[2] - 3.0) <= 2 * TRIG_BOUND + 4 * U * math.pi
+    covariance = particles.covariance()
+    assert np.all(covariance[:2, :] == 0.0) and np.all(covariance[:, :2] == 0.0)
+    assert 0.0 <= covariance[2, 2] <= (2 * TRIG_BOUND + 4 * U * math.pi) ** 2
+
+
+def test_far_from_origin_keeps_covariance_accurate():
+    """
+    A cloud at x ~ 1e4 m, y ~ -3e5 m, spread 1e-3 m: the covariance keeps all its digits.
+
+    The one-pass formula E[x^2] - E[x]^2 would cancel 10^8 m^2 to get 10^-6 m^2 and keep about
+    nothing (checked below so the test can tell); two passes (deviations from the mean first)
+    keep the float64 rounding bound. The mean is within about one ulp of 1e4 of the exact one.
+    """
+    count = 3 * BLOCK + 123
+    covariance = np.array([[1e-6, 4e-7, 1e-7], [4e-7, 2e-6, -2e-7], [1e-7, -2e-7, 4e-6]])
+    particles = ParticleSet.from_gaussian([1e4, -3e5, -math.pi + 1e-3], covariance, count,
+                                          np.random.default_rng(46))
+    assert_mean_matches_reference(particles)
+    exact_mean = reference_mean(particles.poses)
+    assert abs(particles.mean()[0] - 1e4) < 1e-3  # a sanity check of the cloud itself
+    assert abs(particles.mean()[0] - exact_mean[0]) <= 2 * np.spacing(1e4)
+    assert abs(particles.mean()[1] - exact_mean[1]) <= 2 * np.spacing(3e5)
+    assert_covariance_matches_reference(particles)
+    # about the exact mean instead of ours: the population covariance about a point m is the
+    # one about the true mean plus (m - mean)(m - mean)^T, so the two differ by at most
+    # delta delta^T with delta = |ours - exact| + the exact mean's own rounding (~1e-10 m at
+    # 3e5 m: ~1e-20 m^2 against 1e-6 m^2), besides the rounding bound
+    expected, magnitude = reference_covariance(particles.poses, exact_mean)
+    result = particles.covariance()
+    delta = np.abs(particles.mean() - exact_mean) + U * np.abs(exact_mean)
+    tolerance = SUM_BOUND * magnitude + 2 * U * np.abs(expected) + 2 * np.outer(delta, delta)
+    assert np.all(np.abs(result - expected) <= tolerance), (result - expected, tolerance)
+    scale = np.sqrt(np.outer(np.diag(expected), np.diag(expected)))
+    assert np.all(np.abs(result - expected) <= 1e-13 * scale)
+    # what the test guards against: the one-pass formula is off by far more
+    x = particles.poses[:, 0]
+    one_pass = math.fsum(x * x) / count - (math.fsum(x) / count) ** 2
+    assert abs(one_pass - expected[0, 0]) > 1e-6 * expected[0, 0]
+
+
+def test_straddling_pi_matches_reference():
+    """Headings around +-pi: wrapped deviations give the reference's small variance."""
+    particles = ParticleSet.from_gaussian([0.0, 0.0, math.pi], np.diag([0.01, 0.01, 0.04]),
+                                          2 * BLOCK + 77, np.random.default_rng(47))
+    theta = particles.poses[:, 2]
+    assert np.any(theta > 3.0) and np.any(theta < -3.0)
+    assert_mean_matches_reference(particles)
+    assert_covariance_matches_reference(particles)
+    assert abs(particles.covariance()[2, 2] - 0.04) < 0.005  # not ~ pi^2
+    # the deviations go through wrap_angle about the mean, also for a mean given as -pi
+    assert_covariance_matches_reference(particles, np.array([0.0, 0.0, -math.pi]))
+
+
+def test_non_finite_cloud_gives_non_finite_estimate_quietly():
+    """An overflowed cloud (set by hand here) gives inf/NaN, no exception and no warning."""
+    particles = ParticleSet(np.zeros((10, 3)))
+    particles.poses[3, 0] = 1e300
+    with np.errstate(all='raise'):
+        assert not np.all(np.isfinite(particles.covariance()))
+        particles.poses[3, 0] = math.nan
+        assert math.isnan(particles.mean()[0])
+        assert np.isnan(particles.covariance()[0, 0])
