@@ -41,6 +41,11 @@ class MessageHandler:
     :param warn: called with ``(kind, detail)`` of a rejected or unusual input (the node's
         throttled warnings).
     :param info: called with an informational log line.
+    :param defer_prefetch: set the engine's
+        :attr:`~motion_model_ros.prediction.MotionPredictor.defer_prefetch`: the next update's
+        noise is drawn on the prefetch thread only after :meth:`handle` has requested the
+        cloud, so that on a machine with few cores the thread does not compete with encoding
+        and sending it. The particles are the same either way.
 
     Messages are read by attribute (rclpy and rosbags messages alike).
     """
@@ -48,8 +53,10 @@ class MessageHandler:
     def __init__(self, engine: MotionPredictor, frame_id: str,
                  now: Callable[[], Tuple[float, Stamp]], publish: Callable[[Stamp], None],
                  warn: Callable[[str, str], None] = lambda kind, detail: None,
-                 info: Callable[[str], None] = lambda text: None) -> None:
+                 info: Callable[[str], None] = lambda text: None,
+                 defer_prefetch: bool = True) -> None:
         self.engine = engine
+        engine.defer_prefetch = defer_prefetch
         self.frame_id = frame_id
         self.now = now
         self.publish = publish
@@ -131,7 +138,18 @@ class MessageHandler:
 
     def handle(self, outcome: Outcome, event_seconds: Optional[float],
                event_stamp: Optional[Stamp]) -> None:
-        """Report what the engine rejected or reset, and request a changed cloud."""
+        """
+        Report what the engine rejected or reset, and request a changed cloud.
+
+        Then start the noise prefetch of the next update (deferred until the cloud is out).
+        """
+        try:
+            self._report_and_publish(outcome, event_seconds, event_stamp)
+        finally:  # even if publishing failed: the next update would draw inline otherwise
+            self.engine.start_prefetch()
+
+    def _report_and_publish(self, outcome: Outcome, event_seconds: Optional[float],
+                            event_stamp: Optional[Stamp]) -> None:
         if outcome.rejected:
             self.warn(outcome.rejected, outcome.detail)
         if outcome.reset == 'initialized_from_odometry':

@@ -4,14 +4,22 @@ Drawing the next motion update's random numbers while the robot drives (ROS-free
 The random numbers are the floor of a sampler's cost (three normals per particle, about 11 ns
 each on one core). Between two updates a node sits idle for tens of milliseconds, and numpy's
 generators release the GIL, so :class:`NoisePrefetcher` draws the next update's noise on a
-worker thread right after each update: the next update then only does the arithmetic.
+worker thread after each update: the next update then only does the arithmetic.
+
+When to start: :meth:`NoisePrefetcher.start` begins at once. A node instead calls
+:meth:`~NoisePrefetcher.request` after each sampler call and
+:meth:`~NoisePrefetcher.start_requested` once the cloud is published: on a machine with few
+cores the worker would otherwise compete with encoding and sending the cloud (and with its
+subscribers) and lengthen the odometry-to-cloud latency. A request that is never started, or
+that a newer one replaces (several sampler calls in one update), costs nothing: its call draws
+inline, and no random number was drawn for it.
 
 Determinism: the prefetcher owns its generator and draws strictly one block per sampler call,
 in call order, with the particle count and distribution of the call before. When the next call
 needs something else (the count or distribution changed), the prefetched block is dropped and
 the generator is rewound to where it was before that block, so the call draws exactly what it
 would have drawn without a prefetcher: results never depend on thread timing or on whether
-prefetching is on.
+prefetching is on, nor on whether, or when, a request was started.
 """
 
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -30,6 +38,7 @@ class NoisePrefetcher:
         self.enabled = enabled
         self._executor: Optional[ThreadPoolExecutor] = None
         self._pending: Optional[Tuple[Tuple[int, str], Future, dict]] = None
+        self._requested: Optional[Tuple[int, str]] = None  # (count, distribution) not started
         self._buffers = [np.empty(0), np.empty(0)]
         self._next_buffer = 0
         self.hits = 0
@@ -40,8 +49,10 @@ class NoisePrefetcher:
         Return the prefetched noise for a call on ``count`` particles, or None.
 
         None means: draw inline from :attr:`rng` (nothing was prefetched, or it was drawn for
-        another count or distribution and has been dropped).
+        another count or distribution and has been dropped). A request not started by now is
+        dropped: it was for this call.
         """
+        self._requested = None
         if self._pending is None:
             return None
         key, future, state_before = self._pending
@@ -72,8 +83,26 @@ class NoisePrefetcher:
                                        buffer)
         self._pending = ((count, distribution), future, state_before)
 
+    def request(self, count: int, distribution: str) -> None:
+        """
+        Note the noise of the next call, assumed like this one, for :meth:`start_requested`.
+
+        Nothing is drawn yet, so a newer request simply replaces this one.
+        """
+        self._requested = (count, distribution)
+
+    def start_requested(self) -> bool:
+        """Begin drawing the requested noise (see :meth:`start`); return whether it began."""
+        if self._requested is None or not self.enabled:
+            return False
+        count, distribution = self._requested
+        self._requested = None
+        self.start(count, distribution)
+        return True
+
     def close(self) -> None:
-        """Stop the worker thread (pending noise is dropped)."""
+        """Stop the worker thread (pending noise and an unstarted request are dropped)."""
+        self._requested = None
         if self._pending is not None:
             self.take(-1, '')  # waits, then rewinds: an unused block leaves no trace
         if self._executor is not None:

@@ -138,6 +138,13 @@ class MotionPredictor:
     odometry reset) re-anchors the odometry without moving the particles. A cloud that an
     update left non-finite (an overflow the checks above did not foresee) is re-drawn as by
     :meth:`reset`, so the node never stays silent.
+
+    Noise prefetch (``prefetch_noise``): after each sampler call the next call's random numbers
+    are drawn on a worker thread (:mod:`~motion_model_ros.noise_prefetch`), started at once, or
+    with :attr:`defer_prefetch` only when :meth:`start_prefetch` is called: the
+    :class:`~motion_model_ros.handling.MessageHandler` does so once it has published the cloud,
+    so that the worker does not compete with the publishing for the CPU. The particles are the
+    same either way, and the same as without prefetching.
     """
 
     def __init__(self, config: PredictorConfig) -> None:
@@ -149,6 +156,7 @@ class MotionPredictor:
         self.rng = np.random.default_rng(init_seed)
         self._noise = NoisePrefetcher(np.random.default_rng(noise_seed),
                                       enabled=config.prefetch_noise)
+        self._defer_prefetch = False
         self.particles = self._initial_cloud(config.initial_pose)
         self.update_count = 0
         self.last_update_stamp: Optional[float] = None
@@ -198,6 +206,42 @@ class MotionPredictor:
     def close(self) -> None:
         """Stop the noise prefetch thread (the predictor stays usable, drawing inline)."""
         self._noise.close()
+
+    # --- noise prefetch --------------------------------------------------------------------
+
+    @property
+    def defer_prefetch(self) -> bool:
+        """
+        Whether the next sampler call's noise waits for :meth:`start_prefetch` (default False).
+
+        False: the prefetch starts right after each sampler call (for callers that drive the
+        engine directly). True: it is only requested then, and a call that follows without
+        :meth:`start_prefetch` draws inline. Switching back to False starts a waiting request.
+        """
+        return self._defer_prefetch
+
+    @defer_prefetch.setter
+    def defer_prefetch(self, defer: bool) -> None:
+        self._defer_prefetch = bool(defer)
+        if not self._defer_prefetch:
+            self._noise.start_requested()  # whoever was to start it no longer will
+
+    def start_prefetch(self) -> bool:
+        """
+        Start drawing the next sampler call's noise on the worker thread, if it was deferred.
+
+        Call it once the work that must not compete with the worker is done (publishing the
+        cloud). Idempotent: a no-op when nothing waits (no update since, prefetch off, or not
+        deferred). Return whether a draw was started.
+        """
+        return self._noise.start_requested()
+
+    def _prefetch_after_sampler(self, count: int, distribution: str) -> None:
+        # the next call is assumed like this one (same count and distribution)
+        if self._defer_prefetch:
+            self._noise.request(count, distribution)
+        else:
+            self._noise.start(count, distribution)
 
     def initialize(self, mean, covariance) -> None:
         """Re-draw the cloud from a Gaussian (``mean`` (3,), ``covariance`` 3x3, validated)."""
@@ -334,7 +378,7 @@ class MotionPredictor:
             fold_reverse=config.fold_reverse, out=self.particles.poses, check_finite=False,
             fast_trig=config.fast_trig,
             prepared_noise=self._noise.take(count, config.distribution))
-        self._noise.start(count, config.distribution)
+        self._prefetch_after_sampler(count, config.distribution)
         self._odom_reference = pose
         self._applied(stamp, outcome)
 
@@ -447,6 +491,6 @@ class MotionPredictor:
                 config.distribution, out=self.particles.poses, check_finite=False,
                 fast_trig=config.fast_trig,
                 prepared_noise=self._noise.take(count, config.distribution))
-            self._noise.start(count, config.distribution)
+            self._prefetch_after_sampler(count, config.distribution)
         if applied:
             self._applied(end, outcome)
