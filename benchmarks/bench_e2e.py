@@ -59,6 +59,8 @@ class Scenario:
     fast_trig: bool = False
     target_latency: bool = False  # whether the 15 ms median latency target applies
     dds_only: bool = False  # no node: clouds encoded once, published raw at the rate
+    # the subscriber's glibc keeps freed memory (RECEIVER_TUNABLES): no page faults per cloud
+    subscriber_keeps_memory: bool = False
 
     @property
     def label(self) -> str:
@@ -66,11 +68,14 @@ class Scenario:
         text = f'N={self.particles:.0e} @ {self.rate:g} Hz'.replace('e+0', 'e')
         if self.dds_only:
             text = 'DDS alone, ' + text.replace('N=', 'clouds of ') + ' (no node)'
-            return text
+            return text + (', subscriber keeps freed memory' if self.subscriber_keeps_memory
+                           else '')
         if self.max_published_poses:
             text += f', {self.max_published_poses} poses published'
         if self.fast_trig:
             text += ', fast_trig'
+        if self.subscriber_keeps_memory:
+            text += ', subscriber keeps freed memory'
         return text
 
 
@@ -293,10 +298,17 @@ class ProcessMonitor(threading.Thread):
         return max((s[2] for s in self.samples), default=0)
 
 
-def _spawn(arguments: List[str], log_path: str) -> subprocess.Popen:
+#: glibc malloc settings for a receiver of large clouds: serve them from the heap and never
+#: return freed memory to the kernel, so that each cloud's buffers (rmw's serialised message,
+#: Python's bytes) reuse pages instead of faulting in fresh ones (about 1400 faults per 5.6 MB).
+RECEIVER_TUNABLES = ('glibc.malloc.mmap_threshold=268435456:'
+                     'glibc.malloc.trim_threshold=1073741824:glibc.malloc.top_pad=67108864')
+
+
+def _spawn(arguments: List[str], log_path: str, extra_env=None) -> subprocess.Popen:
     log = open(log_path, 'w')
     process = subprocess.Popen(arguments, cwd=REPO_ROOT, stdout=log, stderr=subprocess.STDOUT,
-                               env=dict(os.environ, PYTHONUNBUFFERED='1'))
+                               env=dict(os.environ, PYTHONUNBUFFERED='1', **(extra_env or {})))
     log.close()
     return process
 
@@ -314,7 +326,8 @@ def _stop(process: subprocess.Popen, timeout: float = 20.0) -> None:
 def run_scenario(scenario: Scenario, duration: float, directory: str) -> Dict[str, float]:
     """Run one scenario; return its measured figures (see the module docstring)."""
     name = f'n{scenario.particles}_r{scenario.rate:g}_p{scenario.max_published_poses}' + (
-        '_fast' if scenario.fast_trig else '') + ('_dds' if scenario.dds_only else '')
+        '_fast' if scenario.fast_trig else '') + ('_dds' if scenario.dds_only else '') + (
+        '_keep' if scenario.subscriber_keeps_memory else '')
     paths = {key: os.path.join(directory, f'{name}_{key}') for key in (
         'ready', 'stop', 'sent.json', 'received.json', 'node.log', 'driver.log',
         'subscriber.log')}
@@ -342,7 +355,9 @@ def run_scenario(scenario: Scenario, duration: float, directory: str) -> Dict[st
     monitor.start()
     subscriber = _spawn([sys.executable, script, '--role', 'subscriber', '--ready',
                          paths['ready'], '--stop', paths['stop'], '--out',
-                         paths['received.json']], paths['subscriber.log'])
+                         paths['received.json']], paths['subscriber.log'],
+                        {'GLIBC_TUNABLES': RECEIVER_TUNABLES}
+                        if scenario.subscriber_keeps_memory else None)
     driver = node if scenario.dds_only else _spawn(
         [sys.executable, script, '--role', 'driver', '--rate', str(scenario.rate),
          '--duration', str(duration), '--settle', '3.0', '--ready', paths['ready'],
@@ -477,7 +492,8 @@ def _parse_scenario(text: str) -> Scenario:
     parts = text.split(':')
     return Scenario(int(float(parts[0])), float(parts[1]),
                     int(parts[2]) if len(parts) > 2 and parts[2] else 0,
-                    len(parts) > 3 and parts[3] == 'fast', target_latency=False)
+                    'fast' in parts[3:], target_latency=False, dds_only='dds' in parts[3:],
+                    subscriber_keeps_memory='keep' in parts[3:])
 
 
 def main(argv=None) -> int:
@@ -487,7 +503,7 @@ def main(argv=None) -> int:
     parser.add_argument('--duration', type=float, default=None,
                         help='seconds of measured odometry per scenario')
     parser.add_argument('--scenario', action='append', type=_parse_scenario,
-                        help='N:RATE[:MAX_POSES[:fast]], repeatable (default: the targets)')
+                        help='N:RATE[:MAX_POSES[:fast][:dds][:keep]], repeatable (default: the targets)')
     parser.add_argument('--role', choices=('driver', 'subscriber', 'cloud_publisher'),
                         help=argparse.SUPPRESS)
     parser.add_argument('--particles', type=int, help=argparse.SUPPRESS)
