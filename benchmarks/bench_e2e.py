@@ -503,7 +503,8 @@ def main(argv=None) -> int:
     parser.add_argument('--duration', type=float, default=None,
                         help='seconds of measured odometry per scenario')
     parser.add_argument('--scenario', action='append', type=_parse_scenario,
-                        help='N:RATE[:MAX_POSES[:fast][:dds][:keep]], repeatable (default: the targets)')
+                        help='N:RATE[:MAX_POSES[:fast][:dds][:keep]], repeatable (default: the '
+                        'targets)')
     parser.add_argument('--role', choices=('driver', 'subscriber', 'cloud_publisher'),
                         help=argparse.SUPPRESS)
     parser.add_argument('--particles', type=int, help=argparse.SUPPRESS)

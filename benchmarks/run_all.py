@@ -26,6 +26,7 @@ the load they were measured under.
 """
 
 import argparse
+import dataclasses
 import datetime
 import json
 import os
@@ -57,6 +58,11 @@ def run_e2e(quick: bool) -> List[Figure]:
         ('config/fastdds_single_host.xml', LARGE_SHM_PROFILE,
          floors + [target, Scenario(100_000, 50.0, fast_trig=True, target_latency=True),
                    large, decimated]),
+        # the receiver's page faults: its glibc keeps freed memory (bench_e2e.RECEIVER_TUNABLES)
+        ('config/fastdds_single_host.xml, subscriber keeps freed memory', LARGE_SHM_PROFILE,
+         [dataclasses.replace(scenario, subscriber_keeps_memory=True) for scenario in (
+             floors[1], floors[2], target,
+             Scenario(100_000, 50.0, fast_trig=True, target_latency=True), large)]),
     )
     figures: List[Figure] = []
     previous = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')

@@ -247,7 +247,9 @@ def test_real_recording_through_node(tmp_path, model):
         pytest.skip(f'real recording not present at {REAL_BAG}')
     parameters = {'random_seed': SEED, 'num_particles': 2000,
                   **({**VELOCITY_ODOM, 'update_rate': 1.0} if model != 'odometry' else {})}
-    recorded, wall = online(REAL_BAG, tmp_path / 'online', parameters, rate=10.0,
+    # rate 4 (not faster): best-effort /odom, so a message dropped under a busy machine's
+    # load would shift the gates and fail the bit-identity below for a reason not ours
+    recorded, wall = online(REAL_BAG, tmp_path / 'online', parameters, rate=RATE,
                             settle=0.5)
     stats = run_offline(REAL_BAG, tmp_path / 'offline', parameters)
     clouds = clouds_of(recorded)

@@ -268,9 +268,13 @@ def test_rate_timing_clock_and_remap(bags, listener):
     result = run_replay(bags['short'], '--rate', '2', '--clock', '--topics', '/odom',
                         '/cmd_vel', '--remap', '/cmd_vel:=/robot/cmd_vel',
                         '--wait-for-subscribers', '1', '--wait-timeout', '20')
-    time.sleep(0.2)
     assert result.returncode == 0, result.stderr
     source = bag_messages(bags['short'])
+    # the last messages may still be in flight when the player exits: wait for them (bounded)
+    deadline = time.monotonic() + 5.0
+    while (len(odom) < len(source['/odom']) or len(cmd) < len(source['/cmd_vel'])) \
+            and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert [d for _, d in odom] == [d for _, d in source['/odom']]
     assert [d for _, d in cmd] == [d for _, d in source['/cmd_vel']]
 
