@@ -260,6 +260,19 @@ def test_fast_replay_recorded_back_byte_identical(bags, tmp_path, storage):
     assert '[motion_model_replay] published 360 messages' in result.stderr
 
 
+def wait_for_messages(expected, timeout: float = 5.0) -> None:
+    """
+    Wait until each ``(received, count)`` list holds ``count`` messages, or ``timeout`` (s).
+
+    The last messages may still be in flight when the player exits; a lost one never comes,
+    and the caller's assertions then fail or tolerate it as they should.
+    """
+    deadline = time.monotonic() + timeout
+    while any(len(received) < count for received, count in expected) \
+            and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+
 def test_rate_timing_clock_and_remap(bags, listener):
     """A 2 s bag at --rate 2 takes 1 s; /clock runs monotone in bag time."""
     odom = listener.subscribe(Odometry, '/odom', BEST_EFFORT)
@@ -270,11 +283,7 @@ def test_rate_timing_clock_and_remap(bags, listener):
                         '--wait-for-subscribers', '1', '--wait-timeout', '20')
     assert result.returncode == 0, result.stderr
     source = bag_messages(bags['short'])
-    # the last messages may still be in flight when the player exits: wait for them (bounded)
-    deadline = time.monotonic() + 5.0
-    while (len(odom) < len(source['/odom']) or len(cmd) < len(source['/cmd_vel'])) \
-            and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_for_messages([(odom, len(source['/odom'])), (cmd, len(source['/cmd_vel']))])
     assert [d for _, d in odom] == [d for _, d in source['/odom']]
     assert [d for _, d in cmd] == [d for _, d in source['/cmd_vel']]
 
@@ -309,11 +318,11 @@ def test_real_humble_recording_odom_best_effort(listener):
         pytest.skip(f'real recording not present at {REAL_BAG}')
     best_effort = listener.subscribe(Odometry, '/odom', BEST_EFFORT)
     reliable = listener.subscribe(Odometry, '/odom', RELIABLE)
-    result = run_replay(REAL_BAG, '--topics', '/odom', '--rate', '20', '--quiet',
+    result = run_replay(REAL_BAG, '--topics', '/odom', '--rate', '10', '--quiet',
                         '--wait-for-subscribers', '1', '--wait-timeout', '20')
-    time.sleep(0.2)
     assert result.returncode == 0, result.stderr
     source = [d for _, d in bag_messages(REAL_BAG)['/odom']]
+    wait_for_messages([(best_effort, len(source))])
     got = [d for _, d in best_effort]
     # Best effort may lose a sample under load; what arrives is unchanged and in order.
     assert len(source) == 920
