@@ -76,9 +76,10 @@ def test_demo_odometry(tmp_path, ros_domain_id):
     expected, path, rotation = gate_count(bag_path, values['update_min_d'],
                                           values['update_min_a'])
     # /odom is best effort and replayed at 10x (500 messages/s): on a loaded machine DDS may
-    # drop one. Odometry is cumulative, so a lost message only delays a gate crossing; the
-    # count can drop by one (the first pose or the crossing of the very last gate lost)
-    assert expected <= len(clouds) <= expected + 1, (len(clouds), expected)
+    # drop one. Odometry is cumulative, so a lost message only delays a gate crossing, which
+    # moves every later gate: the count may shift by one either way (measured: 67 for 68 with
+    # both cores busy), never more for one lost message
+    assert abs(len(clouds) - expected) <= 1, (len(clouds), expected)
 
     # stamps in bag time: the first odometry pose, then updates inside the bag
     with Reader(bag_path) as reader:
