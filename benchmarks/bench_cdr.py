@@ -120,7 +120,6 @@ def measure(sizes: Sequence[int], quick: bool, baseline_max: int
         best = interleaved_best({
             'encode float64': lambda: encode_pose_array(poses, 'map', 1, 2),
             'encode fast_trig': lambda: encode_pose_array(poses, 'map', 1, 2, fast_trig=True),
-            'encode float64, result kept': encode_kept,
             'decode': lambda: decode_pose_array(encoded),
             'floor: yaw quaternions (SIMD tan of yaw/4)': lambda: cdr._yaw_quaternions_into(
                 poses[:, 2], quaternion[0], quaternion[1], False, work),
@@ -128,6 +127,9 @@ def measure(sizes: Sequence[int], quick: bool, baseline_max: int
             'floor: fresh bytes, written once': fresh_message,
             'floor: reused bytes, written once': lambda: np.copyto(reused, source[:size]),
         }, rounds)
+        # Not interleaved: a kept result would also stop the others from reusing theirs.
+        best['encode float64, result kept'] = best_seconds(encode_kept, rounds)
+        held[0] = None
         for name, seconds in best.items():
             series.setdefault(name, {})[n] = seconds * 1e9 / n
         if n <= baseline_max:

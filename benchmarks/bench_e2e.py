@@ -298,11 +298,12 @@ class ProcessMonitor(threading.Thread):
         return max((s[2] for s in self.samples), default=0)
 
 
-#: glibc malloc settings for a receiver of large clouds: serve them from the heap and never
-#: return freed memory to the kernel, so that each cloud's buffers (rmw's serialised message,
-#: Python's bytes) reuse pages instead of faulting in fresh ones (about 1400 faults per 5.6 MB).
-RECEIVER_TUNABLES = ('glibc.malloc.mmap_threshold=268435456:'
-                     'glibc.malloc.trim_threshold=1073741824:glibc.malloc.top_pad=67108864')
+#: glibc malloc settings for a receiver of large clouds: never serve a request with its own
+#: mmap (glibc would for any block of 32 MiB and more, whatever the threshold) and never return
+#: freed heap to the kernel, so that each cloud's buffers (rmw's serialised message, Python's
+#: bytes) reuse pages instead of faulting in fresh ones (about 1400 faults per 5.6 MB cloud).
+RECEIVER_TUNABLES = ('glibc.malloc.mmap_max=0:glibc.malloc.trim_threshold=4294967296:'
+                     'glibc.malloc.top_pad=134217728')
 
 
 def _spawn(arguments: List[str], log_path: str, extra_env=None) -> subprocess.Popen:
