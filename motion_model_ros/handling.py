@@ -8,6 +8,7 @@ them to subscriptions, timers and publishers; ``offline.py`` to a bag reader and
 online and offline clouds are the same bytes because this is the only copy.
 """
 
+import contextlib
 from typing import Any, Callable, Optional, Tuple
 
 from . import conversions
@@ -145,8 +146,13 @@ class MessageHandler:
         """
         try:
             self._report_and_publish(outcome, event_seconds, event_stamp)
-        finally:  # even if publishing failed: the next update would draw inline otherwise
-            self.engine.start_prefetch()
+        except BaseException:
+            # even when publishing failed (else the next update draws inline), but the
+            # publishing error is the one to report
+            with contextlib.suppress(Exception):
+                self.engine.start_prefetch()
+            raise
+        self.engine.start_prefetch()
 
     def _report_and_publish(self, outcome: Outcome, event_seconds: Optional[float],
                             event_stamp: Optional[Stamp]) -> None:

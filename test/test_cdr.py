@@ -510,14 +510,26 @@ def test_yaw_quaternions_fast_trig_within_documented_error():
     assert np.abs(qw - np.cos(half)).max() <= 1.2e-7
 
 
-def test_yaw_quaternions_keep_shape():
+@pytest.mark.parametrize('layout', ['C', 'transposed', 'fortran', 'strided'])
+def test_yaw_quaternions_keep_shape(layout):
     theta = np.linspace(-3.0, 3.0, 12).reshape(3, 4)
+    theta = {'C': theta, 'transposed': theta.T, 'fortran': np.asfortranarray(theta),
+             'strided': np.linspace(-3.0, 3.0, 24)[::2].reshape(3, 4)}[layout]
     qz, qw = cdr.yaw_quaternions(theta)
-    assert qz.shape == qw.shape == (3, 4)
+    assert qz.shape == qw.shape == theta.shape
     np.testing.assert_allclose(qz, np.sin(theta / 2), rtol=0, atol=4e-16)
+    np.testing.assert_allclose(qw, np.cos(theta / 2), rtol=0, atol=4e-16)
 
 
-LARGE = 20_000  # 1.12 MB of poses: above the size from which messages are reused
+def test_fast_trig_yaws_beyond_float32_fall_back_to_float64():
+    theta = np.array([0.5, 1e39, -3e300])
+    qz, qw = cdr.yaw_quaternions(theta, fast_trig=True)
+    exact_z, exact_w = cdr.yaw_quaternions(theta)
+    np.testing.assert_array_equal(qz, exact_z)
+    np.testing.assert_array_equal(qw, exact_w)
+
+
+LARGE = 600_000  # 33.6 MB of poses: above the size from which messages are reused
 
 
 def test_large_message_held_by_caller_is_never_rewritten():
@@ -527,6 +539,23 @@ def test_large_message_held_by_caller_is_never_rewritten():
     for seed in range(2, 5):  # same layout each time: would be reused if nobody held it
         cdr.encode_pose_array(random_poses(LARGE, seed=seed), 'map', seed, seed)
     assert first == snapshot and hash(first) == first_hash
+
+
+def test_large_message_held_while_a_tracer_reads_frame_locals_is_never_rewritten():
+    """Tracers and debuggers hold extra references for a while; the test must not need them."""
+    held = cdr.encode_pose_array(random_poses(LARGE, seed=1), 'map', 1, 1)
+    snapshot = bytearray(held)
+
+    def tracer(frame, event, argument):
+        frame.f_locals  # noqa: B018  (what debuggers' variable views do)
+        return tracer
+
+    sys.settrace(tracer)
+    try:
+        again = cdr.encode_pose_array(random_poses(LARGE, seed=2), 'map', 2, 2)
+    finally:
+        sys.settrace(None)
+    assert held == snapshot and again is not held
 
 
 def test_large_message_held_through_a_view_is_never_rewritten():

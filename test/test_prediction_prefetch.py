@@ -208,3 +208,45 @@ def test_handler_starts_the_deferred_prefetch_after_publishing(model):
     assert engine._noise.hits > 5  # started by the handler, used by the next update
     assert all(order)  # never drawing while a cloud was published
     assert not any(at_once_order[1:])  # at once: drawn meanwhile (after the initial cloud)
+
+
+class _PublishFailed(Exception):
+    pass
+
+
+def test_a_failed_publish_still_starts_the_prefetch_and_its_error_propagates():
+    engine = MotionPredictor(dataclasses.replace(BASE, update_min_d=0.0))
+    clock = [1_000_000]
+
+    def publish(stamp) -> None:
+        raise _PublishFailed('the cloud could not be published')
+
+    handler = MessageHandler(engine, 'odom', lambda: clock_reading(clock[0]), publish)
+    try:
+        with pytest.raises(_PublishFailed):  # the first pose initialises and publishes
+            handler.odometry(_odometry(0.0, 0.0, 0.0))
+        for k in range(1, 3):
+            clock[0] += 50_000_000
+            with pytest.raises(_PublishFailed):
+                handler.odometry(_odometry(0.05 * k, 0.1 * k, 0.0))
+            assert engine._noise._pending is not None  # the deferred draw began regardless
+    finally:
+        engine.close()
+
+
+def test_a_failing_prefetch_start_does_not_hide_the_publish_error(monkeypatch):
+    engine = MotionPredictor(dataclasses.replace(BASE, update_min_d=0.0))
+
+    def publish(stamp) -> None:
+        raise _PublishFailed('the cloud could not be published')
+
+    def broken_start() -> bool:
+        raise RuntimeError('cannot schedule new futures after interpreter shutdown')
+
+    handler = MessageHandler(engine, 'odom', lambda: clock_reading(1_000_000), publish)
+    monkeypatch.setattr(engine, 'start_prefetch', broken_start)
+    try:
+        with pytest.raises(_PublishFailed):  # not the RuntimeError of start_prefetch
+            handler.odometry(_odometry(0.0, 0.0, 0.0))
+    finally:
+        engine.close()
