@@ -142,7 +142,9 @@ class MessageHandler:
         """
         Report what the engine rejected or reset, and request a changed cloud.
 
-        Then start the noise prefetch of the next update (deferred until the cloud is out).
+        Then start the noise prefetch of the next update (deferred until the cloud is out;
+        with ``max_publish_rate`` a cloud held back goes out later, from the node's timer, and
+        may then overlap the draw).
         """
         try:
             self._report_and_publish(outcome, event_seconds, event_stamp)
