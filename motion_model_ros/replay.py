@@ -70,6 +70,11 @@ SUBSCRIBER_GRACE = 0.3
 #: of a reliable topic must not be lost because the publisher went away.  Fast DDS often
 #: acknowledges only on its next heartbeat, so this wait usually runs to its end.
 ACK_TIMEOUT = 0.5
+#: After the last message, how long best-effort topics keep their publisher (s). There is no
+#: acknowledgement to wait for, and a reader that had not yet fetched the last sample from
+#: the publisher's shared memory lost it when the player exited at once (seen on a loaded
+#: 2-core machine: the last /odom message of a replay missing).
+BEST_EFFORT_LINGER = 0.3
 #: In --fast mode, wall time yielded after every message (s).  Measured on a 2-core machine
 #: with a Python subscriber of depth 10: 0 gives ~6600 msgs/s but drops ~2.5% of reliable
 #: samples (reader keep-last overflow while the subscriber stalls); 200 us gives ~2000-2800
@@ -521,6 +526,7 @@ class BagPlayer:
         # Bag-time timeline: now = max(floor, min(cap, t0 + (monotonic - wall0) * speed)).
         self._timeline = (time.monotonic(), self.start_ns, 0.0, self.start_ns)
         self._floor = self.start_ns
+        self._last_publish_wall = -math.inf  # time.monotonic() of the last message played
         self._next_tick = None
         self.stats = PlayStats(per_topic={t.topic: 0 for t in self.topics})
 
@@ -723,6 +729,7 @@ class BagPlayer:
                         topic.qos.reliability == ReliabilityPolicy.RELIABLE:
                     topic.publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
             stats.ack_wait = time.monotonic() - ack_start
+        self._last_publish_wall = last_wall
         if reporter is not None and stats.published:
             reporter.update(stats.published, stats.bag_time, stats.wall_time, force=True)
         return stats
@@ -731,6 +738,25 @@ class BagPlayer:
         """Wait ``seconds`` of wall time after playback, bag time (and /clock) running on."""
         if seconds > 0:
             self._sleep_until(time.monotonic() + seconds, stop)
+
+    def linger(self, stop: Optional[threading.Event] = None) -> None:
+        """
+        Keep best-effort publishers :data:`BEST_EFFORT_LINGER` s after the last message.
+
+        A grace period of the transport before the publishers go away, not bag time: /clock
+        does not run on. A no-op when that long has passed already (e.g. in :meth:`settle`)
+        or every played topic is reliable (:meth:`play` waited for their acknowledgements).
+        """
+        if not any(topic.publisher is not None
+                   and topic.qos.reliability != ReliabilityPolicy.RELIABLE
+                   for topic in self.topics):
+            return
+        left = self._last_publish_wall + BEST_EFFORT_LINGER - time.monotonic()
+        if left > 0:
+            if stop is not None:
+                stop.wait(left)
+            else:
+                time.sleep(left)
 
 
 # --------------------------------------------------------------------------------------------
@@ -1074,6 +1100,7 @@ def run(args: argparse.Namespace, stream: TextIO = sys.stderr) -> int:
         try:
             stats = player.play(stop)
             player.settle(settle, stop)
+            player.linger(stop)
         except KeyboardInterrupt:
             player.stats.interrupted = True
             stats = player.stats

@@ -424,3 +424,26 @@ def test_errors_exit_2_with_one_line(bags, tmp_path, case, expected):
     assert 'Traceback' not in result.stderr
     assert lines[0].startswith('motion_model_replay: error: ')
     assert expected in lines[0]
+
+
+@pytest.mark.parametrize('topic, lingers', [('/odom', True), ('/cmd_vel', False)])
+def test_best_effort_publishers_linger_after_the_last_message(bags, ros_node, topic, lingers):
+    """Best-effort /odom: the publishers stay BEST_EFFORT_LINGER s; reliable: acks suffice."""
+    from motion_model_ros.replay import BEST_EFFORT_LINGER
+    player = BagPlayer(bags['short'], topics=[topic], fast=True,
+                       remap={topic: f'/linger{topic}'})
+    try:
+        player.create_publishers(ros_node)
+        player.play()
+        started = time.monotonic()
+        player.linger()
+        waited = time.monotonic() - started
+        if lingers:  # play() itself took part of the linger (its ack wait found no reliable)
+            assert 0.5 * BEST_EFFORT_LINGER <= waited <= BEST_EFFORT_LINGER + 0.05
+        else:
+            assert waited < 0.01
+        started = time.monotonic()
+        player.linger()  # the grace period has passed: nothing more to wait
+        assert time.monotonic() - started < 0.01
+    finally:
+        player.close()
