@@ -166,12 +166,16 @@ def bags(tmp_path_factory):
 @pytest.mark.parametrize('storage', ['sqlite3', 'mcap'])
 @pytest.mark.parametrize('model', ['odometry', 'velocity_odom'])
 def test_replay_through_node_matches_offline(bags, tmp_path, model, storage):
-    # a 5 Hz grid: the node has one period (50 ms at RATE) to handle each odometry message
+    # a 5 Hz grid: the node has one period to handle each odometry message, 200 ms of wall
+    # time at rate 1 (at RATE, 50 ms proved too short for a loaded CI machine once)
     parameters = {'random_seed': SEED, 'num_particles': PARTICLES,
                   'update_min_d': 0.1, 'update_min_a': 0.1, **NARROW_START,
                   **({**VELOCITY_ODOM, 'update_rate': 5.0} if model == 'velocity_odom' else {})}
     bag = bags[storage]
-    recorded, wall = online(bag, tmp_path / 'online', parameters, storage=storage)
+    rate = 1.0 if model == 'velocity_odom' else RATE
+    # the settle time covers the same bag time after the last message (the velocity tail)
+    recorded, wall = online(bag, tmp_path / 'online', parameters, storage=storage, rate=rate,
+                            settle=0.6 * RATE / rate)
     offline_stats = run_offline(bag, tmp_path / 'offline', parameters, storage=storage)
     offline_messages = bag_messages(tmp_path / 'offline')
     engine, expected = engine_reference(bag, parameters)
