@@ -398,10 +398,11 @@ def _yaw_quaternions_into(theta: np.ndarray, qz: np.ndarray, qw: np.ndarray, fas
                           work: np.ndarray) -> None:
     """Write :func:`yaw_quaternions` of 1-D ``theta`` into ``qz``, ``qw`` (``work``: scratch)."""
     if fast_trig:
-        with np.errstate(over='ignore'):
+        with np.errstate(over='ignore', invalid='ignore'):  # a yaw beyond float32: inf
             half32 = theta.astype(np.float32)
-        half32 *= 0.5  # exact: a power of two
-        if np.isfinite(np.add.reduce(half32, dtype=np.float64)):  # no yaw beyond float32
+            half32 *= 0.5  # exact: a power of two
+            in_range = np.isfinite(np.add.reduce(half32, dtype=np.float64))
+        if in_range:
             np.sin(half32, out=qz, casting='unsafe')
             np.cos(half32, out=qw, casting='unsafe')
             return
