@@ -261,7 +261,11 @@ def test_1khz_odometry_burst():
         print(f'\nburst: {len(burst)} odometry messages in 2 s, {burst_done} updates published; '
               f'latency median {1e3 * base:.1f} ms before, {1e3 * late:.1f} ms after; '
               f'VmRSS {rss_before:.1f} -> {rss_after:.1f} MiB')
-        assert late < 2.0 * base + 0.010, (baseline, recovered)
+        # Recovered: a node still working off a backlog at 10 Hz is a period (100 ms) or more
+        # late. Not tighter: for these 1.1 MB clouds the transport alone switches between
+        # medians of about 6 and 30 ms from one run to the next here (6.7 before, 26.9 after
+        # in one CI run, with no backlog).
+        assert late < 2.0 * base + 0.040, (baseline, recovered)
         assert rss_after - rss_before < 30.0
         assert node.alive() and client.non_finite_clouds == 0
     finally:
