@@ -290,13 +290,18 @@ def test_rate_timing_clock_and_remap(bags, listener):
     # The schedule is absolute (no accumulated drift), so each message's error is its own
     # wake-up jitter plus localhost DDS latency (< 1 ms).  Measured on this shared 2-core VM:
     # median 0.1 ms, p95 1-10 ms, rare spikes up to ~150 ms when other jobs run.  Hence the
-    # slope of receive time over bag time (robust to single spikes) must be 1/2 within 2 %,
-    # the typical error small, and the 0.99 s span (1.98 s / 2) right within 0.15 s.
+    # slope of receive time over bag time must be 1/2 within 2 %, the typical error small,
+    # and the 0.99 s span (1.98 s / 2) right within 0.15 s. The slope is the median of the
+    # slopes between messages at least a quarter of the bag apart (Theil-Sen): a least-squares
+    # fit was tilted to 0.489 once by a few late deliveries on a loaded machine.
     recv = np.array([t for t, _ in odom])
     recv -= recv[0]
     stamps = np.array([t for t, _ in source['/odom']]) * 1e-9
     stamps -= stamps[0]
-    slope, offset = np.polyfit(stamps, recv, 1)
+    first_index, second_index = np.triu_indices(len(stamps), k=len(stamps) // 4)
+    slope = float(np.median((recv[second_index] - recv[first_index])
+                            / (stamps[second_index] - stamps[first_index])))
+    offset = float(np.median(recv - slope * stamps))
     assert slope == pytest.approx(0.5, rel=0.02)
     assert np.median(np.abs(recv - (offset + slope * stamps))) < 0.005
     assert recv[-1] == pytest.approx(stamps[-1] / 2.0, abs=0.15)
