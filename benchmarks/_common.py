@@ -251,3 +251,28 @@ def markdown_table(figures: List[Figure]) -> str:
     for row in rows[1:]:
         lines.append('| ' + ' | '.join(cell.replace('|', '\\|') for cell in row) + ' |')
     return '\n'.join(lines) + '\n'
+
+
+def run_sizes_main(run: Callable[[bool, Sequence[int]], tuple], description: str,
+                   unit: str, argv=None) -> int:
+    """
+    Command line of a benchmark measured over N: ``--quick``, ``--sizes``; print its table.
+
+    ``run(quick, sizes)`` returns ``(figures, {variant: {N: cost}})``; the series are printed
+    after the table as ``unit`` by N.
+    """
+    import argparse
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument('--quick', action='store_true')
+    parser.add_argument('--sizes', type=int, nargs='+',
+                        default=[1_000, 10_000, 100_000, 1_000_000])
+    args = parser.parse_args(argv)
+    figures, series = run(args.quick, args.sizes)
+    print_table(figures)
+    print()
+    print(f'{unit} by N:')
+    width = max((len(name) for name in series), default=0) + 2
+    for name, by_size in series.items():
+        print(f'  {name:<{width}}' + ''.join(f' {n:>8}: {cost:8.1f}'
+                                             for n, cost in by_size.items()))
+    return 0

@@ -16,13 +16,12 @@ called, but the environment is pinned to localhost DDS.
 Usage: ``python benchmarks/bench_cdr.py [--quick]``.
 """
 
-import argparse
 import math
 import sys
 from typing import Dict, List, Sequence, Tuple
 
 import _common  # noqa: F401  (environment and sys.path first)
-from _common import best_seconds, Figure, interleaved_best, print_table  # noqa: I100
+from _common import best_seconds, Figure, interleaved_best, run_sizes_main  # noqa: I100
 import numpy as np
 
 from motion_model_ros import cdr  # noqa: I100
@@ -175,18 +174,7 @@ def run(quick: bool = False, sizes: Sequence[int] = (1_000, 10_000, 100_000, 1_0
 
 def main(argv=None) -> int:
     """Run the benchmark and print the table."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument('--quick', action='store_true')
-    parser.add_argument('--sizes', type=int, nargs='+',
-                        default=[1_000, 10_000, 100_000, 1_000_000])
-    args = parser.parse_args(argv)
-    figures, series = run(args.quick, args.sizes)
-    print_table(figures)
-    print()
-    print('ns per pose by N:')
-    for name, by_size in series.items():
-        print(f'  {name:<44}' + ''.join(f' {n:>8}: {ns:8.1f}' for n, ns in by_size.items()))
-    return 0
+    return run_sizes_main(run, __doc__.splitlines()[1], 'ns per pose', argv)
 
 
 if __name__ == '__main__':

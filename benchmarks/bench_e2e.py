@@ -100,6 +100,15 @@ def _wait_for(condition, timeout: float, spin=None) -> bool:
     return True
 
 
+def _sleep_until(due: float) -> None:
+    """Sleep until ``time.monotonic()`` reaches ``due``: coarse first, the last 2 ms finely."""
+    while True:
+        left = due - time.monotonic()
+        if left <= 0.0:
+            return
+        time.sleep(min(left, 0.002) if left < 0.004 else left - 0.002)
+
+
 def driver_main(args: argparse.Namespace) -> int:
     """Publish odometry at ``args.rate`` for ``args.duration`` s; write what was sent."""
     import rclpy
@@ -127,12 +136,7 @@ def driver_main(args: argparse.Namespace) -> int:
         warm_up = max(5, int(args.rate))  # one second: the first message anchors the cloud
         start = time.monotonic() + 0.2
         for k in range(warm_up + total if status == 'ok' else 0):
-            due = start + k * period
-            while True:
-                left = due - time.monotonic()
-                if left <= 0.0:
-                    break
-                time.sleep(min(left, 0.002) if left < 0.004 else left - 0.002)
+            _sleep_until(start + k * period)
             t = k * period
             yaw = 0.2 * t
             stamp_ns = STAMP_BASE_SEC * 1_000_000_000 + int(round(t * 1e9))
@@ -182,9 +186,7 @@ def cloud_publisher_main(args: argparse.Namespace) -> int:
         warm_up = max(5, int(args.rate))
         start = time.monotonic() + 0.2
         for k in range(warm_up + total if status == 'ok' else 0):
-            due = start + k / args.rate
-            while time.monotonic() < due:
-                time.sleep(min(0.002, max(0.0, due - time.monotonic())))
+            _sleep_until(start + k / args.rate)
             stamp_ns = STAMP_BASE_SEC * 1_000_000_000 + k
             data = encode_pose_array(poses, 'odom', *divmod(stamp_ns, 1_000_000_000))
             published_at = time.monotonic_ns()

@@ -20,14 +20,13 @@ error. Single thread; best of interleaved rounds. Usage:
 ``python benchmarks/bench_samplers.py [--quick] [--sizes 1000 10000 100000 1000000]``.
 """
 
-import argparse
 import math
 import random
 import sys
 from typing import Dict, List, Sequence, Tuple
 
 import _common  # noqa: F401  (environment and sys.path first)
-from _common import Figure, interleaved_best, print_table  # noqa: I100
+from _common import Figure, interleaved_best, run_sizes_main  # noqa: I100
 import cpp_baseline
 import numpy as np
 
@@ -278,18 +277,7 @@ def run(quick: bool = False, sizes: Sequence[int] = (1_000, 10_000, 100_000, 1_0
 
 def main(argv=None) -> int:
     """Run the benchmark and print the table."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument('--quick', action='store_true')
-    parser.add_argument('--sizes', type=int, nargs='+',
-                        default=[1_000, 10_000, 100_000, 1_000_000])
-    args = parser.parse_args(argv)
-    figures, series = run(args.quick, args.sizes)
-    print_table(figures)
-    print()
-    print('ns per particle by N:')
-    for name, by_size in series.items():
-        print(f'  {name:<42}' + ''.join(f' {n:>8}: {ns:8.1f}' for n, ns in by_size.items()))
-    return 0
+    return run_sizes_main(run, __doc__.splitlines()[1], 'ns per particle', argv)
 
 
 if __name__ == '__main__':
