@@ -1,0 +1,53 @@
+"""
+A testing kit for stacks that use the motion model node: topic-level tests with bag replay.
+
+Enable its fixtures in a test module or your top-level ``conftest.py``::
+
+    pytest_plugins = ['motion_model_ros.testing']
+
+(an explicit opt-in rather than an auto-loaded ``pytest11`` entry point: the plugin isolates
+the test process's DDS, which no unrelated pytest run of a ROS workspace should get unasked).
+
+Fixtures:
+
+* ``motion_model_node(parameters=None, params_files=(), namespace=None, use_sim_time=None,
+  lifecycle_state=None, ...)`` starts the node as a process, stopped at teardown;
+* ``ros_process(command, ...)`` starts any command (your nodes) the same way;
+* ``ros_client(namespace='', ...)`` connects a :class:`RosClient` that publishes odometry,
+  commands, initial poses, particle sets and ``/clock`` and records clouds and estimates;
+* ``sample_bag``: the package's sample bag (a 53 s loop with ground truth);
+* ``ros_domain_id``: the domain id of the run.
+
+Helpers: :func:`replay_bag` plays a bag into the stack (``/clock`` for sim time) and records
+topics; :func:`read_clouds`, :func:`read_estimates`, :func:`read_path` read bags;
+:func:`tracking_error`, :func:`assert_tracks`, :func:`assert_spread_below`,
+:func:`cloud_spread`, :func:`pose_error` measure and assert.
+
+DDS discipline: every process the kit starts, and its in-process clients, run with
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a ``ROS_DOMAIN_ID`` claimed with a lock file
+for this test process (:mod:`.environment`). The nodes' own configuration (parameters,
+parameter files, remaps) is passed through unchanged.
+"""
+
+from .assertions import (assert_clouds_finite, assert_spread_below, assert_tracks,
+                         cloud_mean, cloud_spread, compose, pose_error, position_spread,
+                         tracking_error, TrackingError)
+from .bags import (BagCloud, BagEstimate, BagPath, read_clouds, read_estimates, read_path,
+                   replay_bag, ReplayError)
+from .client import (Cloud, drive_lifecycle, now_stamp, RosClient, seconds_stamp,
+                     stamp_seconds)
+from .environment import (claim_domain_id, is_isolated, isolate_this_process,
+                          isolated_environment)
+from .plugin import (motion_model_node, pytest_configure, pytest_report_header,  # noqa: F401
+                     pytest_unconfigure, ros_client, ros_domain_id, ros_process, sample_bag)
+from .processes import format_parameter, NodeProcess, ros_arguments, RosProcess
+
+__all__ = [
+    'assert_clouds_finite', 'assert_spread_below', 'assert_tracks', 'BagCloud', 'BagEstimate',
+    'BagPath', 'claim_domain_id', 'Cloud', 'cloud_mean', 'cloud_spread', 'compose',
+    'drive_lifecycle', 'format_parameter', 'is_isolated', 'isolate_this_process',
+    'isolated_environment', 'NodeProcess', 'now_stamp', 'pose_error', 'position_spread',
+    'read_clouds', 'read_estimates', 'read_path', 'replay_bag', 'ReplayError',
+    'ros_arguments', 'RosClient', 'RosProcess', 'seconds_stamp', 'stamp_seconds',
+    'tracking_error', 'TrackingError',
+]
