@@ -42,6 +42,7 @@ setup(
             'motion_model_figures = motion_model_ros.figures:main',
             'motion_model_calibrate = motion_model_ros.calibration_cli:main',
             'motion_model_demo = motion_model_ros.demo:main',
+            'motion_model_example_fixes = motion_model_ros.examples.position_fixes:main',
         ],
     },
 )

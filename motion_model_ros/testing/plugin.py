@@ -1,5 +1,5 @@
 """
-The kit's pytest fixtures and hooks (enable with ``pytest_plugins = ['motion_model_ros.testing']``).
+The kit's pytest fixtures and hooks; enable: ``pytest_plugins = ['motion_model_ros.testing']``.
 
 At configure time the test process is isolated (:func:`.environment.isolate_this_process`:
 localhost discovery, a claimed domain id, ``ROS_LOG_DIR`` in a temporary directory removed at
