@@ -28,6 +28,7 @@ import numpy as np
 
 __all__ = [
     'decode_pose_array',
+    'decode_pose_array_table',
     'encode_pose_array',
     'encode_pose_with_covariance_stamped',
     'pose_array_layout',
@@ -535,18 +536,15 @@ def encode_pose_with_covariance_stamped(mean_xyt: np.ndarray, covariance_6x6: np
     return bytes(message)
 
 
-def decode_pose_array(data: bytes) -> Tuple[int, int, str, np.ndarray]:
+def decode_pose_array_table(data: bytes) -> Tuple[int, int, str, np.ndarray]:
     """
-    Read a serialised geometry_msgs/PoseArray (plain CDR, either byte order).
-
-    Intended for test subscribers and benchmarks with raw subscriptions.  The yaw is
-    ``2 * atan2(qz, qw)``, which is only the yaw for planar quaternions (qx = qy = 0); position
-    z and qx, qy are ignored.
+    Read a serialised geometry_msgs/PoseArray (plain CDR, either byte order) as a table.
 
     :param data: the serialised message, encapsulation header included (``bytes``,
         ``bytearray`` or anything else with the buffer protocol)
-    :returns: ``(stamp_sec, stamp_nanosec, frame_id, poses)`` where poses is a new ``(N, 3)``
-        float64 array of ``(x, y, theta)``: metres, metres, radians in ``[-pi, pi)``
+    :returns: ``(stamp_sec, stamp_nanosec, frame_id, table)``: ``table`` is a read-only
+        ``(N, 7)`` float64 view of the poses in ``data``, columns position ``x, y, z`` and
+        orientation ``x, y, z, w`` (values as sent: not checked for finiteness)
     :raises ValueError: if the data is not a well-formed plain-CDR PoseArray
     """
     try:
@@ -586,7 +584,25 @@ def decode_pose_array(data: bytes) -> Tuple[int, int, str, np.ndarray]:
                          f'got {len(view)}')
     table = np.frombuffer(view, dtype=f'{order}f8', count=n_poses * _POSE_DOUBLES,
                           offset=poses_offset).reshape(n_poses, _POSE_DOUBLES)
-    poses = np.empty((n_poses, 3), dtype=np.float64)
+    return stamp_sec, stamp_nanosec, frame_id, table
+
+
+def decode_pose_array(data: bytes) -> Tuple[int, int, str, np.ndarray]:
+    """
+    Read a serialised geometry_msgs/PoseArray (plain CDR, either byte order).
+
+    Intended for test subscribers and benchmarks with raw subscriptions.  The yaw is
+    ``2 * atan2(qz, qw)``, which is only the yaw for planar quaternions (qx = qy = 0); position
+    z and qx, qy are ignored.
+
+    :param data: the serialised message, encapsulation header included (``bytes``,
+        ``bytearray`` or anything else with the buffer protocol)
+    :returns: ``(stamp_sec, stamp_nanosec, frame_id, poses)`` where poses is a new ``(N, 3)``
+        float64 array of ``(x, y, theta)``: metres, metres, radians in ``[-pi, pi)``
+    :raises ValueError: if the data is not a well-formed plain-CDR PoseArray
+    """
+    stamp_sec, stamp_nanosec, frame_id, table = decode_pose_array_table(data)
+    poses = np.empty((table.shape[0], 3), dtype=np.float64)
     poses[:, :2] = table[:, :2]
     theta = poses[:, 2]
     np.arctan2(table[:, 5], table[:, 6], out=theta)

@@ -155,6 +155,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--rate', type=float, default=4.0,
                         help='replay rate factor (default 4: the 53 s bag in about 14 s)')
     parser.add_argument('--particles', type=int, default=5000)
+    parser.add_argument('--closed-loop', action='store_true',
+                        help='instead: the node with the position-fix example '
+                             '(motion_model_ros.examples) against the node alone, with the '
+                             "clouds' spread and the tracking error of their mean")
+    parser.add_argument('--figure', type=Path, default=None,
+                        help='with --closed-loop: draw both runs into this PNG')
     args = parser.parse_args(argv)
     from .sample_bag import write_sample_bag
     out = args.out.resolve()
@@ -170,6 +176,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     print(f'[{PROG}] sample bag: {bag} ({info.duration:.1f} s, path {info.path_length:.2f} m, '
           f'ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
           f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]})')
+    if args.closed_loop:
+        from .examples import closed_loop
+        code = closed_loop.main(out, env, bag, args.particles, args.rate, args.figure)
+        print(f'\n[{PROG}] done in {time.monotonic() - started:.1f} s')
+        return code
     models = ('odometry', 'velocity') if args.model == 'both' else (args.model,)
     code = 0
     for model in models:

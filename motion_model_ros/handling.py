@@ -13,6 +13,7 @@ from typing import Any, Callable, Optional, Tuple
 
 from . import conversions
 from .cdr import encode_pose_array, encode_pose_with_covariance_stamped
+from .particle_input import InvalidParticles, particles_event
 from .prediction import MotionPredictor, Outcome
 
 Stamp = Tuple[int, int]  # (sec, nanosec)
@@ -64,6 +65,8 @@ class MessageHandler:
         self.warn = warn
         self.info = info
         self.updates = 0  # motion updates applied
+        self.particle_sets = 0  # particles_in sets taken
+        self.motions_reapplied = 0  # motions re-applied to them
 
     def start(self) -> None:
         """Publish the initial cloud unless it waits for the first odometry pose."""
@@ -130,6 +133,45 @@ class MessageHandler:
         self.info(f'initial pose ({mean[0]:.3f} m, {mean[1]:.3f} m, {mean[2]:.3f} rad): '
                   'cloud re-drawn')
         self.publish(self.now()[1])
+
+    def particles(self, data: bytes) -> None:
+        """
+        Handle a serialised ``geometry_msgs/PoseArray`` on ``particles_in``: a new particle set.
+
+        Rejected with a warning, whole: malformed or invalid poses, another frame than
+        ``frame_id`` (an empty frame is taken as ``frame_id``, as for initial poses), and what
+        :meth:`~motion_model_ros.prediction.MotionPredictor.replace_particles` rejects. A zero
+        stamp means now. A new count is logged (once per change). Nothing is published: the
+        next update's cloud continues from the set.
+        """
+        try:
+            stamp, frame_id, poses = particles_event(data)
+        except InvalidParticles as error:
+            self.warn(error.kind, error.detail)
+            return
+        if frame_id and frame_id != self.frame_id:
+            self.warn('particles_in_frame', f"frame '{frame_id}', expected '{self.frame_id}'")
+            return
+        now = self.now()[0]
+        if stamp == (0, 0):
+            self.warn('zero_stamp', '')
+            seconds = now
+        else:
+            seconds = (stamp[0] * _NS + stamp[1]) / 1e9  # as conversions.stamp_to_seconds
+        count = len(self.engine.particles)
+        try:
+            outcome = self.engine.replace_particles(seconds, poses, now)
+            self.particle_sets += outcome.replaced > 0
+            self.motions_reapplied += outcome.reapplied
+            if outcome.rejected:
+                self.warn(outcome.rejected, outcome.detail)
+            elif outcome.reset:
+                self.warn(outcome.reset, outcome.detail)
+            elif outcome.replaced != count:
+                self.info(f'particles_in: the cloud has {outcome.replaced} particles now '
+                          f'(was {count}; num_particles sizes re-drawn clouds)')
+        finally:
+            self.engine.start_prefetch()
 
     def reset(self) -> str:
         """Re-draw the cloud (the ``~/reset`` service); return the service's message."""

@@ -12,6 +12,9 @@ Topics (all relative, so namespaces and remapping apply):
   best effort, which also matches reliable publishers; taken as serialised bytes and
   deserialised here, so that a malformed message is counted and reported, never fatal (an
   RMW may raise from inside the executor on such input);
+* subscribes ``particles_in`` (geometry_msgs/PoseArray in ``global_frame_id``, best effort):
+  particle sets from a measurement step, which replace the cloud (see
+  :meth:`~.handling.MessageHandler.particles`);
 * publishes ``particlecloud`` (geometry_msgs/PoseArray, reliable, depth 5) and
   ``pose_estimate`` (geometry_msgs/PoseWithCovarianceStamped, reliable, transient local,
   depth 1), both stamped with the time of the update they reflect;
@@ -69,6 +72,11 @@ CMD_VEL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 INITIALPOSE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                              reliability=ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.VOLATILE)
+# Sets from a measurement step: best effort also matches reliable publishers; a few suffice
+# (each replaces the last).
+PARTICLES_IN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                              reliability=ReliabilityPolicy.BEST_EFFORT,
+                              durability=DurabilityPolicy.VOLATILE)
 # A cloud of 10^5 particles is 5.6 MB; a short history bounds what DDS keeps for resends.
 CLOUD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                        reliability=ReliabilityPolicy.RELIABLE,
@@ -94,6 +102,10 @@ _WARNINGS = {
     'initialpose_frame': 'ignored an initialpose in another frame',
     'initialpose_invalid': 'ignored an invalid initialpose',
     'cloud_not_published': 'could not encode the cloud',
+    'particles_in_invalid': 'ignored a particles_in set with invalid poses',
+    'particles_in_frame': 'ignored a particles_in set in another frame',
+    'particles_in_future': 'ignored a particles_in set stamped in the future',
+    'particles_in_too_old': 'ignored a particles_in set older than the motion history',
 }
 
 
@@ -180,6 +192,9 @@ class MotionModelNode(Node):
             self._subscribe(Twist, 'cmd_vel', self._on_twist, CMD_VEL_QOS)
         self._subscribe(PoseWithCovarianceStamped, 'initialpose', self._on_initial_pose,
                         INITIALPOSE_QOS)
+        # raw bytes, read straight into numpy (handling.MessageHandler.particles)
+        self.create_subscription(PoseArray, 'particles_in', self._on_particles,
+                                 PARTICLES_IN_QOS, raw=True)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._timer = None
         self._start_timer(config.update_rate)
@@ -333,6 +348,9 @@ class MotionModelNode(Node):
     def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
         self._handler.initial_pose(msg)
 
+    def _on_particles(self, data: bytes) -> None:
+        self._handler.particles(data)
+
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
         response.message = self._handler.reset()
@@ -412,6 +430,8 @@ class MotionModelNode(Node):
     def log_statistics(self) -> None:
         """Log what the node did: updates, clouds published or skipped, warnings by kind."""
         self._stats['updates'] = self._handler.updates
+        self._stats['particle_sets'] = self._handler.particle_sets
+        self._stats['motions_reapplied'] = self._handler.motions_reapplied
         stats = ', '.join(f'{name}={value}' for name, value in self._stats.items())
         warnings = ', '.join(f'{kind}={count}'
                              for kind, count in sorted(self._warnings.counts.items()))

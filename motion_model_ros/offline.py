@@ -4,8 +4,10 @@ Offline mode: the node's prediction over a bag, without DDS, as fast as the mach
 ``motion_model_offline BAG OUT_BAG [--params-file FILE.yaml ...] [-p name:=value ...]
 [--odom-topic /odom] [--cmd-vel-topic /cmd_vel] [--storage sqlite3|mcap] [--overwrite]
 [--quiet]`` reads the odometry and velocity commands of ``BAG`` (rosbag2, sqlite3 or MCAP),
-feeds them to the same :class:`~motion_model_ros.prediction.MotionPredictor` the node runs,
-with the same conversions (:mod:`.conversions`) and the same message handling
+and the particle sets a measurement step sent on ``/particles_in`` if the bag has them (each
+handled at its record time, as the node handles it on receipt), feeds them to the same
+:class:`~motion_model_ros.prediction.MotionPredictor` the node runs, with the same
+conversions (:mod:`.conversions`) and the same message handling
 (:class:`~motion_model_ros.handling.MessageHandler`), and writes what the node would publish
 into the new bag ``OUT_BAG``: a ``geometry_msgs/PoseArray`` on ``/particlecloud`` and a
 ``geometry_msgs/PoseWithCovarianceStamped`` on ``/pose_estimate`` for every cloud, each
@@ -90,6 +92,8 @@ TWIST_TYPE = 'geometry_msgs/msg/Twist'
 TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
 POSE_ARRAY_TYPE = 'geometry_msgs/msg/PoseArray'
 POSE_WITH_COVARIANCE_TYPE = 'geometry_msgs/msg/PoseWithCovarianceStamped'
+#: A handler that takes the serialised bytes (the node subscribes raw to particles_in).
+RAW = 'raw'
 #: What the node publishes (relative names in the root namespace).
 CLOUD_TOPIC = '/particlecloud'
 ESTIMATE_TOPIC = '/pose_estimate'
@@ -491,12 +495,15 @@ class OfflinePredictor:
     :param cmd_vel_topic: velocity command topic (``Twist``, or ``TwistStamped`` with
         ``cmd_vel_stamped``); optional unless the velocity model uses it.
     :param initialpose_topic: ``PoseWithCovarianceStamped`` topic; used if in the bag.
+    :param particles_in_topic: ``PoseArray`` topic of particle sets from a measurement step
+        (the node's ``particles_in``); used if in the bag, each set at its record time.
     :raises OfflineError: bad parameters, unreadable bag, missing or mistyped topics.
     """
 
     def __init__(self, bag: os.PathLike, parameters: Optional[Mapping[str, Any]] = None, *,
                  odom_topic: str = '/odom', cmd_vel_topic: str = '/cmd_vel',
                  initialpose_topic: str = '/initialpose',
+                 particles_in_topic: str = '/particles_in',
                  warn: Optional[Callable[[str, str], None]] = None) -> None:
         self.values = resolve_parameters(parameters or {})
         self.config = conversions.config_from_parameters(self.values)
@@ -508,12 +515,13 @@ class OfflinePredictor:
         self.reader = open_bag(self.path)
         try:
             self._plan(_absolute(odom_topic), _absolute(cmd_vel_topic),
-                       _absolute(initialpose_topic))
+                       _absolute(initialpose_topic), _absolute(particles_in_topic))
         except BaseException:
             self.reader.close()
             raise
 
-    def _plan(self, odom_topic: str, cmd_vel_topic: str, initialpose_topic: str) -> None:
+    def _plan(self, odom_topic: str, cmd_vel_topic: str, initialpose_topic: str,
+              particles_in_topic: str) -> None:
         from rosbags.typesys import get_typestore, Stores
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         topics = sorted({c.topic for c in self.reader.connections})
@@ -549,6 +557,11 @@ class OfflinePredictor:
             handlers[initialpose_topic] = (POSE_WITH_COVARIANCE_TYPE, 'initial_pose')
         elif pose:
             self._warn('initialpose_type', f'{initialpose_topic} is {pose_type}: ignored')
+        sets, sets_type = _topic_connections(self.reader, particles_in_topic)
+        if sets and sets_type == POSE_ARRAY_TYPE:
+            handlers[particles_in_topic] = (RAW, 'particles')  # the node takes raw bytes too
+        elif sets:
+            self._warn('particles_in_type', f'{particles_in_topic} is {sets_type}: ignored')
         self.handlers = handlers
         self.connections = [c for c in self.reader.connections if c.topic in handlers]
         self.stats.total = sum(c.msgcount for c in self.connections)
@@ -627,6 +640,8 @@ class OfflinePredictor:
         for conn, timestamp, data in self._messages():
             msgtype, method = dispatch[conn.topic]
             stats.messages += 1
+            if msgtype is RAW:
+                msgtype, raw = None, bytes(data)
             # the clock reaches the message's record time (with /clock, just before it)
             tic, encoded = time.perf_counter(), stats.encode_time
             if timer is not None:
@@ -637,7 +652,7 @@ class OfflinePredictor:
                 handler.start()
                 started = True
             try:
-                msg = deserialize(data, msgtype)
+                msg = raw if msgtype is None else deserialize(data, msgtype)
             except Exception as exc:  # noqa: B902 - malformed CDR of any kind
                 # the node deserialises what it receives itself and ignores what fails
                 self._warn('malformed_message', f"on '{conn.topic}' at {timestamp} ns, "
@@ -883,7 +898,8 @@ class Progress:
 def run_offline(bag: os.PathLike, out: os.PathLike,
                 parameters: Optional[Mapping[str, Any]] = None, *,
                 odom_topic: str = '/odom', cmd_vel_topic: str = '/cmd_vel',
-                initialpose_topic: str = '/initialpose', storage: str = 'sqlite3',
+                initialpose_topic: str = '/initialpose',
+                particles_in_topic: str = '/particles_in', storage: str = 'sqlite3',
                 overwrite: bool = False, stream: Optional[TextIO] = None) -> OfflineStats:
     """
     Run the node's prediction over ``bag`` and write its clouds to the new bag ``out``.
@@ -896,6 +912,7 @@ def run_offline(bag: os.PathLike, out: os.PathLike,
     :param odom_topic: odometry topic of ``bag``.
     :param cmd_vel_topic: velocity command topic of ``bag``.
     :param initialpose_topic: initial pose topic of ``bag``, used if present.
+    :param particles_in_topic: particle set topic of ``bag`` (``particles_in``), used if present.
     :param storage: ``'sqlite3'`` or ``'mcap'`` for ``out``.
     :param overwrite: replace an existing bag ``out``.
     :param stream: where progress and warning lines go (None: silent).
@@ -916,7 +933,8 @@ def run_offline(bag: os.PathLike, out: os.PathLike,
 
     predictor = OfflinePredictor(bag, parameters, odom_topic=odom_topic,
                                  cmd_vel_topic=cmd_vel_topic,
-                                 initialpose_topic=initialpose_topic, warn=warn)
+                                 initialpose_topic=initialpose_topic,
+                                 particles_in_topic=particles_in_topic, warn=warn)
     output = None
     try:
         output = BagOutput(out, storage, overwrite)
@@ -991,6 +1009,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help='velocity command topic (default: %(default)s)')
     parser.add_argument('--initialpose-topic', default='/initialpose',
                         help='initial pose topic, used if in the bag (default: %(default)s)')
+    parser.add_argument('--particles-in-topic', default='/particles_in',
+                        help='particle sets from a measurement step (geometry_msgs/PoseArray), '
+                             'used if in the bag (default: %(default)s)')
     parser.add_argument('--storage', choices=_STORAGES, default='sqlite3',
                         help='storage of the output bag (default: %(default)s)')
     parser.add_argument('--overwrite', action='store_true',
@@ -1010,7 +1031,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         resolved = resolve_parameters(values)
         stats = run_offline(args.bag, args.out_bag, values, odom_topic=args.odom_topic,
                             cmd_vel_topic=args.cmd_vel_topic,
-                            initialpose_topic=args.initialpose_topic, storage=args.storage,
+                            initialpose_topic=args.initialpose_topic,
+                            particles_in_topic=args.particles_in_topic, storage=args.storage,
                             overwrite=args.overwrite, stream=stream)
         if stream is not None:
             for line in summary(stats, resolved):

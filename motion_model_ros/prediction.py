@@ -16,6 +16,7 @@ import numpy as np
 
 from .alphas import OdometryAlphas, VelocityAlphas
 from .angles import wrap_angle
+from .motion_history import AppliedMotion, HistoryExceeded, MotionHistory
 from .noise import check_distribution
 from .noise_prefetch import NoisePrefetcher
 from .odometry_model import sample_motion_model_odometry
@@ -28,6 +29,8 @@ VELOCITY_SOURCES = ('cmd_vel', 'odom')
 #: distance to the Moon, faster than light) and are rejected like non-finite ones: they would
 #: only make clouds whose numbers mean nothing (and whose covariance overflows float64).
 MAX_INPUT_MAGNITUDE = 1.0e9
+#: A particle set stamped more than this (s) after the clock is from the future: rejected.
+PARTICLES_FUTURE_TOLERANCE = 0.1
 
 
 @dataclass(frozen=True)
@@ -104,6 +107,8 @@ class Outcome:
     rejected: Optional[str] = None  # a short kind, e.g. 'non_finite_odometry'
     reset: Optional[str] = None  # why the odometry reference or the cloud was reset
     detail: str = ''
+    replaced: int = 0  # particles taken from a received set (replace_particles)
+    reapplied: int = 0  # motions re-applied to it
 
     @property
     def updated(self) -> bool:
@@ -172,6 +177,7 @@ class MotionPredictor:
         # after a reconfiguration: the time up to which motion was already applied, so that
         # the kept command is not applied a second time over the past
         self._grid_from: Optional[float] = None
+        self.history = MotionHistory()  # applied motions, for sets that come back late
 
     # --- configuration ---------------------------------------------------------------------
 
@@ -192,7 +198,8 @@ class MotionPredictor:
         old = self.config
         self.config = config
         self._noise.enabled = config.prefetch_noise
-        if config.num_particles != len(self.particles):
+        # a received set brings its own count: only a changed parameter resamples
+        if config.num_particles != old.num_particles:
             picks = self.rng.integers(0, len(self.particles), config.num_particles)
             self.particles = ParticleSet(self.particles.poses[picks])
         if (config.model != old.model or config.update_rate != old.update_rate
@@ -202,6 +209,7 @@ class MotionPredictor:
             self._grid_from = self._interval_start if running else self._last_stamp
             self._next_tick = None
             self._commands = self._commands[-1:]
+            self.history.restart(self._last_stamp)  # motions of the other model or grid
 
     def close(self) -> None:
         """Stop the noise prefetch thread (the predictor stays usable, drawing inline)."""
@@ -249,6 +257,7 @@ class MotionPredictor:
                                                    self.rng)
         self._cloud_anchored = True
         self._odom_reference = self._odom_last
+        self.history.restart(self._last_stamp)  # a set from before the re-draw is stale
 
     def reset(self) -> None:
         """Re-draw the cloud around the initial pose (or the latest odometry pose)."""
@@ -256,6 +265,7 @@ class MotionPredictor:
             if self._odom_last is None:
                 self._cloud_anchored = False  # wait for the first odometry pose
                 self.particles = self._initial_cloud(self.config.initial_pose)
+                self.history.restart(self._last_stamp)
                 return
             mean = self._odom_last
         else:
@@ -273,6 +283,7 @@ class MotionPredictor:
             outcome.reset = 'time_went_backwards'
             outcome.detail = f'{stream} stamp {stamp:.6f} s < previous {previous:.6f} s'
             self._restart_after_time_jump()
+            self.history.restart(stamp)
         self._stream_stamps[stream] = stamp
         if self._last_stamp is None or stamp > self._last_stamp:
             self._last_stamp = stamp
@@ -370,19 +381,25 @@ class MotionPredictor:
         turned = abs(wrap_angle(pose[2] - reference[2]))
         if moved <= self.config.update_min_d and turned <= self.config.update_min_a:
             return
+        odometry = np.stack([reference, pose])
+        self._sample_odometry(odometry)
+        self._odom_reference = pose
+        self._applied(stamp, outcome, AppliedMotion(stamp, odometry=odometry))
+
+    def _sample_odometry(self, odometry: np.ndarray) -> None:
+        """Move the cloud by the odometry pair ``(x_bar_{t-1}, x_bar_t)`` (Table 5.6)."""
         config = self.config
         count = len(self.particles)
         sample_motion_model_odometry(
-            np.stack([reference, pose]), self.particles.poses, config.odometry_alphas,
+            odometry, self.particles.poses, config.odometry_alphas,
             self._noise.rng, config.distribution, min_translation=config.min_translation,
             fold_reverse=config.fold_reverse, out=self.particles.poses, check_finite=False,
             fast_trig=config.fast_trig,
             prepared_noise=self._noise.take(count, config.distribution))
         self._prefetch_after_sampler(count, config.distribution)
-        self._odom_reference = pose
-        self._applied(stamp, outcome)
 
-    def _applied(self, stamp: float, outcome: Outcome) -> None:
+    def _applied(self, stamp: float, outcome: Outcome, motion: AppliedMotion) -> None:
+        self.history.append(motion)
         if not np.isfinite(self.particles.poses).all():
             outcome.reset = 'non_finite_cloud'
             outcome.detail = 'the update overflowed: cloud re-drawn'
@@ -477,20 +494,84 @@ class MotionPredictor:
         del commands[:keep_from]
         if not pieces:
             return  # standing still: nothing moved, so there is no new cloud
-        config = self.config
-        count = len(self.particles)
-        applied = False
+        applied = []
         for control, dt in pieces:
             if not self._control_ok(*control):  # recorded before an alpha change
                 outcome.rejected = 'control_too_large'
                 outcome.detail = f'command v={control[0]:g} m/s, omega={control[1]:g} rad/s'
                 continue
-            applied = True
-            sample_motion_model_velocity(
-                control, self.particles.poses, dt, config.velocity_alphas, self._noise.rng,
-                config.distribution, out=self.particles.poses, check_finite=False,
-                fast_trig=config.fast_trig,
-                prepared_noise=self._noise.take(count, config.distribution))
-            self._prefetch_after_sampler(count, config.distribution)
+            applied.append((control, dt))
+            self._sample_velocity(control, dt)
         if applied:
-            self._applied(end, outcome)
+            self._applied(end, outcome, AppliedMotion(end, pieces=tuple(applied)))
+
+    def _sample_velocity(self, control: Tuple[float, float], dt: float) -> None:
+        """Move the cloud by ``control = (v, omega)`` for ``dt`` seconds (Table 5.3)."""
+        config = self.config
+        count = len(self.particles)
+        sample_motion_model_velocity(
+            control, self.particles.poses, dt, config.velocity_alphas, self._noise.rng,
+            config.distribution, out=self.particles.poses, check_finite=False,
+            fast_trig=config.fast_trig,
+            prepared_noise=self._noise.take(count, config.distribution))
+        self._prefetch_after_sampler(count, config.distribution)
+
+    # --- particle sets from a measurement step ----------------------------------------------
+
+    def replace_particles(self, stamp: float, poses: np.ndarray,
+                          now: Optional[float] = None) -> Outcome:
+        """
+        Take ``poses`` ((N, 3): x, y, theta in m, rad) as the particle set, at ``stamp`` (s).
+
+        The set is taken as the cloud of the latest update at or before ``stamp``: every
+        motion the engine applied after ``stamp`` is applied to it again, with fresh noise
+        (:mod:`.motion_history`), and the prediction goes on from it; its count becomes the
+        cloud's (``num_particles`` still sizes re-drawn clouds). Motion below the odometry
+        gates stays pending for the next update. Nothing is published for it: the next
+        update publishes a cloud that continues from the set.
+
+        Rejected (``outcome.rejected``, the particles unchanged): a non-finite stamp or
+        poses (``non_finite_stamp``, ``particles_in_invalid``), a stamp more than
+        :data:`PARTICLES_FUTURE_TOLERANCE` after ``now`` and after the newest event
+        (``particles_in_future``), or one before the oldest motion still kept or before the
+        cloud was last re-drawn (``particles_in_too_old``).
+
+        :param now: the clock (s): the node clock, or offline the message's record time.
+        """
+        outcome = Outcome()
+        if not math.isfinite(stamp):
+            outcome.rejected = 'non_finite_stamp'
+            return outcome
+        clock = [t for t in (now, self._last_stamp) if t is not None and math.isfinite(t)]
+        if clock and stamp > max(clock) + PARTICLES_FUTURE_TOLERANCE:
+            outcome.rejected = 'particles_in_future'
+            outcome.detail = (f'stamped {stamp - max(clock):.3f} s after the clock (more than '
+                              f'{PARTICLES_FUTURE_TOLERANCE:g} s)')
+            return outcome
+        try:
+            motions = self.history.since(stamp)
+        except HistoryExceeded as error:
+            outcome.rejected = 'particles_in_too_old'
+            outcome.detail = str(error)
+            return outcome
+        try:
+            particles = ParticleSet(poses)
+        except ValueError as error:
+            outcome.rejected = 'particles_in_invalid'
+            outcome.detail = str(error)
+            return outcome
+        self.particles = particles
+        self._cloud_anchored = True  # the first odometry pose must not re-draw it
+        for motion in motions:
+            if motion.odometry is not None:
+                self._sample_odometry(motion.odometry)
+            for control, dt in motion.pieces:
+                if self._control_ok(*control):  # as when applied (alphas may have changed)
+                    self._sample_velocity(control, dt)
+        outcome.replaced = len(particles)
+        outcome.reapplied = len(motions)
+        if not np.isfinite(self.particles.poses).all():
+            outcome.reset = 'non_finite_cloud'
+            outcome.detail = 're-applying the motion overflowed: cloud re-drawn'
+            self.reset()
+        return outcome

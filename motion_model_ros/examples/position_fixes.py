@@ -177,8 +177,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         pass
     finally:
         if node is not None:
-            node.get_logger().info(f'{node.corrector.corrections} corrections, '
-                                   f'{node.corrector.skipped_no_truth} clouds without truth')
+            # a child logger: at shutdown the node's rosout publisher may be gone
+            rclpy.logging.get_logger(node.get_logger().name + '.statistics').info(
+                f'{node.corrector.corrections} corrections, '
+                f'{node.corrector.skipped_no_truth} clouds without truth')
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

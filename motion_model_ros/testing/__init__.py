@@ -38,9 +38,16 @@ from .client import (Cloud, drive_lifecycle, now_stamp, RosClient, seconds_stamp
                      stamp_seconds)
 from .environment import (claim_domain_id, is_isolated, isolate_this_process,
                           isolated_environment)
-from .plugin import (motion_model_node, pytest_configure, pytest_report_header,  # noqa: F401
-                     pytest_unconfigure, ros_client, ros_domain_id, ros_process, sample_bag)
 from .processes import format_parameter, NodeProcess, ros_arguments, RosProcess
+
+try:
+    import pytest  # noqa: F401
+except ImportError:  # pragma: no cover - the helpers work without pytest, the fixtures not
+    pass
+else:
+    from .plugin import (  # noqa: F401
+        motion_model_node, pytest_configure, pytest_report_header, pytest_unconfigure,
+        ros_client, ros_domain_id, ros_process, sample_bag)
 
 __all__ = [
     'assert_clouds_finite', 'assert_spread_below', 'assert_tracks', 'BagCloud', 'BagEstimate',

@@ -129,6 +129,8 @@ def read_clouds(bag: PathLike, topic: str = 'particlecloud') -> List[BagCloud]:
     clouds = []
     with _reader(bag) as reader:
         connections = [c for c in reader.connections if _topic_matches(c.topic, topic)]
+        if not connections:  # rosbags reads every topic for an empty list
+            return []
         for _, timestamp, data in reader.messages(connections=connections):
             sec, nanosec, frame_id, poses = decode_pose_array(data)
             clouds.append(BagCloud(timestamp, sec * 1_000_000_000 + nanosec, frame_id,
@@ -148,6 +150,8 @@ def read_estimates(bag: PathLike, topic: str = 'pose_estimate') -> List[BagEstim
     estimates = []
     with _reader(bag) as reader:
         connections = [c for c in reader.connections if _topic_matches(c.topic, topic)]
+        if not connections:  # rosbags reads every topic for an empty list
+            return []
         for connection, timestamp, data in reader.messages(connections=connections):
             msg = store.deserialize_cdr(data, connection.msgtype)
             pose = msg.pose.pose
