@@ -20,9 +20,9 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
 from test_offline import (
     bag_messages, broken_mcap_record_copy, engine_reference, garbage_copy, gate_count,
-    header_ns, offline_env, truncated_copy, unknown_type_bag)
+    header_ns, offline_env, rewrite_bag, truncated_copy, unknown_type_bag)
 
-from motion_model_ros.cdr import decode_pose_array
+from motion_model_ros.cdr import decode_pose_array, encode_pose_array
 from motion_model_ros.offline import run_offline
 from motion_model_ros.sample_bag import write_sample_bag
 
@@ -352,3 +352,60 @@ def test_replay_errors_leave_no_recording(bags, tmp_path, case, expected):
     assert (out.exists() and not any(out.iterdir())) if case == 'record_exists' \
         else not out.exists()
     assert not [p for p in Path(tmp_path).iterdir() if p.name.startswith('.recording.')]
+
+
+# --------------------------------------------------------------------------------------------
+# particles_in: sets from a measurement step, in the bag, through the node and offline
+
+
+def with_particle_sets(bag, out, count=800, late_s=0.5, every_s=2.0, seed=3):
+    """
+    Copy ``bag`` adding ``/particles_in`` sets: every ``every_s`` s, recorded 10 ms after an
+    odometry message and stamped ``late_s`` before it (so the motion since is re-applied),
+    ``count`` particles around the odometry pose of their stamp. Returns the new bag.
+    """
+    rng = np.random.default_rng(seed)
+    with Reader(bag) as reader:
+        conns = [c for c in reader.connections if c.topic == '/odom']
+        odometry = [(t, header_ns(bytes(d)), STORE.deserialize_cdr(bytes(d), c.msgtype))
+                    for c, t, d in reader.messages(connections=conns)]
+    start = odometry[0][0]
+    extra = []
+    for index, (record, _, _) in enumerate(odometry):
+        if record - start < every_s * 1e9 * (len(extra) + 1):
+            continue
+        stamp_index = max(0, index - int(round(late_s * 50)))  # 50 Hz odometry
+        _, stamp, msg = odometry[stamp_index]
+        pose = msg.pose.pose
+        centre = [pose.position.x, pose.position.y,
+                  2.0 * math.atan2(pose.orientation.z, pose.orientation.w)]
+        poses = centre + rng.normal(0.0, 0.05, (count, 3))
+        extra.append(('/particles_in', 'geometry_msgs/msg/PoseArray', record + 10_000_000,
+                      encode_pose_array(poses, 'odom', *divmod(stamp, 10**9))))
+    return rewrite_bag(bag, out, extra=extra), len(extra)
+
+
+@pytest.mark.parametrize('model', ['odometry', 'velocity_odom'])
+def test_particle_sets_through_node_match_offline(bags, tmp_path, model):
+    """The same sets in the bag: online and offline clouds are the same bytes."""
+    bag, sets = with_particle_sets(bags['sqlite3'], tmp_path / 'with_sets')
+    assert sets == 3
+    parameters = {'random_seed': SEED, 'num_particles': PARTICLES,
+                  'update_min_d': 0.1, 'update_min_a': 0.1, **NARROW_START,
+                  **({**VELOCITY_ODOM, 'update_rate': 5.0} if model == 'velocity_odom' else {})}
+    # rate 1: 10 ms of wall time between an odometry message and the set recorded after it
+    recorded, wall = online(bag, tmp_path / 'online', parameters, rate=1.0,
+                            topics=('/odom', '/cmd_vel', '/particles_in'), settle=0.6 * RATE)
+    stats = run_offline(bag, tmp_path / 'offline', parameters)
+    assert not stats.warnings
+    offline_messages = bag_messages(tmp_path / 'offline')
+    counts = [decode_pose_array(d)[3].shape[0] for d in clouds_of(offline_messages)]
+    assert counts[0] == PARTICLES and counts[-1] == 800  # the sets brought their count
+    rounded, skipped = assert_same_as_offline(
+        recorded, offline_messages, f'{model}/particles_in',
+        None if model == 'odometry' else last_odometry_ns(bag))
+    clouds = clouds_of(recorded)
+    assert clouds[-1][12:] == clouds_of(offline_messages)[-1][12:]
+    print(f'\n[{model}/particles_in] {len(clouds)} clouds identical to offline with {sets} '
+          f'sets ({rounded} stamps rounded differently, {skipped // 2} tail clouds skipped), '
+          f'online run {wall:.1f} s')
