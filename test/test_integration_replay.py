@@ -360,9 +360,11 @@ def test_replay_errors_leave_no_recording(bags, tmp_path, case, expected):
 
 def with_particle_sets(bag, out, count=800, late_s=0.5, every_s=2.0, seed=3):
     """
-    Copy ``bag`` adding ``/particles_in`` sets: every ``every_s`` s, recorded 10 ms after an
-    odometry message and stamped ``late_s`` before it (so the motion since is re-applied),
-    ``count`` particles around the odometry pose of their stamp. Returns the new bag.
+    Copy ``bag`` with ``/particles_in`` sets added; return the new bag and the set count.
+
+    Every ``every_s`` s, recorded 10 ms after an odometry message and stamped ``late_s``
+    before it (so the motion since is re-applied): ``count`` particles around the odometry
+    pose of their stamp.
     """
     rng = np.random.default_rng(seed)
     with Reader(bag) as reader:

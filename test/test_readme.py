@@ -58,3 +58,12 @@ def test_core_help_runs():
         result = subprocess.run([sys.executable, '-m', f'motion_model_ros.{module}', '--help'],
                                 cwd=ROOT, capture_output=True, text=True, timeout=60)
         assert result.returncode == 0, result.stderr
+
+
+def test_the_kit_example_is_the_test_that_runs():
+    opening = '<!-- kit-example -->\n```python\n'
+    start = README.index(opening) + len(opening)
+    stop = README.index('```\n<!-- /kit-example -->')
+    example = ROOT / 'test' / 'test_readme_kit_example.py'
+    assert README[start:stop] == example.read_text(), \
+        'the README kit example differs from test/test_readme_kit_example.py'

@@ -224,7 +224,7 @@ def draw_figure(results: Dict[str, RunResult], bag: Path, path: Path,
     ax_xy.set_title('Sample bag: clouds at 5 instants, means, fixes')
     ax_xy.legend(loc='upper left', fontsize=8, markerscale=3)
     ax_spread.set_ylabel('position spread (m)')
-    ax_spread.set_title('Spread sqrt(var x + var y) and error of the mean vs ground truth')
+    ax_spread.set_title('The cloud: its spread, and the error of its mean')
     ax_spread.legend(fontsize=8)
     ax_error.set_xlabel('bag time (s)')
     ax_error.set_ylabel('|mean - truth| (m)')
