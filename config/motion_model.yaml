@@ -85,9 +85,9 @@
     # inside the window is published when the window ends, never dropped.
     max_publish_rate: 0.0
 
-    # Evaluate sin/cos of the cloud encoder and of the samplers in float32 (SIMD): about 2x
-    # faster publishing (the float64 samplers are as fast already); a position step changes by
-    # less than 1e-6 of its length, a quaternion component by less than 1.2e-7.
+    # Evaluate sin/cos of the cloud encoder and of the samplers in float32 (SIMD): about 5 %
+    # faster cloud encoding, samplers unchanged (benchmarks/results.md); a position step
+    # changes by less than 1e-6 of its length, a quaternion component by less than 1.2e-7.
     fast_trig: false
 
     odom_jump:

@@ -1,34 +1,22 @@
 """
-motion_model_ros: the motion models of Probabilistic Robotics, chapter 5.
+motion_model_ros: the motion models of Probabilistic Robotics, chapter 5, for ROS 2.
 
-The core (this package's top level) is plain numpy and never imports rclpy; the ROS 2 node
-lives in :mod:`motion_model_ros.node`. Where each table of the book lives:
-
-========== ================================================================ ======================
-book       function                                                         module
-========== ================================================================ ======================
-Table 5.1  :func:`motion_model_velocity` (+ :func:`log_motion_model_velocity`) ``velocity_model``
-Table 5.2  :func:`prob_normal_distribution`, :func:`prob_triangular_distribution` ``noise``
-Table 5.3  :func:`sample_motion_model_velocity`                               ``velocity_model``
-Table 5.4  :func:`sample_normal_distribution`, :func:`sample_triangular_distribution`,
-           :func:`sample_gaussian` (exact)                                   ``noise``
-Table 5.5  :func:`motion_model_odometry` (+ :func:`log_motion_model_odometry`) ``odometry_model``
-Table 5.6  :func:`sample_motion_model_odometry`                               ``odometry_model``
-========== ================================================================ ======================
+Layers, each importing only those before it: ``core`` (the book, numpy only; which table lives
+where: :mod:`motion_model_ros.core`), ``engine`` (the predictor, its configuration and update
+gates), ``params`` (the node's parameters and parameter files), ``ros`` (the node, its message
+handling and encoding), ``bags`` (bag tools: play, record, offline, sample bag), ``calibration``
+and ``figures``; ``cli`` is the command-line convention of every tool. The names below are the
+core's public API.
 """
 
-from ._particle_arrays import draw_sampler_noise
-from .alphas import OdometryAlphas, VelocityAlphas
-from .angles import quaternion_from_yaw, wrap_angle, yaw_from_quaternion
-from .noise import (DISTRIBUTIONS, log_prob_normal_distribution,
-                    log_prob_triangular_distribution, prob_normal_distribution,
-                    prob_triangular_distribution, sample_gaussian, sample_normal_distribution,
-                    sample_triangular_distribution)
-from .odometry_model import (log_motion_model_odometry, motion_model_odometry,
-                             odometry_deltas, sample_motion_model_odometry)
-from .particles import ParticleSet
-from .velocity_model import (log_motion_model_velocity, motion_model_velocity,
-                             sample_motion_model_velocity, velocity_inverse)
+from .core import (DISTRIBUTIONS, draw_sampler_noise, log_motion_model_odometry,
+                   log_motion_model_velocity, log_prob_normal_distribution,
+                   log_prob_triangular_distribution, motion_model_odometry, motion_model_velocity,
+                   odometry_deltas, OdometryAlphas, ParticleSet, prob_normal_distribution,
+                   prob_triangular_distribution, quaternion_from_yaw, sample_gaussian,
+                   sample_motion_model_odometry, sample_motion_model_velocity,
+                   sample_normal_distribution, sample_triangular_distribution, velocity_inverse,
+                   VelocityAlphas, wrap_angle, yaw_from_quaternion)
 
 __all__ = [
     'DISTRIBUTIONS', 'OdometryAlphas', 'draw_sampler_noise', 'ParticleSet', 'VelocityAlphas',

@@ -1,62 +1,6 @@
-"""Angle arithmetic shared by the models, the particle set and the node (ROS-free)."""
+"""Transitional alias of :mod:`motion_model_ros.core.angles` (until every caller moved)."""
 
-import math
+import importlib
+import sys
 
-import numpy as np
-
-TWO_PI = 2.0 * math.pi
-
-
-_INV_TWO_PI = 1.0 / TWO_PI
-_BELOW_PI = math.nextafter(math.pi, 0.0)
-
-
-def wrap_angle(angle, out=None, scratch=None):
-    """
-    Map angles (radians) into ``[-pi, pi)``, element-wise.
-
-    Every angle difference in the motion models goes through this: the book warns that
-    forgetting it is "a common error that tends to be difficult to debug". Computed as
-    ``a - 2 pi floor(a / (2 pi) + 1/2)`` (eight times cheaper than ``np.mod``), then clipped
-    so that rounding can never leave the interval.
-
-    :param angle: scalar or array of angles in radians.
-    :param out: optional float64 array to write the result into (may be ``angle`` itself).
-    :param scratch: optional float64 array of the same shape for the intermediate turns.
-    :return: the wrapped angles; a Python float for a scalar input without ``out``.
-    """
-    if out is None and np.ndim(angle) == 0:
-        value = float(angle)
-        wrapped = value - TWO_PI * math.floor(value * _INV_TWO_PI + 0.5) \
-            if math.isfinite(value) else math.nan
-        return min(max(wrapped, -math.pi), _BELOW_PI) if wrapped == wrapped else wrapped
-    angle = np.asarray(angle, dtype=np.float64)
-    with np.errstate(invalid='ignore', over='ignore'):  # inf and NaN map to NaN quietly
-        turns = np.multiply(angle, _INV_TWO_PI, out=scratch)
-        turns += 0.5
-        np.floor(turns, out=turns)
-        turns *= TWO_PI
-        if out is None:
-            out = np.subtract(angle, turns)
-        else:
-            np.subtract(angle, turns, out=out)
-    return np.clip(out, -math.pi, _BELOW_PI, out=out)
-
-
-def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
-    """
-    Return the yaw (rotation about z, radians in ``[-pi, pi)``) of a quaternion.
-
-    Non-normalised quaternions are accepted (the formula is scale-invariant); a zero or
-    non-finite quaternion has no orientation and raises ``ValueError``.
-    """
-    norm2 = x * x + y * y + z * z + w * w
-    if not math.isfinite(norm2) or norm2 < 1e-12:
-        raise ValueError(f'quaternion ({x}, {y}, {z}, {w}) is zero or not finite')
-    return wrap_angle(math.atan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z))
-
-
-def quaternion_from_yaw(yaw: float) -> tuple:
-    """Return the unit quaternion ``(x, y, z, w)`` of a rotation by ``yaw`` radians about z."""
-    half = 0.5 * yaw
-    return (0.0, 0.0, math.sin(half), math.cos(half))
+sys.modules[__name__] = importlib.import_module('motion_model_ros.core.angles')

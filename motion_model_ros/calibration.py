@@ -46,6 +46,7 @@ from scipy import optimize, special, stats
 
 from .alphas import OdometryAlphas, VelocityAlphas
 from .angles import wrap_angle
+from .params import ALPHA_MAX  # the node's limit: every fitted file loads
 from .noise import check_distribution, log_prob, standard_noise
 from .odometry_model import DEFAULT_MIN_TRANSLATION, odometry_deltas, odometry_variances
 from .velocity_model import velocity_inverse, velocity_variances
@@ -55,8 +56,6 @@ NAV2_DEFAULT_ALPHA = 0.2
 #: Lower bound of every fitted alpha (``s = log(alpha) >= log(ALPHA_MIN)``); an alpha at the
 #: bound is reported as consistent with 0.
 ALPHA_MIN = 1e-9
-#: Upper bound of every fitted alpha.
-ALPHA_MAX = 1e3
 #: Smallest systematic errors worth reporting as significant or correcting: lever arm (m),
 #: heading offset (rad), relative scale error.
 LEVER_ARM_MINIMUM = 0.002

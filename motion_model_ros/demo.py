@@ -23,8 +23,12 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .angles import wrap_angle
-from .cdr import decode_pose_array
+from . import cli
+from .bags.open import open_bag
+from .bags.write import STORAGES
+from .core.angles import wrap_angle
+from .engine.config import MODELS
+from .ros.cdr import decode_pose_array
 
 PROG = 'motion_model_demo'
 PACKAGE_ROOT = Path(__file__).resolve().parent
@@ -57,13 +61,15 @@ def localhost_environment() -> Dict[str, str]:
 
 def read_clouds(bag: Path) -> List[tuple]:
     """Return ``[(bag_time_ns, stamp_s, poses (N, 3))]`` of the PoseArrays in a recorded bag."""
-    from rosbags.rosbag2 import Reader
     clouds = []
-    with Reader(bag) as reader:
+    reader = open_bag(bag)
+    try:
         connections = [c for c in reader.connections if c.topic.endswith('particlecloud')]
         for _, timestamp, data in reader.messages(connections=connections):
             sec, nanosec, _, poses = decode_pose_array(data)
             clouds.append((timestamp, sec + 1e-9 * nanosec, poses))
+    finally:
+        reader.close()
     return clouds
 
 
@@ -77,10 +83,10 @@ def spread(poses: np.ndarray) -> tuple:
 def run_model(model: str, bag: Path, out: Path, env: Dict[str, str], rate: float,
               particles: int, info) -> int:
     """Replay ``bag`` through a node running ``model``; print the summary. Return exit code."""
-    from . import replay
+    from .bags import replay
     record = out / f'cloud_{model}'
     log_path = out / f'node_{model}.log'
-    node_cmd = [sys.executable, '-m', 'motion_model_ros.node', '--ros-args',
+    node_cmd = [sys.executable, '-m', 'motion_model_ros.ros.node', '--ros-args',
                 '--params-file', str(config_file(f'{model}.yaml')),
                 '-p', 'use_sim_time:=true', '-p', 'random_seed:=1',
                 '-p', f'num_particles:={particles}', '-p', 'max_publish_rate:=0.0',
@@ -120,7 +126,7 @@ def run_model(model: str, bag: Path, out: Path, env: Dict[str, str], rate: float
     finite = all(np.isfinite(c[2]).all() for c in clouds)
     mean = np.array([last[:, 0].mean(), last[:, 1].mean(),
                      math.atan2(np.sin(last[:, 2]).mean(), np.cos(last[:, 2]).mean())])
-    from .sample_bag import ground_truth_path
+    from .bags.sample_bag import ground_truth_path
     truth = ground_truth_path()
     truth_end = np.array([truth.x[-1], truth.y[-1], truth.theta[-1]])
     sx0, sy0, st0 = spread(first)
@@ -150,32 +156,36 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.strip().splitlines()[0])
     parser.add_argument('--out', type=Path, default=Path('demo_output'),
                         help='output folder (default ./demo_output, replaced each run)')
-    parser.add_argument('--model', choices=('odometry', 'velocity', 'both'), default='both')
-    parser.add_argument('--storage', choices=('sqlite3', 'mcap'), default='sqlite3')
+    parser.add_argument('--model', choices=(*MODELS, 'both'), default='both')
+    parser.add_argument('--storage', choices=STORAGES, default='sqlite3')
     parser.add_argument('--rate', type=float, default=4.0,
                         help='replay rate factor (default 4: the 53 s bag in about 14 s)')
     parser.add_argument('--particles', type=int, default=5000)
     args = parser.parse_args(argv)
-    from .sample_bag import write_sample_bag
-    out = args.out.resolve()
-    if out.exists():
-        import shutil
-        shutil.rmtree(out)
-    out.mkdir(parents=True)
-    env = localhost_environment()
-    Path(env['ROS_LOG_DIR']).mkdir(parents=True, exist_ok=True)
-    bag = out / 'sample_bag'
-    started = time.monotonic()
-    info = write_sample_bag(bag, storage=args.storage, seed=0)
-    print(f'[{PROG}] sample bag: {bag} ({info.duration:.1f} s, path {info.path_length:.2f} m, '
-          f'ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
-          f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]})')
-    models = ('odometry', 'velocity') if args.model == 'both' else (args.model,)
-    code = 0
-    for model in models:
-        code = run_model(model, bag, out, env, args.rate, args.particles, info) or code
-    print(f'\n[{PROG}] done in {time.monotonic() - started:.1f} s')
-    return code
+
+    def body() -> int:
+        from .bags.sample_bag import write_sample_bag
+        out = args.out.resolve()
+        if out.exists():
+            import shutil
+            shutil.rmtree(out)
+        out.mkdir(parents=True)
+        env = localhost_environment()
+        Path(env['ROS_LOG_DIR']).mkdir(parents=True, exist_ok=True)
+        bag = out / 'sample_bag'
+        started = time.monotonic()
+        info = write_sample_bag(bag, storage=args.storage, seed=0)
+        print(f'[{PROG}] sample bag: {bag} ({info.duration:.1f} s, '
+              f'path {info.path_length:.2f} m, ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
+              f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]})')
+        models = tuple(MODELS) if args.model == 'both' else (args.model,)
+        code = 0
+        for model in models:
+            code = run_model(model, bag, out, env, args.rate, args.particles, info) or code
+        print(f'\n[{PROG}] done in {time.monotonic() - started:.1f} s')
+        return code
+
+    return cli.run_tool(PROG, body)
 
 
 if __name__ == '__main__':

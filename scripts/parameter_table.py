@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """
-Print the node's parameter table (Markdown) from motion_model_ros.conversions.PARAMETERS.
+Print the node's parameter table (Markdown) from motion_model_ros.params.PARAMETERS.
 
 ``--update README.md`` rewrites the table between the ``<!-- parameters -->`` markers, so the
 README cannot drift from the code (``test/test_readme.py`` checks that it did not).
@@ -13,7 +13,7 @@ import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 
-from motion_model_ros.conversions import PARAMETERS  # noqa: E402
+from motion_model_ros.params import PARAMETERS  # noqa: E402
 
 BEGIN = '<!-- parameters -->'
 END = '<!-- /parameters -->'

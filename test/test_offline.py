@@ -331,7 +331,7 @@ def test_unknown_parameter_rejected(tmp_path):
 @pytest.mark.parametrize('rule, expected', [
     ('num_particles:=1.5', 'num_particles must be of type int'),
     ('model:=banana', "model must be one of ('odometry', 'velocity')"),
-    ('odometry.alpha1:=-1.0', 'odometry.alpha1 must be in [0.0, 10.0]'),
+    ('odometry.alpha1:=-1.0', 'odometry.alpha1 must be in [0.0, 1000.0]'),
     ('update_rate', 'is not of the form name:=value'),
     ('update_rate:={a: 1}', 'must be a scalar or a list'),
 ])
@@ -353,14 +353,6 @@ def test_bad_parameter_files_exit_2(bags, tmp_path):
     flat.write_text('model: odometry\n')
     assert_clean_error(run_cli(bags['sqlite3'], out, '--params-file', flat), out,
                        'neither a node name with ros__parameters')
-
-
-def test_node_constants_match():
-    node = pytest.importorskip('motion_model_ros.node')
-    assert offline.DEFAULT_NODE_NAME == node.NODE_NAME
-    assert offline.CLOUD_DEPTH == node.CLOUD_QOS.depth
-    assert offline.ESTIMATE_DEPTH == node.POSE_ESTIMATE_QOS.depth
-    assert node.MessageHandler is offline.MessageHandler  # one copy of the handling
 
 
 # --------------------------------------------------------------------------------------------

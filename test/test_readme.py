@@ -45,11 +45,11 @@ def test_files_the_readme_points_to_exist():
 
 
 def test_topics_and_service_in_the_readme_are_the_nodes():
-    node = (ROOT / 'motion_model_ros' / 'node.py').read_text()
+    interface = (ROOT / 'motion_model_ros' / 'ros' / 'interface.py').read_text()
     for name in ('odom', 'cmd_vel', 'initialpose', 'particlecloud', 'pose_estimate',
                  '~/reset'):
         assert f'`{name}`' in README
-        assert f"'{name}'" in node, name
+        assert f"'{name}'" in interface, name
 
 
 def test_core_help_runs():

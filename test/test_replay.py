@@ -31,7 +31,8 @@ from rosgraph_msgs.msg import Clock
 from motion_model_ros.replay import (
     BagPlayer, open_bag, parse_offered_qos, plan_topics, qos_from_offered, ReplayError,
     subscription_qos, TopicRecorder)
-from motion_model_ros.sample_bag import offered_qos, write_sample_bag
+from motion_model_ros.bags.qos import offered_qos
+from motion_model_ros.sample_bag import write_sample_bag
 
 pytestmark = pytest.mark.ros
 
@@ -198,8 +199,7 @@ def test_plan_of_version_8_bag(tmp_path, storage):
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     with Writer(path, version=8, storage_plugin=plugin) as writer:
         conn = writer.add_connection('/odom', 'nav_msgs/msg/Odometry', typestore=store,
-                                     offered_qos_profiles=offered_qos(
-                                         QosReliability.BEST_EFFORT, depth=7))
+                                     offered_qos_profiles=offered_qos(7, reliable=False))
         writer.write(conn, 1_700_000_000_000_000_000, b'\x00\x01\x00\x00')  # not decoded
     text = (path / 'metadata.yaml').read_text()
     assert 'version: 8' in text and 'reliability: 2' in text

@@ -192,12 +192,12 @@ def test_cli(tmp_path, capsys):
     assert sample_bag.main([str(out), '--storage', 'mcap', '--seed', '3',
                             '--duration', '3']) == 0
     assert 'wrote' in capsys.readouterr().out
-    assert (out / 'cli_bag.mcap').exists()
+    assert sorted(p.name for p in out.iterdir()) == ['cli_bag_0.mcap', 'metadata.yaml']
     assert sample_bag.main([str(out)]) == 2
     err = capsys.readouterr().err
     assert 'already exists' in err and len(err.strip().splitlines()) == 1
     assert sample_bag.main([str(out), '--overwrite', '--duration', '2']) == 0
-    assert (out / 'cli_bag.db3').exists() and not (out / 'cli_bag.mcap').exists()
+    assert sorted(p.name for p in out.iterdir()) == ['cli_bag_0.db3', 'metadata.yaml']
 
 
 def test_module_does_not_import_rclpy():

@@ -1,0 +1,88 @@
+"""
+The command-line convention of every tool: one-line errors, exit codes, Ctrl-C and SIGTERM.
+
+Each console tool's ``main`` parses its arguments and hands its work to :func:`run_tool`:
+
+====  ======================================================================================
+code  meaning
+====  ======================================================================================
+0     success
+1     internal error (a bug): one line on stderr; ``<PROG>_DEBUG=1`` (e.g.
+      ``MOTION_MODEL_OFFLINE_DEBUG=1``) re-raises it with its traceback
+2     the user's mistake (bad argument, parameter, file or bag: a :class:`ToolError`), one
+      line ``PROG: error: ...`` on stderr; argparse's usage errors have this code too
+130   interrupted by Ctrl-C (SIGINT) or SIGTERM, one line on stderr; partial output removed
+      (or, for a recording, closed and kept)
+====  ======================================================================================
+
+The node (``motion_model_node``) is a ROS node, not a tool: it exits 0 on Ctrl-C or SIGTERM and
+1 when its start-up parameters are invalid (logged as a fatal error by rclpy's logger).
+"""
+
+import os
+import signal
+import sys
+import threading
+from typing import Any, Callable, Dict, Optional
+
+from .errors import one_line, ToolError
+
+__all__ = ['EXIT_INTERNAL', 'EXIT_INTERRUPTED', 'EXIT_OK', 'EXIT_USAGE', 'ToolError',
+           'install_signal_handlers', 'one_line', 'run_tool']
+
+EXIT_OK = 0
+EXIT_INTERNAL = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+def install_signal_handlers() -> Dict[int, Any]:
+    """
+    Make SIGINT and SIGTERM raise KeyboardInterrupt (main thread only).
+
+    SIGINT is set explicitly because a shell starts background jobs with SIGINT ignored, and
+    ``kill -INT`` must still stop a tool cleanly. Returns the previous handlers.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def debug_variable(prog: str) -> str:
+    """Return the environment variable that makes ``prog`` re-raise internal errors."""
+    return prog.upper().replace('-', '_') + '_DEBUG'
+
+
+def run_tool(prog: str, body: Callable[[], int], interrupted: str = 'interrupted',
+             debug: Optional[str] = None) -> int:
+    """
+    Run a tool's ``body`` and turn its failures into the exit codes above.
+
+    :param prog: the tool's name, the first word of every line it prints.
+    :param body: the tool's work; returns its exit code (it may print its own lines).
+    :param interrupted: the line printed after Ctrl-C or SIGTERM (after ``prog: ``).
+    :param debug: the variable that re-raises internal errors (default from ``prog``).
+    """
+    previous = install_signal_handlers()
+    try:
+        return body()
+    except ToolError as exc:
+        print(f'{prog}: error: {one_line(exc)}', file=sys.stderr, flush=True)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f'{prog}: {interrupted}', file=sys.stderr, flush=True)
+        return EXIT_INTERRUPTED
+    except Exception as exc:  # noqa: B902 - a bug: still one line unless debugging
+        variable = debug or debug_variable(prog)
+        if os.environ.get(variable):
+            raise
+        print(f'{prog}: internal error: {type(exc).__name__}: {one_line(exc)} (set '
+              f'{variable}=1 for a traceback)', file=sys.stderr, flush=True)
+        return EXIT_INTERNAL
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

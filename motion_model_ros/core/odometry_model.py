@@ -1,0 +1,278 @@
+"""
+Odometry motion model, Probabilistic Robotics section 5.4 (Tables 5.5 and 5.6), numpy only.
+
+The control ``u_t = (odom_prev, odom_now)`` is two consecutive poses in the odometry frame; only
+their relative motion is used, as rotate (``delta_rot1``), translate (``delta_trans``), rotate
+(``delta_rot2``).
+
+Two refinements from real stacks (Nav2 AMCL, ROS 1 amcl, Beluga) are keyword options of every
+function here, on by default:
+
+* ``min_translation`` (m, default 0.01): below this translation ``delta_rot1 = atan2(noise)`` is
+  meaningless, so it is taken as 0 and the whole turn goes into ``delta_rot2`` (rotation in
+  place).
+* ``fold_reverse`` (default True): when driving backwards ``delta_rot1`` is near ``+-pi`` and
+  ``alpha1 delta_rot1^2`` would explode; the rotation noise is taken from
+  ``min(|delta_rot|, pi - |delta_rot|)`` instead (for ``delta_rot1`` and ``delta_rot2``).
+
+With ``min_translation=0.0, fold_reverse=False`` the functions are exactly the book's tables.
+"""
+
+import math
+from typing import Any, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+from ._kernels import (advance_positions, block_noise, block_of, blocks,
+                       check_variances, combine_log_terms, divide_by_jacobian,
+                       output_array, particle_array, wrap_into)
+from .alphas import OdometryAlphas
+from .angles import wrap_angle
+from .noise import check_distribution, log_prob
+
+DEFAULT_MIN_TRANSLATION = 0.01
+AlphasLike = Union[OdometryAlphas, Sequence[float]]
+FloatArray = npt.NDArray[np.float64]
+Deltas = Tuple[FloatArray, FloatArray, FloatArray]
+Number = Union[float, FloatArray]
+#: A density: a Python float for one pose, else one value per broadcast pose.
+Density = Union[float, FloatArray]
+
+
+def odometry_deltas(pose_prev: npt.ArrayLike, pose_now: npt.ArrayLike,
+                    min_translation: float = DEFAULT_MIN_TRANSLATION) -> Deltas:
+    """
+    Decompose the motion ``pose_prev -> pose_now`` into ``(rot1, trans, rot2)``.
+
+    Lines 2 to 4 of Table 5.5 (and 2 to 4 of Table 5.6). Poses are ``(..., 3)`` arrays
+    ``(x, y, theta)`` in metres and radians; the result broadcasts over their leading axes.
+    Rotations are wrapped into ``[-pi, pi)``; a translation below ``min_translation`` metres
+    counts as rotation in place (``rot1 = 0``).
+
+    :return: ``(delta_rot1, delta_trans, delta_rot2)`` as float arrays (rad, m, rad).
+    """
+    before = np.asarray(pose_prev, dtype=np.float64)
+    after = np.asarray(pose_now, dtype=np.float64)
+    dx = after[..., 0] - before[..., 0]
+    dy = after[..., 1] - before[..., 1]
+    delta_trans = np.hypot(dx, dy)
+    delta_rot1 = np.where(delta_trans < min_translation, 0.0,
+                          wrap_angle(np.arctan2(dy, dx) - before[..., 2]))
+    delta_rot2 = wrap_angle(after[..., 2] - before[..., 2] - delta_rot1)
+    return np.asarray(delta_rot1), np.asarray(delta_trans), np.asarray(delta_rot2)
+
+
+def rotation_noise_magnitude(delta_rot: npt.ArrayLike, fold_reverse: bool = True
+                             ) -> FloatArray:
+    """
+    Return the rotation (rad) that scales the rotation noise.
+
+    ``|delta_rot|`` as in the book, or with ``fold_reverse`` AMCL's
+    ``min(|delta_rot|, pi - |delta_rot|)``, so that driving backwards is as noisy as forwards.
+    """
+    magnitude = np.abs(np.asarray(wrap_angle(delta_rot)))
+    if fold_reverse:
+        magnitude = np.minimum(magnitude, math.pi - magnitude)
+    return np.asarray(magnitude)
+
+
+def odometry_variances(delta_rot1: npt.ArrayLike, delta_trans: npt.ArrayLike,
+                       delta_rot2: npt.ArrayLike, alphas: AlphasLike,
+                       fold_reverse: bool = True) -> Deltas:
+    """
+    Variances of the three error variables of Tables 5.5/5.6 for the given deltas.
+
+    :return: ``(var_rot1, var_trans, var_rot2)`` in rad^2, m^2, rad^2.
+    """
+    alphas = OdometryAlphas.coerce(alphas)  # fields directly: as_tuple() deep-copies
+    a1, a2, a3, a4 = alphas.alpha1, alphas.alpha2, alphas.alpha3, alphas.alpha4
+    rot1 = rotation_noise_magnitude(delta_rot1, fold_reverse)
+    rot2 = rotation_noise_magnitude(delta_rot2, fold_reverse)
+    trans2 = np.square(delta_trans)
+    rot1_2 = np.square(rot1)
+    rot2_2 = np.square(rot2)
+    return (a1 * rot1_2 + a2 * trans2,
+            a3 * trans2 + a4 * rot1_2 + a4 * rot2_2,
+            a1 * rot2_2 + a2 * trans2)
+
+
+def _control(u_t: npt.ArrayLike) -> Tuple[FloatArray, FloatArray]:
+    control = np.asarray(u_t, dtype=np.float64)
+    if control.shape[-2:] != (2, 3):
+        raise ValueError(f'u_t must have shape (..., 2, 3) = (odom_prev, odom_now), '
+                         f'got {control.shape}')
+    if not np.all(np.isfinite(control)):
+        raise ValueError('u_t (odometry poses) must be finite')
+    return control[..., 0, :], control[..., 1, :]
+
+
+def sample_motion_model_odometry(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alphas: AlphasLike,
+                                 rng: np.random.Generator, distribution: str = 'normal', *,
+                                 min_translation: float = DEFAULT_MIN_TRANSLATION,
+                                 fold_reverse: bool = True,
+                                 out: Optional[FloatArray] = None,
+                                 check_finite: bool = True,
+                                 fast_trig: bool = False,
+                                 prepared_noise: Optional[FloatArray] = None) -> FloatArray:
+    """
+    Sample ``x_t ~ p(x_t | u_t, x_prev)`` for every particle (Table 5.6), whole-array.
+
+    ``rot1_hat = delta_rot1 - sample(alpha1 rot1^2 + alpha2 trans^2)``,
+    ``trans_hat = delta_trans - sample(alpha3 trans^2 + alpha4 rot1^2 + alpha4 rot2^2)``,
+    ``rot2_hat = delta_rot2 - sample(alpha1 rot2^2 + alpha2 trans^2)``, then
+    ``x' = x + trans_hat cos(theta + rot1_hat)``, ``y' = y + trans_hat sin(theta + rot1_hat)``,
+    ``theta' = wrap(theta + rot1_hat + rot2_hat)``.
+
+    :param u_t: ``(odom_prev, odom_now)``, shape ``(2, 3)`` (or ``(N, 2, 3)``, one control per
+        particle), metres and radians in the odometry frame. Must be finite.
+    :param x_prev: particles, shape ``(N, 3)``, metres and radians.
+    :param alphas: :class:`OdometryAlphas` or 4 numbers.
+    :param rng: the random generator (seed it for reproducible runs).
+    :param distribution: ``'normal'``, ``'normal_12'`` or ``'triangular'``.
+    :param out: ``(N, 3)`` float64 array for the result; may be ``x_prev`` itself (in place).
+    :param fast_trig: the heading's trigonometry in float32 (:func:`~._kernels.half_angle_step`).
+    :param prepared_noise: this call's standardised noise, drawn ahead by
+        :func:`~._kernels.draw_sampler_noise` (see :mod:`~.prefetch`); consumed.
+    :param check_finite: reject non-finite particles (the node's particles are always finite).
+    :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.
+    """
+    check_distribution(distribution)
+    odom_prev, odom_now = _control(u_t)
+    x_prev = particle_array(x_prev, check_finite)
+    n = x_prev.shape[0]
+    out = output_array(x_prev, out)
+
+    rot1: Any
+    trans: Any
+    rot2: Any
+    scale_rot1: Any
+    scale_trans: Any
+    scale_rot2: Any
+    rot1, trans, rot2 = odometry_deltas(odom_prev, odom_now, min_translation)
+    var_rot1, var_trans, var_rot2 = odometry_variances(rot1, trans, rot2, alphas, fold_reverse)
+    check_variances(var_rot1, var_trans, var_rot2)
+    scale_rot1, scale_trans, scale_rot2 = (-np.sqrt(var_rot1), -np.sqrt(var_trans),
+                                           -np.sqrt(var_rot2))
+    per_particle = any(np.ndim(value) for value in (scale_rot1, scale_trans, scale_rot2,
+                                                    rot1, trans, rot2))
+    if not per_particle:  # one control for all: Python floats are the cheapest operands
+        scale_rot1, scale_trans, scale_rot2, rot1, trans, rot2 = (
+            float(value) for value in (scale_rot1, scale_trans, scale_rot2, rot1, trans, rot2))
+    for block in blocks(n):
+        noise = block_noise(rng, distribution, block, prepared_noise)
+        rot1_hat, trans_hat, rot2_hat = noise  # views, filled in place below
+        if per_particle:
+            rot1_hat *= block_of(scale_rot1, block)
+            rot1_hat += block_of(rot1, block)
+            trans_hat *= block_of(scale_trans, block)
+            trans_hat += block_of(trans, block)
+            rot2_hat *= block_of(scale_rot2, block)
+            rot2_hat += block_of(rot2, block)
+        else:
+            rot1_hat *= scale_rot1
+            rot1_hat += rot1
+            trans_hat *= scale_trans
+            trans_hat += trans
+            rot2_hat *= scale_rot2
+            rot2_hat += rot2
+        previous = x_prev[block]
+        heading = rot1_hat  # theta + rot1_hat, reusing the buffer
+        heading += previous[:, 2]
+        rot2_hat += heading  # final heading before wrapping
+        target = out[block]
+        advance_positions(previous, target, heading, trans_hat, fast_trig)
+        wrap_into(rot2_hat, target[:, 2])
+    return out
+
+
+def _preimage_log_density(control: Sequence[Number], hypothesis: Sequence[Number],
+                          variances: Sequence[Number], distribution: str) -> FloatArray:
+    """Log-density of the three errors ``control - hypothesis`` (Table 5.5, lines 8 to 11)."""
+    rot1, trans, rot2 = control
+    rot1_hat, trans_hat, rot2_hat = hypothesis
+    return combine_log_terms((
+        log_prob(wrap_angle(rot1 - rot1_hat), variances[0], distribution),
+        log_prob(trans - trans_hat, variances[1], distribution),
+        log_prob(wrap_angle(rot2 - rot2_hat), variances[2], distribution)))
+
+
+def _log_density(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
+                 alphas: AlphasLike, distribution: str, min_translation: float,
+                 fold_reverse: bool, variance_from: str, jacobian: bool) -> Density:
+    check_distribution(distribution)
+    if variance_from not in ('hypothesis', 'control'):
+        raise ValueError("variance_from must be 'hypothesis' or 'control'")
+    control = np.asarray(u_t, dtype=np.float64)
+    if control.shape[-2:] != (2, 3):
+        raise ValueError(f'u_t must have shape (..., 2, 3), got {control.shape}')
+    rot1, trans, rot2 = odometry_deltas(control[..., 0, :], control[..., 1, :],
+                                        min_translation)
+    if variance_from == 'hypothesis':  # the book's Table 5.5, refinements on both sides
+        rot1_hat, trans_hat, rot2_hat = odometry_deltas(x_prev, x_t, min_translation)
+        variances = odometry_variances(rot1_hat, trans_hat, rot2_hat, alphas, fold_reverse)
+        total = _preimage_log_density((rot1, trans, rot2), (rot1_hat, trans_hat, rot2_hat),
+                                      variances, distribution)
+    else:
+        # The exact density of Table 5.6's samples: its variances, the exact geometry of the
+        # hypothesis (the sampler never zeroes rot1_hat), and both preimages of a pose, since
+        # a draw with trans_hat < 0 lands where (rot1_hat + pi, -trans_hat, rot2_hat - pi)
+        # does (half the draws of a rotation in place).
+        rot1_hat, trans_hat, rot2_hat = odometry_deltas(x_prev, x_t, 0.0)
+        variances = odometry_variances(rot1, trans, rot2, alphas, fold_reverse)
+        forward = _preimage_log_density((rot1, trans, rot2), (rot1_hat, trans_hat, rot2_hat),
+                                        variances, distribution)
+        reversed_ = _preimage_log_density(
+            (rot1, trans, rot2),
+            (wrap_angle(rot1_hat + math.pi), -trans_hat, wrap_angle(rot2_hat - math.pi)),
+            variances, distribution)
+        with np.errstate(invalid='ignore'):
+            total = np.logaddexp(forward, reversed_)
+    if jacobian:
+        total = divide_by_jacobian(total, trans_hat)
+    return float(total) if np.ndim(total) == 0 else total
+
+
+def log_motion_model_odometry(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
+                              alphas: AlphasLike, distribution: str = 'normal', *,
+                              min_translation: float = DEFAULT_MIN_TRANSLATION,
+                              fold_reverse: bool = True,
+                              variance_from: str = 'hypothesis',
+                              jacobian: bool = False) -> Density:
+    """Natural log of :func:`motion_model_odometry` (no underflow for unlikely poses)."""
+    return _log_density(x_t, u_t, x_prev, alphas, distribution, min_translation, fold_reverse,
+                        variance_from, jacobian)
+
+
+def motion_model_odometry(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
+                          alphas: AlphasLike, distribution: str = 'normal', *,
+                          min_translation: float = DEFAULT_MIN_TRANSLATION,
+                          fold_reverse: bool = True, variance_from: str = 'hypothesis',
+                          jacobian: bool = False) -> Density:
+    """
+    Density ``p(x_t | u_t, x_prev)`` of the odometry motion model (Table 5.5).
+
+    The deltas of the odometry ``u_t`` are compared with those of the hypothesised motion
+    ``x_prev -> x_t``: ``p1 p2 p3`` with
+    ``p1 = prob(wrap(delta_rot1 - rot1_hat), alpha1 rot1_hat^2 + alpha2 trans_hat^2)`` etc.
+
+    :param x_t: hypothesised poses, ``(..., 3)``; broadcasts against ``x_prev``.
+    :param u_t: ``(odom_prev, odom_now)``, ``(..., 2, 3)``.
+    :param x_prev: previous poses, ``(..., 3)``.
+    :param distribution: ``'normal'`` (also used for ``'normal_12'``) or ``'triangular'``.
+    :param variance_from: ``'hypothesis'`` (the book: variances from the hypothesised deltas,
+        the refinements applied to both motions) or ``'control'``: the exact density of
+        Table 5.6's sampler, with the variances from the odometry deltas, the hypothesis
+        decomposed exactly, and both of its preimages (a sampled ``trans_hat < 0`` reaches a
+        pose also reached by ``(rot1_hat + pi, -trans_hat, rot2_hat - pi)``).
+    :param jacobian: divide by ``|trans_hat|``, the Jacobian of ``(rot1, trans, rot2) ->
+        (x, y, theta)``, so the result is a density over poses (units 1/(m^2 rad)); with
+        ``variance_from='control'`` it is the sampler's and integrates to 1. With the book's
+        ``'hypothesis'`` variances it does not quite (1.06 to 1.3 for the figures' settings):
+        the variances then change with the hypothesis. The book's table returns the density
+        over the three error variables (``jacobian=False``, units 1/(rad^2 m)).
+    :return: one density per broadcast pose. NaN inputs give NaN.
+    """
+    log_density = _log_density(x_t, u_t, x_prev, alphas, distribution, min_translation,
+                               fold_reverse, variance_from, jacobian)
+    return float(np.exp(log_density)) if np.ndim(log_density) == 0 else np.exp(log_density)

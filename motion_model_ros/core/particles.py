@@ -1,0 +1,173 @@
+"""A particle set: ``N`` poses ``(x, y, theta)`` in one ``(N, 3)`` float64 array (numpy only)."""
+
+import math
+from typing import Optional
+
+import numpy as np
+import numpy.typing as npt
+
+from ._kernels import BLOCK_SIZE, blocks, half_angle_step, scratch, wrap_into, xy_view
+from .angles import wrap_angle
+
+FloatArray = npt.NDArray[np.float64]
+
+#: An upper bound so no request (a parameter, a service call) can exhaust memory: 10^7
+#: particles are 240 MB of poses plus the sampler's temporaries.
+MAX_PARTICLES = 10_000_000
+
+
+def pose_covariance_factor(covariance: npt.ArrayLike) -> FloatArray:
+    """
+    Return ``L`` with ``L @ L.T == covariance`` for a symmetric PSD 3x3 covariance.
+
+    Eigen-decomposition rather than Cholesky so that singular covariances (a cloud that is
+    certain in some direction, e.g. all zeros) are legal. Rejects non-finite, asymmetric or
+    non-positive-semidefinite input with ``ValueError``.
+    """
+    matrix = np.asarray(covariance, dtype=np.float64)
+    if matrix.shape != (3, 3):
+        raise ValueError(f'pose covariance must be 3x3, got shape {matrix.shape}')
+    if not np.all(np.isfinite(matrix)):
+        raise ValueError('pose covariance must be finite')
+    scale = max(1.0, float(np.max(np.abs(matrix))))
+    if not np.allclose(matrix, matrix.T, rtol=0.0, atol=1e-9 * scale):
+        raise ValueError('pose covariance must be symmetric')
+    eigenvalues, eigenvectors = np.linalg.eigh(matrix)
+    if eigenvalues[0] < -1e-9 * scale:
+        raise ValueError('pose covariance must be positive semi-definite '
+                         f'(smallest eigenvalue {eigenvalues[0]:.3g})')
+    return np.asarray(eigenvectors * np.sqrt(np.clip(eigenvalues, 0.0, None)))
+
+
+def _block_count(count: int) -> int:
+    """Return how many slices :func:`~._particle_arrays.blocks` yields for ``count``."""
+    return -(-count // BLOCK_SIZE)
+
+
+class ParticleSet:
+    """
+    ``N`` pose hypotheses, updated in place by the samplers of the motion models.
+
+    ``poses`` is a C-contiguous ``(N, 3)`` float64 array of ``(x, y, theta)`` in metres and
+    radians, theta in ``[-pi, pi)``. All particles have equal weight (this package does the
+    prediction step only: no sensor update, no resampling).
+    """
+
+    def __init__(self, poses: npt.ArrayLike) -> None:
+        array = np.ascontiguousarray(poses, dtype=np.float64)
+        if array.ndim != 2 or array.shape[1] != 3:
+            raise ValueError(f'poses must have shape (N, 3), got {array.shape}')
+        if array.shape[0] < 1 or array.shape[0] > MAX_PARTICLES:
+            raise ValueError(f'number of particles must be in [1, {MAX_PARTICLES}], '
+                             f'got {array.shape[0]}')
+        if not np.all(np.isfinite(array)):
+            raise ValueError('poses must be finite')
+        wrap_angle(array[:, 2], out=array[:, 2])
+        self.poses: FloatArray = array
+
+    @classmethod
+    def from_gaussian(cls, mean: npt.ArrayLike, covariance: npt.ArrayLike, count: int,
+                      rng: np.random.Generator) -> 'ParticleSet':
+        """
+        Draw ``count`` particles from a Gaussian around ``mean = (x, y, theta)``.
+
+        :param covariance: 3x3 covariance of ``(x, y, theta)`` (m^2, m^2, rad^2, PSD); the
+            theta column may be wider than ``pi``: angles are wrapped after drawing.
+        """
+        centre = np.asarray(mean, dtype=np.float64)
+        if centre.shape != (3,) or not np.all(np.isfinite(centre)):
+            raise ValueError(f'mean must be 3 finite numbers (x, y, theta), got {centre!r}')
+        count = int(count)
+        if count < 1 or count > MAX_PARTICLES:
+            raise ValueError(f'number of particles must be in [1, {MAX_PARTICLES}], '
+                             f'got {count}')
+        factor = pose_covariance_factor(covariance)
+        poses = rng.standard_normal((count, 3)) @ factor.T
+        poses += centre
+        return cls(poses)
+
+    def __len__(self) -> int:
+        """Return the number of particles."""
+        return int(self.poses.shape[0])
+
+    def mean(self) -> FloatArray:
+        """
+        Return the mean pose ``(x, y, theta)`` (m, m, rad); theta is the circular mean.
+
+        theta is ``atan2`` of the mean sine and cosine of the headings; if they cancel out
+        exactly (no preferred direction) theta is 0.
+
+        One pass over the cloud in blocks of ``BLOCK_SIZE`` particles (cache-sized scratch,
+        float64 sums, pairwise within a block and across blocks). Sine and cosine come from one
+        SIMD tangent of the half angle (``half_angle_step``, within ``6e-16`` of libm's);
+        ``(x, y)`` are summed as offsets from the first particle, so a cloud far from the origin
+        keeps its digits.
+        """
+        poses = np.ascontiguousarray(self.poses)  # a no-op for our own array; (x, y) as complex
+        count = poses.shape[0]
+        xy = xy_view(poses)
+        assert xy is not None  # a C-contiguous (N, 3) array has complex-viewable rows
+        origin = complex(xy[0])
+        block_count = _block_count(count)
+        xy_sums = np.empty(block_count, dtype=np.complex128)
+        # per block: the sums of 1 + cos h and of sin h
+        trig_sums = np.empty((2, block_count))
+        with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud gives inf/NaN
+            for index, block in enumerate(blocks(count)):
+                offsets = scratch('estimate_offsets', block.stop - block.start, np.complex128)
+                np.subtract(xy[block], origin, out=offsets)
+                xy_sums[index] = np.add.reduce(offsets)
+                tangent, one_plus_cos = half_angle_step(poses[block, 2], 1.0)
+                trig_sums[0, index] = np.add.reduce(one_plus_cos)
+                trig_sums[1, index] = np.add.reduce(np.multiply(tangent, one_plus_cos,
+                                                                out=tangent))  # sin h
+            offset = complex(np.add.reduce(xy_sums)) / count
+            one_plus_cos_sum, sin_sum = np.add.reduce(trig_sums, axis=1).tolist()
+        sin_mean = sin_sum / count
+        cos_mean = (one_plus_cos_sum - count) / count
+        theta = math.atan2(sin_mean, cos_mean) if (sin_mean or cos_mean) else 0.0
+        return np.array([origin.real + offset.real, origin.imag + offset.imag, theta])
+
+    def covariance(self, mean: Optional[npt.ArrayLike] = None) -> FloatArray:
+        """
+        Return the 3x3 covariance of ``(x, y, theta)`` about :meth:`mean` (or ``mean``).
+
+        Heading deviations are wrapped about the circular mean, so a cloud straddling
+        ``+-pi`` has a small angular variance, as it should. Population covariance (divides by
+        ``N``), units m^2, m rad, rad^2.
+
+        :param mean: the pose ``(x, y, theta)`` (m, m, rad) to take the deviations from; by
+            default :meth:`mean`.
+
+        Two-pass (the mean first, then the sums of products of the deviations from it), so a
+        cloud far from the origin keeps an accurate covariance. This pass runs in blocks of
+        ``BLOCK_SIZE`` particles on cache-sized scratch and sums each product in float64,
+        pairwise within a block and across blocks, with no full-size temporary.
+        """
+        if mean is None:
+            mean = self.mean()
+        center = np.asarray(mean, dtype=np.float64).reshape(3, 1)
+        poses = self.poses
+        count = poses.shape[0]
+        # per block: the sums of dx dx, dx dy, dx dtheta, dy dy, dy dtheta, dtheta dtheta
+        partial = np.empty((6, _block_count(count)))
+        with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud gives inf/NaN
+            for index, block in enumerate(blocks(count)):
+                size = block.stop - block.start
+                deviations = scratch('estimate_deviations', (3, size))
+                np.subtract(poses[block].T, center, out=deviations)  # contiguous rows
+                dx, dy, dtheta = deviations
+                wrap_into(dtheta, dtheta)  # wrap_angle, bit for bit
+                # one product at a time into one buffer: fewer bytes through the cache than
+                # all six at once, which measured slower
+                product = scratch('estimate_product', size)
+                partial[0, index] = np.add.reduce(np.square(dx, out=product))
+                partial[1, index] = np.add.reduce(np.multiply(dx, dy, out=product))
+                partial[2, index] = np.add.reduce(np.multiply(dx, dtheta, out=product))
+                partial[3, index] = np.add.reduce(np.square(dy, out=product))
+                partial[4, index] = np.add.reduce(np.multiply(dy, dtheta, out=product))
+                partial[5, index] = np.add.reduce(np.square(dtheta, out=product))
+            total = np.add.reduce(partial, axis=1)
+            total /= count
+        xx, xy, xt, yy, yt, tt = total.tolist()
+        return np.array([[xx, xy, xt], [xy, yy, yt], [xt, yt, tt]])

@@ -1,0 +1,114 @@
+"""
+Drawing the next motion update's random numbers while the robot drives (numpy only).
+
+This is the one explanation of the noise prefetch; the engine and the node point here.
+
+The random numbers are the floor of a sampler's cost (three normals per particle, about 11 ns
+each on one core). Between two updates a node sits idle for tens of milliseconds, and numpy's
+generators release the GIL, so :class:`NoisePrefetcher` draws the next update's noise on a
+worker thread after each update: the next update then only does the arithmetic.
+
+When to start: :meth:`NoisePrefetcher.start` begins at once. A node instead calls
+:meth:`~NoisePrefetcher.request` after each sampler call and
+:meth:`~NoisePrefetcher.start_requested` once the cloud is published: on a machine with few
+cores the worker would otherwise compete with encoding and sending the cloud (and with its
+subscribers) and lengthen the odometry-to-cloud latency. A request that is never started, or
+that a newer one replaces (several sampler calls in one update), costs nothing: its call draws
+inline, and no random number was drawn for it.
+
+Determinism: the prefetcher owns its generator and draws strictly one block per sampler call,
+in call order, with the particle count and distribution of the call before. When the next call
+needs something else (the count or distribution changed), the prefetched block is dropped and
+the generator is rewound to where it was before that block, so the call draws exactly what it
+would have drawn without a prefetcher: results never depend on thread timing or on whether
+prefetching is on, nor on whether, or when, a request was started.
+"""
+
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any, List, Mapping, Optional, Tuple
+
+import numpy as np
+import numpy.typing as npt
+
+from ._kernels import draw_sampler_noise
+
+
+class NoisePrefetcher:
+    """Standardised sampler noise from one generator, drawn one call ahead on a thread."""
+
+    def __init__(self, rng: np.random.Generator, enabled: bool = True) -> None:
+        self.rng = rng
+        self.enabled = enabled
+        self._executor: Optional[ThreadPoolExecutor] = None
+        self._pending: Optional[
+            Tuple[Tuple[int, str], 'Future[npt.NDArray[np.float64]]', Mapping[str, Any]]] = None
+        self._requested: Optional[Tuple[int, str]] = None  # (count, distribution) not started
+        self._buffers: List[npt.NDArray[np.float64]] = [np.empty(0), np.empty(0)]
+        self._next_buffer = 0
+        self.hits = 0
+        self.misses = 0
+
+    def take(self, count: int, distribution: str) -> Optional[npt.NDArray[np.float64]]:
+        """
+        Return the prefetched noise for a call on ``count`` particles, or None.
+
+        None means: draw inline from :attr:`rng` (nothing was prefetched, or it was drawn for
+        another count or distribution and has been dropped). A request not started by now is
+        dropped: it was for this call.
+        """
+        self._requested = None
+        if self._pending is None:
+            return None
+        key, future, state_before = self._pending
+        self._pending = None
+        noise = future.result()  # usually done long ago; waiting keeps the order exact
+        if key == (count, distribution):
+            self.hits += 1
+            return noise
+        self.misses += 1
+        self.rng.bit_generator.state = state_before  # as if it had never been drawn
+        return None
+
+    def start(self, count: int, distribution: str) -> None:
+        """Begin drawing the noise of the next call, assumed like this one, in the background."""
+        if not self.enabled:
+            return
+        if self._pending is not None:  # never two draws at once: the order must be exact
+            self.take(-1, '')
+        buffer = self._buffers[self._next_buffer]
+        if buffer.shape[0] != 3 * count:
+            buffer = self._buffers[self._next_buffer] = np.empty(3 * count)
+        self._next_buffer ^= 1  # the other buffer may still be in use by the caller
+        if self._executor is None:
+            self._executor = ThreadPoolExecutor(max_workers=1,
+                                                thread_name_prefix='noise-prefetch')
+        state_before = self.rng.bit_generator.state
+        future = self._executor.submit(draw_sampler_noise, self.rng, distribution, count,
+                                       buffer)
+        self._pending = ((count, distribution), future, state_before)
+
+    def request(self, count: int, distribution: str) -> None:
+        """
+        Note the noise of the next call, assumed like this one, for :meth:`start_requested`.
+
+        Nothing is drawn yet, so a newer request simply replaces this one.
+        """
+        self._requested = (count, distribution)
+
+    def start_requested(self) -> bool:
+        """Begin drawing the requested noise (see :meth:`start`); return whether it began."""
+        if self._requested is None or not self.enabled:
+            return False
+        count, distribution = self._requested
+        self._requested = None
+        self.start(count, distribution)
+        return True
+
+    def close(self) -> None:
+        """Stop the worker thread (pending noise and an unstarted request are dropped)."""
+        self._requested = None
+        if self._pending is not None:
+            self.take(-1, '')  # waits, then rewinds: an unused block leaves no trace
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None

@@ -1,0 +1,135 @@
+"""
+What shapes the prediction: the registry of motion models and :class:`PredictorConfig`.
+
+A model is named once, here: the parameter ``model`` takes one of :data:`MODELS`' keys, and
+every other place asks the :class:`MotionModel` (its alphas, whether it runs on the time grid
+of velocity commands) instead of comparing the name.
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import Dict, Tuple, Type, Union
+
+from ..core.alphas import OdometryAlphas, VelocityAlphas
+from ..core.noise import check_distribution
+from ..core.particles import MAX_PARTICLES
+
+Alphas = Union[OdometryAlphas, VelocityAlphas]
+
+
+@dataclass(frozen=True)
+class MotionModel:
+    """
+    One motion model the predictor can run.
+
+    :param name: the value of the ``model`` parameter.
+    :param alphas: the class of its noise parameters (its ``MODEL`` is ``name``).
+    :param on_time_grid: updates fall on the grid ``k / update_rate`` and integrate velocity
+        commands (Table 5.3); otherwise they are gated by the odometry's motion (Table 5.6).
+    :param table: the book's table of its sampler.
+    """
+
+    name: str
+    alphas: Type[Alphas]
+    on_time_grid: bool
+    table: str
+
+
+ODOMETRY = MotionModel('odometry', OdometryAlphas, on_time_grid=False, table='Table 5.6')
+VELOCITY = MotionModel('velocity', VelocityAlphas, on_time_grid=True, table='Table 5.3')
+#: Every model by its parameter value (a new model joins here).
+MODELS: Dict[str, MotionModel] = {model.name: model for model in (ODOMETRY, VELOCITY)}
+#: Where the velocity model takes its velocities from: commands, or the odometry's twist.
+VELOCITY_SOURCES = ('cmd_vel', 'odom')
+#: Inputs beyond this magnitude (m, m/s, rad/s) are nonsense for any robot (2.6 times the
+#: distance to the Moon, faster than light) and are rejected like non-finite ones: they would
+#: only make clouds whose numbers mean nothing (and whose covariance overflows float64).
+MAX_INPUT_MAGNITUDE = 1.0e9
+
+
+def motion_model(name: str) -> MotionModel:
+    """Return the registered model called ``name``, else raise ``ValueError``."""
+    try:
+        return MODELS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f'model must be one of {tuple(MODELS)}, got {name!r}') from None
+
+
+@dataclass(frozen=True)
+class PredictorConfig:
+    """
+    Everything that shapes the prediction; validated as a whole by :meth:`validate`.
+
+    Units: metres, radians, seconds, Hz. Defaults follow Nav2 AMCL where it has the setting.
+    """
+
+    model: str = ODOMETRY.name
+    odometry_alphas: OdometryAlphas = field(
+        default_factory=lambda: OdometryAlphas(0.2, 0.2, 0.2, 0.2))
+    velocity_alphas: VelocityAlphas = field(
+        default_factory=lambda: VelocityAlphas(0.1, 0.05, 0.05, 0.1, 0.02, 0.02))
+    distribution: str = 'normal'
+    min_translation: float = 0.01
+    fold_reverse: bool = True
+    update_min_d: float = 0.25
+    update_min_a: float = 0.2
+    velocity_source: str = 'cmd_vel'
+    update_rate: float = 10.0
+    cmd_vel_timeout: float = 0.5
+    num_particles: int = 2000
+    initial_pose: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    initial_cov: Tuple[float, float, float] = (0.25, 0.25, 0.0685)
+    initial_pose_from_odom: bool = True
+    random_seed: int = -1
+    max_odom_jump_distance: float = 1.0
+    max_odom_jump_angle: float = math.pi / 2
+    fast_trig: bool = False
+    prefetch_noise: bool = True
+
+    def validate(self) -> 'PredictorConfig':
+        """Return ``self`` if every field is legal, else raise ``ValueError`` naming it."""
+        motion_model(self.model)
+        if self.velocity_source not in VELOCITY_SOURCES:
+            raise ValueError(f'velocity source must be one of {VELOCITY_SOURCES}, '
+                             f'got {self.velocity_source!r}')
+        check_distribution(self.distribution)
+        OdometryAlphas.coerce(self.odometry_alphas)
+        VelocityAlphas.coerce(self.velocity_alphas)
+        nonnegative = ('min_translation', 'update_min_d', 'update_min_a', 'cmd_vel_timeout')
+        for name in nonnegative:
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0.0:
+                raise ValueError(f'{name} must be finite and >= 0, got {value}')
+        for name in ('update_rate', 'max_odom_jump_distance', 'max_odom_jump_angle'):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0.0:
+                raise ValueError(f'{name} must be finite and > 0, got {value}')
+        if not 1 <= self.num_particles <= MAX_PARTICLES:
+            raise ValueError(f'num_particles must be in [1, {MAX_PARTICLES}], '
+                             f'got {self.num_particles}')
+        if len(self.initial_pose) != 3 or not all(map(math.isfinite, self.initial_pose)):
+            raise ValueError('initial_pose must be 3 finite numbers (x, y, yaw)')
+        if len(self.initial_cov) != 3 or not all(
+                math.isfinite(c) and c >= 0.0 for c in self.initial_cov):
+            raise ValueError('initial_cov must be 3 finite numbers >= 0 (xx, yy, aa)')
+        return self
+
+    @property
+    def motion(self) -> MotionModel:
+        """Return the active model (raises ``ValueError`` for an unknown name)."""
+        return motion_model(self.model)
+
+    @property
+    def sampler_alphas(self) -> Alphas:
+        """Alphas of the active model."""
+        return self.velocity_alphas if self.motion.on_time_grid else self.odometry_alphas
+
+    @property
+    def uses_commands(self) -> bool:
+        """Whether velocity commands (``cmd_vel``) move the cloud."""
+        return self.motion.on_time_grid and self.velocity_source == 'cmd_vel'
+
+    @property
+    def uses_odometry_twist(self) -> bool:
+        """Whether the odometry's twist is the velocity model's input."""
+        return self.motion.on_time_grid and self.velocity_source == 'odom'

@@ -1,0 +1,416 @@
+"""
+The prediction engine shared by the ROS node and the offline bag processor (numpy only).
+
+:class:`MotionPredictor` owns the particle set and turns a stream of timestamped odometry and
+velocity commands into motion updates, with the gating, timing and fault handling that a real
+robot needs. The node and the offline mode feed it the same events in the same order, so for
+the same seed they compute bit-identical clouds. Times are float seconds on one clock (message
+stamps, or the node clock for unstamped commands).
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import Dict, List, Optional
+
+import numpy as np
+import numpy.typing as npt
+
+from ..core.angles import wrap_angle
+from ..core.odometry_model import sample_motion_model_odometry
+from ..core.particles import ParticleSet
+from ..core.prefetch import NoisePrefetcher
+from ..core.velocity_model import sample_motion_model_velocity, velocity_variances
+from .config import MAX_INPUT_MAGNITUDE, PredictorConfig
+from .gates import Command, command_pieces, first_grid_index, gate_passed, is_odometry_jump
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass
+class Outcome:
+    """What one event did: motion updates applied (their stamps), and what was rejected."""
+
+    update_stamps: List[float] = field(default_factory=list)
+    rejected: Optional[str] = None  # a short kind, e.g. 'non_finite_odometry'
+    reset: Optional[str] = None  # why the odometry reference or the cloud was reset
+    detail: str = ''
+
+    @property
+    def updated(self) -> bool:
+        """Whether at least one motion update was applied."""
+        return bool(self.update_stamps)
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class MotionPredictor:
+    """
+    Particle prediction from odometry (Table 5.6) or velocity commands (Table 5.3).
+
+    Odometry model: consecutive odometry poses are integrated until the robot moved more than
+    ``update_min_d`` or turned more than ``update_min_a`` since the last update (so the cloud's
+    spread does not depend on the odometry rate), then one update is applied with
+    ``u_t = (pose at last update, pose now)``.
+
+    Velocity model: updates fall on a fixed grid of times ``k / update_rate``; each applies the
+    piecewise-constant command history over its interval (a command older than
+    ``cmd_vel_timeout`` counts as a stop). A grid time is processed once an event at or after it
+    arrives (:meth:`advance`), so the result depends on the events, not on when a timer fired.
+
+    Faults: non-finite input is rejected, and so are positions and velocities beyond
+    :data:`MAX_INPUT_MAGNITUDE` or whose noise variance overflows; time going backwards (a
+    restarted or looped source) re-initialises the cloud; time order is checked per stream
+    (odometry, commands), because the streams interleave: an odometry message stamped at
+    measurement time routinely arrives after a command stamped on receipt. An odometry jump
+    larger than ``max_odom_jump_distance`` / ``max_odom_jump_angle`` in one message (an
+    odometry reset) re-anchors the odometry without moving the particles. A cloud that an
+    update left non-finite (an overflow the checks above did not foresee) is re-drawn as by
+    :meth:`reset`, so the node never stays silent.
+
+    Noise prefetch (``prefetch_noise``, :mod:`motion_model_ros.core.prefetch`): started after
+    each sampler call, or with :attr:`defer_prefetch` at :meth:`start_prefetch`.
+    """
+
+    def __init__(self, config: PredictorConfig) -> None:
+        self.config = config.validate()
+        seed = None if config.random_seed < 0 else config.random_seed
+        # two streams from one seed: initialisation and resampling, and the samplers' noise
+        # (drawn ahead on a thread, so it must not share a generator with anything else)
+        init_seed, noise_seed = np.random.SeedSequence(seed).spawn(2)
+        self.rng = np.random.default_rng(init_seed)
+        self._noise = NoisePrefetcher(np.random.default_rng(noise_seed),
+                                      enabled=config.prefetch_noise)
+        self._defer_prefetch = False
+        self.particles = self._initial_cloud(config.initial_pose)
+        self.update_count = 0
+        self.last_update_stamp: Optional[float] = None
+        self._cloud_anchored = not config.initial_pose_from_odom
+        self._odom_reference: Optional[FloatArray] = None  # pose at the last odometry update
+        self._odom_last: Optional[FloatArray] = None
+        self._odom_last_stamp: Optional[float] = None
+        self._last_stamp: Optional[float] = None  # newest event time seen (all streams)
+        self._stream_stamps: Dict[str, float] = {}  # newest event time per stream
+        self._commands: List[Command] = []
+        self._next_tick: Optional[int] = None  # index k of the next grid time k / rate
+        self._interval_start = 0.0
+        # after a reconfiguration: the time up to which motion was already applied, so that
+        # the kept command is not applied a second time over the past
+        self._grid_from: Optional[float] = None
+
+    # --- configuration ---------------------------------------------------------------------
+
+    def _initial_cloud(self, mean: npt.ArrayLike) -> ParticleSet:
+        covariance = np.diag(np.asarray(self.config.initial_cov, dtype=np.float64))
+        return ParticleSet.from_gaussian(mean, covariance, self.config.num_particles,
+                                         self.rng)
+
+    def reconfigure(self, config: PredictorConfig) -> None:
+        """
+        Switch to a validated new configuration; takes effect at the next update.
+
+        A new ``num_particles`` resamples the current cloud uniformly (keeping the belief); a
+        model, source or rate switch restarts the bookkeeping (odometry reference; velocity grid
+        from the time up to which motion was applied, so no command is applied twice).
+        """
+        config.validate()
+        old = self.config
+        self.config = config
+        self._noise.enabled = config.prefetch_noise
+        if config.num_particles != len(self.particles):
+            picks = self.rng.integers(0, len(self.particles), config.num_particles)
+            self.particles = ParticleSet(self.particles.poses[picks])
+        if (config.model != old.model or config.update_rate != old.update_rate
+                or config.velocity_source != old.velocity_source):
+            self._odom_reference = self._odom_last
+            running = old.motion.on_time_grid and self._next_tick is not None
+            self._grid_from = self._interval_start if running else self._last_stamp
+            self._next_tick = None
+            self._commands = self._commands[-1:]
+
+    def close(self) -> None:
+        """Stop the noise prefetch thread (the predictor stays usable, drawing inline)."""
+        self._noise.close()
+
+    # --- noise prefetch --------------------------------------------------------------------
+
+    @property
+    def defer_prefetch(self) -> bool:
+        """
+        Whether the next sampler call's noise waits for :meth:`start_prefetch` (default False).
+
+        False: the prefetch starts right after each sampler call (for callers that drive the
+        engine directly). True: it is only requested then, and a call that follows without
+        :meth:`start_prefetch` draws inline. Switching back to False starts a waiting request.
+        """
+        return self._defer_prefetch
+
+    @defer_prefetch.setter
+    def defer_prefetch(self, defer: bool) -> None:
+        self._defer_prefetch = bool(defer)
+        if not self._defer_prefetch:
+            self._noise.start_requested()  # whoever was to start it no longer will
+
+    def start_prefetch(self) -> bool:
+        """
+        Start drawing the next sampler call's noise on the worker thread, if it was deferred.
+
+        Call it once the work that must not compete with the worker is done (publishing the
+        cloud). Idempotent: a no-op when nothing waits (no update since, prefetch off, or not
+        deferred). Return whether a draw was started.
+        """
+        return self._noise.start_requested()
+
+    def _prefetch_after_sampler(self, count: int, distribution: str) -> None:
+        # the next call is assumed like this one (same count and distribution)
+        if self._defer_prefetch:
+            self._noise.request(count, distribution)
+        else:
+            self._noise.start(count, distribution)
+
+    def initialize(self, mean: npt.ArrayLike, covariance: npt.ArrayLike) -> None:
+        """Re-draw the cloud from a Gaussian (``mean`` (3,), ``covariance`` 3x3, validated)."""
+        self.particles = ParticleSet.from_gaussian(mean, covariance, self.config.num_particles,
+                                                   self.rng)
+        self._cloud_anchored = True
+        self._odom_reference = self._odom_last
+
+    def reset(self) -> None:
+        """Re-draw the cloud around the initial pose (or the latest odometry pose)."""
+        if self.config.initial_pose_from_odom:
+            if self._odom_last is None:
+                self._cloud_anchored = False  # wait for the first odometry pose
+                self.particles = self._initial_cloud(self.config.initial_pose)
+                return
+            mean: npt.ArrayLike = self._odom_last
+        else:
+            mean = self.config.initial_pose
+        self.initialize(mean, np.diag(self.config.initial_cov))
+
+    # --- events ----------------------------------------------------------------------------
+
+    def _time_ok(self, stamp: float, outcome: Outcome, stream: str) -> bool:
+        if not math.isfinite(stamp):
+            outcome.rejected = 'non_finite_stamp'
+            return False
+        previous = self._stream_stamps.get(stream)
+        if previous is not None and stamp < previous:
+            outcome.reset = 'time_went_backwards'
+            outcome.detail = f'{stream} stamp {stamp:.6f} s < previous {previous:.6f} s'
+            self._restart_after_time_jump()
+        self._stream_stamps[stream] = stamp
+        if self._last_stamp is None or stamp > self._last_stamp:
+            self._last_stamp = stamp
+        return True
+
+    def _restart_after_time_jump(self) -> None:
+        # every stream starts afresh: a looped bag rewinds them all, and a second reset when
+        # the other stream's first rewound message arrives would throw away its motion
+        self._stream_stamps = {}
+        self._last_stamp = None
+        self._odom_reference = None
+        self._odom_last = None
+        self._odom_last_stamp = None
+        self._commands = []
+        self._next_tick = None
+        self._grid_from = None
+        self.reset()
+
+    def handle_odometry(self, stamp: float, x: float, y: float, yaw: float,
+                        v: float = 0.0, omega: float = 0.0) -> Outcome:
+        """Take one odometry message: pose ``(x, y, yaw)`` (m, rad), twist ``(v, omega)``."""
+        outcome = Outcome()
+        if not _finite(x, y, yaw):
+            outcome.rejected = 'non_finite_odometry_pose'
+            return outcome
+        if abs(x) > MAX_INPUT_MAGNITUDE or abs(y) > MAX_INPUT_MAGNITUDE:
+            outcome.rejected = 'odometry_pose_out_of_range'
+            outcome.detail = f'x={x:g} m, y={y:g} m'
+            return outcome
+        if not self._time_ok(stamp, outcome, 'odometry'):
+            return outcome
+        pose = np.array([x, y, wrap_angle(yaw)])
+        if not self._cloud_anchored:
+            self.initialize(pose, np.diag(self.config.initial_cov))
+            outcome.reset = outcome.reset or 'initialized_from_odometry'
+        if self._odom_last is not None:
+            step = pose - self._odom_last
+            if is_odometry_jump(math.hypot(step[0], step[1]), abs(wrap_angle(step[2])),
+                                self.config.max_odom_jump_distance,
+                                self.config.max_odom_jump_angle):
+                outcome.reset = 'odometry_jump'
+                outcome.detail = (f'moved {math.hypot(step[0], step[1]):.3f} m, '
+                                  f'{abs(wrap_angle(step[2])):.3f} rad in one message')
+                self._odom_reference = pose
+        self._odom_last = pose
+        self._odom_last_stamp = stamp
+        if self._odom_reference is None:
+            self._odom_reference = pose
+        if self.config.uses_odometry_twist:
+            if not _finite(v, omega):
+                outcome.rejected = 'non_finite_odometry_twist'
+            elif not self._control_ok(v, omega):
+                outcome.rejected = 'control_too_large'
+                outcome.detail = f'odometry twist v={v:g} m/s, omega={omega:g} rad/s'
+            else:
+                self._record_command(stamp, v, omega)
+        if self.config.motion.on_time_grid:
+            self._advance_velocity(stamp, outcome)
+        else:
+            self._odometry_update(stamp, outcome)
+        return outcome
+
+    def handle_command(self, stamp: float, v: float, omega: float) -> Outcome:
+        """Take one velocity command ``(v, omega)`` (m/s, rad/s) valid from ``stamp`` on."""
+        outcome = Outcome()
+        if not _finite(v, omega):
+            outcome.rejected = 'non_finite_command'
+            return outcome
+        if not self._time_ok(stamp, outcome, 'command'):
+            return outcome
+        if self.config.uses_commands:
+            if self._control_ok(v, omega):
+                self._record_command(stamp, v, omega)
+            else:
+                outcome.rejected = 'control_too_large'
+                outcome.detail = f'command v={v:g} m/s, omega={omega:g} rad/s'
+            self._advance_velocity(stamp, outcome)
+        return outcome
+
+    def advance(self, now: float) -> Outcome:
+        """Process the velocity model's grid times up to ``now`` (call it from a timer)."""
+        outcome = Outcome()
+        if not self.config.motion.on_time_grid or not math.isfinite(now):
+            return outcome
+        if self._last_stamp is not None and now < self._last_stamp:
+            return outcome  # a timer behind the newest message: nothing to do yet
+        self._advance_velocity(now, outcome)
+        return outcome
+
+    # --- odometry model --------------------------------------------------------------------
+
+    def _odometry_update(self, stamp: float, outcome: Outcome) -> None:
+        reference, pose = self._odom_reference, self._odom_last
+        assert reference is not None and pose is not None  # set by handle_odometry
+        moved = math.hypot(pose[0] - reference[0], pose[1] - reference[1])
+        turned = abs(wrap_angle(pose[2] - reference[2]))
+        if not gate_passed(moved, turned, self.config.update_min_d, self.config.update_min_a):
+            return
+        config = self.config
+        count = len(self.particles)
+        sample_motion_model_odometry(
+            np.stack([reference, pose]), self.particles.poses, config.odometry_alphas,
+            self._noise.rng, config.distribution, min_translation=config.min_translation,
+            fold_reverse=config.fold_reverse, out=self.particles.poses, check_finite=False,
+            fast_trig=config.fast_trig,
+            prepared_noise=self._noise.take(count, config.distribution))
+        self._prefetch_after_sampler(count, config.distribution)
+        self._odom_reference = pose
+        self._applied(stamp, outcome)
+
+    def _applied(self, stamp: float, outcome: Outcome) -> None:
+        if not np.isfinite(self.particles.poses).all():
+            outcome.reset = 'non_finite_cloud'
+            outcome.detail = 'the update overflowed: cloud re-drawn'
+            self.reset()
+        self.update_count += 1
+        self.last_update_stamp = stamp
+        outcome.update_stamps.append(stamp)
+
+    # --- velocity model --------------------------------------------------------------------
+
+    def _control_ok(self, v: float, omega: float) -> bool:
+        """Whether ``(v, omega)`` is within range and its noise variances are finite."""
+        if abs(v) > MAX_INPUT_MAGNITUDE or abs(omega) > MAX_INPUT_MAGNITUDE:
+            return False
+        with np.errstate(over='ignore', invalid='ignore'):  # alphas beyond the node's range
+            return all(math.isfinite(float(variance)) for variance in
+                       velocity_variances(v, omega, self.config.velocity_alphas))
+
+    def _record_command(self, stamp: float, v: float, omega: float) -> None:
+        self._commands.append((stamp, float(v), float(omega)))
+
+    def _advance_velocity(self, now: float, outcome: Outcome) -> None:
+        rate = self.config.update_rate
+        if self._next_tick is None:
+            if not self._commands:
+                return
+            start = self._commands[0][0]
+            if self._grid_from is not None and self._grid_from > start:
+                start = self._grid_from
+            self._next_tick = first_grid_index(start, rate)
+            self._interval_start = start
+        while not self._skip_idle_ticks(now) and self._next_tick / rate <= now:
+            tick_time = self._next_tick / rate
+            self._velocity_interval(self._interval_start, tick_time, outcome)
+            self._interval_start = tick_time
+            self._next_tick += 1
+
+    def _skip_idle_ticks(self, now: float) -> bool:
+        """
+        Jump over the grid times up to ``now`` at which no command is in force.
+
+        They would apply nothing (and draw no random numbers), so the result is the same as
+        stepping through them; but a clock that jumps ahead (a /clock that starts at a bag's
+        epoch stamps, hours of standstill, a stamp in the far future) would otherwise cost one
+        loop pass per grid time. The idle stretch ends at ``now`` or at the next command stamped
+        after the current interval's start, whichever is first. Return whether no grid time up
+        to ``now`` is left to process.
+        """
+        commands = self._commands
+        start = self._interval_start
+        timeout = self.config.cmd_vel_timeout
+        upcoming = now
+        for stamp, _, _ in commands:
+            if stamp <= start < stamp + timeout:
+                return False  # a command may be in force
+            if start < stamp < upcoming:
+                upcoming = stamp
+        rate = self.config.update_rate
+        last = math.floor(upcoming * rate)  # largest k with k / rate <= upcoming (rounding)
+        while (last + 1) / rate <= upcoming:
+            last += 1
+        while last / rate > upcoming:
+            last -= 1
+        assert self._next_tick is not None  # the grid has started
+        if last < self._next_tick:
+            return False
+        self._interval_start = last / rate
+        self._next_tick = last + 1
+        keep_from = 0  # as _velocity_interval prunes: the commands that ended before are gone
+        for index, (stamp, _, _) in enumerate(commands):
+            if stamp <= self._interval_start:
+                keep_from = index
+        del commands[:keep_from]
+        return self._next_tick / rate > now
+
+    def _velocity_interval(self, start: float, end: float, outcome: Outcome) -> None:
+        """Apply the commands in force over ``[start, end)`` as constant-velocity pieces."""
+        commands = self._commands
+        pieces = command_pieces(commands, start, end, self.config.cmd_vel_timeout)
+        # drop the commands that ended before this interval's end (bounded memory)
+        keep_from = 0
+        for index, (stamp, _, _) in enumerate(commands):
+            if stamp <= end:
+                keep_from = index
+        del commands[:keep_from]
+        if not pieces:
+            return  # standing still: nothing moved, so there is no new cloud
+        config = self.config
+        count = len(self.particles)
+        applied = False
+        for control, dt in pieces:
+            if not self._control_ok(*control):  # recorded before an alpha change
+                outcome.rejected = 'control_too_large'
+                outcome.detail = f'command v={control[0]:g} m/s, omega={control[1]:g} rad/s'
+                continue
+            applied = True
+            sample_motion_model_velocity(
+                control, self.particles.poses, dt, config.velocity_alphas, self._noise.rng,
+                config.distribution, out=self.particles.poses, check_finite=False,
+                fast_trig=config.fast_trig,
+                prepared_noise=self._noise.take(count, config.distribution))
+            self._prefetch_after_sampler(count, config.distribution)
+        if applied:
+            self._applied(end, outcome)

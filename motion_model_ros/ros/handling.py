@@ -1,0 +1,205 @@
+"""
+The node's handling of its inputs, without rclpy: one copy for the node and the offline mode.
+
+:class:`MessageHandler` turns messages (rclpy's or rosbags' objects: fields are read by
+attribute) into :class:`~motion_model_ros.engine.predictor.MotionPredictor` calls and cloud
+requests;
+:func:`encode_cloud` and :func:`encode_estimate` are what gets published. ``node`` wires
+them to subscriptions, timers and publishers; ``bags.offline`` to a bag reader and writer. The
+online and offline clouds are the same bytes because this is the only copy.
+"""
+
+import contextlib
+from typing import Any, Callable, Optional, Tuple
+
+from . import messages
+from ..engine.predictor import MotionPredictor, Outcome
+from .cdr import encode_pose_array, encode_pose_with_covariance_stamped
+from .messages import NS, Stamp
+
+
+def clock_reading(nanoseconds: int) -> Tuple[float, Stamp]:
+    """Return a clock time in ns as the node's ``_now`` does: ``(seconds, (sec, nanosec))``."""
+    sec, nanosec = divmod(int(nanoseconds), NS)
+    return nanoseconds / 1e9, (sec, nanosec)
+
+
+class MessageHandler:
+    """
+    The node's handling of its inputs, ROS-free: messages in, engine calls, cloud requests out.
+
+    This is what ``MotionModelNode`` does in ``_on_odometry``, ``_on_twist``,
+    ``_on_twist_stamped``, ``_stamp_of``, ``_on_timer``, ``_on_initial_pose``, ``_on_reset`` and
+    ``_handle``, written against callbacks so that the node and the offline mode run one copy:
+
+    :param engine: the prediction engine.
+    :param frame_id: ``global_frame_id``: the frame of the cloud and of accepted initial poses.
+    :param now: the clock, returning ``(seconds, (sec, nanosec))``: the node clock online, the
+        bag's record time offline.
+    :param publish: called with the stamp of a cloud to publish (the particles as they are at
+        the call).
+    :param warn: called with ``(kind, detail)`` of a rejected or unusual input (the node's
+        throttled warnings).
+    :param info: called with an informational log line.
+    :param defer_prefetch: set the engine's ``defer_prefetch``: the next update's noise is
+        drawn only after :meth:`handle` has requested the cloud
+        (:mod:`motion_model_ros.core.prefetch` says why).
+
+    Messages are read by attribute (rclpy and rosbags messages alike).
+    """
+
+    def __init__(self, engine: MotionPredictor, frame_id: str,
+                 now: Callable[[], Tuple[float, Stamp]], publish: Callable[[Stamp], None],
+                 warn: Callable[[str, str], None] = lambda kind, detail: None,
+                 info: Callable[[str], None] = lambda text: None,
+                 defer_prefetch: bool = True) -> None:
+        self.engine = engine
+        engine.defer_prefetch = defer_prefetch
+        self.frame_id = frame_id
+        self.now = now
+        self.publish = publish
+        self.warn = warn
+        self.info = info
+        self.updates = 0  # motion updates applied
+
+    def start(self) -> None:
+        """Publish the initial cloud unless it waits for the first odometry pose."""
+        if not self.engine.config.initial_pose_from_odom:
+            self.publish(self.now()[1])  # transient local: late joiners get the estimate
+
+    def odometry(self, msg: Any) -> None:
+        """Handle a ``nav_msgs/Odometry``."""
+        try:
+            event = messages.odometry_event(msg)
+        except messages.InvalidOrientation as error:
+            self.warn('invalid_quaternion', str(error))
+            return
+        seconds, stamp = self.stamp_of(msg)
+        self.handle(self.engine.handle_odometry(seconds, *event[1:]), seconds, stamp)
+
+    def twist(self, msg: Any) -> None:
+        """Handle a ``geometry_msgs/Twist``: it has no stamp and holds from its receipt on."""
+        seconds, stamp = self.now()
+        self.handle(self.engine.handle_command(seconds, *messages.twist_command(msg)),
+                    seconds, stamp)
+
+    def twist_stamped(self, msg: Any) -> None:
+        """Handle a ``geometry_msgs/TwistStamped``."""
+        _, v, omega = messages.twist_stamped_command(msg)
+        seconds, stamp = self.stamp_of(msg)
+        self.handle(self.engine.handle_command(seconds, v, omega), seconds, stamp)
+
+    def stamp_of(self, msg: Any) -> Tuple[float, Stamp]:
+        """Return the header stamp of ``msg`` (s, and exact), or the receipt time if unset."""
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if stamp == (0, 0):  # many drivers leave the header empty: 0 is no time
+            self.warn('zero_stamp', '')
+            return self.now()
+        if stamp[1] >= NS:  # not canonical: echo the same instant canonically
+            stamp = divmod(stamp[0] * NS + stamp[1], NS)
+        return messages.stamp_to_seconds(msg.header.stamp), stamp
+
+    def timer(self, period: float) -> None:
+        """
+        Advance the velocity grid to one ``period`` (s) behind the clock (the node's timer).
+
+        A grid time is processed by the messages around it while they flow (they may arrive a
+        little late); the timer takes over when they stop.
+        """
+        seconds, _ = self.now()
+        self.handle(self.engine.advance(seconds - period), None, None)
+
+    def initial_pose(self, msg: Any) -> None:
+        """Handle a ``geometry_msgs/PoseWithCovarianceStamped`` on ``initialpose``."""
+        try:
+            frame_id, mean, cov = messages.initial_pose_event(msg)
+        except ValueError as error:
+            self.warn('initialpose_invalid', str(error))
+            return
+        if frame_id and frame_id != self.frame_id:
+            self.warn('initialpose_frame', f"frame '{frame_id}', expected '{self.frame_id}'")
+            return
+        try:
+            self.engine.initialize(mean, cov)
+        except ValueError as error:
+            self.warn('initialpose_invalid', str(error))
+            return
+        self.info(f'initial pose ({mean[0]:.3f} m, {mean[1]:.3f} m, {mean[2]:.3f} rad): '
+                  'cloud re-drawn')
+        self.publish(self.now()[1])
+
+    def reset(self) -> str:
+        """Re-draw the cloud (the ``~/reset`` service); return the service's message."""
+        self.engine.reset()
+        self.publish(self.now()[1])
+        return f'cloud of {len(self.engine.particles)} particles re-drawn'
+
+    def handle(self, outcome: Outcome, event_seconds: Optional[float],
+               event_stamp: Optional[Stamp]) -> None:
+        """
+        Report what the engine rejected or reset, and request a changed cloud.
+
+        Then start the noise prefetch of the next update (with ``max_publish_rate`` a cloud held
+        back goes out later, from the node's timer, and may then overlap the draw).
+        """
+        try:
+            self._report_and_publish(outcome, event_seconds, event_stamp)
+        except BaseException:
+            # even when publishing failed (else the next update draws inline), but the
+            # publishing error is the one to report
+            with contextlib.suppress(Exception):
+                self.engine.start_prefetch()
+            raise
+        self.engine.start_prefetch()
+
+    def _report_and_publish(self, outcome: Outcome, event_seconds: Optional[float],
+                            event_stamp: Optional[Stamp]) -> None:
+        if outcome.rejected:
+            self.warn(outcome.rejected, outcome.detail)
+        if outcome.reset == 'initialized_from_odometry':
+            self.info('cloud initialised at the first odometry pose')
+        elif outcome.reset:
+            self.warn(outcome.reset, outcome.detail)
+        if outcome.updated:
+            self.updates += len(outcome.update_stamps)
+            seconds = outcome.update_stamps[-1]
+            # echo the message's own stamp exactly when it triggered the update
+            stamp = (event_stamp if seconds == event_seconds and event_stamp is not None
+                     else messages.seconds_to_stamp(seconds))
+            self.publish(stamp)
+        elif outcome.reset in REDRAWS and event_stamp is not None:
+            self.publish(event_stamp)
+
+
+#: Engine resets after which the cloud differs from the last one published.
+REDRAWS = ('initialized_from_odometry', 'time_went_backwards')
+
+
+def encode_cloud(engine: MotionPredictor, frame_id: str, max_poses: int, stamp: Stamp) -> bytes:
+    """
+    Return the engine's particles as the node publishes them: a serialised PoseArray.
+
+    Thinned evenly to at most ``max_poses`` (``max_published_poses``; 0 = all), with the
+    engine's ``fast_trig`` setting for the quaternions.
+
+    :raises ValueError: the cloud cannot be encoded (e.g. not finite).
+    """
+    poses = engine.particles.poses
+    picks = messages.decimation_indices(len(poses), max_poses)
+    return encode_pose_array(poses if picks is None else poses[picks], frame_id, *stamp,
+                             fast_trig=engine.config.fast_trig)
+
+
+def encode_estimate(engine: MotionPredictor, frame_id: str, stamp: Stamp) -> bytes:
+    """
+    Return the cloud's mean and covariance as the node publishes them.
+
+    A serialised PoseWithCovarianceStamped of every particle: circular mean of the yaw,
+    covariance in the x, y and yaw entries of the 6x6 matrix (m^2, m rad, rad^2).
+
+    :raises ValueError: the estimate cannot be encoded (e.g. an overflowed covariance).
+    """
+    particles = engine.particles
+    mean = particles.mean()
+    covariance = messages.pose_covariance_6x6(particles.covariance(mean))
+    return encode_pose_with_covariance_stamped(mean, covariance, frame_id, *stamp)
