@@ -13,16 +13,16 @@ import pytest
 from rosbags.rosbag2 import Reader
 from test_offline import bag_messages, rewrite_bag, STORE
 
-from motion_model_ros import conversions
-from motion_model_ros.alphas import OdometryAlphas, VelocityAlphas
-from motion_model_ros.cdr import decode_pose_array, encode_pose_array, pose_array_layout
-from motion_model_ros.handling import MessageHandler
-from motion_model_ros.motion_history import AppliedMotion, MotionHistory
-from motion_model_ros.offline import run_offline
-from motion_model_ros.particle_input import InvalidParticles, particles_event
-from motion_model_ros.prediction import (MotionPredictor, PARTICLES_FUTURE_TOLERANCE,
-                                         PredictorConfig)
-from motion_model_ros.sample_bag import write_sample_bag
+from motion_model_ros.bags.offline import run_offline
+from motion_model_ros.bags.sample_bag import write_sample_bag
+from motion_model_ros.core.alphas import OdometryAlphas, VelocityAlphas
+from motion_model_ros.engine import (MotionPredictor, PARTICLES_FUTURE_TOLERANCE,
+                                     PredictorConfig)
+from motion_model_ros.engine.history import AppliedMotion, MotionHistory
+from motion_model_ros.ros import messages
+from motion_model_ros.ros.cdr import decode_pose_array, encode_pose_array, pose_array_layout
+from motion_model_ros.ros.handling import MessageHandler
+from motion_model_ros.ros.particles_in import InvalidParticles, particles_event
 
 EXACT = dict(odometry_alphas=OdometryAlphas(0.0, 0.0, 0.0, 0.0),
              velocity_alphas=VelocityAlphas(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
@@ -265,7 +265,7 @@ def test_offline_takes_sets_from_the_bag(tmp_path):
     odometry = {}
     for _, data in odom:
         msg = STORE.deserialize_cdr(data, 'nav_msgs/msg/Odometry')
-        event = conversions.odometry_event(msg)
+        event = messages.odometry_event(msg)
         odometry[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = event[1:4]
     base = np.array(odometry[start + 1_000_000_000])
     after = [c for c in clouds if c[0] * 10**9 + c[1] > start + 1_500_000_000]

@@ -54,7 +54,7 @@ def test_node_process_passes_the_configuration_through():
     node = NodeProcess({'random_seed': 3}, params_files=['odometry.yaml'], namespace='/r1/')
     assert node.args == ['--ros-args', '--params-file', 'odometry.yaml',
                          '-p', 'random_seed:=3', '-r', '__ns:=/r1/']
-    assert node.command[:3] == [sys.executable, '-m', 'motion_model_ros.node']
+    assert node.command[:3] == [sys.executable, '-m', 'motion_model_ros.ros.node']
     assert node.node_path == '/r1/motion_model'
     assert node.env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert node.env['ROS_DOMAIN_ID'] == str(claim_domain_id())

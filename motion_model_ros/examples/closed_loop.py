@@ -99,7 +99,7 @@ def evaluate(name: str, recording: Path, bag: Path) -> RunResult:
 
 def _node_command(params_file: Path, parameters: Dict[str, object]) -> List[str]:
     from ..testing.processes import ros_arguments
-    return [sys.executable, '-m', 'motion_model_ros.node'] + ros_arguments(
+    return [sys.executable, '-m', 'motion_model_ros.ros.node'] + ros_arguments(
         parameters, params_files=[params_file], use_sim_time=True)
 
 
@@ -132,7 +132,7 @@ def run(out: Path, env: Dict[str, str], *, bag: Optional[Path] = None,
     :param params_file: the node's parameter file (default: the shipped ``odometry.yaml``).
     """
     from ..demo import config_file
-    from ..sample_bag import write_sample_bag
+    from ..bags.sample_bag import write_sample_bag
     if bag is None:
         bag = write_sample_bag(out / 'sample_bag', seed=0).path
     params_file = params_file or config_file('odometry.yaml')
@@ -162,7 +162,7 @@ def run(out: Path, env: Dict[str, str], *, bag: Optional[Path] = None,
             topics = ['/odom', '/cmd_vel'] + (['/ground_truth'] if closed else [])
             record = ['particlecloud', 'pose_estimate'] + (
                 ['position_fix', 'particles_in'] if closed else [])
-            replay = [sys.executable, '-m', 'motion_model_ros.replay', str(bag), '--topics',
+            replay = [sys.executable, '-m', 'motion_model_ros.bags.replay', str(bag), '--topics',
                       *topics, '--clock', '--rate', repr(float(rate)), '--record',
                       str(recording), '--record-topics', *record, '--wait-for-subscribers',
                       '1', '--wait-timeout', '30', '--settle', '1.0', '--quiet']

@@ -22,7 +22,7 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..cdr import decode_pose_array, encode_pose_array
+from ..ros.cdr import decode_pose_array, encode_pose_array
 from .position_fixes import PositionFixCorrector
 
 NODE_NAME = 'position_fixes'

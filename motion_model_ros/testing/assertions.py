@@ -11,7 +11,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from ..angles import wrap_angle
+from ..core.angles import wrap_angle
 
 
 def _poses(cloud: Any) -> np.ndarray:

@@ -17,7 +17,7 @@ from typing import List, Optional, Sequence, Union
 
 import numpy as np
 
-from ..cdr import decode_pose_array
+from ..ros.cdr import decode_pose_array
 from .environment import isolated_environment
 from .processes import PACKAGE_PARENT
 
@@ -86,7 +86,7 @@ def replay_bag(bag: PathLike, *, topics: Optional[Sequence[str]] = None, rate: f
     :returns: the finished process (stdout, stderr as text).
     :raises ReplayError: the player exited with an error (message: its stderr).
     """
-    command = [sys.executable, '-m', 'motion_model_ros.replay', str(bag)]
+    command = [sys.executable, '-m', 'motion_model_ros.bags.replay', str(bag)]
     if topics:
         command += ['--topics', *topics]
     command += ['--fast'] if fast else ['--rate', repr(float(rate))]

@@ -29,8 +29,8 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from ..angles import quaternion_from_yaw
-from ..cdr import decode_pose_array, encode_pose_array
+from ..core.angles import quaternion_from_yaw
+from ..ros.cdr import decode_pose_array, encode_pose_array
 from .assertions import compose, pose_error
 from .environment import claim_domain_id, is_isolated, isolate_this_process
 

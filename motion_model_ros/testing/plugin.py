@@ -133,5 +133,5 @@ def sample_bag(tmp_path_factory: Any) -> Path:
 
     Written once per test run (seed 0, sqlite3) into a temporary directory.
     """
-    from ..sample_bag import write_sample_bag
+    from ..bags.sample_bag import write_sample_bag
     return write_sample_bag(tmp_path_factory.mktemp('sample_bag') / 'sample', seed=0).path

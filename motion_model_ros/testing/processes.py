@@ -18,13 +18,14 @@ import tempfile
 import time
 from typing import Any, Dict, Optional, Sequence
 
+from ..params import DEFAULT_NODE_NAME
 from .environment import isolated_environment
 
 #: The directory holding the imported ``motion_model_ros`` package: put first on the started
 #: processes' ``PYTHONPATH``, so they run the same copy of the package as the test.
 PACKAGE_PARENT = Path(__file__).resolve().parents[2]
-#: The motion model node's default name (``node.NODE_NAME``).
-NODE_NAME = 'motion_model'
+#: The motion model node's default name.
+NODE_NAME = DEFAULT_NODE_NAME
 #: Lifecycle states a node can be asked to start in (``lifecycle_msgs/msg/State`` labels).
 LIFECYCLE_STATES = ('unconfigured', 'inactive', 'active')
 
@@ -185,7 +186,7 @@ class RosProcess:
 
 class NodeProcess(RosProcess):
     """
-    The motion model node as a subprocess (``python -m motion_model_ros.node`` by default).
+    The motion model node as a subprocess (``python -m motion_model_ros.ros.node``).
 
     :param parameters: ``{name: value}`` given as ``-p name:=value`` (after the files).
     :param params_files: parameter files, in order.
@@ -222,7 +223,7 @@ class NodeProcess(RosProcess):
         self.args = ros_arguments(parameters, params_files=params_files, namespace=namespace,
                                   node_name=node_name, remaps=remaps,
                                   use_sim_time=use_sim_time) + [str(a) for a in extra_args]
-        base = list(command or [sys.executable, '-m', 'motion_model_ros.node'])
+        base = list(command or [sys.executable, '-m', 'motion_model_ros.ros.node'])
         super().__init__(base + self.args, **kwargs)
 
     @property

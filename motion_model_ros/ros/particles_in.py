@@ -6,8 +6,9 @@ bag stores them), so a set of 10^5 poses is read straight into numpy, never thro
 Python message objects, and both modes read the same set.
 
 A set is taken whole or not at all, as an odometry message is: any non-finite position, any
-position beyond :data:`~.prediction.MAX_INPUT_MAGNITUDE` (m), any zero or non-finite
-quaternion, no poses, or more than :data:`~.particles.MAX_PARTICLES` rejects the message with
+position beyond :data:`~motion_model_ros.engine.MAX_INPUT_MAGNITUDE` (m), any zero or
+non-finite quaternion, no poses, or more than
+:data:`~motion_model_ros.core.particles.MAX_PARTICLES` rejects the message with
 a reason (:class:`InvalidParticles`). Each yaw is the rotation about z of its quaternion
 (non-normalised is fine; z and the other axes' rotations are ignored, as for odometry).
 """
@@ -16,11 +17,10 @@ from typing import Tuple
 
 import numpy as np
 
+from ..core.particles import MAX_PARTICLES
+from ..engine.config import MAX_INPUT_MAGNITUDE
 from .cdr import decode_pose_array_table
-from .particles import MAX_PARTICLES
-from .prediction import MAX_INPUT_MAGNITUDE
-
-Stamp = Tuple[int, int]  # (sec, nanosec)
+from .messages import Stamp
 
 
 class InvalidParticles(ValueError):
