@@ -8,7 +8,7 @@ adds the repository root.
 from pathlib import Path
 
 from motion_model_ros.testing import (  # noqa: F401
-    Cloud, compose, format_parameter, NodeProcess, now_stamp, pose_error, RosClient,
-    RosProcess, stamp_seconds)
+    Cloud, compose, format_parameter, NodeProcess, now_stamp, pose_error, replay_bag,
+    ReplayError, RosClient, RosProcess, stamp_seconds)
 
 REPO = Path(__file__).resolve().parents[1]

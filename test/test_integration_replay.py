@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 import pytest
-from ros_harness import NodeProcess, REPO
+from ros_harness import NodeProcess, REPO, replay_bag, ReplayError
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
 from test_offline import (
@@ -41,22 +41,19 @@ RATE = 4.0
 
 def replay(bag, out, *, rate=RATE, settle=0.6, storage='sqlite3', topics=('/odom', '/cmd_vel'),
            timeout=120.0):
-    """Replay ``bag`` with /clock, recording the node's output into ``out``."""
-    command = [sys.executable, '-m', 'motion_model_ros.replay', str(bag), '--topics', *topics,
-               '--clock', '--rate', str(rate), '--record', str(out), '--record-topics',
-               'particlecloud', 'pose_estimate', '--record-storage', storage,
-               '--wait-for-subscribers', '1', '--wait-timeout', '30', '--settle', str(settle),
-               '--quiet']
-    return subprocess.run(command, cwd=REPO, env=offline_env(), capture_output=True,
-                          text=True, timeout=timeout)
+    """Replay ``bag`` with /clock, recording the node's output into ``out`` (the kit's)."""
+    return replay_bag(bag, topics=list(topics), rate=rate, record=out, record_storage=storage,
+                      wait_timeout=30.0, settle=settle, timeout=timeout)
 
 
 def online(bag, out, parameters, **kwargs):
     """Run the node with ``parameters`` (and sim time) while ``bag`` is replayed."""
     started = time.monotonic()
-    with NodeProcess({'use_sim_time': True, **parameters}) as node:
-        result = replay(bag, out, **kwargs)
-        assert result.returncode == 0, result.stderr + node.output
+    with NodeProcess(parameters, use_sim_time=True) as node:
+        try:
+            replay(bag, out, **kwargs)
+        except ReplayError as error:
+            pytest.fail(f'{error}\n{node.output}')
         assert node.alive(), node.output
     return bag_messages(out), time.monotonic() - started
 
