@@ -152,7 +152,7 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
                   'Upper bound on the publishing rate (Hz, 0 = every update); an update inside '
                   'the window is published when the window ends, never dropped.', 0.0, 1000.0),
     ParameterSpec('fast_trig', _DEFAULT.fast_trig,
-                  'Evaluate the cloud encoder\'s and the samplers\' trigonometry in float32 '
+                  "Evaluate the cloud encoder's and the samplers' trigonometry in float32 "
                   '(SIMD): about 5 % faster cloud encoding, samplers unchanged (measured); '
                   'position steps change by less than 1e-6 of their length, quaternions by '
                   'less than 1.2e-7.'),
@@ -181,7 +181,8 @@ def check_parameter(spec: ParameterSpec, value: Any) -> Any:
                          f'{type(value).__name__} {value!r}')
     if kind is float and not math.isfinite(value):
         raise ValueError(f'{spec.name} must be finite, got {value}')
-    if spec.low is not None and value < spec.low or spec.high is not None and value > spec.high:
+    if (spec.low is not None and value < spec.low) or (spec.high is not None
+                                                       and value > spec.high):
         raise ValueError(f'{spec.name} must be in [{spec.low}, {spec.high}], got {value}')
     if spec.choices and value not in spec.choices:
         raise ValueError(f'{spec.name} must be one of {spec.choices}, got {value!r}')

@@ -326,7 +326,7 @@ class OfflinePredictor:
         if self.config.motion.on_time_grid:
             span = self.config.cmd_vel_timeout + 3.0 / self.config.update_rate
             timer = TimerEmulation(self.config.update_rate, None,
-                                   int(math.ceil(span * self.config.update_rate)) + 2)
+                                   math.ceil(span * self.config.update_rate) + 2)
 
             def fire(clock_ns: int) -> None:
                 clock[0] = clock_ns + TIMER_READING_DELAYNS
@@ -372,8 +372,8 @@ class OfflinePredictor:
             # the clock runs on after the bag (the replay settles): the grid times at which a
             # command may still be in force are processed by the timer
             tic, encoded = time.perf_counter(), stats.encode_time
-            timer.run_until(latest_ns + int(math.ceil(
-                (self.config.cmd_vel_timeout + 3.0 * timer.period) * NS)))
+            timer.run_until(latest_ns + math.ceil(
+                (self.config.cmd_vel_timeout + 3.0 * timer.period) * NS))
             stats.engine_time += time.perf_counter() - tic - (stats.encode_time - encoded)
             stats.updates = handler.updates
             yield from self._drain(pending)
@@ -482,13 +482,13 @@ def run_offline(bag: os.PathLike, out: os.PathLike,
 def summary(stats: OfflineStats, values: Mapping[str, Any]) -> List[str]:
     """Return the summary lines of a run."""
     lines = [
-        f'[{PROG}] {stats.messages} messages ({stats.bag_time:.2f} s of bag time): '
-        f'{stats.updates} updates of {stats.particles} particles, {stats.clouds} clouds '
-        f'written to {stats.out}',
-        f'[{PROG}] {stats.wall_time:.2f} s wall time, {stats.particle_updates_per_second:.4g} '
-        f'particle-updates/s ({stats.engine_time:.2f} s in the engine, {stats.encode_time:.2f} s '
-        'estimating and encoding; '
-        f'{stats.bag_time / stats.wall_time if stats.wall_time > 0 else 0.0:.1f}x real time)',
+        (f'[{PROG}] {stats.messages} messages ({stats.bag_time:.2f} s of bag time): '
+         f'{stats.updates} updates of {stats.particles} particles, {stats.clouds} clouds '
+         f'written to {stats.out}'),
+        (f'[{PROG}] {stats.wall_time:.2f} s wall time, '
+         f'{stats.particle_updates_per_second:.4g} particle-updates/s ({stats.engine_time:.2f} s '
+         f'in the engine, {stats.encode_time:.2f} s estimating and encoding; '
+         f'{stats.bag_time / stats.wall_time if stats.wall_time > 0 else 0.0:.1f}x real time)'),
     ]
     if stats.first_stamp is not None:
         lines.append(f'[{PROG}] cloud stamps {stats.first_stamp[0]}.{stats.first_stamp[1]:09d}'

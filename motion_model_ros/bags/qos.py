@@ -10,6 +10,7 @@ that return rclpy profiles.
 """
 
 from dataclasses import dataclass
+import functools
 from typing import Any, Dict, List, Sequence
 
 from rosbags.interfaces import (
@@ -90,6 +91,10 @@ class OfferedQos:
     depth: int = 0
 
 
+def _attribute(item: object, key: str, default: object = None) -> object:
+    return getattr(item, key, default)
+
+
 def parse_offered_qos(profiles: object) -> List[OfferedQos]:
     """
     Parse ``offered_qos_profiles`` in any form a bag or rosbags version exposes.
@@ -117,7 +122,7 @@ def parse_offered_qos(profiles: object) -> List[OfferedQos]:
         elif isinstance(item, dict):
             get = item.get
         else:
-            get = (lambda key, default=None, _item=item: getattr(_item, key, default))
+            get = functools.partial(_attribute, item)
         depth = get('depth', 0)
         try:
             depth = max(0, int(depth or 0))

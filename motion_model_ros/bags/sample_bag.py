@@ -198,7 +198,7 @@ def _arc_step(x: float, y: float, theta: float, ds: float, dtheta: float
 def _period_ns(rate: float) -> int:
     if not rate > 0.0:
         raise ValueError(f'rate must be positive, got {rate!r} Hz')
-    return int(round(1e9 / rate))
+    return round(1e9 / rate)
 
 
 def simulate(seed: int = 0, duration: Optional[float] = None, odom_rate: float = 50.0,
@@ -224,7 +224,7 @@ def simulate(seed: int = 0, duration: Optional[float] = None, odom_rate: float =
     command = command_at if command is None else command
     odom_ns = _period_ns(odom_rate)
     cmd_ns = _period_ns(cmd_rate)
-    duration_ns = int(round(duration * 1e9))
+    duration_ns = round(duration * 1e9)
     n_odom = max(1, -(-duration_ns // odom_ns))  # ceil: ticks at 0, T, ... < duration
     n_cmd = max(1, -(-duration_ns // cmd_ns))
     cmd_t = np.arange(n_cmd, dtype=np.int64) * cmd_ns
@@ -368,7 +368,7 @@ def write_sample_bag(path: Union[str, os.PathLike], storage: str = 'sqlite3', se
     check_new_bag(path, overwrite=overwrite)
     traj = simulate(seed=seed, duration=duration, odom_rate=odom_rate, cmd_rate=cmd_rate,
                     noise=noise)
-    start_ns = int(round(start_time * 1e9))
+    start_ns = round(start_time * 1e9)
     factory = _MessageFactory()
 
     # (stamp ns, order, topic, data): commands first at equal stamps, they cause the motion.

@@ -10,6 +10,7 @@ storage name the same file. :class:`ThreadedBagWriter` writes from a thread of i
 I/O overlaps the caller's work; an sqlite3 connection must stay in the thread that opened it).
 """
 
+import contextlib
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
@@ -182,10 +183,8 @@ class BagWriter:
         """Stop writing and delete the partial bag (nothing appears at ``out``)."""
         writer, self._writer = self._writer, None
         if writer is not None:
-            try:
+            with contextlib.suppress(Exception):  # already broken: the directory goes anyway
                 writer.abort()
-            except Exception:  # noqa: B902 - already broken: the directory goes anyway
-                pass
         shutil.rmtree(self.partial, ignore_errors=True)
 
     def __enter__(self) -> 'BagWriter':

@@ -150,9 +150,9 @@ class MotionModelNode(Node):
         self._estimate_stamp: Optional[Stamp] = None  # of an estimate nobody subscribed to
         # late-bound callbacks: the clock and the publishing stay the node's
         self._handler = MessageHandler(
-            self._engine, self._frame_id, lambda: self._now(),
-            lambda stamp: self._request_publish(stamp), warn=self._warnings.warn,
-            info=lambda text: self.get_logger().info(text))
+            self._engine, self._frame_id, lambda: self._now(),  # noqa: PLW0108
+            lambda stamp: self._request_publish(stamp),  # noqa: PLW0108
+            warn=self._warnings.warn, info=lambda text: self.get_logger().info(text))
 
         self._cloud_pub = self.create_publisher(PoseArray, CLOUD.name, qos_profile(CLOUD))
         self._pose_pub = self.create_publisher(PoseWithCovarianceStamped, POSE_ESTIMATE.name,
