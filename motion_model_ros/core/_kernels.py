@@ -136,8 +136,7 @@ def half_angle_step(heading: FloatArray, length: Union[float, FloatArray],
 
     ``fast_trig`` evaluates the tangent in float32 (SIMD) instead: errors below
     ``1e-6 |length|`` (float32 rounding of a heading up to 2 pi and of the trigonometry),
-    orders of magnitude below any motion noise; the float64 samplers are as fast already
-    (what the setting buys overall: :mod:`motion_model_ros.ros.cdr`).
+    orders of magnitude below any motion noise (what it buys: :mod:`motion_model_ros.ros.cdr`).
 
     :param heading: a 1-D float64 array of headings in radians (may be a strided column).
     :param length: a scalar or an array like ``heading`` (metres for the samplers; 1 for a

@@ -14,6 +14,14 @@ Layout rules (XCDR1): every primitive is aligned to its own size (8 for float64)
 the start of the body, i.e. from just after the 4-byte encapsulation header.  A string is a
 uint32 length that counts the terminating NUL, then the bytes, then the NUL.
 
+``fast_trig`` (the node parameter; here the quaternions, in the samplers the heading step,
+:func:`motion_model_ros.core._kernels.half_angle_step`) evaluates the trigonometry in float32
+with SIMD instead of float64: quaternion components change by at most 1.2e-7, position steps by
+less than 1e-6 of their length. Measured (``benchmarks/results.md``): cloud encoding about 5 %
+faster (11.7 against 11.1 ns/pose at 10^5 poses), the samplers unchanged (44.3 against
+44.2 ns/particle): the float64 paths already use one SIMD tangent instead of libm's sine and
+cosine. This is the one place that says so.
+
 This module is ROS-free: it needs only numpy and the standard library.
 """
 
@@ -339,10 +347,7 @@ def encode_pose_array(poses: np.ndarray, frame_id: str, stamp_sec: int,
     :param frame_id: header frame id (no NUL characters)
     :param stamp_sec: header stamp seconds, int32 range (s)
     :param stamp_nanosec: header stamp nanoseconds, uint32 range (ns)
-    :param fast_trig: compute the quaternion in float32 (see :func:`yaw_quaternions`); for
-        yaws in ``[-pi, pi)`` (the engine's) components then differ from the exact values by
-        at most 1.2e-7 (a yaw error below 2.4e-7 rad), for larger ones by up to 2^-24 of the
-        yaw.
+    :param fast_trig: compute the quaternion in float32 (:func:`yaw_quaternions`).
     :returns: the serialised message, encapsulation header included
     :raises ValueError: on a wrongly shaped, non-float or non-finite ``poses``, a non-str
         ``frame_id`` or a stamp that is not an integer in range
