@@ -2,7 +2,7 @@
 """
 Benchmark cloud publication: CDR-encode a particle cloud from numpy vs. Python message objects.
 
-Measures ns per pose of ``motion_model_ros.cdr.encode_pose_array`` (float64, and
+Measures ns per pose of ``motion_model_ros.ros.cdr.encode_pose_array`` (float64, and
 ``fast_trig``: float32 quaternion trigonometry) and of the baseline: a geometry_msgs/PoseArray
 built from Python message objects and serialised with ``rclpy.serialization
 .serialize_message``. The encoder's steady state in a node rewrites the previous (dropped)
@@ -24,8 +24,8 @@ import _common  # noqa: F401  (environment and sys.path first)
 from _common import best_seconds, Figure, interleaved_best, run_sizes_main  # noqa: I100
 import numpy as np
 
-from motion_model_ros import cdr  # noqa: I100
-from motion_model_ros.cdr import decode_pose_array, encode_pose_array
+from motion_model_ros.ros import cdr  # noqa: I100
+from motion_model_ros.ros.cdr import decode_pose_array, encode_pose_array
 
 SECTION = 'cloud CDR'
 TARGET_NS = 5.0

@@ -2,7 +2,7 @@
 """
 End-to-end benchmark over DDS on localhost: odometry in, particle cloud out, three processes.
 
-* the node under test: ``python -m motion_model_ros.node --ros-args -p ...`` (odometry model,
+* the node under test: ``python -m motion_model_ros.ros.node --ros-args -p ...`` (odometry model,
   ``update_min_d = update_min_a = 0`` so that every odometry message is an update,
   ``max_publish_rate = 0`` so that every update is published);
 * a driver process publishing ``nav_msgs/Odometry`` on ``odom`` at the target rate, each
@@ -169,7 +169,7 @@ def cloud_publisher_main(args: argparse.Namespace) -> int:
     from geometry_msgs.msg import PoseArray
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    from motion_model_ros.cdr import encode_pose_array
+    from motion_model_ros.ros.cdr import encode_pose_array
     rclpy.init()
     node = rclpy.create_node(f'bench_cloud_publisher_{os.getpid()}')
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,  # as the node's cloud
@@ -342,7 +342,7 @@ def run_scenario(scenario: Scenario, duration: float, directory: str) -> Dict[st
         'max_publish_rate': 0.0, 'max_published_poses': scenario.max_published_poses,
         'random_seed': 1, 'fast_trig': scenario.fast_trig,
     }
-    node_arguments = [sys.executable, '-m', 'motion_model_ros.node', '--ros-args']
+    node_arguments = [sys.executable, '-m', 'motion_model_ros.ros.node', '--ros-args']
     for key, value in parameters.items():
         text = str(value).lower() if isinstance(value, bool) else str(value)
         node_arguments += ['-p', f'{key}:={text}']

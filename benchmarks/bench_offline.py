@@ -2,14 +2,14 @@
 """
 Benchmark offline bag processing: the node's prediction over the sample bag, without DDS.
 
-Writes the package's sample bag (``motion_model_ros.sample_bag``: the Figure 5.10 loop,
-odometry at 50 Hz) into a temporary directory and runs ``motion_model_ros.offline`` over it,
+Writes the package's sample bag (``motion_model_ros.bags.sample_bag``: the Figure 5.10 loop,
+odometry at 50 Hz) into a temporary directory and runs ``motion_model_ros.bags.offline`` over it,
 in a child process pinned to one CPU (``os.sched_setaffinity``: the noise prefetch thread
 then shares that core) and, for comparison, on all CPUs. Reports particle-updates per wall
 second (updates x particles / wall time), the bag-time speed-up (bag seconds per wall
 second) and where the time went (engine, cloud and estimate encoding, the rest: reading and
-writing bags). If ``motion_model_ros.offline`` is missing, the engine is driven directly
-with the bag's odometry (rosbags + ``conversions.odometry_event``).
+writing bags). If ``motion_model_ros.bags.offline`` is missing, the engine is driven directly
+with the bag's odometry (rosbags + ``ros.messages.odometry_event``).
 
 Usage: ``python benchmarks/bench_offline.py [--quick]``.
 """
@@ -63,13 +63,13 @@ def child_main(args: argparse.Namespace) -> int:
     parameters.setdefault('random_seed', 1)
     result: Dict[str, object] = {}
     try:
-        from motion_model_ros import offline
+        from motion_model_ros.bags import offline
     except ImportError:
         offline = None
     started = time.monotonic()
     if offline is not None and args.write:
         stats = offline.run_offline(args.bag, args.out, parameters, overwrite=True)
-        result.update(_stats(stats), mode='motion_model_ros.offline.run_offline')
+        result.update(_stats(stats), mode='motion_model_ros.bags.offline.run_offline')
     elif offline is not None:
         predictor = offline.OfflinePredictor(args.bag, parameters)
         try:
@@ -97,11 +97,12 @@ def _stats(stats) -> Dict[str, float]:
 def _engine_only(bag: str, parameters: Dict[str, object]) -> Dict[str, float]:
     """Fallback without the offline module: feed the bag's odometry to the engine."""
     from rosbags.highlevel import AnyReader
-    from motion_model_ros import conversions
-    from motion_model_ros.prediction import MotionPredictor
+    from motion_model_ros import params
+    from motion_model_ros.ros.messages import odometry_event
+    from motion_model_ros.engine import MotionPredictor
     from pathlib import Path
-    config = conversions.config_from_parameters({
-        spec.name: parameters.get(spec.name, spec.default) for spec in conversions.PARAMETERS})
+    config = params.config_from_parameters({
+        spec.name: parameters.get(spec.name, spec.default) for spec in params.PARAMETERS})
     engine = MotionPredictor(config)
     started = time.monotonic()
     engine_time = 0.0
@@ -111,7 +112,7 @@ def _engine_only(bag: str, parameters: Dict[str, object]) -> Dict[str, float]:
         connections = [c for c in reader.connections if c.topic == '/odom']
         for connection, timestamp, raw in reader.messages(connections=connections):
             msg = reader.deserialize(raw, connection.msgtype)
-            event = conversions.odometry_event(msg)
+            event = odometry_event(msg)
             tic = time.perf_counter()
             engine.handle_odometry(*event)
             engine_time += time.perf_counter() - tic
@@ -143,7 +144,7 @@ def run_case(case: Case, bag: str, directory: str) -> Dict[str, float]:
 
 def write_bag(directory: str, duration: Optional[float]) -> Tuple[str, float]:
     """Write the sample bag; return its path and the time it took (s)."""
-    from motion_model_ros.sample_bag import write_sample_bag
+    from motion_model_ros.bags.sample_bag import write_sample_bag
     path = os.path.join(directory, 'sample_bag')
     started = time.monotonic()
     write_sample_bag(path, duration=duration)

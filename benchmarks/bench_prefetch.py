@@ -3,7 +3,7 @@
 Benchmark the engine's update latency with and without the noise prefetch thread.
 
 ``MotionPredictor`` draws the next update's normal numbers on a worker thread right after each
-update (``prefetch_noise``, :class:`~motion_model_ros.noise_prefetch.NoisePrefetcher`), so the
+update (``prefetch_noise``, :class:`~motion_model_ros.core.prefetch.NoisePrefetcher`), so the
 next update only does the arithmetic. This times ``handle_odometry`` calls that each trigger
 an odometry update (``update_min_d = update_min_a = 0``) at the rate the node would see them,
 idle in between as a node is, alternating an engine with the prefetcher and one without, so
@@ -20,7 +20,7 @@ from typing import Dict, List, Sequence, Tuple
 import _common  # noqa: F401  (environment and sys.path first)
 from _common import Figure, median, percentile, print_table  # noqa: I100
 
-from motion_model_ros.prediction import MotionPredictor, PredictorConfig  # noqa: I100
+from motion_model_ros.engine import MotionPredictor, PredictorConfig  # noqa: I100
 
 SECTION = 'engine update'
 CASES = ((100_000, 50.0), (1_000_000, 10.0))

@@ -14,7 +14,7 @@ against its baseline in the same run:
 * ``e2e``: over DDS on localhost, node + odometry driver + raw cloud subscriber processes,
   with Fast DDS's default transports and with ``config/fastdds_single_host.xml`` (large
   shared-memory segments);
-* ``offline``: ``motion_model_ros.offline`` over the sample bag, on one core.
+* ``offline``: ``motion_model_ros.bags.offline`` over the sample bag, on one core.
 
 Prints a table (figure, baseline, ratio, target, met or not, 1-minute load average when it
 was measured) and writes it as Markdown with the machine's description
