@@ -9,22 +9,5 @@ and ``figures``; ``cli`` is the command-line convention of every tool. The names
 core's public API.
 """
 
-from .core import (DISTRIBUTIONS, draw_sampler_noise, log_motion_model_odometry,
-                   log_motion_model_velocity, log_prob_normal_distribution,
-                   log_prob_triangular_distribution, motion_model_odometry, motion_model_velocity,
-                   odometry_deltas, OdometryAlphas, ParticleSet, prob_normal_distribution,
-                   prob_triangular_distribution, quaternion_from_yaw, sample_gaussian,
-                   sample_motion_model_odometry, sample_motion_model_velocity,
-                   sample_normal_distribution, sample_triangular_distribution, velocity_inverse,
-                   VelocityAlphas, wrap_angle, yaw_from_quaternion)
-
-__all__ = [
-    'DISTRIBUTIONS', 'OdometryAlphas', 'draw_sampler_noise', 'ParticleSet', 'VelocityAlphas',
-    'log_motion_model_odometry', 'log_motion_model_velocity', 'log_prob_normal_distribution',
-    'log_prob_triangular_distribution', 'motion_model_odometry', 'motion_model_velocity',
-    'odometry_deltas', 'prob_normal_distribution', 'prob_triangular_distribution',
-    'quaternion_from_yaw', 'sample_gaussian', 'sample_motion_model_odometry',
-    'sample_motion_model_velocity', 'sample_normal_distribution',
-    'sample_triangular_distribution', 'velocity_inverse', 'wrap_angle',
-    'yaw_from_quaternion',
-]
+from .core import *  # noqa: F401,F403,RUF100 - the core's public API is the package's
+from .core import __all__  # noqa: F401

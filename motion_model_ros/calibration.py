@@ -44,12 +44,13 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from scipy import optimize, special, stats
 
-from .alphas import OdometryAlphas, VelocityAlphas
-from .angles import wrap_angle
+from .core.alphas import OdometryAlphas, VelocityAlphas
+from .core.angles import wrap_angle
+from .core.noise import check_distribution, log_prob, standard_noise
+from .core.odometry_model import (DEFAULT_MIN_TRANSLATION, odometry_deltas,
+                                  odometry_variances)
+from .core.velocity_model import velocity_inverse, velocity_variances
 from .params import ALPHA_MAX  # the node's limit: every fitted file loads
-from .noise import check_distribution, log_prob, standard_noise
-from .odometry_model import DEFAULT_MIN_TRANSLATION, odometry_deltas, odometry_variances
-from .velocity_model import velocity_inverse, velocity_variances
 
 #: Nav2 AMCL's default for every alpha: the baseline the fit is compared against.
 NAV2_DEFAULT_ALPHA = 0.2

@@ -33,7 +33,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .angles import yaw_from_quaternion
+from .core.angles import yaw_from_quaternion
 from .calibration import (CalibrationError, CalibrationResult, CalibrationSettings, KINDS,
                           NAV2_DEFAULT_ALPHA, parameter_yaml, PoseStream, VelocityStream)
 from .calibration import calibrate_odometry, calibrate_velocity

@@ -41,14 +41,14 @@ from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from .alphas import OdometryAlphas, VelocityAlphas
-from .angles import wrap_angle, yaw_from_quaternion
-from .noise import (prob_normal_distribution, prob_triangular_distribution, sample_gaussian,
-                    sample_normal_distribution, sample_triangular_distribution)
-from .odometry_model import (motion_model_odometry, odometry_deltas, odometry_variances,
-                             sample_motion_model_odometry)
-from .velocity_model import (motion_model_velocity, sample_motion_model_velocity,
-                             velocity_variances)
+from .core.alphas import OdometryAlphas, VelocityAlphas
+from .core.angles import wrap_angle, yaw_from_quaternion
+from .core.noise import (prob_normal_distribution, prob_triangular_distribution, sample_gaussian,
+                         sample_normal_distribution, sample_triangular_distribution)
+from .core.odometry_model import (motion_model_odometry, odometry_deltas, odometry_variances,
+                                  sample_motion_model_odometry)
+from .core.velocity_model import (motion_model_velocity, sample_motion_model_velocity,
+                                  velocity_variances)
 
 PROG = 'motion_model_figures'
 INSTALL_HINT = 'pip install motion_model_ros[figures]'
@@ -575,7 +575,7 @@ def bag_belief(track: OdometryTrack, noise: FigureNoise, samples: int, seed: int
     ``(stamp s, update count, particles (N, 3))`` at ``snapshots`` update times spread
     evenly over the updates (the start included).
     """
-    from .prediction import MotionPredictor, PredictorConfig
+    from .engine import MotionPredictor, PredictorConfig
 
     if noise.model != 'odometry':
         raise FiguresError(f'{noise.path}: the bag figure uses the odometry model, '
