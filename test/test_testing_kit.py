@@ -126,7 +126,7 @@ def test_node_started_in_a_lifecycle_state(tmp_path):
     with NodeProcess(command=[sys.executable, str(script)], node_name='lifecycle_probe',
                      namespace='/kit', lifecycle_state='inactive') as node:
         assert node.node_path == '/kit/lifecycle_probe'
-        assert 'autostart False' in node.output and 'configured' in node.output
+        assert node.wait_for_output('autostart False') and node.wait_for_output('configured')
         assert drive_lifecycle(node.node_path, 'inactive') == 'inactive'
         assert drive_lifecycle(node.node_path, 'active') == 'active'
         assert drive_lifecycle(node.node_path, 'unconfigured') == 'unconfigured'
