@@ -80,9 +80,14 @@ def replay_bag(bag: PathLike, *, topics: Optional[Sequence[str]] = None, rate: f
     :param clock: publish ``/clock`` (for nodes with ``use_sim_time``).
     :param remaps: ``from:=to`` topic remaps of the player.
     :param record: record ``record_topics`` into this new bag while playing.
+    :param record_topics: the topics to record (relative names resolve in the root namespace).
+    :param record_storage: ``'sqlite3'`` or ``'mcap'``.
     :param wait_for_subscribers: start once each played topic has this many subscribers.
     :param wait_timeout: give up waiting for them after this many seconds.
     :param settle: keep recording this long (s) after the last message.
+    :param extra_args: further arguments of ``motion_model_replay``.
+    :param timeout: wall seconds before the player is killed (``subprocess.TimeoutExpired``).
+    :param env: the base environment (default ``os.environ``); DDS isolation is applied.
     :returns: the finished process (stdout, stderr as text).
     :raises ReplayError: the player exited with an error (message: its stderr).
     """
