@@ -2,9 +2,11 @@
 Shared helpers of the benchmark scripts: environment, timing, machine description, results.
 
 Importing this module pins DDS to this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``),
-picks the benchmark's ROS domain (``MOTION_MODEL_BENCH_DOMAIN_ID``, default 65) and a log
-directory, and puts the repository first on ``sys.path`` so that the working tree is measured.
-It must be imported before anything that imports rclpy.
+picks the benchmark's ROS domain as the tests do (``MOTION_MODEL_TEST_DOMAIN``: an id like 42
+or a range like 40-49; unset, a fresh id in 1-100 that no other run holds; see
+``scripts/dds_domain.py``) and a log directory, and puts the repository first on ``sys.path``
+so that the working tree is measured. Benchmark processes started by a benchmark keep its
+domain. It must be imported before anything that imports rclpy.
 """
 
 from dataclasses import asdict, dataclass, field
@@ -18,16 +20,26 @@ import time
 from typing import Callable, Dict, List, Optional, Sequence
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DEFAULT_DOMAIN_ID = 65
+sys.path.insert(0, os.path.join(REPO_ROOT, 'scripts'))
+import dds_domain  # noqa: E402
+
+# set by the benchmark process that claimed the domain, for the benchmark processes it starts
+CLAIMED_DOMAIN = '_MOTION_MODEL_BENCH_CLAIMED_DOMAIN'
+_domain_lock = None  # held until the process exits
 
 
 def setup_ros_environment() -> Dict[str, str]:
     """Set the DDS environment for this process and its children; return what was set."""
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.pop('ROS_STATIC_PEERS', None)
-    os.environ.pop('ROS_LOCALHOST_ONLY', None)
-    os.environ['ROS_DOMAIN_ID'] = os.environ.get('MOTION_MODEL_BENCH_DOMAIN_ID',
-                                                 str(DEFAULT_DOMAIN_ID))
+    global _domain_lock
+    if os.environ.get(CLAIMED_DOMAIN):
+        domain_id = int(os.environ[CLAIMED_DOMAIN])
+    else:
+        try:
+            domain_id, _domain_lock = dds_domain.claim_domain_id()
+        except (ValueError, RuntimeError) as error:
+            sys.exit(f'benchmarks: {error}')
+        os.environ[CLAIMED_DOMAIN] = str(domain_id)
+    dds_domain.set_local_dds_environment(domain_id)
     if not os.environ.get('MOTION_MODEL_BENCH_LOG_DIR'):
         os.environ['MOTION_MODEL_BENCH_LOG_DIR'] = tempfile.mkdtemp(prefix='motion_model_bench_')
     os.environ['ROS_LOG_DIR'] = os.environ['MOTION_MODEL_BENCH_LOG_DIR']

@@ -21,7 +21,7 @@ periods from the first fifth of the run to the last. "DDS alone" scenarios publi
 clouds (encoded once) without a node: the transport's share of the latency.
 
 All processes run with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the benchmark's
-``ROS_DOMAIN_ID`` (``MOTION_MODEL_BENCH_DOMAIN_ID``, default 65). Usage:
+``ROS_DOMAIN_ID`` (``MOTION_MODEL_TEST_DOMAIN`` or a fresh one, see ``_common.py``). Usage:
 ``python benchmarks/bench_e2e.py [--quick] [--scenario N:RATE[:MAX_POSES[:fast]]] ...``.
 """
 

@@ -33,6 +33,8 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
+from leftovers import kill_releasing_shm
+
 from motion_model_ros.angles import quaternion_from_yaw, wrap_angle
 from motion_model_ros.cdr import decode_pose_array
 
@@ -86,7 +88,12 @@ def pose_error(poses: np.ndarray, expected: Sequence[float]) -> float:
 
 
 class NodeProcess:
-    """``python -m motion_model_ros.node`` as a subprocess; output captured in a file."""
+    """
+    ``python -m motion_model_ros.node`` as a subprocess; output captured in a file.
+
+    The file is in the run's temporary directory and is deleted by :meth:`close` (the output
+    stays readable from memory).
+    """
 
     def __init__(self, parameters: Optional[Dict[str, Any]] = None, *,
                  namespace: Optional[str] = None, remaps: Sequence[str] = (),
@@ -114,6 +121,7 @@ class NodeProcess:
         self.returncode: Optional[int] = None
         self._log = tempfile.NamedTemporaryFile(prefix='motion_model_node_', suffix='.log',
                                                 delete=False)
+        self._closed_output: Optional[str] = None
 
     def start(self) -> 'NodeProcess':
         self.process = subprocess.Popen(self.command + self.args, cwd=self.cwd, env=self.env,
@@ -124,6 +132,8 @@ class NodeProcess:
     @property
     def output(self) -> str:
         """Everything the node printed so far (stdout and stderr)."""
+        if self._closed_output is not None:
+            return self._closed_output
         with open(self._log.name, encoding='utf-8', errors='replace') as handle:
             return handle.read()
 
@@ -153,14 +163,18 @@ class NodeProcess:
             try:
                 self.process.wait(timeout)
             except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
+                kill_releasing_shm(self.process)  # its DDS shared memory is removed too
         self.returncode = self.process.returncode
         return self.returncode
 
     def close(self) -> None:
+        """Stop the node, keep its output in memory and delete the log file."""
+        if self._closed_output is not None:
+            return
         self.stop()
         self._log.close()
+        self._closed_output = self.output
+        os.unlink(self._log.name)
 
     def __enter__(self) -> 'NodeProcess':
         return self.start()

@@ -1,9 +1,11 @@
 """
 ``colcon build`` of a copy of the repository, and the installed node starts and stops.
 
-The tree is copied to a temporary directory first (no build, install or log folders appear in
-the work tree); the installed executable runs with the installed package only (not the
-repository) on its Python path and the installed parameter file.
+The sources are copied to a temporary directory first (no build, install or log folders appear
+in the work tree): the files git knows, tracked or new but not ignored, so neither outputs like
+``demo_output/`` nor a virtual environment are copied. The installed executable runs with the
+installed package only (not the repository) on its Python path and the installed parameter
+file. colcon comes with the ``test`` extra (``colcon-common-extensions``).
 """
 
 import os
@@ -13,6 +15,7 @@ import signal
 import subprocess
 import sys
 import time
+from typing import List
 
 import pytest
 from ros_harness import NodeProcess, REPO, RosClient
@@ -20,19 +23,43 @@ from ros_harness import NodeProcess, REPO, RosClient
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 PACKAGE = 'motion_model_ros'
-IGNORED = shutil.ignore_patterns('.git', '.venv', 'venv', 'build', 'install', 'log',
-                                 '__pycache__', '.pytest_cache', '*.egg-info')
+
+
+def source_files(root: Path) -> List[str]:
+    """Return the files of the package's sources under ``root``, relative: what git knows."""
+    listed = subprocess.run(
+        ['git', 'ls-files', '-z', '--cached', '--others', '--exclude-standard'],
+        cwd=root, capture_output=True, check=True).stdout.decode()
+    return sorted(name for name in listed.split('\0') if name and (root / name).is_file())
+
+
+def copy_sources(root: Path, target: Path) -> int:
+    """Copy :func:`source_files` of ``root`` to ``target``; return the bytes copied."""
+    size = 0
+    for name in source_files(root):
+        (target / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(root / name, target / name)
+        size += (target / name).stat().st_size
+    return size
 
 
 def _tool_path() -> str:
     # colcon and the Python it builds with come from the interpreter's environment
-    bins = [str(Path(sys.executable).parent), '/work/venv/bin']
-    return os.pathsep.join(bins + [os.environ.get('PATH', '')])
+    return os.pathsep.join([str(Path(sys.executable).parent), os.environ.get('PATH', '')])
+
+
+def test_the_copy_is_the_sources_only():
+    files = source_files(REPO)
+    assert {'setup.py', 'package.xml', 'resource/motion_model_ros',
+            'motion_model_ros/node.py'} <= set(files)
+    ignored = ('.git/', '.venv/', 'build/', 'install/', 'log/', 'demo_output/')
+    assert not [name for name in files if name.startswith(ignored) or '__pycache__' in name]
 
 
 def test_colcon_build_installs_a_working_node(tmp_path):
     source = tmp_path / 'src' / PACKAGE
-    shutil.copytree(REPO, source, ignore=IGNORED)
+    copied = copy_sources(REPO, source)
+    assert copied < 20e6, f'{copied} bytes copied: more than the sources'
     build, install = tmp_path / 'build', tmp_path / 'install'
     env = dict(os.environ, PATH=_tool_path())
     result = subprocess.run(

@@ -25,6 +25,7 @@ import subprocess
 import sys
 import time
 
+from leftovers import kill_releasing_shm
 import numpy as np
 import pytest
 from ros_harness import NodeProcess, pose_error, RosClient, stamp_seconds
@@ -87,9 +88,7 @@ def _script(code, *args):
 
 
 def _end(process):
-    if process.poll() is None:
-        process.kill()
-    process.wait(10)
+    kill_releasing_shm(process)  # no goodbye: its DDS shared memory is removed for it
 
 
 def vm_rss_mb(pid):
@@ -151,8 +150,7 @@ def test_odometry_publisher_dies_and_restarts_from_zero():
         cloud = client.wait_for_cloud(mark, lambda c: pose_error(c.poses, (3.0, 0, 0)) < 1e-9,
                                       timeout=15.0)
         assert cloud is not None, node.output
-        first.kill()  # dies without a goodbye
-        first.wait(10)
+        kill_releasing_shm(first)  # dies without a goodbye (its shared memory removed after)
         time.sleep(0.5)
         mark = client.mark()
         second = _script(ODOMETRY_PUBLISHER, '/fault_restart/odom', 1.0)  # reset to zero

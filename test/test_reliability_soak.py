@@ -9,6 +9,7 @@ throttle period.
 """
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -28,7 +29,9 @@ def test_soak_smoke(tmp_path):
         [sys.executable, str(REPO / 'scripts' / 'soak.py'), '--minutes', str(MINUTES),
          '--rate', str(RATE), '--particles', '20000', '--warmup', '2', '--bad-every', '10',
          '--json', str(output), '--quiet'],
-        cwd=str(REPO), stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=180)
+        cwd=str(REPO), stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=180,
+        # the script's node log and ROS logs go to its temp dir: here, the test's
+        env=dict(os.environ, TMPDIR=str(tmp_path), ROS_LOG_DIR=str(tmp_path / 'ros_log')))
     assert run.returncode == 0, run.stdout + run.stderr
     figures = json.loads(output.read_text())
     print('\n' + run.stdout)
