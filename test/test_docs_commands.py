@@ -32,8 +32,8 @@ SKIPPED: Dict[str, str] = {
     'cd ~/ros2_ws/src': 'needs a ROS 2 install (rosdep, colcon, ros2 run); '
                         'test_colcon_build.py builds and starts the package with colcon',
     '.venv/bin/python benchmarks/run_all.py': (
-        'the full run takes about 6 minutes and rewrites benchmarks/results.md; the quick run '
-        'still runs every DDS scenario, too long and too loaded for a test'),
+        'the full run takes about 6 minutes and rewrites benchmarks/results.md; --quick still '
+        'runs the DDS scenarios (shorter): minutes of a loaded machine, too long for a test'),
 }
 # first command of the block -> files it must have written (relative to its folder)
 RUN: Dict[str, Tuple[str, ...]] = {
