@@ -154,3 +154,20 @@ def test_python_blocks_run():
         result = subprocess.run([sys.executable, '-c', block], capture_output=True, text=True,
                                 timeout=120)
         assert result.returncode == 0, result.stderr
+
+
+def test_no_committed_file_names_a_folder_of_one_machine():
+    # paths are relative to the clone, ../shared or the temp dir; system interfaces like
+    # /dev/shm, /proc and a script's interpreter line are not folders of a machine
+    machine_path = re.compile(r'(?<![\w.~-])/(?:work|home|root|tmp|opt|usr|mnt|srv|var|Users)/')
+    listed = subprocess.run(['git', 'ls-files', '-z'], cwd=REPO, capture_output=True,
+                            check=True).stdout.decode().split('\0')
+    found = []
+    for name in listed:
+        path = REPO / name
+        if not name or not path.is_file() or path.suffix in ('.png', '.db3', '.mcap'):
+            continue
+        for number, line in enumerate(path.read_text(errors='replace').splitlines(), 1):
+            if not line.startswith('#!') and machine_path.search(line):
+                found.append(f'{name}:{number}: {line.strip()}')
+    assert not found, '\n'.join(found)
