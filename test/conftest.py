@@ -14,7 +14,9 @@ node logs (in the session directory or the temp root), entries named ``motion_mo
 temp root, new files in the repository, processes of the run still running, or Fast DDS
 shared-memory files that processes of this run held and nobody holds any more (a killed
 process leaves them; ``leftovers.kill_releasing_shm`` kills and cleans up). Whatever it finds
-is removed after it is reported.
+is removed after it is reported, except entries in the temp root (they may be another run's).
+Port files that processes of this run used and that nobody listens on any more are removed
+with a note, not counted: Fast DDS leaves them even after clean exits.
 """
 
 import os
@@ -107,6 +109,11 @@ def _check_leftovers() -> list:
                         'of this run (killed without leftovers.kill_releasing_shm?): '
                         f'{sorted(removed)} (removed now)')
 
+    ports = tracker.release_ports()
+    if ports:
+        _Run.notes.append(f'removed {len(ports)} Fast DDS port files in {leftovers.SHM_DIR} that '
+                          'processes of this run used and nobody listens on any more (Fast DDS '
+                          f'leaves them even after clean exits): {sorted(ports)}')
     logs = sorted(str(p.relative_to(_Run.session_dir)) for p in _Run.session_dir.rglob('*.log')
                   if (_Run.session_dir / 'ros_log') not in p.parents)
     if logs:

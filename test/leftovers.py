@@ -73,6 +73,21 @@ def lock_files_held_by(pid: int) -> List[LockFile]:
     return [(names[inode], inode) for inode in inodes if inode in names]
 
 
+def _mapped_ports(pid: int) -> Dict[str, int]:
+    """Return the Fast DDS port files that process ``pid`` has mapped, with their inodes."""
+    try:
+        maps = Path(f'/proc/{pid}/maps').read_text()
+    except OSError:
+        return {}
+    ports = {}
+    for line in maps.splitlines():
+        fields = line.split()
+        if len(fields) >= 6 and fields[5].startswith(str(SHM_DIR / 'fastrtps_port')):
+            if not fields[5].endswith(LOCK_SUFFIXES):
+                ports[fields[5]] = int(fields[4])
+    return ports
+
+
 def _companions(lock_path: str) -> List[str]:
     base = lock_path[:-len('_el')]
     directory, name = os.path.split(base)
@@ -135,6 +150,7 @@ class ShmTracker:
         self._marker = f'{SESSION_VARIABLE}={token}'.encode()
         self._interval = interval
         self._ours: Dict[str, int] = {}  # lock file path -> inode
+        self._ports: Dict[str, int] = {}  # port file mapped by a process of the run -> inode
         self._pids: Dict[int, bool] = {}  # pids seen in the last poll -> belongs to the run
         self._mutex = threading.Lock()
         self._stop = threading.Event()
@@ -174,6 +190,9 @@ class ShmTracker:
                     for pid in {pid for pid, _ in holders}}
             self._pids = pids
             inodes = {inode for pid, inode in holders if pids[pid]}
+            if self._polls % 5 == 0:
+                for pid in [pid for pid, ours in pids.items() if ours]:
+                    self._ports.update(_mapped_ports(pid))
             if inodes - set(self._ours.values()):
                 names = _lock_files_by_inode()
                 for inode in inodes:
@@ -195,6 +214,44 @@ class ShmTracker:
                 continue  # gone, replaced or held
             orphaned.append((path, inode))
         return orphaned
+
+    def release_ports(self) -> List[str]:
+        """
+        Remove the port files that processes of this run mapped and that nobody listens on.
+
+        Fast DDS leaves such files even after clean exits (a port whose listener has gone
+        while a writer still had it open keeps its segment and mutex, without a lock file).
+        One whose lock file is held again has a live listener and is left alone.
+        """
+        with self._mutex:
+            ports = list(self._ports.items())
+            self._ports.clear()
+        removed = []
+        for path, inode in ports:
+            try:
+                if os.stat(path).st_ino != inode:
+                    continue
+            except OSError:
+                continue
+            lock_path = path + LOCK_SUFFIXES[0]
+            had_lock = os.path.exists(lock_path)
+            # take the lock first, so that no new listener adopts the port while it goes
+            with open(lock_path, 'ab') as handle:
+                try:
+                    fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except OSError:
+                    continue
+                if not os.path.exists(path) or os.stat(path).st_ino != inode:
+                    os.unlink(lock_path)
+                    continue
+                for name in _companions(lock_path) + [lock_path]:
+                    try:
+                        os.unlink(name)
+                    except FileNotFoundError:
+                        continue
+                    if name != lock_path or had_lock:
+                        removed.append(os.path.basename(name))
+        return removed
 
     def running_children(self) -> Set[int]:
         """Return the pids of live processes of this run other than the pytest process."""
