@@ -145,7 +145,7 @@ class CloudMonitor:
     def __call__(self, data: bytes) -> None:
         import numpy as np
 
-        from motion_model_ros.cdr import pose_array_layout
+        from motion_model_ros.ros.cdr import pose_array_layout
         now = time.monotonic()
         ok = False
         stamp = None
@@ -171,7 +171,7 @@ def start_node(args: argparse.Namespace, log_path: Path) -> subprocess.Popen:
     """Start the node under test; its output goes to ``log_path``."""
     parameters = {'num_particles': args.particles, 'update_min_d': 0.0, 'update_min_a': 0.0,
                   'random_seed': 1, 'max_published_poses': args.max_poses}
-    command = [sys.executable, '-m', 'motion_model_ros.node', '--ros-args',
+    command = [sys.executable, '-m', 'motion_model_ros.ros.node', '--ros-args',
                '-r', f'__ns:={NAMESPACE}']
     for name, value in parameters.items():
         command += ['-p', f'{name}:={value}']

@@ -28,11 +28,12 @@ import uuid
 
 import pytest
 
-import leftovers
-
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / 'scripts'))
+# the tests' shared helpers (test/helpers: ROS harness, message fuzzer, leftovers check, bag
+# checks) and the scripts they use are imported by name from every test folder
+sys.path[:0] = [str(REPO / 'test' / 'helpers'), str(REPO / 'scripts')]
 import dds_domain  # noqa: E402
+import leftovers  # noqa: E402, I100
 
 TEMP_ROOT = Path(tempfile.gettempdir())
 PREFIXES = ('motion_model',)  # the names this project's temporary files and folders start with

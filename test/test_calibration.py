@@ -14,10 +14,11 @@ import pytest
 from scipy import stats
 
 from motion_model_ros import calibration as cal
-from motion_model_ros.odometry_model import (log_motion_model_odometry,
-                                             sample_motion_model_odometry)
-from motion_model_ros.prediction import MotionPredictor, PredictorConfig
-from motion_model_ros.velocity_model import log_motion_model_velocity, sample_motion_model_velocity
+from motion_model_ros.core.odometry_model import (log_motion_model_odometry,
+                                                  sample_motion_model_odometry)
+from motion_model_ros.engine import MotionPredictor, PredictorConfig
+from motion_model_ros.core.velocity_model import (log_motion_model_velocity,
+                                                  sample_motion_model_velocity)
 
 ODOMETRY_SETTINGS = [(0.05, 0.01, 0.02, 0.005), (0.2, 0.001, 0.005, 0.05)]
 VELOCITY_SETTINGS = [(0.05, 0.01, 0.02, 0.1, 0.01, 0.02), (0.01, 0.05, 0.1, 0.02, 0.05, 0.005)]

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from motion_model_ros import calibration_cli
-from motion_model_ros.alphas import OdometryAlphas, VelocityAlphas
-from motion_model_ros.prediction import PredictorConfig
+from motion_model_ros.core.alphas import OdometryAlphas, VelocityAlphas
+from motion_model_ros.engine import PredictorConfig
 
 yaml = pytest.importorskip('yaml')
-sample_bag = pytest.importorskip('motion_model_ros.sample_bag')
+sample_bag = pytest.importorskip('motion_model_ros.bags.sample_bag')
 
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
 
@@ -34,11 +34,11 @@ def check_parameter_file(path, models):
     for key, value in parameters.items():
         names |= {f'{key}.{sub}' for sub in value} if isinstance(value, dict) else {key}
     try:
-        from motion_model_ros import conversions
+        from motion_model_ros import params
     except ImportError:  # the node's module needs ROS message packages
         declared = None
     else:
-        declared = {spec.name for spec in conversions.PARAMETERS}
+        declared = {spec.name for spec in params.PARAMETERS}
     if declared is not None:
         assert names <= declared, names - declared
     for model in models:

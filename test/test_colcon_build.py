@@ -51,7 +51,7 @@ def _tool_path() -> str:
 def test_the_copy_is_the_sources_only():
     files = source_files(REPO)
     assert {'setup.py', 'package.xml', 'resource/motion_model_ros',
-            'motion_model_ros/node.py'} <= set(files)
+            'motion_model_ros/ros/node.py', 'motion_model_ros/py.typed'} <= set(files)
     ignored = ('.git/', '.venv/', 'build/', 'install/', 'log/', 'demo_output/')
     assert not [name for name in files if name.startswith(ignored) or '__pycache__' in name]
 
@@ -79,7 +79,7 @@ def test_colcon_build_installs_a_working_node(tmp_path):
 
     # the installed package, not the repository, is what runs
     probe = subprocess.run(
-        [sys.executable, '-c', 'import motion_model_ros.node as n; print(n.__file__)'],
+        [sys.executable, '-c', 'import motion_model_ros.ros.node as n; print(n.__file__)'],
         cwd=tmp_path, env=dict(env, PYTHONPATH=str(site)), capture_output=True, text=True)
     assert probe.returncode == 0, probe.stderr
     assert probe.stdout.strip().startswith(str(site))

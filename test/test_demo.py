@@ -14,11 +14,11 @@ import time
 import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader
-from test_offline import bag_messages, gate_count, header_ns, offline_env
+from bag_checks import bag_messages, gate_count, header_ns, offline_env
 
-from motion_model_ros.cdr import decode_pose_array
+from motion_model_ros.ros.cdr import decode_pose_array
 from motion_model_ros.demo import config_file
-from motion_model_ros.offline import parameters_from_sources, resolve_parameters
+from motion_model_ros.params import parameters_from_sources, resolve_parameters
 
 pytestmark = pytest.mark.ros
 

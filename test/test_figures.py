@@ -21,7 +21,7 @@ from rosbags.typesys import get_typestore, Stores
 import yaml
 
 from motion_model_ros import figures
-from motion_model_ros.velocity_model import sample_motion_model_velocity
+from motion_model_ros.core.velocity_model import sample_motion_model_velocity
 
 matplotlib.use('Agg')
 
@@ -71,7 +71,7 @@ def odometry_bag(tmp_path_factory) -> Path:
     """Return a short bag with /odom: the package's sample bag, or a tiny hand-made one."""
     path = tmp_path_factory.mktemp('bag') / 'sample'
     try:
-        from motion_model_ros.sample_bag import write_sample_bag
+        from motion_model_ros.bags.sample_bag import write_sample_bag
     except ImportError:  # the sample-bag generator is not there: drive a square by hand
         return _write_odometry_bag(path, figures.path_odometry(legs=((2.0, math.pi / 2),) * 4,
                                                                step=0.05))
@@ -208,9 +208,9 @@ def test_settings_follow_the_book():
 def test_the_node_reads_the_same_noise():
     """The node's own parameter conversion turns each figure file into the figure's alphas."""
     try:
-        from motion_model_ros.conversions import config_from_parameters
+        from motion_model_ros.params import config_from_parameters
     except ImportError:  # written concurrently with this file
-        pytest.skip('motion_model_ros.conversions (the node parameters) is not available')
+        pytest.skip('motion_model_ros.params (the node parameters) is not available')
     for path in sorted(CONFIG.glob('figure_*.yaml')):
         noise = figures.load_figure_noise(path.stem[len('figure_'):], CONFIG)
         config = config_from_parameters(figures.load_parameters(path))

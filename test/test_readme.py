@@ -54,7 +54,7 @@ def test_topics_and_service_in_the_readme_are_the_nodes():
 
 def test_core_help_runs():
     # the documented commands start (their --help needs no DDS)
-    for module in ('replay', 'sample_bag', 'demo'):
+    for module in ('bags.replay', 'bags.sample_bag', 'bags.offline', 'demo'):
         result = subprocess.run([sys.executable, '-m', f'motion_model_ros.{module}', '--help'],
                                 cwd=ROOT, capture_output=True, text=True, timeout=60)
         assert result.returncode == 0, result.stderr

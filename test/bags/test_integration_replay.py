@@ -1,7 +1,7 @@
 """
 Bags replayed through the running node over real DDS, recorded, and compared with offline.
 
-Each run starts ``python -m motion_model_ros.node`` with ``use_sim_time``, replays a bag with
+Each run starts ``python -m motion_model_ros.ros.node`` with ``use_sim_time``, replays a bag with
 ``motion_model_replay --clock --record`` and stops the node; the recorded ``particlecloud``
 and ``pose_estimate`` are checked against the gates, the bag's timeline and the model, and
 against ``motion_model_offline`` over the same bag with the same seed, message by message.
@@ -18,13 +18,12 @@ import pytest
 from ros_harness import NodeProcess, REPO
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
-from test_offline import (
-    bag_messages, broken_mcap_record_copy, engine_reference, garbage_copy, gate_count,
-    header_ns, offline_env, truncated_copy, unknown_type_bag)
+from bag_checks import (bag_messages, broken_mcap_record_copy, engine_reference, garbage_copy,
+                        gate_count, header_ns, offline_env, truncated_copy, unknown_type_bag)
 
-from motion_model_ros.cdr import decode_pose_array
-from motion_model_ros.offline import run_offline
-from motion_model_ros.sample_bag import write_sample_bag
+from motion_model_ros.ros.cdr import decode_pose_array
+from motion_model_ros.bags.offline import run_offline
+from motion_model_ros.bags.sample_bag import write_sample_bag
 
 pytestmark = pytest.mark.ros
 
@@ -42,7 +41,7 @@ RATE = 4.0
 def replay(bag, out, *, rate=RATE, settle=0.6, storage='sqlite3', topics=('/odom', '/cmd_vel'),
            timeout=120.0):
     """Replay ``bag`` with /clock, recording the node's output into ``out``."""
-    command = [sys.executable, '-m', 'motion_model_ros.replay', str(bag), '--topics', *topics,
+    command = [sys.executable, '-m', 'motion_model_ros.bags.replay', str(bag), '--topics', *topics,
                '--clock', '--rate', str(rate), '--record', str(out), '--record-topics',
                'particlecloud', 'pose_estimate', '--record-storage', storage,
                '--wait-for-subscribers', '1', '--wait-timeout', '30', '--settle', str(settle),
@@ -318,7 +317,7 @@ def test_real_recording_offline_from_commands(tmp_path):
 
 
 def _run_replay(*args):
-    return subprocess.run([sys.executable, '-m', 'motion_model_ros.replay',
+    return subprocess.run([sys.executable, '-m', 'motion_model_ros.bags.replay',
                            *[str(a) for a in args]], cwd=REPO, env=offline_env(),
                           capture_output=True, text=True, timeout=60)
 

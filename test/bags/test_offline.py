@@ -13,196 +13,33 @@ import shutil
 import signal
 import struct
 import subprocess
-import sys
 import time
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2 import Reader, Writer
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 
-from motion_model_ros import conversions, offline
-from motion_model_ros.angles import wrap_angle
-from motion_model_ros.cdr import decode_pose_array, encode_pose_array
-from motion_model_ros.offline import (
-    MessageHandler, OfflineError, parameters_from_sources, resolve_parameters, run_offline,
-    scalar_value, TimerEmulation)
-from motion_model_ros.prediction import MotionPredictor
-from motion_model_ros.sample_bag import write_sample_bag
+from bag_checks import (bag_messages, broken_mcap_record_copy, engine_reference, garbage_copy,
+                        gate_count, header_ns, offline_cmd, offline_env, REPO, rewrite_bag,
+                        run_cli, STORE, truncated_copy, unknown_type_bag)
 
-REPO = Path(__file__).resolve().parents[1]
+from motion_model_ros import params
+from motion_model_ros.bags.errors import BagError
+from motion_model_ros.bags.offline import run_offline, TimerEmulation
+from motion_model_ros.bags.sample_bag import write_sample_bag
+from motion_model_ros.engine import MotionPredictor
+from motion_model_ros.params import (ParameterError, parameters_from_sources, resolve_parameters,
+                                     scalar_value)
+from motion_model_ros.ros import messages
+from motion_model_ros.ros.cdr import decode_pose_array, encode_pose_array
+from motion_model_ros.ros.handling import (clock_reading, encode_cloud, encode_estimate,
+                                           MessageHandler)
+
 CONFIG = REPO / 'config'
-STORE = get_typestore(Stores.ROS2_JAZZY)
-_STORAGES = {'sqlite3': StoragePlugin.SQLITE3, 'mcap': StoragePlugin.MCAP}
 SEEDED = {'random_seed': 7, 'num_particles': 500}
 VELOCITY_ODOM = {'model': 'velocity', 'velocity.source': 'odom'}
-
-
-# --------------------------------------------------------------------------------------------
-# Helpers (also used by test_integration_replay.py)
-
-
-def offline_cmd(*args):
-    return [sys.executable, '-m', 'motion_model_ros.offline', *[str(a) for a in args]]
-
-
-def offline_env():
-    env = dict(os.environ)
-    env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
-    return env
-
-
-def run_cli(*args, timeout=120.0):
-    return subprocess.run(offline_cmd(*args), cwd=REPO, env=offline_env(),
-                          capture_output=True, text=True, timeout=timeout)
-
-
-def bag_messages(path):
-    """Return {topic: [(record timestamp ns, raw bytes)]} of a bag, in bag order."""
-    out = {}
-    with Reader(path) as reader:
-        for conn, stamp, data in reader.messages():
-            out.setdefault(conn.topic, []).append((stamp, bytes(data)))
-    return out
-
-
-def header_ns(data):
-    """Return the header stamp (ns) of a serialised stamped message (little-endian CDR)."""
-    sec, nanosec = struct.unpack_from('<iI', data, 4)
-    return sec * 1_000_000_000 + nanosec
-
-
-def rewrite_bag(src, dst, transform=None, storage='sqlite3', extra=()):
-    """
-    Copy a bag, passing each message through ``transform``.
-
-    ``transform(topic, msgtype, timestamp, data)`` returns a list of ``(topic, msgtype,
-    timestamp, data)`` to write (``[]`` drops the message). ``extra`` adds messages.
-    """
-    records = []
-    with Reader(src) as reader:
-        for conn, stamp, data in reader.messages():
-            item = (conn.topic, conn.msgtype, stamp, bytes(data))
-            records.extend(transform(*item) if transform else [item])
-    records.extend(extra)
-    with Writer(dst, version=Writer.VERSION_LATEST, storage_plugin=_STORAGES[storage]) as out:
-        conns = {}
-        for topic, msgtype, stamp, data in records:
-            if topic not in conns:
-                conns[topic] = out.add_connection(topic, msgtype, typestore=STORE)
-            out.write(conns[topic], stamp, data)
-    return Path(dst)
-
-
-def truncated_copy(bag, dst):
-    """Copy ``bag`` with its storage file cut to half its size."""
-    shutil.copytree(bag, dst)
-    storage = next(p for p in Path(dst).iterdir() if p.suffix in ('.db3', '.mcap'))
-    with open(storage, 'r+b') as handle:
-        handle.truncate(storage.stat().st_size // 2)
-    return Path(dst)
-
-
-def garbage_copy(bag, dst):
-    """Copy ``bag`` with its storage file replaced by bytes that are no database."""
-    shutil.copytree(bag, dst)
-    storage = next(p for p in Path(dst).iterdir() if p.suffix in ('.db3', '.mcap'))
-    storage.write_bytes(np.random.default_rng(0).integers(0, 256, 65536, np.uint8).tobytes())
-    return Path(dst)
-
-
-def broken_mcap_record_copy(mcap_bag, dst, index=300):
-    """Copy an MCAP bag with the length of its ``index``-th message record corrupted."""
-    shutil.copytree(mcap_bag, dst)
-    path = next(Path(dst).glob('*.mcap'))
-    data = bytearray(path.read_bytes())
-    offset = 8
-    while data[offset] != 0x06:  # the first chunk record
-        offset += 9 + struct.unpack_from('<Q', data, offset + 1)[0]
-    content = offset + 9
-    compression_length = struct.unpack_from('<I', data, content + 28)[0]
-    record = content + 32 + compression_length + 8
-    count = 0
-    while True:
-        opcode, length = data[record], struct.unpack_from('<Q', data, record + 1)[0]
-        if opcode == 0x05:
-            count += 1
-            if count == index:
-                struct.pack_into('<Q', data, record + 1, 2 ** 40)
-                break
-        record += 9 + length
-    path.write_bytes(bytes(data))
-    return Path(dst)
-
-
-def unknown_type_bag(path):
-    """Write a bag with one topic of a type nobody has installed."""
-    store = get_typestore(Stores.ROS2_JAZZY)
-    store.register(get_types_from_msg('int32 value\nstring label', 'mystery_msgs/msg/Widget'))
-    widget = store.types['mystery_msgs/msg/Widget']
-    with Writer(path, version=Writer.VERSION_LATEST) as writer:
-        conn = writer.add_connection('/odom', 'mystery_msgs/msg/Widget', typestore=store)
-        for i in range(3):
-            data = store.serialize_cdr(widget(value=i, label='w'), 'mystery_msgs/msg/Widget')
-            writer.write(conn, 1_700_000_000_000_000_000 + i * 10**8, bytes(data))
-    return Path(path)
-
-
-def engine_reference(bag, parameters, odom_topic='/odom', cmd_vel_topic='/cmd_vel'):
-    """
-    Drive :class:`MotionPredictor` over a bag directly, without the offline module.
-
-    Odometry at its header stamp, ``Twist`` at its record time; the velocity grid's tail is
-    processed one period at a time after the last message. Returns ``(engine, clouds)`` with
-    ``clouds`` the number of clouds the node publishes (updating events and re-draws).
-    """
-    values = conversions.check_parameters(parameters)
-    config = conversions.config_from_parameters(values)
-    engine = MotionPredictor(config)
-    clouds = 0
-    last = None
-    with Reader(bag) as reader:
-        conns = [c for c in reader.connections if c.topic in (odom_topic, cmd_vel_topic)]
-        for conn, stamp, data in reader.messages(connections=conns):
-            msg = STORE.deserialize_cdr(data, conn.msgtype)
-            if conn.topic == odom_topic:
-                event = conversions.odometry_event(msg)
-                outcome = engine.handle_odometry(*event)
-                last = max(event[0], stamp / 1e9)
-            else:
-                outcome = engine.handle_command(stamp / 1e9, *conversions.twist_command(msg))
-                last = stamp / 1e9
-            clouds += bool(outcome.updated or outcome.reset in offline.REDRAWS)
-    if config.model == 'velocity':
-        period = 1.0 / config.update_rate
-        for step in range(1, int(math.ceil((config.cmd_vel_timeout + 2 * period) / period))
-                          + 1):
-            clouds += engine.advance(last + step * period).updated
-    return engine, clouds
-
-
-def gate_count(bag, update_min_d, update_min_a, odom_topic='/odom'):
-    """Count the odometry model's updates by applying the gates to the odometry path by hand."""
-    poses = []
-    with Reader(bag) as reader:
-        conns = [c for c in reader.connections if c.topic == odom_topic]
-        for conn, _, data in reader.messages(connections=conns):
-            poses.append(conversions.odometry_event(STORE.deserialize_cdr(data, conn.msgtype))
-                         [1:4])
-    poses = np.array(poses)
-    reference = poses[0]
-    count = 0
-    for pose in poses[1:]:
-        moved = math.hypot(*(pose[:2] - reference[:2]))
-        turned = abs(wrap_angle(pose[2] - reference[2]))
-        if moved > update_min_d or turned > update_min_a:
-            count += 1
-            reference = pose
-    steps = np.diff(poses, axis=0)
-    path = float(np.hypot(steps[:, 0], steps[:, 1]).sum())
-    rotation = float(np.abs(wrap_angle(steps[:, 2])).sum())
-    return count, path, rotation
 
 
 def assert_clean_error(result, out, expected):
@@ -262,7 +99,7 @@ def test_scalars_are_typed_as_rcl_types_them(text, quoted, expected):
 
 def test_nan_and_empty_scalars():
     assert math.isnan(scalar_value('.nan', False))
-    with pytest.raises(OfflineError, match='no value'):
+    with pytest.raises(ParameterError, match='no value'):
         scalar_value('', False)
 
 
@@ -309,7 +146,7 @@ def test_parameter_file_sections_and_precedence(tmp_path):
     assert values['odometry.alpha1'] == 1 and values['odometry.alpha2'] == 1e-3
     assert values['initial_pose.x'] == '1.5'  # quoted: a string, which the node rejects
     assert 'not_ours' not in values
-    with pytest.raises(OfflineError, match='initial_pose.x must be of type float'):
+    with pytest.raises(ParameterError, match='initial_pose.x must be of type float'):
         resolve_parameters(values)
     del values['initial_pose.x']
     resolved = resolve_parameters(values)
@@ -319,8 +156,8 @@ def test_parameter_file_sections_and_precedence(tmp_path):
 
 
 def test_unknown_parameter_rejected(tmp_path):
-    with pytest.raises(OfflineError, match=r"'odometry.alpa1' \(did you mean "
-                                           r"'odometry.alpha1'\?\)"):
+    with pytest.raises(ParameterError, match=r"'odometry.alpa1' \(did you mean "
+                       r"'odometry.alpha1'\?\)"):
         resolve_parameters({'odometry.alpa1': 0.1})
     params = tmp_path / 'typo.yaml'
     params.write_text('/**:\n  ros__parameters:\n    num_partciles: 10\n')
@@ -376,12 +213,12 @@ def _odometry(sec, nanosec, x, y, yaw=0.0, v=0.0, omega=0.0):
 
 
 def _handler(**parameters):
-    config = conversions.config_from_parameters({'random_seed': 1, 'num_particles': 10,
-                                                 **parameters})
+    config = params.config_from_parameters({'random_seed': 1, 'num_particles': 10,
+                                            **parameters})
     clock = [0]
     log = {'published': [], 'warnings': [], 'info': []}
     handler = MessageHandler(
-        MotionPredictor(config), 'odom', lambda: offline.clock_reading(clock[0]),
+        MotionPredictor(config), 'odom', lambda: clock_reading(clock[0]),
         log['published'].append, lambda kind, detail: log['warnings'].append(kind),
         log['info'].append)
     return handler, clock, log
@@ -417,7 +254,7 @@ def test_handler_commands_and_timer():
     handler.twist(twist)  # holds from the clock on
     clock[0] = 100_400_000_000
     handler.timer(0.1)  # the grid up to 100.3 s: 100.1, 100.2, 100.3
-    assert log['published'][-1] == conversions.seconds_to_stamp(100.3)
+    assert log['published'][-1] == messages.seconds_to_stamp(100.3)
     assert handler.updates == 3
     stamped = SimpleNamespace(header=_header(101, 0), twist=twist)
     handler.twist_stamped(stamped)
@@ -495,7 +332,7 @@ def test_handler_mirrors_the_node_in_process(parameters):
     Until the node delegates to the handler, this keeps the two copies in step: the node is
     built in-process (no messages cross DDS), its clock and publishers replaced by the test's.
     """
-    node_module = pytest.importorskip('motion_model_ros.node')
+    node_module = pytest.importorskip('motion_model_ros.ros.node')
     import rclpy
     from rclpy.context import Context
     from rclpy.parameter import Parameter
@@ -520,22 +357,22 @@ def test_handler_mirrors_the_node_in_process(parameters):
             def publish(self, data):
                 published.append((self.kind, bytes(data)))
 
-        node._now = lambda: offline.clock_reading(clock[0])
+        node._now = lambda: clock_reading(clock[0])
         node._cloud_pub, node._pose_pub = Publisher('cloud'), Publisher('estimate')
-        config = conversions.config_from_parameters(values)
+        config = params.config_from_parameters(values)
         mirrored = []
         warnings = {}
 
         def publish(stamp):
-            mirrored.append(('cloud', offline.encode_cloud(
+            mirrored.append(('cloud', encode_cloud(
                 handler.engine, 'odom', values.get('max_published_poses', 0), stamp)))
-            mirrored.append(('estimate', offline.encode_estimate(handler.engine, 'odom',
-                                                                 stamp)))
+            mirrored.append(('estimate', encode_estimate(handler.engine, 'odom',
+                                                         stamp)))
 
         def warn(kind, detail):
             warnings[kind] = warnings.get(kind, 0) + 1
         handler = MessageHandler(MotionPredictor(config), 'odom',
-                                 lambda: offline.clock_reading(clock[0]), publish, warn)
+                                 lambda: clock_reading(clock[0]), publish, warn)
         node_calls = {'odometry': node._on_odometry, 'twist': node._on_twist,
                       'twist_stamped': node._on_twist_stamped}
         for receipt, kind, msg in _ros_messages():
@@ -623,7 +460,7 @@ def test_decimation(bags, tmp_path):
     full, thin = bag_messages(tmp_path / 'full'), bag_messages(tmp_path / 'thin')
     assert thin['/pose_estimate'] == full['/pose_estimate']  # estimates use every particle
     assert len(thin['/particlecloud']) == len(full['/particlecloud'])
-    picks = conversions.decimation_indices(1000, 64)
+    picks = messages.decimation_indices(1000, 64)
     for (_, a), (_, b) in zip(full['/particlecloud'], thin['/particlecloud']):
         assert np.array_equal(decode_pose_array(a)[3][picks], decode_pose_array(b)[3])
 
@@ -653,7 +490,7 @@ def test_stamped_commands_and_missing_stamps(bags, tmp_path):
     assert stats.warnings == {'zero_stamp': 400}
     assert stats.clouds == reference.clouds
     assert bag_messages(tmp_path / 'stamped') == bag_messages(tmp_path / 'reference')
-    with pytest.raises(OfflineError, match='the node subscribes geometry_msgs/msg/Twist'):
+    with pytest.raises(BagError, match='the node subscribes geometry_msgs/msg/Twist'):
         run_offline(source, tmp_path / 'mismatch', values)
     assert_no_output(tmp_path / 'mismatch')
     # the odometry model does not need the commands: the mistyped topic is ignored

@@ -1,5 +1,5 @@
 """
-Tests of motion_model_ros.replay over DDS on localhost (conftest.py fixes the environment).
+Tests of motion_model_ros.bags.replay (play, record) over DDS on localhost (see conftest.py).
 
 The CLI runs as a subprocess so its exit codes are real; a listener node in this process
 subscribes to what it publishes.
@@ -28,22 +28,24 @@ from rosbags.rosbag2 import Reader, Writer
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 from rosgraph_msgs.msg import Clock
 
-from motion_model_ros.replay import (
-    BagPlayer, open_bag, parse_offered_qos, plan_topics, qos_from_offered, ReplayError,
-    subscription_qos, TopicRecorder)
-from motion_model_ros.bags.qos import offered_qos
-from motion_model_ros.sample_bag import write_sample_bag
+from motion_model_ros.bags.errors import BagError
+from motion_model_ros.bags.open import open_bag
+from motion_model_ros.bags.play import BagPlayer, BEST_EFFORT_LINGER, plan_topics
+from motion_model_ros.bags.qos import (offered_qos, parse_offered_qos, qos_from_offered,
+                                       subscription_qos)
+from motion_model_ros.bags.record import TopicRecorder
+from motion_model_ros.bags.sample_bag import write_sample_bag
 
 pytestmark = pytest.mark.ros
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 REAL_BAG = REPO.parent / 'shared' / 'data' / 'neato_mac_first_floor'
 BEST_EFFORT = ReliabilityPolicy.BEST_EFFORT
 RELIABLE = ReliabilityPolicy.RELIABLE
 
 
 def replay_cmd(*args):
-    return [sys.executable, '-m', 'motion_model_ros.replay', *[str(a) for a in args]]
+    return [sys.executable, '-m', 'motion_model_ros.bags.replay', *[str(a) for a in args]]
 
 
 def replay_env():
@@ -217,7 +219,7 @@ def test_plan_of_real_humble_bag():
         pytest.skip(f'real recording not present at {REAL_BAG}')
     reader = open_bag(REAL_BAG)
     try:
-        with pytest.raises(ReplayError, match='tf2_msgs'):  # not in the wheels
+        with pytest.raises(BagError, match='tf2_msgs'):  # not in the wheels
             plan_topics(reader)
         plans = {p.topic: p for p in plan_topics(reader, skip_unknown=True)}
     finally:
@@ -434,7 +436,6 @@ def test_errors_exit_2_with_one_line(bags, tmp_path, case, expected):
 @pytest.mark.parametrize('topic, lingers', [('/odom', True), ('/cmd_vel', False)])
 def test_best_effort_publishers_linger_after_the_last_message(bags, ros_node, topic, lingers):
     """Best-effort /odom: the publishers stay BEST_EFFORT_LINGER s; reliable: acks suffice."""
-    from motion_model_ros.replay import BEST_EFFORT_LINGER
     player = BagPlayer(bags['short'], topics=[topic], fast=True,
                        remap={topic: f'/linger{topic}'})
     try:

@@ -1,4 +1,4 @@
-"""Tests of motion_model_ros.sample_bag: written bags read back with rosbags (no rclpy)."""
+"""Tests of motion_model_ros.bags.sample_bag: written bags read back with rosbags (no rclpy)."""
 
 import math
 import os
@@ -12,11 +12,11 @@ from rosbags.interfaces import QosDurability, QosReliability
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
 
-from motion_model_ros import sample_bag
-from motion_model_ros.sample_bag import (
-    default_duration, ground_truth_path, simulate, write_sample_bag)
+from motion_model_ros.bags import sample_bag
+from motion_model_ros.bags.sample_bag import (default_duration, ground_truth_path, simulate,
+                                              write_sample_bag)
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 STORE = get_typestore(Stores.ROS2_JAZZY)
 START_NS = 1_700_000_000_000_000_000
 
@@ -202,7 +202,7 @@ def test_cli(tmp_path, capsys):
 
 def test_module_does_not_import_rclpy():
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get('PYTHONPATH', ''))
-    code = ('import sys; import motion_model_ros.sample_bag; '
+    code = ('import sys; import motion_model_ros.bags.sample_bag; '
             'assert "rclpy" not in sys.modules, "rclpy imported"')
     result = subprocess.run([sys.executable, '-c', code], cwd=REPO, env=env,
                             capture_output=True, text=True, timeout=60)

@@ -28,8 +28,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from motion_model_ros.odometry_model import motion_model_odometry, sample_motion_model_odometry
-from motion_model_ros.velocity_model import motion_model_velocity, sample_motion_model_velocity
+from motion_model_ros.core.odometry_model import (motion_model_odometry,
+                                                  sample_motion_model_odometry)
+from motion_model_ros.core.velocity_model import (motion_model_velocity,
+                                                  sample_motion_model_velocity)
 
 P_MIN = 1e-3
 N_SAMPLES = 200_000

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from motion_model_ros.angles import quaternion_from_yaw, wrap_angle, yaw_from_quaternion
+from motion_model_ros.core.angles import quaternion_from_yaw, wrap_angle, yaw_from_quaternion
 
 
 def test_wrap_known_values():

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from motion_model_ros import OdometryAlphas, VelocityAlphas
-from motion_model_ros.odometry_model import motion_model_odometry, sample_motion_model_odometry
-from motion_model_ros.velocity_model import motion_model_velocity, sample_motion_model_velocity
+from motion_model_ros.core.odometry_model import (motion_model_odometry,
+                                                  sample_motion_model_odometry)
+from motion_model_ros.core.velocity_model import (motion_model_velocity,
+                                                  sample_motion_model_velocity)
 
 V_ALPHAS = (0.01, 0.005, 0.02, 0.01, 0.01, 0.005)
 O_ALPHAS = (0.02, 0.01, 0.01, 0.005)

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 from scipy import integrate, stats
 
-from motion_model_ros import noise
-from motion_model_ros.noise import (log_prob_normal_distribution,
-                                    log_prob_triangular_distribution, prob_normal_distribution,
-                                    prob_triangular_distribution, sample_gaussian,
-                                    sample_normal_distribution, sample_triangular_distribution)
+from motion_model_ros.core import noise
+from motion_model_ros.core.noise import (log_prob_normal_distribution,
+                                         log_prob_triangular_distribution,
+                                         prob_normal_distribution, prob_triangular_distribution,
+                                         sample_gaussian, sample_normal_distribution,
+                                         sample_triangular_distribution)
 
 # Every statistical check below is a two-sided test at this false-alarm probability; with the
 # fixed seeds the outcome is deterministic, the threshold only fixes how wide a tolerance is.

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from motion_model_ros import noise
-from motion_model_ros.odometry_model import (log_motion_model_odometry, motion_model_odometry,
-                                             odometry_deltas, sample_motion_model_odometry)
+from motion_model_ros.core import reference
+from motion_model_ros.core.odometry_model import (log_motion_model_odometry, motion_model_odometry,
+                                                  odometry_deltas, sample_motion_model_odometry)
 
 P_MIN = 1e-3
 Z = stats.norm.isf(P_MIN / 2.0)  # two-sided, 3.29 standard errors
@@ -18,36 +18,11 @@ ALPHAS = (0.02, 0.01, 0.01, 0.005)
 KURTOSIS = {'normal': 3.0, 'normal_12': 2.9, 'triangular': 2.4}  # mu4 / b2^2, see noise tests
 
 
-def wrap(angle):
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def book_deltas(pose_prev, pose_now):
-    """Lines 2 to 4 of Tables 5.5 / 5.6, literally (scalars)."""
-    rot1 = wrap(math.atan2(pose_now[1] - pose_prev[1], pose_now[0] - pose_prev[0])
-                - pose_prev[2])
-    trans = math.hypot(pose_now[0] - pose_prev[0], pose_now[1] - pose_prev[1])
-    rot2 = wrap(pose_now[2] - pose_prev[2] - rot1)
-    return rot1, trans, rot2
-
-
-def book_variances(rot1, trans, rot2, alphas):
-    a1, a2, a3, a4 = alphas
-    return (a1 * rot1 ** 2 + a2 * trans ** 2, a3 * trans ** 2 + a4 * rot1 ** 2 + a4 * rot2 ** 2,
-            a1 * rot2 ** 2 + a2 * trans ** 2)
-
-
-def book_table_5_5(x_t, u_t, x_prev, alphas, distribution, variances_of='hypothesis'):
-    """Table 5.5 literally; ``variances_of='control'`` takes the variances as Table 5.6 does."""
-    rot1, trans, rot2 = book_deltas(u_t[0], u_t[1])
-    rot1_hat, trans_hat, rot2_hat = book_deltas(x_prev, x_t)
-    if variances_of == 'hypothesis':
-        variances = book_variances(rot1_hat, trans_hat, rot2_hat, alphas)
-    else:
-        variances = book_variances(rot1, trans, rot2, alphas)
-    return (noise.prob(wrap(rot1 - rot1_hat), variances[0], distribution)
-            * noise.prob(trans - trans_hat, variances[1], distribution)
-            * noise.prob(wrap(rot2 - rot2_hat), variances[2], distribution))
+# the book's tables literally, one pose at a time (the oracle)
+wrap = reference.wrap
+book_deltas = reference.odometry_deltas
+book_variances = reference.odometry_variances
+book_table_5_5 = reference.motion_model_odometry
 
 
 def random_scene(rng):

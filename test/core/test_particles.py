@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from motion_model_ros._particle_arrays import half_angle_step
-from motion_model_ros.angles import wrap_angle
-from motion_model_ros.particles import MAX_PARTICLES, ParticleSet
+from motion_model_ros.core._kernels import half_angle_step
+from motion_model_ros.core.angles import wrap_angle
+from motion_model_ros.core.particles import MAX_PARTICLES, ParticleSet
 
 P_MIN = 1e-3
 Z = stats.norm.isf(P_MIN / 2.0)  # two-sided, 3.29 standard errors

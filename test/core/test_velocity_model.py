@@ -5,35 +5,19 @@ import math
 import numpy as np
 import pytest
 
-from motion_model_ros import noise
-from motion_model_ros.velocity_model import (log_motion_model_velocity, motion_model_velocity,
-                                             sample_motion_model_velocity, velocity_inverse,
-                                             velocity_jacobian)
+from motion_model_ros.core import noise, reference
+from motion_model_ros.core.velocity_model import (log_motion_model_velocity, motion_model_velocity,
+                                                  sample_motion_model_velocity, velocity_inverse,
+                                                  velocity_jacobian)
 
 EPS = np.finfo(np.float64).eps
 ZERO = (0.0,) * 6
 ALPHAS = (0.01, 0.005, 0.02, 0.01, 0.01, 0.005)
 
 
-def wrap(angle):
-    """Wrap into [-pi, pi) by plain modular arithmetic (the reference)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def book_end_pose(x_prev, v, omega, gamma, dt):
-    """
-    Table 5.3, lines 5 to 7, literally, in extended precision (np.longdouble).
-
-    ``x' = x - v/w sin(theta) + v/w sin(theta + w dt)`` etc.; ``omega`` must not be tiny (the
-    cancellation costs ``eps_longdouble |v / omega|`` = 1e-19 |v / omega|).
-    """
-    ld = np.longdouble
-    x, y, theta = (ld(c) for c in x_prev)
-    v, omega, gamma, dt = ld(v), ld(omega), ld(gamma), ld(dt)
-    radius = v / omega
-    return (x - radius * np.sin(theta) + radius * np.sin(theta + omega * dt),
-            y + radius * np.cos(theta) - radius * np.cos(theta + omega * dt),
-            theta + omega * dt + gamma * dt)
+# the book's tables literally, one pose at a time (the oracle)
+wrap = reference.wrap
+book_end_pose = reference.velocity_end_pose
 
 
 def series_end_pose(x_prev, v, omega, gamma, dt, terms=40):
@@ -310,24 +294,7 @@ def test_rigid_motion_invariance():
         np.testing.assert_allclose(b[finite], a[finite], rtol=0.0, atol=1e-9)
 
 
-def book_table_5_1(x_t, u_t, x_prev, dt, alphas):
-    """Table 5.1 literally (unsigned radius r*, angle differences wrapped as the spec says)."""
-    x, y, theta = x_prev
-    xp, yp, thetap = x_t
-    v, omega = u_t
-    mu = 0.5 * (((x - xp) * math.cos(theta) + (y - yp) * math.sin(theta))
-                / ((y - yp) * math.cos(theta) - (x - xp) * math.sin(theta)))
-    xs = 0.5 * (x + xp) + mu * (y - yp)
-    ys = 0.5 * (y + yp) + mu * (xp - x)
-    rs = math.hypot(x - xs, y - ys)
-    dtheta = wrap(math.atan2(yp - ys, xp - xs) - math.atan2(y - ys, x - xs))
-    omega_hat = dtheta / dt
-    v_hat = omega_hat * rs
-    gamma_hat = wrap(thetap - theta) / dt - omega_hat
-    a = alphas
-    return (noise.prob(v - v_hat, a[0] * v * v + a[1] * omega * omega)
-            * noise.prob(omega - omega_hat, a[2] * v * v + a[3] * omega * omega)
-            * noise.prob(gamma_hat, a[4] * v * v + a[5] * omega * omega))
+book_table_5_1 = reference.motion_model_velocity
 
 
 def test_book_table_5_1_agrees_where_it_is_right_and_fails_on_clockwise_forward():

@@ -8,8 +8,8 @@ from typing import Callable, List, Optional
 import numpy as np
 import pytest
 
-from motion_model_ros.handling import clock_reading, MessageHandler
-from motion_model_ros.prediction import MotionPredictor, PredictorConfig
+from motion_model_ros.ros.handling import clock_reading, MessageHandler
+from motion_model_ros.engine import MotionPredictor, PredictorConfig
 
 BASE = PredictorConfig(num_particles=20000, random_seed=5, update_min_d=0.05)
 

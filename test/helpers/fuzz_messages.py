@@ -21,7 +21,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 
-from motion_model_ros.angles import quaternion_from_yaw, wrap_angle
+from motion_model_ros.core.angles import quaternion_from_yaw, wrap_angle
 
 Stamp = Tuple[int, int]
 
@@ -368,7 +368,7 @@ def random_parameter_value(rng: np.random.Generator, spec: Any,
                            ranges: Optional[Dict[str, Tuple[float, float]]] = None
                            ) -> Tuple[Any, bool]:
     """
-    Return ``(value, surely_valid)`` for a ``conversions.ParameterSpec``.
+    Return ``(value, surely_valid)`` for a ``params.ParameterSpec``.
 
     Half the values are legal (within ``ranges[spec.name]`` if given, else the spec's range),
     a quarter out of range, non-finite or not a choice, a quarter of a wrong type. A value

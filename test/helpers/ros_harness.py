@@ -35,10 +35,10 @@ from std_srvs.srv import Trigger
 
 from leftovers import kill_releasing_shm
 
-from motion_model_ros.angles import quaternion_from_yaw, wrap_angle
-from motion_model_ros.cdr import decode_pose_array
+from motion_model_ros.core.angles import quaternion_from_yaw, wrap_angle
+from motion_model_ros.ros.cdr import decode_pose_array
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 Stamp = Tuple[int, int]
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
@@ -89,7 +89,7 @@ def pose_error(poses: np.ndarray, expected: Sequence[float]) -> float:
 
 class NodeProcess:
     """
-    ``python -m motion_model_ros.node`` as a subprocess; output captured in a file.
+    ``python -m motion_model_ros.ros.node`` as a subprocess; output captured in a file.
 
     The file is in the run's temporary directory and is deleted by :meth:`close` (the output
     stays readable from memory).
@@ -100,7 +100,7 @@ class NodeProcess:
                  command: Optional[Sequence[str]] = None, extra_args: Sequence[str] = (),
                  env: Optional[Dict[str, str]] = None,
                  pythonpath: Optional[Sequence[str]] = None, cwd: Optional[str] = None) -> None:
-        self.command = list(command or [sys.executable, '-m', 'motion_model_ros.node'])
+        self.command = list(command or [sys.executable, '-m', 'motion_model_ros.ros.node'])
         self.cwd = str(cwd or REPO)
         args = ['--ros-args']
         for name, value in (parameters or {}).items():

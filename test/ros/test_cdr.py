@@ -1,4 +1,4 @@
-"""Tests for motion_model_ros.cdr: byte equality with rclpy's serializer, round trips, DDS."""
+"""Tests for motion_model_ros.ros.cdr: byte equality with rclpy's serializer, round trips, DDS."""
 
 import math
 import os
@@ -9,9 +9,9 @@ import time
 import numpy as np
 import pytest
 
-from motion_model_ros import cdr
+from motion_model_ros.ros import cdr
 
-REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 FRAME_IDS = ['', 'a', 'od', 'map', 'odom', 'base_', 'laser1', 'odom_gt', 'base_lnk', 'map_frame']
 SIZES = [0, 1, 2, 7, 1000]
 
@@ -132,7 +132,7 @@ def serialization():
 
 def test_module_imports_without_rclpy():
     code = ('import sys\n'
-            'import motion_model_ros.cdr\n'
+            'import motion_model_ros.ros.cdr\n'
             'assert "rclpy" not in sys.modules, "cdr imported rclpy"\n')
     env = dict(os.environ, PYTHONPATH=REPO_ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
     result = subprocess.run([sys.executable, '-c', code], cwd=REPO_ROOT, env=env,
@@ -440,7 +440,7 @@ import rclpy
 from geometry_msgs.msg import PoseArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from motion_model_ros import cdr
+from motion_model_ros.ros import cdr
 
 rclpy.init()
 node = rclpy.create_node('single_host_probe')

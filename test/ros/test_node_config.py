@@ -11,30 +11,20 @@ import signal
 import pytest
 from rcl_interfaces.srv import DescribeParameters
 from ros_harness import NodeProcess, REPO, RosClient
-import yaml
 
-from motion_model_ros.conversions import config_from_parameters, PARAMETERS
-from motion_model_ros.particles import MAX_PARTICLES
-from motion_model_ros.prediction import PredictorConfig
+from motion_model_ros.params import config_from_parameters, PARAMETERS, read_parameter_file
+from motion_model_ros.core.particles import MAX_PARTICLES
+from motion_model_ros.engine import PredictorConfig
 
 CONFIG = REPO / 'config'
 SHIPPED = ('motion_model.yaml', 'odometry.yaml', 'velocity.yaml')
 
 
-def _flatten(tree, prefix=''):
-    flat = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            flat.update(_flatten(value, f'{prefix}{key}.'))
-        else:
-            flat[prefix + key] = value
-    return flat
-
-
 def _parameters(name):
-    tree = yaml.safe_load((CONFIG / name).read_text())
-    assert list(tree) == ['/**'], f'{name}: use the /** form'
-    return _flatten(tree['/**']['ros__parameters'])
+    """Return the values of a shipped file, read as the node reads it (rcl's rules)."""
+    sections = read_parameter_file(CONFIG / name)
+    assert [node for node, _ in sections] == ['/**'], f'{name}: use the /** form'
+    return sections[0][1]
 
 
 def test_motion_model_yaml_lists_every_parameter_with_its_default():

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from ros_harness import compose, NodeProcess, now_stamp, pose_error, RosClient
 
-from motion_model_ros.angles import quaternion_from_yaw
+from motion_model_ros.core.angles import quaternion_from_yaw
 
 pytestmark = pytest.mark.ros
 

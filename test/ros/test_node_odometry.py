@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from ros_harness import compose, NodeProcess, pose_error, RosClient
 
-from motion_model_ros.particles import MAX_PARTICLES
+from motion_model_ros.core.particles import MAX_PARTICLES
 
 pytestmark = pytest.mark.ros
 

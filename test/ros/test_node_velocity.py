@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from ros_harness import NodeProcess, now_stamp, pose_error, RosClient, stamp_seconds
 
-from motion_model_ros.conversions import seconds_to_stamp
+from motion_model_ros.ros.messages import seconds_to_stamp
 
 pytestmark = pytest.mark.ros
 

@@ -2,7 +2,7 @@
 Fast in-process fuzzing of the node's input path: conversions and the engine, no DDS.
 
 A :class:`Pipeline` runs the node's own input handling without rclpy (its raw-bytes
-deserialisation step, then :class:`~motion_model_ros.handling.MessageHandler`: conversions,
+deserialisation step, then :class:`~motion_model_ros.ros.handling.MessageHandler`: conversions,
 :class:`MotionPredictor`, the node's :class:`ThrottledWarnings`), fed by the seeded
 :class:`fuzz_messages.MessageFuzzer`: good and spoiled odometry, commands and initial poses,
 timer ticks, resets, clock jumps and malformed CDR bytes. After every event the particles
@@ -25,10 +25,11 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
-from motion_model_ros import conversions
-from motion_model_ros.handling import encode_cloud, encode_estimate, MessageHandler
-from motion_model_ros.node import _WARNINGS, ThrottledWarnings, WARNING_PERIOD
-from motion_model_ros.prediction import MotionPredictor, PredictorConfig
+from motion_model_ros import params
+from motion_model_ros.ros import messages
+from motion_model_ros.ros.handling import encode_cloud, encode_estimate, MessageHandler
+from motion_model_ros.ros.node import _WARNINGS, ThrottledWarnings, WARNING_PERIOD
+from motion_model_ros.engine import MotionPredictor, PredictorConfig
 
 EVENTS_PER_CONFIG = 2000
 MAX_EVENT_SECONDS = 0.5
@@ -78,7 +79,7 @@ class Pipeline:
         self.published = 0
         self.estimates_failed = 0
         self.handler = MessageHandler(
-            self.engine, 'odom', lambda: (self.now, conversions.seconds_to_stamp(self.now)),
+            self.engine, 'odom', lambda: (self.now, messages.seconds_to_stamp(self.now)),
             self.publish, warn=self.warn)
         self.handler.start()
 
@@ -313,29 +314,29 @@ def test_a_non_finite_cloud_is_redrawn():
 def test_fuzzed_parameter_sets_are_refused_whole_or_taken_exactly():
     rng = np.random.default_rng(2024)
     engine = MotionPredictor(PredictorConfig(num_particles=100, random_seed=1))
-    values = {spec.name: spec.default for spec in conversions.PARAMETERS}
+    values = {spec.name: spec.default for spec in params.PARAMETERS}
     fuzzer = MessageFuzzer(np.random.default_rng(5), bad=0.0)
     accepted = refused = 0
     with _Deadline(60.0):
         for _ in range(2000):
-            names = rng.choice(len(conversions.PARAMETERS), int(rng.integers(1, 6)),
+            names = rng.choice(len(params.PARAMETERS), int(rng.integers(1, 6)),
                                replace=False)
             change, surely_valid = {}, True
             for index in names:
-                spec = conversions.PARAMETERS[index]
+                spec = params.PARAMETERS[index]
                 value, valid = random_parameter_value(rng, spec, {'num_particles': (1, 3000)})
                 change[spec.name] = value
                 surely_valid &= valid
             try:
-                config = conversions.config_from_parameters({**values, **change})
+                config = params.config_from_parameters({**values, **change})
             except (ValueError, TypeError) as error:
                 assert not surely_valid, f'{change} refused: {error}'
                 refused += 1
                 continue
             accepted += 1
-            values.update({k: conversions.check_parameter(conversions.PARAMETER_SPECS[k], v)
+            values.update({k: params.check_parameter(params.PARAMETER_SPECS[k], v)
                            for k, v in change.items()})
-            assert config == conversions.config_from_parameters(values)
+            assert config == params.config_from_parameters(values)
             assert config.num_particles == values['num_particles']
             assert config.model == values['model']
             engine.reconfigure(config)

@@ -27,7 +27,7 @@ from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 from rclpy.parameter import Parameter
 from ros_harness import compose, NodeProcess, RosClient, stamp_seconds
 
-from motion_model_ros.conversions import check_parameter, PARAMETER_SPECS, PARAMETERS
+from motion_model_ros.params import check_parameter, PARAMETER_SPECS, PARAMETERS
 
 pytestmark = pytest.mark.ros
 

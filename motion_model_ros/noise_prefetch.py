@@ -1,6 +1,0 @@
-"""Transitional alias of :mod:`motion_model_ros.core.prefetch` (until every caller moved)."""
-
-import importlib
-import sys
-
-sys.modules[__name__] = importlib.import_module('motion_model_ros.core.prefetch')
