@@ -11,7 +11,7 @@ import pytest
 from motion_model_ros.testing import (
     claim_domain_id, drive_lifecycle, is_isolated, isolated_environment, NodeProcess,
     ros_arguments, RosProcess, tracking_error)
-from motion_model_ros.testing.environment import lock_directory
+from motion_model_ros.testing.environment import domain_lock
 
 
 def test_isolated_environment_keeps_dds_local_and_the_rest():
@@ -27,9 +27,10 @@ def test_isolated_environment_keeps_dds_local_and_the_rest():
 
 
 def test_claimed_domain_is_locked_against_other_processes():
+    assert domain_lock().name.endswith(f'/motion_model_ros_domains/{claim_domain_id()}.lock')
     probe = textwrap.dedent(f'''
         import fcntl, sys
-        handle = open({str(lock_directory() / f"{claim_domain_id()}.lock")!r}, 'w')
+        handle = open({domain_lock().name!r}, 'w')
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:

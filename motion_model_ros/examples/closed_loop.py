@@ -16,6 +16,7 @@ distance of its mean from the ground truth at the cloud's stamp (RMS and max, m)
 Run it with ``motion_model_demo --closed-loop`` (``--figure PATH`` to save the figure).
 """
 
+import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 import re
@@ -149,16 +150,15 @@ def run(out: Path, env: Dict[str, str], *, bag: Optional[Path] = None,
         tag = name.replace(' ', '_')
         recording = out / f'cloud_{tag}'
         processes = []
-        logs = []
-        try:
+        with contextlib.ExitStack() as logs:
             commands = [('node', _node_command(params_file, node_parameters))]
             if closed:
                 commands.append(('fixes', example))
             for label, command in commands:
-                log = open(out / f'{label}_{tag}.log', 'w')
-                logs.append(log)
+                log = logs.enter_context(open(out / f'{label}_{tag}.log', 'w'))
                 processes.append(subprocess.Popen(command, env=env, stdout=log,
                                                   stderr=subprocess.STDOUT))
+                logs.callback(_stop, processes[-1])  # stopped before its log is closed
             topics = ['/odom', '/cmd_vel'] + (['/ground_truth'] if closed else [])
             record = ['particlecloud', 'pose_estimate'] + (
                 ['position_fix', 'particles_in'] if closed else [])
@@ -166,14 +166,10 @@ def run(out: Path, env: Dict[str, str], *, bag: Optional[Path] = None,
                       *topics, '--clock', '--rate', repr(float(rate)), '--record',
                       str(recording), '--record-topics', *record, '--wait-for-subscribers',
                       '1', '--wait-timeout', '30', '--settle', '1.0', '--quiet']
-            result = subprocess.run(replay, env=env, capture_output=True, text=True)
+            result = subprocess.run(replay, env=env, capture_output=True, text=True,
+                                    check=False)
             if result.returncode != 0:
                 raise RuntimeError(f'{name}: replay failed: {result.stderr.strip()}')
-        finally:
-            for process in processes:
-                _stop(process)
-            for log in logs:
-                log.close()
         results[name] = evaluate(name, recording, bag)
         node_log = (out / f'node_{tag}.log').read_text(errors='replace')
         found = re.search(r'motions_reapplied=(\d+)', node_log)

@@ -42,7 +42,7 @@ class PositionFixNode(Node):
         fix_period = self.declare_parameter('fix_period', 1.0).value
         max_truth_gap = self.declare_parameter('max_truth_gap', 0.05).value
         seed = self.declare_parameter('random_seed', -1).value
-        self._delay_ns = int(round(self.declare_parameter('delay', 0.0).value * 1e9))
+        self._delay_ns = round(self.declare_parameter('delay', 0.0).value * 1e9)
         self._held: Deque[Tuple[int, bytes, PointStamped]] = deque()  # (due ns, set, fix)
         rng = np.random.default_rng(None if seed < 0 else seed)
         self.corrector = PositionFixCorrector(

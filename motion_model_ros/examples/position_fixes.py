@@ -119,8 +119,8 @@ class PositionFixCorrector:
                                        else measurement_sigma)
         if not self.measurement_sigma > 0.0:
             raise ValueError('measurement_sigma must be > 0')
-        self.fix_period_ns = int(round(fix_period * 1e9))
-        self.max_truth_gap_ns = int(round(max_truth_gap * 1e9))
+        self.fix_period_ns = round(fix_period * 1e9)
+        self.max_truth_gap_ns = round(max_truth_gap * 1e9)
         self.rng = rng if rng is not None else np.random.default_rng()
         self._truth: Deque[Tuple[int, float, float]] = deque(maxlen=self.TRUTH_BUFFER)
         self.last_fix_ns: Optional[int] = None

@@ -34,8 +34,6 @@ from .assertions import (assert_clouds_finite, assert_spread_below, assert_track
                          tracking_error, TrackingError)
 from .bags import (BagCloud, BagEstimate, BagPath, read_clouds, read_estimates, read_path,
                    replay_bag, ReplayError)
-from .client import (Cloud, drive_lifecycle, now_stamp, RosClient, seconds_stamp,
-                     stamp_seconds)
 from .environment import (claim_domain_id, is_isolated, isolate_this_process,
                           isolated_environment)
 from .processes import format_parameter, NodeProcess, ros_arguments, RosProcess
@@ -48,6 +46,20 @@ else:
     from .plugin import (  # noqa: F401
         motion_model_node, pytest_configure, pytest_report_header, pytest_unconfigure,
         ros_client, ros_domain_id, ros_process, sample_bag)
+
+#: Names of :mod:`.client`, imported on first use: it imports rclpy, which the environment
+#: helpers (imported by the project's conftest and scripts before DDS is set up) need not.
+_CLIENT_NAMES = ('Cloud', 'drive_lifecycle', 'now_stamp', 'RosClient', 'seconds_stamp',
+                 'stamp_seconds')
+
+
+def __getattr__(name: str):
+    """Import the client's names on first use."""
+    if name in _CLIENT_NAMES:
+        from . import client
+        return getattr(client, name)
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+
 
 __all__ = [
     'assert_clouds_finite', 'assert_spread_below', 'assert_tracks', 'BagCloud', 'BagEstimate',

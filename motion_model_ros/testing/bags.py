@@ -111,7 +111,7 @@ def replay_bag(bag: PathLike, *, topics: Optional[Sequence[str]] = None, rate: f
     environment['PYTHONPATH'] = os.pathsep.join(
         [str(PACKAGE_PARENT)] + [p for p in [environment.get('PYTHONPATH')] if p])
     result = subprocess.run(command, env=environment, capture_output=True, text=True,
-                            timeout=timeout)
+                            timeout=timeout, check=False)
     if result.returncode != 0:
         raise ReplayError(f'motion_model_replay exited with {result.returncode}: '
                           f'{result.stderr.strip()}')

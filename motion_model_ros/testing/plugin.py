@@ -17,7 +17,7 @@ from typing import Any, Callable, Iterator, List, Sequence
 
 import pytest
 
-from .environment import claim_domain_id, isolate_this_process
+from .environment import claim_domain_id, is_isolated, isolate_this_process
 
 #: Lines of a process's output printed at teardown.
 OUTPUT_TAIL_LINES = 40
@@ -27,10 +27,12 @@ _log_dirs: List[str] = []
 
 def pytest_configure(config: Any) -> None:
     """Isolate this test process's DDS before any test runs (and before rclpy.init)."""
+    config.addinivalue_line('markers', 'ros: needs rclpy and DDS on localhost')
+    if is_isolated():
+        return  # a conftest did it with the kit's claim (as this project's own)
     log_dir = tempfile.mkdtemp(prefix='motion_model_ros_test_log_')
     _log_dirs.append(log_dir)
     isolate_this_process(log_dir)
-    config.addinivalue_line('markers', 'ros: needs rclpy and DDS on localhost')
 
 
 def pytest_unconfigure(config: Any) -> None:

@@ -16,7 +16,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Any, Dict, Optional, Sequence
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 from ..params import DEFAULT_NODE_NAME
 from .environment import isolated_environment
@@ -28,6 +28,24 @@ PACKAGE_PARENT = Path(__file__).resolve().parents[2]
 NODE_NAME = DEFAULT_NODE_NAME
 #: Lifecycle states a node can be asked to start in (``lifecycle_msgs/msg/State`` labels).
 LIFECYCLE_STATES = ('unconfigured', 'inactive', 'active')
+
+
+def _kill_and_wait(process: subprocess.Popen) -> int:
+    process.kill()
+    return process.wait()
+
+
+_KILL: List[Callable[[subprocess.Popen], Any]] = [_kill_and_wait]
+
+
+def set_kill_function(kill: Callable[[subprocess.Popen], Any]) -> None:
+    """
+    Set how a process that ignored SIGINT is killed (default: SIGKILL, then wait).
+
+    A test run that also removes the Fast DDS shared memory a killed process leaves in
+    /dev/shm sets its own here (the project's run does).
+    """
+    _KILL[0] = kill
 
 
 def format_parameter(value: Any) -> str:
@@ -112,7 +130,7 @@ class RosProcess:
         """Start the process (once)."""
         if self.process is not None:
             raise RuntimeError('process already started')
-        self._log = open(self.log_path, 'wb')
+        self._log = open(self.log_path, 'wb')  # noqa: SIM115 - open while the process runs
         self.process = subprocess.Popen(self.command, cwd=self.cwd, env=self.env,
                                         stdin=subprocess.DEVNULL, stdout=self._log,
                                         stderr=subprocess.STDOUT)
@@ -160,8 +178,7 @@ class RosProcess:
             try:
                 self.process.wait(timeout)
             except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
+                _KILL[0](self.process)
         self.returncode = self.process.returncode
         return self.returncode
 
