@@ -19,7 +19,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -81,7 +81,7 @@ def spread(poses: np.ndarray) -> tuple:
 
 
 def run_model(model: str, bag: Path, out: Path, env: Dict[str, str], rate: float,
-              particles: int, info) -> int:
+              particles: int, info: Any) -> int:
     """Replay ``bag`` through a node running ``model``; print the summary. Return exit code."""
     from .bags import replay
     record = out / f'cloud_{model}'

@@ -36,6 +36,19 @@ def test_console_scripts_named_in_the_readme_are_installed_entry_points():
             'motion_model_sample_bag', 'motion_model_figures'} <= commands
 
 
+def test_console_scripts_point_at_functions_that_exist():
+    # what pip and colcon generate the console scripts from: 'name = module:function'
+    setup = (ROOT / 'setup.py').read_text()
+    targets = re.findall(r"'(motion_model_[a-z_]+) = ([\w.]+):(\w+)'", setup)
+    assert len(targets) == 7
+    code = ('import importlib\n' + ''.join(
+        f'assert callable(importlib.import_module({module!r}).{function}), {name!r}\n'
+        for name, module, function in targets) + 'print("ok")\n')
+    result = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0 and result.stdout.strip() == 'ok', result.stderr
+
+
 def test_files_the_readme_points_to_exist():
     for path in re.findall(r'\(((?:docs|config|benchmarks|scripts)/[^)\s]+)\)', README):
         assert (ROOT / path).exists(), path

@@ -505,7 +505,8 @@ def summary(stats: OfflineStats, values: Mapping[str, Any]) -> List[str]:
 class _Sources(argparse.Action):
     """Collect ``--params-file`` and ``-p`` in command-line order."""
 
-    def __call__(self, parser, namespace, values, option_string=None):
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: Optional[str] = None) -> None:
         sources = getattr(namespace, self.dest, None) or []
         kind = 'file' if option_string in ('--params-file',) else 'param'
         sources.append((kind, values))

@@ -468,7 +468,7 @@ def _scratch() -> _Scratch:
     return scratch
 
 
-def _madvise():
+def _madvise() -> Optional[Callable[..., int]]:
     """Return libc's ``madvise`` on Linux (for transparent huge pages), else None."""
     if not sys.platform.startswith('linux'):
         return None

@@ -31,7 +31,7 @@ Run with ``ros2 run motion_model_ros motion_model_node --ros-args --params-file 
 import math
 import sys
 import time
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
@@ -89,7 +89,8 @@ class ThrottledWarnings:
     flood of bad messages costs one log line per ``period`` and is still counted.
     """
 
-    def __init__(self, logger: Any, period: float = WARNING_PERIOD, clock=time.monotonic):
+    def __init__(self, logger: Any, period: float = WARNING_PERIOD,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self._logger = logger
         self._period = period
         self._clock = clock
