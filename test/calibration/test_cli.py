@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from motion_model_ros import calibration_cli
+from motion_model_ros.calibration import cli as calibration_cli
+from motion_model_ros.calibration.readers import CSV_COLUMNS
 from motion_model_ros.alphas import OdometryAlphas, VelocityAlphas
 from motion_model_ros.prediction import PredictorConfig
 
@@ -80,7 +81,7 @@ def test_cli_on_a_generated_bag_writes_yaml_png_and_json(bag, tmp_path, capsys):
 
 def test_cli_on_a_csv_file(tmp_path, capsys):
     trajectory = sample_bag.simulate(seed=5, duration=80.0)
-    rows = ['# exported from a simulation', ','.join(calibration_cli.CSV_COLUMNS)]
+    rows = ['# exported from a simulation', ','.join(CSV_COLUMNS)]
     for k, t in enumerate(trajectory.t):
         odom, truth = trajectory.odom[k], trajectory.truth[k]
         cells = [t, *odom, '', '', *truth]

@@ -1,0 +1,376 @@
+"""
+The calibration from streams to alphas: :func:`calibrate_odometry`, :func:`calibrate_velocity`.
+
+Align the streams, cut intervals like the node, drop and count what cannot be used, estimate
+(and optionally correct) the systematic errors, fit, and evaluate on held-out blocks.
+"""
+
+from collections import Counter
+from dataclasses import dataclass, field
+import math
+import time
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+
+from .errors import CalibrationError
+from .fit import AlphaFit, fit_alphas, NAV2_DEFAULT_ALPHA
+from .heldout import cross_validate, HeldOut
+from .intervals import (classify_motion, KINDS, odometry_gate_intervals,
+                        velocity_grid_intervals)
+from .problem import interval_log_likelihood, NoiseProblem, odometry_problem, velocity_problem
+from .report import format_report
+from .se2 import se2_compose, se2_relative, sin_over
+from .settings import CalibrationSettings
+from .streams import (estimate_reference_jitter, interpolate_poses, INTERPOLATION_REASONS,
+                      PoseStream, VelocityStream)
+from .systematic import (correct_reference, estimate_systematic_errors, estimate_time_offset,
+                         rest_offsets, RestOffsets, SystematicErrors)
+
+
+@dataclass
+class CalibrationResult:
+    """Everything :func:`calibrate_odometry` / :func:`calibrate_velocity` found."""
+
+    model: str
+    settings: CalibrationSettings
+    fit: AlphaFit
+    nav2_log_likelihood: float
+    intervals_cut: int
+    intervals_used: int
+    dropped: Dict[str, int]
+    notes: Dict[str, int]
+    systematic: SystematicErrors
+    systematic_after: Optional[SystematicErrors]
+    corrections: Dict[str, float]
+    time_offset_estimate: Tuple[float, float]
+    reference_jitter: float
+    rest: RestOffsets
+    heldout: Optional[HeldOut]
+    kind_counts: Dict[str, int]
+    timing: Dict[str, float]
+    dt: Optional[float] = None
+    warnings: List[str] = field(default_factory=list)
+
+    def summary(self) -> str:
+        """Return a human-readable report (see :func:`format_report`)."""
+        return format_report(self)
+
+
+def _still(delta: np.ndarray, duration: np.ndarray, settings: CalibrationSettings,
+           jitter: float) -> np.ndarray:
+    distance = np.hypot(delta[:, 0], delta[:, 1])
+    return (distance < settings.still_speed * duration + 3.0 * jitter) & \
+        (np.abs(delta[:, 2]) < settings.still_turn_rate * duration)
+
+
+def _kind_counts(kinds: np.ndarray) -> Dict[str, int]:
+    return {kind: int(np.count_nonzero(kinds == index)) for index, kind in enumerate(KINDS)}
+
+
+def _decide_corrections(systematic: SystematicErrors, settings: CalibrationSettings,
+                        measured_control: bool = True) -> Dict[str, float]:
+    corrections: Dict[str, float] = {}
+    if settings.reference_correction == 'off' or \
+            (settings.reference_correction == 'auto' and not measured_control):
+        return corrections
+    force = settings.reference_correction == 'on'
+    if np.isfinite(systematic.heading_offset.value) and \
+            (force or systematic.heading_offset.significant):
+        corrections['heading_offset'] = systematic.heading_offset.value
+    if np.isfinite(systematic.lever_arm_x.value) and \
+            (force or systematic.lever_arm_significant):
+        corrections['lever_arm_x'] = systematic.lever_arm_x.value
+        corrections['lever_arm_y'] = systematic.lever_arm_y.value
+    return corrections
+
+
+def _apply_corrections(reference: PoseStream, corrections: Dict[str, float]) -> PoseStream:
+    if not corrections:
+        return reference
+    return correct_reference(reference, corrections.get('heading_offset', 0.0),
+                             (corrections.get('lever_arm_x', 0.0),
+                              corrections.get('lever_arm_y', 0.0)))
+
+
+def _finish(model: str, problem: NoiseProblem, kinds: np.ndarray, settings: CalibrationSettings,
+            drops: Counter, **fields_) -> CalibrationResult:
+    timing = fields_.pop('timing')
+    began = time.perf_counter()
+    impossible = problem.impossible()
+    if np.any(impossible):
+        drops['impossible_under_model'] += int(np.count_nonzero(impossible))
+        problem = problem.subset(~impossible)
+        kinds = kinds[~impossible]
+    if len(problem) < 3 * problem.n_alphas:
+        raise CalibrationError(f'only {len(problem)} usable intervals for the {model} model '
+                               f'(dropped: {dict(drops)}); need at least '
+                               f'{3 * problem.n_alphas}')
+    fit = fit_alphas(problem, settings.distribution, robust=settings.robust,
+                     max_outlier_fraction=settings.max_outlier_fraction)
+    timing['fit'] = time.perf_counter() - began
+    began = time.perf_counter()
+    heldout = cross_validate(problem, fit, kinds, settings)
+    timing['cross_validation'] = time.perf_counter() - began
+    nav2 = np.full(problem.n_alphas, NAV2_DEFAULT_ALPHA)
+    nav2_ll = float(np.sum(interval_log_likelihood(problem, nav2, fit.distribution)))
+    warnings = []
+    se_h, se_s = fit.standard_errors('hessian'), fit.standard_errors('sandwich')
+    ratio = se_s / se_h
+    if np.any(ratio[np.isfinite(ratio)] > 1.5):
+        warnings.append('sandwich standard errors exceed the Hessian ones by up to '
+                        f'{np.nanmax(ratio):.1f}x: the model does not describe these data '
+                        'exactly (quote the sandwich errors)')
+    if fit.robust and fit.outlier_fraction > 0.99 * settings.max_outlier_fraction:
+        warnings.append(f'the outlier component is at its limit ({fit.outlier_fraction:.1%}): '
+                        'more intervals than rare slips disagree with the model, a systematic '
+                        'error (see below); the alphas are inflated to cover the rest')
+    if fit.agreeing_starts < 2:
+        warnings.append('only one start reached the best optimum: the likelihood may have '
+                        'several local maxima')
+    unidentified = np.isfinite(se_h) & (se_h > 3.0)
+    for j in np.flatnonzero(unidentified):
+        warnings.append(f'alpha{j + 1} is barely determined by these data (log-scale error '
+                        f'{se_h[j]:.1f}): the motions that would excite it are missing')
+    return CalibrationResult(
+        model=model, settings=settings, fit=fit, nav2_log_likelihood=nav2_ll,
+        intervals_used=len(problem), dropped=dict(drops), heldout=heldout,
+        kind_counts=_kind_counts(kinds), timing=timing, warnings=warnings,
+        dt=problem.dt, **fields_)
+
+
+def _time_offset_warning(result: CalibrationResult, period: float) -> None:
+    tau, correlation = result.time_offset_estimate
+    applied = result.corrections.get('time_offset', 0.0)
+    if np.isfinite(tau) and abs(tau - applied) > max(2.0 * period, 0.02) and correlation > 0.5:
+        what = 'latency from command to motion' if result.model == 'velocity' else \
+            'misaligned stamps'
+        result.warnings.append(f'the reference lags the control by {tau:.3f} s ({what}); the '
+                               'model has no delay, so this inflates the alphas; rerun with '
+                               'time_offset=auto (--time-offset auto) if the node will see '
+                               'aligned data')
+
+
+def calibrate_odometry(odom: PoseStream, reference: PoseStream,
+                       settings: Optional[CalibrationSettings] = None) -> CalibrationResult:
+    """
+    Calibrate the odometry model's alpha1..alpha4 from an odometry and a reference stream.
+
+    Intervals are cut with the node's update gates (``update_min_d`` / ``update_min_a``) on the
+    odometry stream; the reference is interpolated (SE(2)) at the intervals' end stamps plus the
+    time offset. The alphas thus describe the node's updates as configured; other gates need
+    another calibration (the noise is not rate-invariant).
+    """
+    settings = (settings or CalibrationSettings()).validate()
+    timing: Dict[str, float] = {}
+    began = time.perf_counter()
+    notes = {f'odometry_{k}': v for k, v in odom.notes.items()}
+    notes.update({f'reference_{k}': v for k, v in reference.notes.items()})
+    if len(odom) < 2 or len(reference) < 2:
+        raise CalibrationError('need at least 2 odometry and 2 reference poses')
+    odom_delta = se2_relative(odom.poses[:-1], odom.poses[1:])
+    odom_dt = np.diff(odom.stamps)
+    odom_velocity = np.stack([odom_delta[:, 0] / odom_dt, odom_delta[:, 2] / odom_dt], axis=1)
+    tau_estimate = estimate_time_offset(0.5 * (odom.stamps[:-1] + odom.stamps[1:]),
+                                        odom_velocity, reference)
+    tau = settings.time_offset
+    if tau is None:
+        tau = tau_estimate[0] if np.isfinite(tau_estimate[0]) else 0.0
+    jitter = settings.reference_jitter
+    if jitter is None:
+        still = np.flatnonzero(np.all(odom_delta == 0.0, axis=1))
+        rest_start, _ = interpolate_poses(reference, odom.stamps[still] + (tau or 0.0),
+                                          settings.max_reference_gap)
+        rest_end, _ = interpolate_poses(reference, odom.stamps[still + 1] + (tau or 0.0),
+                                        settings.max_reference_gap)
+        valid = np.all(np.isfinite(rest_start), axis=1) & np.all(np.isfinite(rest_end), axis=1)
+        jitter = min(estimate_reference_jitter(reference, rest_start[valid], rest_end[valid]),
+                     estimate_reference_jitter(reference))
+    first, last, jumps = odometry_gate_intervals(
+        odom, settings.update_min_d, settings.update_min_a, settings.max_odom_jump_distance,
+        settings.max_odom_jump_angle)
+    drops: Counter = Counter()
+    if jumps:
+        drops['odometry_jump'] = jumps
+    if first.size == 0:
+        raise CalibrationError('the odometry never passed the update gates '
+                               f'(update_min_d={settings.update_min_d} m, '
+                               f'update_min_a={settings.update_min_a} rad): no intervals')
+    t0, t1 = odom.stamps[first], odom.stamps[last]
+
+    def intervals(ref: PoseStream):
+        x_prev, code0 = interpolate_poses(ref, t0 + tau, settings.max_reference_gap)
+        x_t, code1 = interpolate_poses(ref, t1 + tau, settings.max_reference_gap)
+        return x_prev, x_t, np.maximum(code0, code1)
+
+    x_prev, x_t, code = intervals(reference)
+    for value, reason in INTERPOLATION_REASONS.items():
+        if np.any(code == value):
+            drops[reason] = int(np.count_nonzero(code == value))
+    ok = code == 0
+    u = np.stack([odom.poses[first], odom.poses[last]], axis=1)[ok]
+    duration = (t1 - t0)[ok]
+    control_delta = se2_relative(u[:, 0], u[:, 1])
+    systematic = estimate_systematic_errors(control_delta, se2_relative(x_prev[ok], x_t[ok]))
+    corrections = _decide_corrections(systematic, settings)
+    systematic_after = None
+    if corrections:
+        reference = _apply_corrections(reference, corrections)
+        x_prev, x_t, code = intervals(reference)
+        x_prev, x_t = x_prev[ok], x_t[ok]
+        systematic_after = estimate_systematic_errors(control_delta,
+                                                      se2_relative(x_prev, x_t))
+    else:
+        x_prev, x_t = x_prev[ok], x_t[ok]
+    corrections['time_offset'] = float(tau)
+    if settings.correct_scale:
+        k_t = 1.0 + systematic.translation_scale.value
+        k_r = 1.0 + (systematic.rotation_scale.value
+                     if np.isfinite(systematic.rotation_scale.value) else 0.0)
+        scaled = control_delta * np.array([k_t, k_t, k_r])
+        u = np.stack([u[:, 0], se2_compose(u[:, 0], scaled)], axis=1)
+        corrections['translation_scale'] = k_t
+        corrections['rotation_scale'] = k_r
+        control_delta = scaled
+    reference_delta = se2_relative(x_prev, x_t)
+    rest = rest_offsets(control_delta, reference_delta, duration,
+                        _still(control_delta, duration, settings, 0.0),
+                        _still(reference_delta, duration, settings, jitter))
+    problem = odometry_problem(u, x_prev, x_t, min_translation=settings.min_translation,
+                               fold_reverse=settings.fold_reverse,
+                               reference_min_translation=settings.reference_min_translation)
+    reference_trans = np.hypot(reference_delta[:, 0], reference_delta[:, 1])
+    control_trans = np.hypot(control_delta[:, 0], control_delta[:, 1])
+    # the reference's direction of motion (rot1_hat) is noise when it moved little more than
+    # its jitter: sqrt(2) jitter / trans > 0.1 rad
+    ill = (reference_trans >= settings.reference_min_translation) & (reference_trans > 0.0) & \
+        (reference_trans < 10.0 * math.sqrt(2.0) * jitter)
+    straddle = (control_trans < settings.min_translation) & \
+        (reference_trans >= settings.min_translation)
+    if np.any(straddle):
+        notes['rotation_in_place_reference_translated'] = int(np.count_nonzero(straddle))
+    kinds = classify_motion(control_trans, control_delta[:, 2], duration, settings.still_speed,
+                            settings.still_turn_rate, settings.turn_radius)
+    if np.any(ill):
+        notes['ill_conditioned'] = int(np.count_nonzero(ill))
+        if settings.ill_conditioned == 'drop':
+            drops['ill_conditioned'] = int(np.count_nonzero(ill))
+            problem, kinds = problem.subset(~ill), kinds[~ill]
+    timing['prepare'] = time.perf_counter() - began
+    result = _finish('odometry', problem, kinds, settings, drops, intervals_cut=int(first.size),
+                     notes=notes, systematic=systematic, systematic_after=systematic_after,
+                     corrections=corrections, time_offset_estimate=tau_estimate,
+                     reference_jitter=float(jitter), rest=rest, timing=timing)
+    _time_offset_warning(result, float(np.median(odom_dt)))
+    return result
+
+
+def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
+                       settings: Optional[CalibrationSettings] = None) -> CalibrationResult:
+    """
+    Calibrate the velocity model's alpha1..alpha6 from velocities and a reference stream.
+
+    ``commands`` are ``cmd_vel`` commands or measured velocities (the node's
+    ``velocity_source``). Intervals are the node's update grid ``k / update_rate`` with the
+    commands in force (``cmd_vel_timeout``); the reference is interpolated at the grid times
+    plus the time offset. Intervals without a nonzero command (the node applies no update) are
+    not fitted; they measure the reference's motion at rest.
+    """
+    settings = (settings or CalibrationSettings()).validate()
+    timing: Dict[str, float] = {}
+    began = time.perf_counter()
+    notes = {f'velocity_{k}': v for k, v in commands.notes.items()}
+    notes.update({f'reference_{k}': v for k, v in reference.notes.items()})
+    if len(commands) < 1 or len(reference) < 2:
+        raise CalibrationError('need at least 1 velocity and 2 reference poses')
+    tau_estimate = estimate_time_offset(commands.stamps, commands.velocities, reference,
+                                        hold=True)
+    tau = settings.time_offset
+    if tau is None:
+        tau = tau_estimate[0] if np.isfinite(tau_estimate[0]) else 0.0
+    grid = velocity_grid_intervals(commands, settings.update_rate, settings.cmd_vel_timeout,
+                                   until=min(reference.stamps[-1] - tau,
+                                             commands.stamps[-1] + settings.cmd_vel_timeout))
+    if grid.start.size == 0:
+        raise CalibrationError('the velocity stream and the reference do not overlap on the '
+                               'update grid: no intervals')
+    dt = 1.0 / settings.update_rate
+    drops: Counter = Counter()
+
+    def intervals(ref: PoseStream):
+        x_prev, code0 = interpolate_poses(ref, grid.start + tau, settings.max_reference_gap)
+        x_t, code1 = interpolate_poses(ref, grid.end + tau, settings.max_reference_gap)
+        return x_prev, x_t, np.maximum(code0, code1)
+
+    x_prev, x_t, code = intervals(reference)
+    for value, reason in INTERPOLATION_REASONS.items():
+        if np.any(code == value):
+            drops[reason] = int(np.count_nonzero(code == value))
+    ok = code == 0
+    moving = grid.moving & ok
+    standing = ~grid.moving & ok
+    if np.any(standing):
+        drops['standing_still'] = int(np.count_nonzero(standing))
+    jitter = settings.reference_jitter
+    if jitter is None:
+        # deep rest: no motion command for a second (the robot may coast after a stop)
+        window = max(1, int(round(settings.update_rate)))
+        moving_count = np.convolve(grid.moving.astype(float), np.ones(window), 'full')
+        recent = moving_count[:grid.moving.size]
+        deep = standing & (recent == 0.0)
+        jitter = min(estimate_reference_jitter(reference, x_prev[deep], x_t[deep]),
+                     estimate_reference_jitter(reference))
+    v, w = grid.mean_control[:, 0], grid.mean_control[:, 1]
+    half = 0.5 * w * dt
+    chord = v * dt * sin_over(half)
+    control_delta = np.stack([chord * np.cos(half), chord * np.sin(half), w * dt], axis=1)
+    systematic = estimate_systematic_errors(control_delta[moving],
+                                            se2_relative(x_prev[moving], x_t[moving]))
+    # commands predict the motion poorly (latency, scale): their lever arm and heading offset
+    # estimates are confounded, so 'auto' only reports them
+    corrections = _decide_corrections(systematic, settings, measured_control=False)
+    systematic_after = None
+    if corrections:
+        reference = _apply_corrections(reference, corrections)
+        x_prev, x_t, _ = intervals(reference)
+        systematic_after = estimate_systematic_errors(
+            control_delta[moving], se2_relative(x_prev[moving], x_t[moving]))
+    corrections['time_offset'] = float(tau)
+    reference_delta = se2_relative(x_prev, x_t)
+    duration = np.full(grid.start.size, dt)
+    rest = rest_offsets(control_delta[ok], reference_delta[ok], duration[ok],
+                        standing[ok],
+                        _still(reference_delta[ok], duration[ok], settings, jitter))
+    pieces = grid.piece_controls[moving]
+    weights = np.square(grid.piece_durations[moving] / dt)
+    mean = grid.mean_control[moving]
+    if settings.correct_scale:
+        k_t = 1.0 + systematic.translation_scale.value
+        k_r = 1.0 + (systematic.rotation_scale.value
+                     if np.isfinite(systematic.rotation_scale.value) else 0.0)
+        factor = np.array([k_t, k_r])
+        pieces, mean = pieces * factor, mean * factor
+        corrections['translation_scale'] = k_t
+        corrections['rotation_scale'] = k_r
+    notes['multi_piece_intervals'] = int(np.count_nonzero(
+        np.count_nonzero(grid.piece_durations[moving], axis=1) > 1))
+    problem = velocity_problem(mean, dt, x_prev[moving], x_t[moving], piece_controls=pieces,
+                               piece_weights=weights)
+    moved = reference_delta[moving]
+    chord_ref = np.hypot(moved[:, 0], moved[:, 1])
+    ill = (chord_ref > 0.0) & (chord_ref < 10.0 * math.sqrt(2.0) * jitter)
+    kinds = classify_motion(np.abs(mean[:, 0]) * dt, mean[:, 1] * dt, np.full(mean.shape[0], dt),
+                            settings.still_speed, settings.still_turn_rate, settings.turn_radius)
+    if np.any(ill):
+        notes['ill_conditioned'] = int(np.count_nonzero(ill))
+        if settings.ill_conditioned == 'drop':
+            drops['ill_conditioned'] = int(np.count_nonzero(ill))
+            problem, kinds = problem.subset(~ill), kinds[~ill]
+    timing['prepare'] = time.perf_counter() - began
+    result = _finish('velocity', problem, kinds, settings, drops,
+                     intervals_cut=int(np.count_nonzero(grid.moving)), notes=notes,
+                     systematic=systematic, systematic_after=systematic_after,
+                     corrections=corrections, time_offset_estimate=tau_estimate,
+                     reference_jitter=float(jitter), rest=rest, timing=timing)
+    _time_offset_warning(result, dt)
+    return result

@@ -1,0 +1,309 @@
+"""The calibration's outputs: the text report, the JSON summary, the plot, the parameter file."""
+
+from __future__ import annotations
+
+import math
+from typing import Dict, List, Optional, Sequence, TYPE_CHECKING
+
+import numpy as np
+
+from .errors import CalibrationError, InputError
+from .fit import ALPHA_MIN, AlphaFit, NAV2_DEFAULT_ALPHA
+from .intervals import KINDS
+from .problem import ALPHA_UNITS, ERROR_NAMES
+
+if TYPE_CHECKING:  # the pipeline imports this module
+    from .pipeline import CalibrationResult
+
+
+def _interval_text(fit: AlphaFit) -> List[str]:
+    low, high = fit.interval(0.95)
+    se = fit.standard_errors('hessian')
+    se_sandwich = fit.standard_errors('sandwich')
+    units = ALPHA_UNITS[fit.model]
+    lines = []
+    for j, alpha in enumerate(fit.alphas):
+        name = f'alpha{j + 1}'
+        if fit.at_bound[j]:
+            lines.append(f'  {name} = 0 (at the lower bound {ALPHA_MIN:g}; 95% upper limit '
+                         f'{high[j]:.3g})  [{units[j]}]')
+        else:
+            lines.append(f'  {name} = {alpha:.4g}  95% [{low[j]:.3g}, {high[j]:.3g}]  '
+                         f'se(log) {se[j]:.3f} (sandwich {se_sandwich[j]:.3f})  [{units[j]}]')
+    return lines
+
+
+def format_report(result: CalibrationResult) -> str:
+    """Format a :class:`CalibrationResult` as the text report the command prints."""
+    s = result.settings
+    fit = result.fit
+    lines = [f'== {result.model} model, {fit.distribution} noise ==']
+    if result.model == 'odometry':
+        lines.append(f'intervals cut like the node: update_min_d={s.update_min_d} m, '
+                     f'update_min_a={s.update_min_a} rad, min_translation={s.min_translation}'
+                     f' m, fold_reverse={s.fold_reverse}; these alphas suit the node only '
+                     'with these settings')
+    else:
+        lines.append(f'intervals cut like the node: update_rate={s.update_rate} Hz '
+                     f'(dt={1.0 / s.update_rate:.3f} s), cmd_vel_timeout={s.cmd_vel_timeout} s;'
+                     ' these alphas suit the node only with these settings')
+    dropped = ', '.join(f'{k} {v}' for k, v in sorted(result.dropped.items())) or 'none'
+    lines.append(f'intervals: {result.intervals_cut} cut, {result.intervals_used} fitted; '
+                 f'dropped: {dropped}')
+    if result.notes:
+        lines.append('notes: ' + ', '.join(f'{k} {v}' for k, v in sorted(result.notes.items())))
+    lines.append('kinds (fitted intervals): ' + ', '.join(
+        f'{k} {v}' for k, v in result.kind_counts.items()))
+    lines.append(f'fit: {fit.seconds:.2f} s, {fit.evaluations} evaluations, '
+                 f'{fit.agreeing_starts}/{fit.starts} starts agree, converged={fit.converged}')
+    lines.extend(_interval_text(fit))
+    if fit.robust:
+        lines.append(f'outliers: mixture weight {fit.outlier_fraction:.2%}, '
+                     f'{int(np.count_nonzero(fit.outliers))} intervals more likely outliers '
+                     'than not (wheel slip, kidnapping, reference glitches)')
+    n = max(fit.n_intervals, 1)
+    lines.append('log-likelihood per interval (all data, robust objective): fitted '
+                 f'{fit.log_likelihood / n:.3f}; model alone: fitted '
+                 f'{fit.model_log_likelihood / n:.3f}, Nav2 defaults (0.2) '
+                 f'{result.nav2_log_likelihood / n:.3f}')
+    held = result.heldout
+    if held is not None:
+        fitted, nav2 = held.log_likelihood, held.nav2_log_likelihood
+        finite = np.isfinite(fitted) & np.isfinite(nav2)
+        lines.append(f'held-out ({held.folds}-fold, blocks of {s.block_length}): mean '
+                     f'log-likelihood fitted {np.mean(fitted[finite]):.3f} vs Nav2 '
+                     f'{np.mean(nav2[finite]):.3f} (median {np.median(fitted):.3f} vs '
+                     f'{np.median(nav2):.3f}); fitted better on {np.mean(fitted > nav2):.0%} '
+                     'of intervals')
+        impossible = np.count_nonzero(~np.isfinite(fitted)), np.count_nonzero(~np.isfinite(nav2))
+        if any(impossible):
+            lines.append(f'  impossible under the model (outside the noise support, left out of '
+                         f'the means): fitted {impossible[0]}, Nav2 {impossible[1]} intervals')
+        lines.append('held-out coverage of the predicted cloud (fraction of truths inside the '
+                     'p-region):')
+        header = '  kind        n     ' + '  '.join(
+            f'fit {int(round(100 * lv))}% / nav2' for lv in s.levels)
+        lines.append(header)
+        for kind in KINDS + ('all',):
+            count = held.coverage['fitted'][kind][s.levels[0]][1]
+            cells = []
+            for level in s.levels:
+                f_cov = held.coverage['fitted'][kind][level][0]
+                n_cov = held.coverage['nav2'][kind][level][0]
+                cells.append(f'{f_cov:8.1%} / {n_cov:6.1%}' if count else '       n/a       ')
+            lines.append(f'  {kind:9s} {count:6d}  ' + '  '.join(cells))
+    sys_ = result.systematic
+    lines.append('systematic errors (zero-mean model cannot represent them):')
+    lines.append(f'  translation scale - 1: {sys_.translation_scale}'
+                 + ('  SIGNIFICANT' if sys_.translation_scale.significant else ''))
+    lines.append(f'  rotation scale - 1:    {sys_.rotation_scale}'
+                 + ('  SIGNIFICANT' if sys_.rotation_scale.significant else ''))
+    lines.append(f'  heading offset (rad):  {sys_.heading_offset}'
+                 + ('  SIGNIFICANT' if sys_.heading_offset.significant else ''))
+    lines.append(f'  lever arm (m):         x {sys_.lever_arm_x}, y {sys_.lever_arm_y}'
+                 + ('  SIGNIFICANT' if sys_.lever_arm_significant else ''))
+    applied = {k: v for k, v in result.corrections.items() if k != 'time_offset'}
+    if applied:
+        lines.append('  corrected before the fit: ' + ', '.join(
+            f'{k} {v:.4g}' for k, v in applied.items()))
+        if result.systematic_after is not None:
+            after = result.systematic_after
+            lines.append(f'  after correction: heading {after.heading_offset}, lever arm x '
+                         f'{after.lever_arm_x}, y {after.lever_arm_y}')
+    tau, corr = result.time_offset_estimate
+    lines.append(f'  time offset (reference lags control): estimate {tau:.4f} s (correlation '
+                 f'{corr:.2f}; resolution about one sample period); applied '
+                 f'{result.corrections.get("time_offset", 0.0):.4f} s')
+    rest = result.rest
+    lines.append(f'  at rest: control velocity while the reference stood still: v '
+                 f'{rest.control_v} m/s, omega {rest.control_omega} rad/s '
+                 f'({rest.control_count} intervals); reference velocity while the control '
+                 f'stood still: v {rest.reference_v} m/s, omega {rest.reference_omega} rad/s '
+                 f'({rest.reference_count} intervals)')
+    lines.append(f'  reference jitter: {result.reference_jitter * 1000:.3f} mm')
+    for warning in result.warnings:
+        lines.append(f'warning: {warning}')
+    return '\n'.join(lines)
+
+
+def parameter_yaml(results: Sequence[CalibrationResult], model: Optional[str] = None,
+                   write_settings: bool = False, source: str = '',
+                   velocity_source: Optional[str] = None) -> str:
+    """
+    Return a ROS 2 parameter file the node loads directly (``--params-file``).
+
+    ``/**: ros__parameters: model, odometry.alpha1..4, velocity.alpha1..6`` for the models in
+    ``results``; ``model`` defaults to the first result's. The interval settings the alphas
+    belong to are written as comments, or with ``write_settings`` as the node's parameters
+    (``update_min_d``, ``update_min_a``, ``update_rate``, ``cmd_vel_timeout``,
+    ``odometry.min_translation``, ``odometry.fold_reverse``, ``velocity.source``,
+    ``noise.distribution``).
+    """
+    if not results:
+        raise CalibrationError('no calibration results to write')
+    model = model or results[0].model
+    lines = ['# Motion model alphas fitted by motion_model_calibrate (maximum likelihood).']
+    if source:
+        lines.append(f'# Data: {source}')
+    top: List[str] = []
+    extra: Dict[str, List[str]] = {'odometry': [], 'velocity': []}
+    for result in results:
+        s = result.settings
+        if result.model == 'odometry':
+            lines.append(f'# odometry: {result.fit.distribution} noise, intervals cut with '
+                         f'update_min_d={s.update_min_d}, update_min_a={s.update_min_a}, '
+                         f'min_translation={s.min_translation}, fold_reverse={s.fold_reverse}; '
+                         f'{result.intervals_used} intervals.')
+            top += [f'    update_min_d: {float(s.update_min_d)!r}',
+                    f'    update_min_a: {float(s.update_min_a)!r}']
+            extra['odometry'] += [f'      min_translation: {float(s.min_translation)!r}',
+                                  f'      fold_reverse: {"true" if s.fold_reverse else "false"}']
+        else:
+            lines.append(f'# velocity: {result.fit.distribution} noise, update_rate='
+                         f'{s.update_rate} Hz, cmd_vel_timeout={s.cmd_vel_timeout} s; '
+                         f'{result.intervals_used} intervals.')
+            top += [f'    update_rate: {float(s.update_rate)!r}',
+                    f'    cmd_vel_timeout: {float(s.cmd_vel_timeout)!r}']
+            if velocity_source:
+                extra['velocity'].append(f'      source: {velocity_source}')
+    lines.append('# The noise is not rate-invariant: use these alphas with these settings.')
+    lines += ['/**:', '  ros__parameters:', f'    model: {model}']
+    if write_settings:
+        lines += top
+        chosen = next((r for r in results if r.model == model), results[0])
+        lines += ['    noise:', f'      distribution: {chosen.fit.distribution}']
+    for result in results:
+        lines.append(f'    {result.model}:')
+        for j, value in enumerate(result.fit.alphas_object().as_tuple()):
+            lines.append(f'      alpha{j + 1}: {float(value)!r}')
+        if write_settings:
+            lines += extra[result.model]
+    return '\n'.join(lines) + '\n'
+
+
+def result_to_dict(result: CalibrationResult) -> dict:
+    """Return a JSON-serialisable summary of a calibration result."""
+    fit = result.fit
+    low, high = fit.interval(0.95)
+    held = result.heldout
+
+    def finite(value):
+        value = float(value)
+        return value if math.isfinite(value) else None
+
+    summary = {
+        'model': result.model,
+        'distribution': fit.distribution,
+        'alphas': [0.0 if b else float(a) for a, b in zip(fit.alphas, fit.at_bound)],
+        'ci95_low': [finite(x) for x in low],
+        'ci95_high': [finite(x) for x in high],
+        'se_log': [finite(x) for x in fit.standard_errors('hessian')],
+        'se_log_sandwich': [finite(x) for x in fit.standard_errors('sandwich')],
+        'at_bound': [bool(b) for b in fit.at_bound],
+        'intervals_cut': result.intervals_cut,
+        'intervals_used': result.intervals_used,
+        'dropped': result.dropped,
+        'notes': result.notes,
+        'kinds': result.kind_counts,
+        'outlier_fraction': fit.outlier_fraction,
+        'outliers': int(np.count_nonzero(fit.outliers)),
+        'log_likelihood_per_interval': fit.model_log_likelihood / max(fit.n_intervals, 1),
+        'nav2_log_likelihood_per_interval': result.nav2_log_likelihood /
+        max(fit.n_intervals, 1),
+        'fit_seconds': fit.seconds,
+        'corrections': result.corrections,
+        'time_offset_estimate': [finite(x) for x in result.time_offset_estimate],
+        'reference_jitter': result.reference_jitter,
+        'systematic': {name: {'value': finite(getattr(result.systematic, name).value),
+                              'stderr': finite(getattr(result.systematic, name).stderr)}
+                       for name in ('translation_scale', 'rotation_scale', 'heading_offset',
+                                    'lever_arm_x', 'lever_arm_y')},
+        'warnings': result.warnings,
+        'settings': {k: v for k, v in vars(result.settings).items()},
+    }
+    if held is not None:
+        summary['heldout'] = {
+            'folds': held.folds,
+            'mean_log_likelihood': float(np.mean(held.log_likelihood)),
+            'nav2_mean_log_likelihood': float(np.mean(held.nav2_log_likelihood)),
+            'coverage': {name: {kind: {str(level): {'fraction': finite(value[0]),
+                                                    'intervals': value[1]}
+                                       for level, value in levels.items()}
+                                for kind, levels in table.items()}
+                         for name, table in held.coverage.items()},
+        }
+    return summary
+
+
+def plot_calibration(results: Sequence[CalibrationResult], path: str) -> None:
+    """
+    Write the calibration plot (PNG): per result, predicted spread against observed error.
+
+    One row per result: three panels (one per error variable) with each held-out interval's
+    predicted standard deviation against its absolute error (log-log; the fitted alphas and, in
+    grey, Nav2's defaults) and the RMS error in bins of predicted spread, which lies on the
+    diagonal for a calibrated model; a fourth panel with the held-out coverage of the 50/90/99 %
+    regions by kind of motion. Needs matplotlib.
+    """
+    try:
+        import matplotlib
+        matplotlib.use('Agg')
+        from matplotlib import pyplot
+    except ImportError as exc:
+        raise InputError(f'the plot needs matplotlib ({exc})') from None
+    figure, axes = pyplot.subplots(len(results), 4, figsize=(17, 4.2 * len(results)),
+                                   squeeze=False)
+    for row, result in zip(axes, results):
+        held = result.heldout
+        names = ERROR_NAMES[result.model]
+        for k in range(3):
+            ax = row[k]
+            spread, error = held.spread[:, k], np.abs(held.errors[:, k])
+            nav2 = held.nav2_spread[:, k]
+            keep = (spread > 0) & np.isfinite(spread)
+            floor = max(float(np.min(spread[keep])) if np.any(keep) else 1e-12, 1e-12)
+            shown = np.maximum(error, floor * 1e-2)
+            ax.loglog(nav2[keep], shown[keep], '.', color='0.75', ms=2,
+                      label=f'Nav2 defaults ({NAV2_DEFAULT_ALPHA})')
+            ax.loglog(spread[keep], shown[keep], '.', color='tab:blue', ms=2, alpha=0.5,
+                      label='fitted (held-out)')
+            if np.count_nonzero(keep) >= 20:
+                edges = np.quantile(spread[keep], np.linspace(0, 1, 11))
+                centres, rms = [], []
+                for low, high in zip(edges[:-1], edges[1:]):
+                    inside = keep & (spread >= low) & (spread <= high)
+                    if np.count_nonzero(inside) >= 5:
+                        centres.append(float(np.sqrt(low * high)) if low > 0 else high)
+                        rms.append(float(np.sqrt(np.mean(np.square(held.errors[inside, k])))))
+                ax.loglog(centres, rms, 'o-', color='tab:red', label='RMS error per bin')
+            span = np.array([min(floor, np.min(shown[keep])) if np.any(keep) else floor,
+                             max(np.max(spread[keep]) if np.any(keep) else 1.0,
+                                 np.max(shown[keep]) if np.any(keep) else 1.0)])
+            ax.loglog(span, span, 'k--', lw=1, label='error = predicted sd')
+            ax.set_xlabel(f'predicted sd of {names[k]}')
+            ax.set_ylabel(f'|error| of {names[k]}')
+            ax.set_title(f'{result.model} / {result.fit.distribution}: {names[k]}', fontsize=10)
+            if k == 0:
+                ax.legend(fontsize=7, loc='upper left')
+        ax = row[3]
+        levels = result.settings.levels
+        kinds = [kind for kind in KINDS + ('all',)
+                 if held.coverage['fitted'][kind][levels[0]][1] > 0]
+        width = 0.8 / (2 * len(levels))
+        for i, level in enumerate(levels):
+            for j, (name, colour) in enumerate((('fitted', 'tab:blue'), ('nav2', '0.6'))):
+                values = [held.coverage[name][kind][level][0] for kind in kinds]
+                offset = (2 * i + j) * width - 0.4 + width / 2
+                ax.bar(np.arange(len(kinds)) + offset, values, width, color=colour,
+                       alpha=0.45 + 0.25 * i, label=f'{name} {int(100 * level)}%')
+            ax.axhline(level, color='k', lw=0.8, ls=':')
+        ax.set_xticks(np.arange(len(kinds)))
+        ax.set_xticklabels([f'{kind}\n(n={held.coverage["fitted"][kind][levels[0]][1]})'
+                            for kind in kinds])
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel('held-out fraction of truths inside the region')
+        ax.set_title('coverage of the 50/90/99% regions (dotted: nominal)', fontsize=10)
+        ax.legend(fontsize=6, ncol=3, loc='lower right')
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    pyplot.close(figure)
