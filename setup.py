@@ -39,7 +39,7 @@ setup(
             'motion_model_replay = motion_model_ros.replay:main',
             'motion_model_offline = motion_model_ros.offline:main',
             'motion_model_sample_bag = motion_model_ros.sample_bag:main',
-            'motion_model_figures = motion_model_ros.figures:main',
+            'motion_model_figures = motion_model_ros.figures.cli:main',
             'motion_model_calibrate = motion_model_ros.calibration.cli:main',
             'motion_model_demo = motion_model_ros.demo:main',
         ],
