@@ -17,7 +17,8 @@ Every picture is computed by the package itself, so it doubles as a visual test 
   legs and 90-degree turns (the odometry sampler applied repeatedly to one particle set).
 * ``bag_cloud.png`` (only with ``--bag``): the cloud of
   :class:`~motion_model_ros.prediction.MotionPredictor` fed with the ``/odom`` poses of a
-  rosbag2 recording, at a few update times, over the odometry path.
+  rosbag2 recording, at a few update times, over the odometry path; or, for a recording of
+  the node (``particlecloud``, no ``/odom``), the clouds it recorded over their means' path.
 * ``hero.png``: one strip for the top of the README: velocity density | velocity samples |
   odometry density | odometry samples, setting (a).
 
@@ -35,7 +36,8 @@ Where each part lives: :mod:`.scenes` (the motions drawn, the figures' noise fil
 prediction engine), :mod:`.render` (matplotlib) and :mod:`.cli` (``motion_model_figures``).
 """
 
-from .bag import bag_belief, OdometryTrack, read_odometry
+from .bag import (bag_belief, OdometryTrack, read_bag_figure, read_odometry,
+                  RecordedClouds)
 from .cli import build_parser, main
 from .errors import BagError, FiguresError, MissingMatplotlib
 from .grids import (cell_centres, density_grid_xy, grid_mass, heading_grid, heading_std,
@@ -48,10 +50,10 @@ from .scenes import (compose, default_config_dir, FIGURE_FILES, FigureNoise, FIG
 
 __all__ = [
     'BagError', 'FIGURES', 'FIGURE_FILES', 'FigureNoise', 'FiguresError', 'MissingMatplotlib',
-    'ModelPanels', 'ODOMETRY_MOTION', 'OdometryTrack', 'SETTINGS', 'bag_belief', 'build_parser',
-    'cell_centres', 'compose', 'default_config_dir', 'density_grid_xy', 'grid_mass',
-    'heading_grid', 'heading_std', 'load_figure_noise', 'load_parameters', 'main',
-    'mass_extent', 'model_control', 'model_extent', 'model_panels', 'odometry_control',
-    'path_belief', 'path_odometry', 'read_odometry', 'render_figures', 'sample_model',
-    'snapshot_indices',
+    'ModelPanels', 'ODOMETRY_MOTION', 'OdometryTrack', 'RecordedClouds', 'SETTINGS',
+    'bag_belief', 'build_parser', 'cell_centres', 'compose', 'default_config_dir',
+    'density_grid_xy', 'grid_mass', 'heading_grid', 'heading_std', 'load_figure_noise',
+    'load_parameters', 'main', 'mass_extent', 'model_control', 'model_extent', 'model_panels',
+    'odometry_control', 'path_belief', 'path_odometry', 'read_bag_figure', 'read_odometry',
+    'render_figures', 'sample_model', 'snapshot_indices',
 ]

@@ -1,13 +1,17 @@
-"""The bag figure's data: a bag's odometry fed to the prediction engine."""
+"""
+The bag figure's data: a bag's odometry fed to the prediction engine, or its recorded clouds.
+"""
 
 import math
 import os
 from pathlib import Path
-from typing import NamedTuple, Union
+from typing import Any, List, NamedTuple, Tuple, Union
 
 import numpy as np
 
 from ..angles import yaw_from_quaternion
+from ..cdr import decode_pose_array
+from ..cli_common import open_bag
 from .errors import BagError, FiguresError
 from .scenes import FigureNoise, snapshot_indices
 
@@ -15,6 +19,26 @@ from .scenes import FigureNoise, snapshot_indices
 BAG_SNAPSHOTS = 7
 BAG_TOPIC = '/odom'
 BAG_MESSAGE_TYPE = 'nav_msgs/msg/Odometry'
+#: Without odometry: the recorded clouds, ``geometry_msgs/msg/PoseArray`` on the node's cloud
+#: topic (any namespace).
+CLOUD_TOPIC_NAME = 'particlecloud'
+CLOUD_MESSAGE_TYPE = 'geometry_msgs/msg/PoseArray'
+
+
+class RecordedClouds(NamedTuple):
+    """
+    Clouds recorded in a bag (by the node, or by ``motion_model_offline``).
+
+    ``topic``: where they were; ``count``: non-empty clouds in the bag; ``stamps`` ``(count,)``
+    s and ``means`` ``(count, 3)`` (m, m, rad; circular mean heading) of every one;
+    ``snapshots``: ``(stamp s, index in the bag, poses (N, 3))`` of the clouds drawn.
+    """
+
+    topic: str
+    count: int
+    stamps: np.ndarray
+    means: np.ndarray
+    snapshots: List[Tuple[float, int, np.ndarray]]
 
 
 class OdometryTrack(NamedTuple):
@@ -25,62 +49,142 @@ class OdometryTrack(NamedTuple):
     twists: np.ndarray
 
 
+def _stamp_s(sec: int, nanosec: int, receive_ns: int) -> float:
+    """Return a header stamp in seconds, or the bag's receive time where the stamp is zero."""
+    stamp = sec + nanosec * 1e-9
+    return receive_ns * 1e-9 if stamp == 0.0 else stamp
+
+
+def _open(bag: Union[str, os.PathLike]) -> Any:
+    """Open a rosbag2 for reading (the bag tools' one opener); a bad bag is a :class:`BagError`."""
+    try:
+        import rosbags  # noqa: F401 - only to say how to install it
+    except ImportError as error:
+        raise BagError('reading bags needs rosbags: pip install motion_model_ros[bags]'
+                       ) from error
+    return open_bag(bag, BagError)
+
+
+def _odometry_of(reader: Any, path: Path, connections: List[Any], topic: str) -> OdometryTrack:
+    """Read the ``nav_msgs/msg/Odometry`` messages of ``connections`` (all on ``topic``)."""
+    from rosbags.typesys import get_typestore, Stores
+
+    wrong = [c.msgtype for c in connections if c.msgtype != BAG_MESSAGE_TYPE]
+    if wrong:
+        raise BagError(f'bag {path}: {topic} has type {wrong[0]}, expected {BAG_MESSAGE_TYPE}')
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    stamps: List[float] = []
+    poses: List[Tuple[float, float, float]] = []
+    twists: List[Tuple[float, float]] = []
+    for connection, receive_ns, raw in reader.messages(connections=connections):
+        message = typestore.deserialize_cdr(raw, connection.msgtype)
+        header = message.header.stamp
+        pose = message.pose.pose
+        q = pose.orientation
+        try:
+            yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
+        except ValueError:
+            yaw = math.nan  # the predictor rejects it as non-finite
+        stamps.append(_stamp_s(header.sec, header.nanosec, receive_ns))
+        poses.append((pose.position.x, pose.position.y, yaw))
+        twist = message.twist.twist
+        twists.append((twist.linear.x, twist.angular.z))
+    if not stamps:
+        raise BagError(f'bag {path} has no messages on {topic}')
+    return OdometryTrack(np.array(stamps), np.array(poses), np.array(twists))
+
+
+def _cloud_connections(reader: Any) -> List[Any]:
+    """
+    Return the connections of the recorded clouds: PoseArray on one ``particlecloud`` topic.
+
+    ``/particlecloud`` if the bag has it, else the first namespaced one (``/robot/particlecloud``).
+    """
+    clouds = [c for c in reader.connections if c.msgtype == CLOUD_MESSAGE_TYPE and
+              c.topic.rstrip('/').rsplit('/', 1)[-1] == CLOUD_TOPIC_NAME]
+    if not clouds:
+        return []
+    topics = sorted({c.topic for c in clouds}, key=lambda name: (name != '/' + CLOUD_TOPIC_NAME,
+                                                                 name))
+    return [c for c in clouds if c.topic == topics[0]]
+
+
+def _recorded_clouds(reader: Any, path: Path, connections: List[Any],
+                     snapshots: int) -> RecordedClouds:
+    """Read the recorded clouds: the mean of every one, and ``snapshots`` of them whole."""
+    count = sum(int(c.msgcount) for c in connections)
+    wanted = set(snapshot_indices(count, snapshots))
+    stamps: List[float] = []
+    means: List[Tuple[float, float, float]] = []
+    kept: List[Tuple[float, int, np.ndarray]] = []
+    for index, (_, receive_ns, raw) in enumerate(reader.messages(connections=connections)):
+        try:
+            sec, nanosec, _, poses = decode_pose_array(raw)
+        except ValueError as error:
+            raise BagError(f'bag {path}: cloud {index} on {connections[0].topic} cannot be '
+                           f'read: {error}') from None
+        if poses.shape[0] == 0:
+            continue  # an empty cloud has no mean and nothing to draw
+        stamp = _stamp_s(sec, nanosec, receive_ns)
+        stamps.append(stamp)
+        heading = math.atan2(float(np.mean(np.sin(poses[:, 2]))),
+                             float(np.mean(np.cos(poses[:, 2]))))
+        means.append((float(np.mean(poses[:, 0])), float(np.mean(poses[:, 1])), heading))
+        if index in wanted:
+            kept.append((stamp, index, poses))
+    if not kept:
+        raise BagError(f'bag {path} has no non-empty clouds on {connections[0].topic}')
+    return RecordedClouds(connections[0].topic, len(stamps), np.array(stamps), np.array(means),
+                          kept)
+
+
 def read_odometry(bag: Union[str, os.PathLike], topic: str = BAG_TOPIC) -> OdometryTrack:
     """
-    Read the ``nav_msgs/msg/Odometry`` messages on ``topic`` of a rosbag2 directory.
+    Read the ``nav_msgs/msg/Odometry`` messages on ``topic`` of a rosbag2.
 
     Uses ``rosbags`` (sqlite3 or MCAP storage, no ROS install needed). Stamps are the header
     stamps, or the bag's receive time where a header stamp is zero. Raises :class:`BagError`
     with a clear message for a missing path, a directory that is not a bag, or a bag without
     odometry on ``topic``.
     """
+    data = read_bag_figure(bag, topic, clouds=False)
+    assert isinstance(data, OdometryTrack)
+    return data
+
+
+def read_bag_figure(bag: Union[str, os.PathLike], topic: str = BAG_TOPIC, *,
+                    clouds: bool = True, snapshots: int = BAG_SNAPSHOTS
+                    ) -> Union[OdometryTrack, RecordedClouds]:
+    """
+    Read what the bag figure draws from a rosbag2: its odometry, or the clouds it recorded.
+
+    A bag with odometry on ``topic`` gives its :class:`OdometryTrack` (the figure predicts the
+    clouds from it, :func:`bag_belief`). A bag without it that holds
+    ``geometry_msgs/msg/PoseArray`` clouds on a ``particlecloud`` topic (a recording of the node,
+    or the output of ``motion_model_offline``) gives its :class:`RecordedClouds`
+    (``clouds=False``: an error instead).
+
+    :raises BagError: a missing or unreadable bag, or a bag with neither.
+    """
+    reader = _open(bag)
     path = Path(bag)
-    if not path.exists():
-        raise BagError(f'bag {path} does not exist')
-    if not path.is_dir():
-        raise BagError(f'bag {path} is not a directory (a rosbag2 bag is a directory with '
-                       'metadata.yaml)')
     try:
-        from rosbags.rosbag2 import Reader
-        from rosbags.typesys import get_typestore, Stores
-    except ImportError as error:
-        raise BagError('reading bags needs rosbags: pip install motion_model_ros[bags]'
-                       ) from error
-    typestore = get_typestore(Stores.ROS2_JAZZY)
-    stamps, poses, twists = [], [], []
-    try:
-        with Reader(path) as reader:
-            connections = [c for c in reader.connections if c.topic == topic]
-            if not connections:
-                topics = sorted({c.topic for c in reader.connections})
-                raise BagError(f'bag {path} has no topic {topic} (topics: {topics})')
-            wrong = [c.msgtype for c in connections if c.msgtype != BAG_MESSAGE_TYPE]
-            if wrong:
-                raise BagError(f'bag {path}: {topic} has type {wrong[0]}, expected '
-                               f'{BAG_MESSAGE_TYPE}')
-            for connection, receive_ns, raw in reader.messages(connections=connections):
-                message = typestore.deserialize_cdr(raw, connection.msgtype)
-                header = message.header.stamp
-                stamp = header.sec + header.nanosec * 1e-9
-                if stamp == 0.0:
-                    stamp = receive_ns * 1e-9
-                pose = message.pose.pose
-                q = pose.orientation
-                try:
-                    yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
-                except ValueError:
-                    yaw = math.nan  # the predictor rejects it as non-finite
-                stamps.append(stamp)
-                poses.append((pose.position.x, pose.position.y, yaw))
-                twist = message.twist.twist
-                twists.append((twist.linear.x, twist.angular.z))
+        odometry = [c for c in reader.connections if c.topic == topic]
+        if odometry:
+            return _odometry_of(reader, path, odometry, topic)
+        recorded = _cloud_connections(reader) if clouds else []
+        if recorded:
+            return _recorded_clouds(reader, path, recorded, snapshots)
+        topics = sorted({c.topic for c in reader.connections})
+        also = (f' and no recorded clouds ({CLOUD_MESSAGE_TYPE} on {CLOUD_TOPIC_NAME})'
+                if clouds else '')
+        raise BagError(f'bag {path} has no topic {topic}{also} (topics: {topics})')
     except BagError:
         raise
-    except Exception as error:  # rosbags' ReaderError, a corrupt file, a bad message
+    except Exception as error:  # noqa: B902 - rosbags' ReaderError, a corrupt file, a bad message
         raise BagError(f'cannot read bag {path}: {error}') from error
-    if not stamps:
-        raise BagError(f'bag {path} has no messages on {topic}')
-    return OdometryTrack(np.array(stamps), np.array(poses), np.array(twists))
+    finally:
+        reader.close()
 
 
 def bag_belief(track: OdometryTrack, noise: FigureNoise, samples: int, seed: int = 0,

@@ -22,8 +22,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--grid', type=int, default=200,
                         help='cells per axis of the density grids (default 200)')
     parser.add_argument('--bag', metavar='BAG_DIR',
-                        help='rosbag2 directory with nav_msgs/Odometry on /odom: adds the '
-                        'bag figure')
+                        help='rosbag2 directory: adds the bag figure, the clouds predicted '
+                        'from its nav_msgs/Odometry on /odom or, without /odom, the clouds it '
+                        'recorded (geometry_msgs/PoseArray on particlecloud)')
     parser.add_argument('--seed', type=int, default=0, help='random seed (default 0)')
     parser.add_argument('--config-dir', metavar='DIR',
                         help='directory with figure_*.yaml (default: the package config)')

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..noise import (prob_normal_distribution, prob_triangular_distribution, sample_gaussian,
                      sample_normal_distribution, sample_triangular_distribution)
-from .bag import bag_belief, OdometryTrack, read_odometry
+from .bag import bag_belief, OdometryTrack, read_bag_figure, RecordedClouds
 from .errors import FiguresError, MissingMatplotlib
 from .grids import density_grid_xy, Extent
 from .scenes import (FIGURE_FILES, FIGURES, FigureNoise, load_figure_noise, model_control,
@@ -225,13 +225,33 @@ def render_path(path: Path, samples: int, seed: int = 0, config_dir=None) -> Pat
 
 
 def render_bag(path: Path, bag: Union[str, os.PathLike], samples: int, seed: int = 0,
-               config_dir=None, track: Optional[OdometryTrack] = None) -> Path:
-    """Draw the cloud of the prediction engine fed with a bag's odometry, and the path."""
+               config_dir: Optional[Union[str, os.PathLike]] = None,
+               track: Optional[Union[OdometryTrack, RecordedClouds]] = None) -> Path:
+    """
+    Draw a bag's clouds over time and the path they follow.
+
+    From the bag's odometry (see :func:`~.bag.read_bag_figure`): the clouds of the prediction
+    engine fed with it (``samples`` particles, ``seed``, the noise of ``figure_bag.yaml``) over
+    the odometry path; from a recording of the node: the recorded clouds over the path of
+    their means.
+    """
     Figure = _figure_class()
-    noise = load_figure_noise('bag', config_dir)
     if track is None:
-        track = read_odometry(bag)
-    clouds = bag_belief(track, noise, samples, seed)
+        track = read_bag_figure(bag)
+    if isinstance(track, RecordedClouds):
+        clouds = [(stamp, index, cloud) for stamp, index, cloud in track.snapshots]
+        poses, what = track.means, 'mean of the recorded clouds'
+        label = 'cloud'
+        title = (f'recorded clouds on {track.topic}: {track.count} clouds, '
+                 f'{len(clouds[-1][2])} particles')
+    else:
+        noise = load_figure_noise('bag', config_dir)
+        clouds = bag_belief(track, noise, samples, seed)
+        poses, what = track.poses, 'odometry path'
+        label = 'update'
+        title = (f'MotionPredictor (odometry model, {samples} particles, seed {seed})\n'
+                 f'\u03b1 = {_alpha_text(noise.alphas)}, point start, {len(track.stamps)} '
+                 'odometry messages')
     from matplotlib import colormaps
 
     colors = colormaps['viridis'](np.linspace(0.0, 0.9, max(1, len(clouds))))
@@ -241,12 +261,11 @@ def render_bag(path: Path, bag: Union[str, os.PathLike], samples: int, seed: int
     for (stamp, count, cloud), color in zip(clouds, colors):
         ax.plot(cloud[:, 0], cloud[:, 1], '.', ms=1.5, color=color, alpha=0.6)
         ax.plot([], [], 'o', ms=4, color=color,
-                label=f't = {stamp - start:5.1f} s, update {count}')
-    finite = np.isfinite(track.poses).all(axis=1)
-    ax.plot(track.poses[finite, 0], track.poses[finite, 1], '-', color='tab:red', lw=1.2,
-            label='odometry path')
-    first = track.poses[finite][0]
-    span = np.ptp(track.poses[finite, :2], axis=0).max() if finite.sum() > 1 else 1.0
+                label=f't = {stamp - start:5.1f} s, {label} {count}')
+    finite = np.isfinite(poses).all(axis=1)
+    ax.plot(poses[finite, 0], poses[finite, 1], '-', color='tab:red', lw=1.2, label=what)
+    first = poses[finite][0]
+    span = np.ptp(poses[finite, :2], axis=0).max() if finite.sum() > 1 else 1.0
     draw_start_pose(ax, first, 0.08 * max(span, 0.5), color='tab:red')
     ax.set_aspect('equal', adjustable='datalim')
     ax.set_xlabel('x in the odometry frame (m)')
@@ -254,9 +273,7 @@ def render_bag(path: Path, bag: Union[str, os.PathLike], samples: int, seed: int
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc='best', framealpha=0.8)
     name = Path(bag).resolve().name
-    ax.set_title(f'{name}: MotionPredictor (odometry model, {samples} particles, seed {seed})\n'
-                 f'\u03b1 = {_alpha_text(noise.alphas)}, point start, {len(track.stamps)} '
-                 'odometry messages', fontsize=9)
+    ax.set_title(f'{name}: {title}', fontsize=9)
     figure.subplots_adjust(left=0.11, right=0.98, bottom=0.09, top=0.9)
     return _save(figure, path)
 
@@ -271,7 +288,8 @@ def render_figures(out_dir: Union[str, os.PathLike], only: Optional[Sequence[str
     :param out_dir: directory for the PNG files (created if missing).
     :param samples: samples per sample panel / particles per cloud.
     :param grid: cells per axis of the density grids.
-    :param bag: a rosbag2 directory with ``nav_msgs/msg/Odometry`` on ``/odom``.
+    :param bag: a rosbag2 with ``nav_msgs/msg/Odometry`` on ``/odom``, or a recording of
+        the node's clouds (see :func:`~.bag.read_bag_figure`).
     :return: the files written.
     """
     names = list(only) if only else [n for n in FIGURES if n != 'bag' or bag is not None]
@@ -283,7 +301,7 @@ def render_figures(out_dir: Union[str, os.PathLike], only: Optional[Sequence[str
     if samples < 1 or grid < 2:
         raise FiguresError('--samples must be >= 1 and --grid >= 2')
     _figure_class()  # fail early, before any computing, if matplotlib is missing
-    track = read_odometry(bag) if 'bag' in names else None  # a bad bag fails early too
+    track = read_bag_figure(bag) if 'bag' in names else None  # a bad bag fails early too
     out = Path(out_dir)
     written = []
     for model in ('velocity', 'odometry'):

@@ -3,7 +3,9 @@
 import math
 from pathlib import Path
 
+from matplotlib import image as mpimg
 import numpy as np
+from PIL import Image
 from rosbags.rosbag2 import Writer
 from rosbags.typesys import get_typestore, Stores
 
@@ -56,3 +58,17 @@ def write_odometry_bag(path: Path, poses: np.ndarray, period_ns: int = 50_000_00
                     covariance=np.zeros(36)))
             bag.write(connection, stamp, bytes(store.serialize_cdr(message, odometry_type)))
     return path
+
+
+def check_png(path: Path, min_size=(300, 150)) -> None:
+    """Check for a valid PNG that PIL and matplotlib read back, non-trivial and not blank."""
+    assert path.read_bytes()[:8] == PNG_SIGNATURE, path
+    with Image.open(path) as image:
+        image.verify()
+    with Image.open(path) as image:
+        assert image.format == 'PNG'
+        assert image.size[0] >= min_size[0] and image.size[1] >= min_size[1], image.size
+    pixels = mpimg.imread(path)
+    assert pixels.ndim == 3 and pixels.shape[0] >= min_size[1]
+    assert float(np.std(pixels[..., :3])) > 0.02, f'{path} looks blank'
+    assert path.stat().st_size < 300_000, f'{path} is {path.stat().st_size} bytes'

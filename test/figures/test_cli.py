@@ -6,35 +6,18 @@ matplotlib fails this file instead of silently skipping it.
 """
 
 import os
-from pathlib import Path
 import subprocess
 import sys
 
 import matplotlib
-from matplotlib import image as mpimg
 import numpy as np
-from PIL import Image
 import pytest
 
 from motion_model_ros import figures
 
-from .common import PNG_SIGNATURE, REPO, write_odometry_bag
+from .common import check_png, REPO, write_odometry_bag
 
 matplotlib.use('Agg')
-
-
-def _check_png(path: Path, min_size=(300, 150)) -> None:
-    """Check for a valid PNG that PIL and matplotlib read back, non-trivial and not blank."""
-    assert path.read_bytes()[:8] == PNG_SIGNATURE, path
-    with Image.open(path) as image:
-        image.verify()
-    with Image.open(path) as image:
-        assert image.format == 'PNG'
-        assert image.size[0] >= min_size[0] and image.size[1] >= min_size[1], image.size
-    pixels = mpimg.imread(path)
-    assert pixels.ndim == 3 and pixels.shape[0] >= min_size[1]
-    assert float(np.std(pixels[..., :3])) > 0.02, f'{path} looks blank'
-    assert path.stat().st_size < 300_000, f'{path} is {path.stat().st_size} bytes'
 
 
 def test_command_renders_every_figure(tmp_path, odometry_bag, capsys):
@@ -46,7 +29,7 @@ def test_command_renders_every_figure(tmp_path, odometry_bag, capsys):
     assert rc == 0
     assert sorted(printed) == sorted(str(out / name) for name in figures.FIGURE_FILES.values())
     for name in figures.FIGURE_FILES.values():
-        _check_png(out / name)
+        check_png(out / name)
 
 
 def test_only_and_no_bag(tmp_path):
@@ -60,7 +43,7 @@ def test_only_and_no_bag(tmp_path):
 
 @pytest.mark.parametrize('arguments, message', [
     (['--bag', 'DOES_NOT_EXIST'], 'does not exist'),
-    (['--bag', 'EMPTY_DIR'], 'cannot read bag'),
+    (['--bag', 'EMPTY_DIR'], 'is not a rosbag2 directory (no metadata.yaml)'),
     (['--bag', 'NO_ODOM_BAG'], 'has no topic /odom'),
     (['--only', 'bag'], '--only bag needs --bag'),
 ])
@@ -88,7 +71,7 @@ def test_bad_bag_exit_code_of_the_command(tmp_path):
          str(tmp_path / 'missing_bag')], capture_output=True, text=True, cwd=REPO,
         env=dict(os.environ, PYTHONPATH=str(REPO)), timeout=60)
     assert result.returncode == 2
-    assert 'missing_bag does not exist' in result.stderr
+    assert "missing_bag' does not exist" in result.stderr
 
 
 def test_without_matplotlib_the_module_imports_and_the_command_explains(tmp_path):
