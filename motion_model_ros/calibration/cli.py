@@ -21,17 +21,20 @@ from typing import List, Optional, Sequence
 
 import numpy as np
 
+from ..cli_common import one_line, run_tool, ToolError
 from .errors import CalibrationError, InputError
 from .pipeline import calibrate_odometry, calibrate_velocity, CalibrationResult
 from .readers import read_bag, read_csv
 from .report import parameter_yaml, plot_calibration, result_to_dict
 from .settings import CalibrationSettings
 
+PROG = 'motion_model_calibrate'
+
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the command's argument parser."""
     parser = argparse.ArgumentParser(
-        prog='motion_model_calibrate',
+        prog=PROG,
         description='Fit the motion models\' alphas (maximum likelihood) to odometry or '
                     'velocities against reference poses, from a rosbag2 or a CSV file.',
         epilog='CSV columns: t,odom_x,odom_y,odom_yaw,v,omega,ref_x,ref_y,ref_yaw (s, m, rad, '
@@ -184,17 +187,17 @@ def run(args: argparse.Namespace, out=None) -> int:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Console entry point; returns the exit status (2 on bad input)."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return run(args)
-    except (InputError, CalibrationError) as exc:
-        print(f'motion_model_calibrate: error: {exc}', file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f'motion_model_calibrate: error: {exc}', file=sys.stderr)
-        return 2
+    """Console entry point; returns the exit status (2 on bad input, 130 on Ctrl-C)."""
+    args = build_parser().parse_args(argv)
+
+    def body() -> int:
+        try:
+            return run(args)
+        except (InputError, CalibrationError, OSError) as exc:
+            raise ToolError(one_line(exc)) from None
+
+    return run_tool(PROG, body, 'MOTION_MODEL_CALIBRATE_DEBUG',
+                    interrupted='interrupted (no output written)')
 
 
 __all__ = ['build_parser', 'main', 'plot_calibration', 'read_bag', 'read_csv',

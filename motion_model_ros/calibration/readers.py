@@ -19,6 +19,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from ..angles import yaw_from_quaternion
+from ..cli_common import open_bag
 from .errors import InputError
 from .streams import PoseStream, VelocityStream
 
@@ -65,39 +66,35 @@ def read_bag(path: str, odom_topic: str, reference_topic: str, cmd_topic: Option
         time for ``Twist`` (no header) and unset headers.
     """
     try:
-        from rosbags.highlevel import AnyReader
         from rosbags.typesys import get_typestore, Stores
     except ImportError as exc:  # pragma: no cover - rosbags is a dependency of the extra
         raise InputError(f'reading bags needs rosbags ({exc}); or use --csv') from None
-    bag = Path(path)
-    if not bag.exists():
-        raise InputError(f'{path}: no such bag')
-    try:
-        reader = AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY))
-        reader.open()
-    except Exception as exc:  # rosbags raises its own hierarchy for unreadable bags
-        raise InputError(f'{path}: cannot read the bag: {exc}') from None
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    reader = open_bag(path, InputError)
     try:
         topics = {c.topic: c.msgtype for c in reader.connections}
-        roles = [(reference_topic, POSE_TYPES, True),
-                 (odom_topic, ('nav_msgs/msg/Odometry',), need_odom)]
+        roles = [('reference', reference_topic, POSE_TYPES, True),
+                 ('odometry', odom_topic, ('nav_msgs/msg/Odometry',), need_odom)]
         if need_cmd and cmd_topic:
-            roles.append((cmd_topic, TWIST_TYPES, True))
+            roles.append(('command', cmd_topic, TWIST_TYPES, True))
         wanted = set()
-        for topic, types, required in roles:
+        for role, topic, types, required in roles:
             if topic not in topics:
                 if not required:
                     continue
-                raise InputError(f'{path}: no topic {topic}; the bag has: '
-                                 + ', '.join(f'{t} ({m})' for t, m in sorted(topics.items())))
+                flag = {'reference': '--reference-topic', 'odometry': '--odom-topic',
+                        'command': '--cmd-topic'}[role]
+                listed = ', '.join(f'{t} ({m})' for t, m in sorted(topics.items()))
+                raise InputError(f'{role} topic {topic} not in the bag (it has '
+                                 f'{listed or "no topics"}; use {flag})')
             if topics[topic] not in types:
-                raise InputError(f'{path}: {topic} is {topics[topic]}, expected one of '
-                                 f'{", ".join(types)}')
+                raise InputError(f'{role} topic {topic} has type {topics[topic]}, expected '
+                                 f'one of {", ".join(types)}')
             wanted.add(topic)
         data: Dict[str, List] = {'odom': [], 'twist': [], 'reference': [], 'cmd': []}
         connections = [c for c in reader.connections if c.topic in wanted]
         for connection, bag_time, raw in reader.messages(connections=connections):
-            message = reader.deserialize(raw, connection.msgtype)
+            message = typestore.deserialize_cdr(raw, connection.msgtype)
             if connection.topic == reference_topic:
                 data['reference'].append((_stamp(message.header, bag_time),
                                           *_pose_of(message, connection.msgtype)))
@@ -124,7 +121,7 @@ def read_bag(path: str, odom_topic: str, reference_topic: str, cmd_topic: Option
         else:
             streams[key] = VelocityStream(array[:, 0], array[:, 1:3])
     if 'reference' not in streams:
-        raise InputError(f'{path}: {reference_topic} has no messages')
+        raise InputError(f'reference topic {reference_topic} has no messages')
     return streams
 
 
@@ -132,7 +129,7 @@ def read_csv(path: str) -> Dict[str, object]:
     """Read the streams from a CSV file (see the module docstring for the columns)."""
     file = Path(path)
     if not file.is_file():
-        raise InputError(f'{path}: no such file')
+        raise InputError(f'CSV file {str(path)!r} does not exist')
     try:
         with open(file, newline='') as handle:
             lines = [line for line in handle if line.strip() and not line.lstrip().startswith('#')]

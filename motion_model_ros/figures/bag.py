@@ -11,7 +11,7 @@ import numpy as np
 
 from ..angles import yaw_from_quaternion
 from ..cdr import decode_pose_array
-from ..cli_common import open_bag
+from ..cli_common import one_line, open_bag
 from .errors import BagError, FiguresError
 from .scenes import FigureNoise, snapshot_indices
 
@@ -65,13 +65,14 @@ def _open(bag: Union[str, os.PathLike]) -> Any:
     return open_bag(bag, BagError)
 
 
-def _odometry_of(reader: Any, path: Path, connections: List[Any], topic: str) -> OdometryTrack:
+def _odometry_of(reader: Any, connections: List[Any], topic: str) -> OdometryTrack:
     """Read the ``nav_msgs/msg/Odometry`` messages of ``connections`` (all on ``topic``)."""
     from rosbags.typesys import get_typestore, Stores
 
     wrong = [c.msgtype for c in connections if c.msgtype != BAG_MESSAGE_TYPE]
     if wrong:
-        raise BagError(f'bag {path}: {topic} has type {wrong[0]}, expected {BAG_MESSAGE_TYPE}')
+        raise BagError(f'odometry topic {topic} has type {wrong[0]}, expected '
+                       f'{BAG_MESSAGE_TYPE}')
     typestore = get_typestore(Stores.ROS2_JAZZY)
     stamps: List[float] = []
     poses: List[Tuple[float, float, float]] = []
@@ -90,7 +91,7 @@ def _odometry_of(reader: Any, path: Path, connections: List[Any], topic: str) ->
         twist = message.twist.twist
         twists.append((twist.linear.x, twist.angular.z))
     if not stamps:
-        raise BagError(f'bag {path} has no messages on {topic}')
+        raise BagError(f'odometry topic {topic} has no messages')
     return OdometryTrack(np.array(stamps), np.array(poses), np.array(twists))
 
 
@@ -109,7 +110,7 @@ def _cloud_connections(reader: Any) -> List[Any]:
     return [c for c in clouds if c.topic == topics[0]]
 
 
-def _recorded_clouds(reader: Any, path: Path, connections: List[Any],
+def _recorded_clouds(reader: Any, connections: List[Any],
                      snapshots: int) -> RecordedClouds:
     """Read the recorded clouds: the mean of every one, and ``snapshots`` of them whole."""
     count = sum(int(c.msgcount) for c in connections)
@@ -121,8 +122,8 @@ def _recorded_clouds(reader: Any, path: Path, connections: List[Any],
         try:
             sec, nanosec, _, poses = decode_pose_array(raw)
         except ValueError as error:
-            raise BagError(f'bag {path}: cloud {index} on {connections[0].topic} cannot be '
-                           f'read: {error}') from None
+            raise BagError(f'cloud {index} on {connections[0].topic} cannot be read: '
+                           f'{error}') from None
         if poses.shape[0] == 0:
             continue  # an empty cloud has no mean and nothing to draw
         stamp = _stamp_s(sec, nanosec, receive_ns)
@@ -133,7 +134,7 @@ def _recorded_clouds(reader: Any, path: Path, connections: List[Any],
         if index in wanted:
             kept.append((stamp, index, poses))
     if not kept:
-        raise BagError(f'bag {path} has no non-empty clouds on {connections[0].topic}')
+        raise BagError(f'cloud topic {connections[0].topic} has only empty clouds')
     return RecordedClouds(connections[0].topic, len(stamps), np.array(stamps), np.array(means),
                           kept)
 
@@ -171,18 +172,19 @@ def read_bag_figure(bag: Union[str, os.PathLike], topic: str = BAG_TOPIC, *,
     try:
         odometry = [c for c in reader.connections if c.topic == topic]
         if odometry:
-            return _odometry_of(reader, path, odometry, topic)
+            return _odometry_of(reader, odometry, topic)
         recorded = _cloud_connections(reader) if clouds else []
         if recorded:
-            return _recorded_clouds(reader, path, recorded, snapshots)
+            return _recorded_clouds(reader, recorded, snapshots)
         topics = sorted({c.topic for c in reader.connections})
-        also = (f' and no recorded clouds ({CLOUD_MESSAGE_TYPE} on {CLOUD_TOPIC_NAME})'
+        also = (f', nor recorded clouds ({CLOUD_MESSAGE_TYPE} on {CLOUD_TOPIC_NAME})'
                 if clouds else '')
-        raise BagError(f'bag {path} has no topic {topic}{also} (topics: {topics})')
+        raise BagError(f'odometry topic {topic} not in the bag{also} (it has '
+                       f'{", ".join(topics) or "no topics"})')
     except BagError:
         raise
     except Exception as error:  # noqa: B902 - rosbags' ReaderError, a corrupt file, a bad message
-        raise BagError(f'cannot read bag {path}: {error}') from error
+        raise BagError(f'cannot read bag {str(path)!r}: {one_line(error)}') from error
     finally:
         reader.close()
 

@@ -4,6 +4,7 @@ import argparse
 import sys
 from typing import Optional, Sequence
 
+from ..cli_common import one_line, run_tool, ToolError
 from .errors import FiguresError, MissingMatplotlib
 from .render import PROG, render_figures
 from .scenes import FIGURES
@@ -32,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Run the command line; return 0 on success, 1 without matplotlib, 2 on bad input."""
+    """Run the command line; return 0, 1 without matplotlib, 2 on bad input, 130 on Ctrl-C."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.samples < 1:
@@ -41,18 +42,21 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         parser.error('--grid must be >= 2')
     if args.only and 'bag' in args.only and args.bag is None:
         parser.error('--only bag needs --bag BAG_DIR')
-    try:
-        written = render_figures(args.out_dir, args.only, args.samples, args.grid, args.bag,
-                                 args.seed, args.config_dir)
-    except MissingMatplotlib as error:
-        print(f'{PROG}: error: {error}', file=sys.stderr)
-        return 1
-    except FiguresError as error:
-        print(f'{PROG}: error: {error}', file=sys.stderr)
-        return 2
-    for path in written:
-        print(path)
-    return 0
+
+    def body() -> int:
+        try:
+            written = render_figures(args.out_dir, args.only, args.samples, args.grid, args.bag,
+                                     args.seed, args.config_dir)
+        except MissingMatplotlib as error:  # an installation to fix, not bad input: status 1
+            print(f'{PROG}: error: {error}', file=sys.stderr)
+            return 1
+        except (FiguresError, OSError) as error:
+            raise ToolError(one_line(error)) from None
+        for path in written:
+            print(path)
+        return 0
+
+    return run_tool(PROG, body, 'MOTION_MODEL_FIGURES_DEBUG')
 
 
 if __name__ == '__main__':

@@ -117,8 +117,8 @@ def test_cli_odometry_only_from_csv_without_velocities(tmp_path, capsys):
 
 
 @pytest.mark.parametrize('arguments,message', [
-    (['--bag', '/nonexistent/bag'], 'no such bag'),
-    (['--csv', '/nonexistent/file.csv'], 'no such file'),
+    (['--bag', '/nonexistent/bag'], "bag '/nonexistent/bag' does not exist"),
+    (['--csv', '/nonexistent/file.csv'], "CSV file '/nonexistent/file.csv' does not exist"),
 ])
 def test_cli_missing_inputs_exit_2(arguments, message, capsys):
     assert calibration_cli.main(arguments) == 2
@@ -128,7 +128,8 @@ def test_cli_missing_inputs_exit_2(arguments, message, capsys):
 def test_cli_missing_topic_exits_2_and_lists_the_topics(bag, capsys):
     assert calibration_cli.main(['--bag', str(bag), '--reference-topic', '/mocap']) == 2
     error = capsys.readouterr().err
-    assert 'no topic /mocap' in error and '/ground_truth' in error
+    assert 'reference topic /mocap not in the bag' in error and '/ground_truth' in error
+    assert 'use --reference-topic' in error
 
 
 def test_cli_wrong_reference_type_exits_2(bag, capsys):
@@ -172,3 +173,21 @@ def test_cli_velocity_model_from_the_odometry_twist(bag, tmp_path, capsys):
     parameters = check_parameter_file(out, ('velocity',))
     assert np.all(np.array(list(parameters['velocity'].values())) >= 0.0)
     assert 'velocity' in capsys.readouterr().out
+
+
+def test_the_bag_tools_say_the_same_about_a_missing_bag(tmp_path, capsys):
+    """One opener, one message: calibrate, figures and offline word a missing bag alike."""
+    from motion_model_ros import figures, offline
+
+    missing = str(tmp_path / 'no_bag')
+    messages = []
+    tools = (('motion_model_calibrate', lambda: calibration_cli.main(['--bag', missing])),
+             ('motion_model_figures', lambda: figures.main([str(tmp_path / 'out'), '--bag',
+                                                            missing])),
+             ('motion_model_offline', lambda: offline.main([missing, str(tmp_path / 'o')])))
+    for prog, main in tools:
+        assert main() == 2
+        error = capsys.readouterr().err.strip()
+        assert error.startswith(f'{prog}: error: '), error
+        messages.append(error[len(f'{prog}: error: '):])
+    assert messages == [f'bag {missing!r} does not exist'] * 3

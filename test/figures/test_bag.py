@@ -95,6 +95,7 @@ def test_the_command_draws_a_recording_of_the_node(recorded_bag, tmp_path, capsy
 def test_a_bag_with_neither_names_both(tmp_path):
     """A bag without /odom and without clouds: the error says what the figure looks for."""
     bag = write_odometry_bag(tmp_path / 'wheel', np.zeros((3, 3)), topic='/wheel_odom')
-    with pytest.raises(figures.BagError, match=r"has no topic /odom and no recorded clouds "
-                       r"\(geometry_msgs/msg/PoseArray on particlecloud\).*'/wheel_odom'"):
+    with pytest.raises(figures.BagError, match=r'odometry topic /odom not in the bag, nor '
+                       r'recorded clouds \(geometry_msgs/msg/PoseArray on particlecloud\) '
+                       r'\(it has /wheel_odom\)'):
         figures.read_bag_figure(bag)

@@ -44,7 +44,7 @@ def test_only_and_no_bag(tmp_path):
 @pytest.mark.parametrize('arguments, message', [
     (['--bag', 'DOES_NOT_EXIST'], 'does not exist'),
     (['--bag', 'EMPTY_DIR'], 'is not a rosbag2 directory (no metadata.yaml)'),
-    (['--bag', 'NO_ODOM_BAG'], 'has no topic /odom'),
+    (['--bag', 'NO_ODOM_BAG'], 'odometry topic /odom not in the bag'),
     (['--only', 'bag'], '--only bag needs --bag'),
 ])
 def test_bad_bag_fails_clearly(tmp_path, capsys, arguments, message):
