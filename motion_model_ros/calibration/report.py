@@ -11,6 +11,7 @@ from .errors import CalibrationError, InputError
 from .fit import ALPHA_MIN, AlphaFit, NAV2_DEFAULT_ALPHA
 from .intervals import KINDS
 from .problem import ALPHA_UNITS, ERROR_NAMES
+from .systematic import Estimate, ROTATION_MIN_INTERVALS, SYSTEMATIC_MIN_INTERVALS
 
 if TYPE_CHECKING:  # the pipeline imports this module
     from .pipeline import CalibrationResult
@@ -70,11 +71,12 @@ def format_report(result: CalibrationResult) -> str:
     if held is not None:
         fitted, nav2 = held.log_likelihood, held.nav2_log_likelihood
         finite = np.isfinite(fitted) & np.isfinite(nav2)
+        means = [f'{np.mean(values[finite]):.3f}' if np.any(finite) else 'none'
+                 for values in (fitted, nav2)]
         lines.append(f'held-out ({held.folds}-fold, blocks of {s.block_length}): mean '
-                     f'log-likelihood fitted {np.mean(fitted[finite]):.3f} vs Nav2 '
-                     f'{np.mean(nav2[finite]):.3f} (median {np.median(fitted):.3f} vs '
-                     f'{np.median(nav2):.3f}); fitted better on {np.mean(fitted > nav2):.0%} '
-                     'of intervals')
+                     f'log-likelihood fitted {means[0]} vs Nav2 {means[1]} (median '
+                     f'{np.median(fitted):.3f} vs {np.median(nav2):.3f}); fitted better on '
+                     f'{np.mean(fitted > nav2):.0%} of intervals')
         impossible = np.count_nonzero(~np.isfinite(fitted)), np.count_nonzero(~np.isfinite(nav2))
         if any(impossible):
             lines.append(f'  impossible under the model (outside the noise support, left out of '
@@ -86,22 +88,55 @@ def format_report(result: CalibrationResult) -> str:
         lines.append(header)
         for kind in KINDS + ('all',):
             count = held.coverage['fitted'][kind][s.levels[0]][1]
+            if not count:
+                lines.append(f'  {kind:9s} {count:6d}  none')
+                continue
             cells = []
             for level in s.levels:
                 f_cov = held.coverage['fitted'][kind][level][0]
                 n_cov = held.coverage['nav2'][kind][level][0]
-                cells.append(f'{f_cov:8.1%} / {n_cov:6.1%}' if count else '       n/a       ')
+                cells.append(f'{f_cov:8.1%} / {n_cov:6.1%}')
             lines.append(f'  {kind:9s} {count:6d}  ' + '  '.join(cells))
-    sys_ = result.systematic
-    lines.append('systematic errors (zero-mean model cannot represent them):')
-    lines.append(f'  translation scale - 1: {sys_.translation_scale}'
-                 + ('  SIGNIFICANT' if sys_.translation_scale.significant else ''))
-    lines.append(f'  rotation scale - 1:    {sys_.rotation_scale}'
-                 + ('  SIGNIFICANT' if sys_.rotation_scale.significant else ''))
-    lines.append(f'  heading offset (rad):  {sys_.heading_offset}'
-                 + ('  SIGNIFICANT' if sys_.heading_offset.significant else ''))
-    lines.append(f'  lever arm (m):         x {sys_.lever_arm_x}, y {sys_.lever_arm_y}'
-                 + ('  SIGNIFICANT' if sys_.lever_arm_significant else ''))
+    lines += _systematic_text(result)
+    lines.append(f'  reference jitter: {result.reference_jitter * 1000:.3f} mm')
+    for warning in result.warnings:
+        lines.append(f'warning: {warning}')
+    return '\n'.join(lines)
+
+
+def _flagged(estimate: Estimate, significant: bool, none: str) -> str:
+    """Return an estimate's text, ``none`` if there was no data, flagged if significant."""
+    if not estimate.estimated:
+        return none
+    return f'{estimate}' + ('  SIGNIFICANT' if significant else '')
+
+
+def _at_rest(what: str, v: Estimate, omega: Estimate, count: int) -> str:
+    """Return one half of the report's line on velocities at rest."""
+    if not count:
+        return f'{what}: none (0 intervals)'
+    return f'{what}: v {v} m/s, omega {omega} rad/s ({count} intervals)'
+
+
+def _systematic_text(result: CalibrationResult) -> List[str]:
+    """Return the report's lines on systematic errors, time offset and velocities at rest."""
+    found = result.systematic
+    lines = ['systematic errors (zero-mean model cannot represent them):']
+    if found.n_intervals < SYSTEMATIC_MIN_INTERVALS:
+        lines.append(f'  none estimated: {found.n_intervals} intervals, '
+                     f'{SYSTEMATIC_MIN_INTERVALS} needed')
+    else:
+        lines.append('  translation scale - 1: ' + _flagged(
+            found.translation_scale, found.translation_scale.significant, 'none'))
+        lines.append('  rotation scale - 1:    ' + _flagged(
+            found.rotation_scale, found.rotation_scale.significant,
+            f'none (fewer than {ROTATION_MIN_INTERVALS} intervals turned)'))
+        lines.append('  heading offset (rad):  ' + _flagged(
+            found.heading_offset, found.heading_offset.significant, 'none'))
+        lever = f'x {found.lever_arm_x}, y {found.lever_arm_y}' \
+            if found.lever_arm_x.estimated else 'none'
+        lines.append(f'  lever arm (m):         {lever}'
+                     + ('  SIGNIFICANT' if found.lever_arm_significant else ''))
     applied = {k: v for k, v in result.corrections.items() if k != 'time_offset'}
     if applied:
         lines.append('  corrected before the fit: ' + ', '.join(
@@ -111,19 +146,21 @@ def format_report(result: CalibrationResult) -> str:
             lines.append(f'  after correction: heading {after.heading_offset}, lever arm x '
                          f'{after.lever_arm_x}, y {after.lever_arm_y}')
     tau, corr = result.time_offset_estimate
-    lines.append(f'  time offset (reference lags control): estimate {tau:.4f} s (correlation '
-                 f'{corr:.2f}; resolution about one sample period); applied '
+    if math.isfinite(tau):
+        estimate = (f'estimate {tau:.4f} s (correlation {corr:.2f}; resolution about one '
+                    'sample period)')
+    else:
+        estimate = 'estimate none (control and reference never moved enough to correlate)'
+    lines.append(f'  time offset (reference lags control): {estimate}; applied '
                  f'{result.corrections.get("time_offset", 0.0):.4f} s')
     rest = result.rest
-    lines.append(f'  at rest: control velocity while the reference stood still: v '
-                 f'{rest.control_v} m/s, omega {rest.control_omega} rad/s '
-                 f'({rest.control_count} intervals); reference velocity while the control '
-                 f'stood still: v {rest.reference_v} m/s, omega {rest.reference_omega} rad/s '
-                 f'({rest.reference_count} intervals)')
-    lines.append(f'  reference jitter: {result.reference_jitter * 1000:.3f} mm')
-    for warning in result.warnings:
-        lines.append(f'warning: {warning}')
-    return '\n'.join(lines)
+    lines.append('  at rest: ' + _at_rest('control velocity while the reference stood still',
+                                          rest.control_v, rest.control_omega,
+                                          rest.control_count)
+                 + '; ' + _at_rest('reference velocity while the control stood still',
+                                   rest.reference_v, rest.reference_omega,
+                                   rest.reference_count))
+    return lines
 
 
 def parameter_yaml(results: Sequence[CalibrationResult], model: Optional[str] = None,

@@ -21,6 +21,9 @@ from .streams import PoseStream
 LEVER_ARM_MINIMUM = 0.002
 HEADING_MINIMUM = 0.002
 SCALE_MINIMUM = 0.002
+#: Fewest intervals for any systematic estimate, and fewest turning ones for the rotation scale.
+SYSTEMATIC_MIN_INTERVALS = 5
+ROTATION_MIN_INTERVALS = 3
 
 
 @dataclass
@@ -43,8 +46,17 @@ class Estimate:
         return bool(np.isfinite(self.stderr) and abs(self.value) > 3.0 * self.stderr
                     and abs(self.value) >= self.minimum)
 
+    @property
+    def estimated(self) -> bool:
+        """Whether there was data for it (an empty category has value NaN)."""
+        return math.isfinite(self.value)
+
     def __str__(self) -> str:
-        """Format as ``value +- stderr``."""
+        """Format as ``value +- stderr``; ``none`` without data, never ``nan +- inf``."""
+        if not self.estimated:
+            return 'none'
+        if not math.isfinite(self.stderr):
+            return f'{self.value:.4g} (standard error unknown: too few intervals)'
         return f'{self.value:.4g} +- {self.stderr:.2g}'
 
 
@@ -91,7 +103,7 @@ def estimate_systematic_errors(control_delta, reference_delta) -> SystematicErro
     r = np.asarray(reference_delta, dtype=np.float64)
     n = c.shape[0]
     nan = Estimate(math.nan, math.inf)
-    if n < 5:
+    if n < SYSTEMATIC_MIN_INTERVALS:
         return SystematicErrors(nan, nan, nan, nan, nan, n)
     cos_t, sin_t = np.cos(r[:, 2]), np.sin(r[:, 2])
     distance = np.hypot(c[:, 0], c[:, 1])
@@ -100,7 +112,7 @@ def estimate_systematic_errors(control_delta, reference_delta) -> SystematicErro
     rotating = turn > 1e-6
     rotation = nan
     k_r = 1.0
-    if np.count_nonzero(rotating) >= 3:
+    if np.count_nonzero(rotating) >= ROTATION_MIN_INTERVALS:
         ct, rt = c[rotating, 2], r[rotating, 2]
         weight = np.ones(ct.size)
         for iteration in range(3):

@@ -1,5 +1,8 @@
 """The calibration's outputs: the parameter file the node loads, and the text report."""
 
+import math
+
+import numpy as np
 import pytest
 
 from motion_model_ros import calibration as cal
@@ -24,3 +27,52 @@ def test_parameter_yaml_has_the_node_names():
                              distribution=parameters['noise']['distribution'],
                              odometry_alphas=OdometryAlphas(**odometry))
     config.validate()
+
+
+def straight_recording(n=4001, rate=16.0, speed=0.5, jitter=2e-3, seed=3):
+    """
+    Odometry driving straight at constant speed, and the reference with jitter.
+
+    Stamps and positions are exact binary fractions, so the odometry's speed is exactly
+    constant: nothing turns, nothing stands still, and there is no velocity signal to
+    correlate for a time offset.
+    """
+    rng = np.random.default_rng(seed)
+    k = np.arange(n)
+    stamps = 100.0 + k / rate
+    odometry = np.column_stack([k * (speed / rate), np.zeros(n), np.zeros(n)])
+    reference = odometry + rng.normal(0.0, jitter, (n, 3))
+    return cal.PoseStream(stamps, odometry), cal.PoseStream(stamps, reference)
+
+
+def test_an_empty_category_says_there_were_none():
+    """No turning, no rest, no time-offset signal: the report says none, never nan +- inf."""
+    odom, reference = straight_recording()
+    result = cal.calibrate_odometry(odom, reference, cal.CalibrationSettings(folds=2))
+    assert result.rest.control_count == 0 and result.rest.reference_count == 0
+    assert not result.systematic.rotation_scale.estimated
+    assert result.kind_counts['turning'] == 0 and result.kind_counts['still'] == 0
+    assert math.isnan(result.time_offset_estimate[0])
+    report = result.summary()
+    assert 'nan' not in report and 'inf' not in report, report
+    lines = report.split('\n')
+
+    def line(start):
+        found = [text for text in lines if text.startswith(start)]
+        assert len(found) == 1, (start, report)
+        return found[0]
+
+    assert line('  rotation scale - 1:').endswith('none (fewer than 3 intervals turned)')
+    assert 'time offset (reference lags control): estimate none' in report
+    assert line('  at rest:') == (
+        '  at rest: control velocity while the reference stood still: none (0 intervals); '
+        'reference velocity while the control stood still: none (0 intervals)')
+    assert line('  turning ').split() == ['turning', '0', 'none']
+    assert line('  still ').split() == ['still', '0', 'none']
+
+
+def test_an_estimate_without_data_or_error_is_worded():
+    """``Estimate`` formats as value +- error, and says so when either is missing."""
+    assert str(cal.Estimate(0.01234, 0.0005)) == '0.01234 +- 0.0005'
+    assert str(cal.Estimate(math.nan, math.inf)) == 'none'
+    assert str(cal.Estimate(0.5, math.inf)) == '0.5 (standard error unknown: too few intervals)'
