@@ -17,7 +17,7 @@ import argparse
 import json
 from pathlib import Path
 import sys
-from typing import List, Optional, Sequence
+from typing import List, Optional, Sequence, TextIO
 
 import numpy as np
 
@@ -111,7 +111,7 @@ def _settings(args: argparse.Namespace, distribution: str) -> CalibrationSetting
         reference_jitter=args.reference_jitter, folds=args.folds, seed=args.seed).validate()
 
 
-def run(args: argparse.Namespace, out=None) -> int:
+def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
     """Run the calibration for parsed arguments; return the exit status."""
     out = sys.stdout if out is None else out
     models = ['odometry', 'velocity'] if args.model == 'both' else [args.model]

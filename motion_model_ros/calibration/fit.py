@@ -10,9 +10,10 @@ alphas at the lower bound.
 from dataclasses import dataclass
 import math
 import time
-from typing import List, Optional, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple, Union
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import optimize, special, stats
 
 from ..alphas import OdometryAlphas, VelocityAlphas
@@ -205,7 +206,7 @@ class AlphaFit:
         high = np.where(self.at_bound, self.upper_limits, high)
         return low, high
 
-    def alphas_object(self):
+    def alphas_object(self) -> Union[OdometryAlphas, VelocityAlphas]:
         """Return the alphas as :class:`OdometryAlphas` or :class:`VelocityAlphas`."""
         values = [0.0 if bound else float(a) for a, bound in zip(self.alphas, self.at_bound)]
         return OdometryAlphas(*values) if self.model == 'odometry' else VelocityAlphas(*values)
@@ -303,7 +304,7 @@ def fit_alphas(problem: NoiseProblem, distribution: str = 'normal', *, robust: b
     if uncertainty:
         covariance, sandwich = _curvature(objective, theta, at_bound, bounds)
         for j in np.flatnonzero(at_bound):
-            upper[j] = _profile_upper(objective, theta, j, bounds, best.fun)
+            upper[j] = _profile_upper(objective, theta, int(j), bounds, best.fun)
     eps = float(special.expit(theta[p])) if robust else 0.0
     return AlphaFit(
         model=problem.model, distribution=distribution, alphas=alphas,
@@ -316,7 +317,7 @@ def fit_alphas(problem: NoiseProblem, distribution: str = 'normal', *, robust: b
 
 
 def _curvature(objective: _Objective, theta: np.ndarray, at_bound: np.ndarray,
-               bounds) -> Tuple[np.ndarray, np.ndarray]:
+               bounds: Sequence[Tuple[float, float]]) -> Tuple[np.ndarray, np.ndarray]:
     """Inverse Hessian and sandwich covariance of ``log(alpha)`` (free parameters only)."""
     p = objective.p
     free = np.flatnonzero(~at_bound)
@@ -353,8 +354,8 @@ def _curvature(objective: _Objective, theta: np.ndarray, at_bound: np.ndarray,
     return covariance, sandwich
 
 
-def _profile_upper(objective: _Objective, theta: np.ndarray, j: int, bounds,
-                   best_value: float) -> float:
+def _profile_upper(objective: _Objective, theta: np.ndarray, j: int,
+                   bounds: Sequence[Tuple[float, float]], best_value: float) -> float:
     """One-sided 95 % profile-likelihood upper limit of alpha ``j`` (at its lower bound)."""
     n = objective.n
     target = best_value + _ONE_SIDED_95 / n  # mean objective is -LL / n
@@ -393,7 +394,8 @@ def _profile_upper(objective: _Objective, theta: np.ndarray, j: int, bounds,
     return float(math.exp(high))
 
 
-def fit_odometry_alphas(u, x_prev, x_t, distribution: str = 'normal', *,
+def fit_odometry_alphas(u: ArrayLike, x_prev: ArrayLike, x_t: ArrayLike,
+                        distribution: str = 'normal', *,
                         min_translation: float = DEFAULT_MIN_TRANSLATION,
                         fold_reverse: bool = True, reference_min_translation: float = 0.0,
                         robust: bool = True, uncertainty: bool = True) -> AlphaFit:
@@ -408,7 +410,8 @@ def fit_odometry_alphas(u, x_prev, x_t, distribution: str = 'normal', *,
     return fit_alphas(problem, distribution, robust=robust, uncertainty=uncertainty)
 
 
-def fit_velocity_alphas(u, dt: float, x_prev, x_t, distribution: str = 'normal', *,
+def fit_velocity_alphas(u: ArrayLike, dt: float, x_prev: ArrayLike, x_t: ArrayLike,
+                        distribution: str = 'normal', *,
                         robust: bool = True, uncertainty: bool = True) -> AlphaFit:
     """
     Fit the velocity model's alpha1..alpha6 to intervals (see :func:`velocity_problem`).

@@ -5,6 +5,7 @@ from dataclasses import dataclass
 from typing import List, Optional, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..angles import wrap_angle
 from .errors import CalibrationError
@@ -141,7 +142,8 @@ def velocity_grid_intervals(commands: VelocityStream, update_rate: float = 10.0,
     return VelocityGrid(a, b, mean, controls, duration)
 
 
-def classify_motion(distance, rotation, duration, still_speed: float = 0.01,
+def classify_motion(distance: ArrayLike, rotation: ArrayLike, duration: ArrayLike,
+                    still_speed: float = 0.01,
                     still_turn_rate: float = 0.01, turn_radius: float = 0.05) -> np.ndarray:
     """
     Kind of each interval by its control: 0 driving, 1 turning in place, 2 standing still.

@@ -9,7 +9,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 import math
 import time
-from typing import Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -94,7 +94,7 @@ def _apply_corrections(reference: PoseStream, corrections: Dict[str, float]) -> 
 
 
 def _finish(model: str, problem: NoiseProblem, kinds: np.ndarray, settings: CalibrationSettings,
-            drops: Counter, **fields_) -> CalibrationResult:
+            drops: 'Counter[str]', **fields_: Any) -> CalibrationResult:
     timing = fields_.pop('timing')
     began = time.perf_counter()
     impossible = problem.impossible()
@@ -189,7 +189,7 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
     first, last, jumps = odometry_gate_intervals(
         odom, settings.update_min_d, settings.update_min_a, settings.max_odom_jump_distance,
         settings.max_odom_jump_angle)
-    drops: Counter = Counter()
+    drops: 'Counter[str]' = Counter()
     if jumps:
         drops['odometry_jump'] = jumps
     if first.size == 0:
@@ -198,7 +198,7 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
                                f'update_min_a={settings.update_min_a} rad): no intervals')
     t0, t1 = odom.stamps[first], odom.stamps[last]
 
-    def intervals(ref: PoseStream):
+    def intervals(ref: PoseStream) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         x_prev, code0 = interpolate_poses(ref, t0 + tau, settings.max_reference_gap)
         x_t, code1 = interpolate_poses(ref, t1 + tau, settings.max_reference_gap)
         return x_prev, x_t, np.maximum(code0, code1)
@@ -295,9 +295,9 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
         raise CalibrationError('the velocity stream and the reference do not overlap on the '
                                'update grid: no intervals')
     dt = 1.0 / settings.update_rate
-    drops: Counter = Counter()
+    drops: 'Counter[str]' = Counter()
 
-    def intervals(ref: PoseStream):
+    def intervals(ref: PoseStream) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         x_prev, code0 = interpolate_poses(ref, grid.start + tau, settings.max_reference_gap)
         x_t, code1 = interpolate_poses(ref, grid.end + tau, settings.max_reference_gap)
         return x_prev, x_t, np.maximum(code0, code1)

@@ -7,9 +7,10 @@ alpha``); :func:`interval_log_likelihood` and :func:`noise_statistic` score alph
 
 from dataclasses import dataclass
 import math
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import stats
 
 from ..angles import wrap_angle
@@ -65,7 +66,7 @@ class NoiseProblem:
         """Log of the uniform outlier density over the error box (same units as the model)."""
         return float(-np.sum(np.log(2.0 * self.outlier_box)))
 
-    def subset(self, index) -> 'NoiseProblem':
+    def subset(self, index: ArrayLike) -> 'NoiseProblem':
         """Return the intervals selected by ``index`` (mask or indices), same outlier box."""
         alternative = None if self.alternative is None else self.alternative[index]
         return NoiseProblem(self.model, self.errors[index], self.features[index],
@@ -75,7 +76,7 @@ class NoiseProblem:
         """Return the error arrays of all preimages (one or two ``(n, 3)`` arrays)."""
         return [self.errors] if self.alternative is None else [self.errors, self.alternative]
 
-    def variances(self, alphas) -> np.ndarray:
+    def variances(self, alphas: ArrayLike) -> np.ndarray:
         """
         Return the ``(n, 3)`` variances of the error variables for ``alphas``.
 
@@ -95,12 +96,14 @@ class NoiseProblem:
         return bad
 
 
-def _outlier_box(errors: np.ndarray, minimum) -> np.ndarray:
+def _outlier_box(errors: np.ndarray, minimum: Sequence[float]) -> np.ndarray:
+    """Half-widths of the outlier box: the widest error plus 1 %, at least ``minimum``."""
     widest = np.max(np.abs(errors), axis=0) * 1.01 if errors.size else np.zeros(3)
     return np.maximum(np.asarray(minimum, dtype=np.float64), widest)
 
 
-def odometry_problem(u, x_prev, x_t, *, min_translation: float = DEFAULT_MIN_TRANSLATION,
+def odometry_problem(u: ArrayLike, x_prev: ArrayLike, x_t: ArrayLike, *,
+                     min_translation: float = DEFAULT_MIN_TRANSLATION,
                      fold_reverse: bool = True,
                      reference_min_translation: float = 0.0) -> NoiseProblem:
     """
@@ -153,8 +156,9 @@ def odometry_problem(u, x_prev, x_t, *, min_translation: float = DEFAULT_MIN_TRA
                         _outlier_box(errors, (math.pi, 1.0, math.pi)), None, alternative)
 
 
-def velocity_problem(u, dt: float, x_prev, x_t, *, piece_controls=None,
-                     piece_weights=None) -> NoiseProblem:
+def velocity_problem(u: ArrayLike, dt: float, x_prev: ArrayLike, x_t: ArrayLike, *,
+                     piece_controls: Optional[ArrayLike] = None,
+                     piece_weights: Optional[ArrayLike] = None) -> NoiseProblem:
     """
     Build the velocity model's problem from controls and reference poses.
 
@@ -200,7 +204,7 @@ def velocity_problem(u, dt: float, x_prev, x_t, *, piece_controls=None,
 
 # --- log-likelihood ---------------------------------------------------------------------------
 
-def interval_log_likelihood(problem: NoiseProblem, alphas, distribution: str = 'normal'
+def interval_log_likelihood(problem: NoiseProblem, alphas: ArrayLike, distribution: str = 'normal'
                             ) -> np.ndarray:
     """
     Log-density of each interval's errors under ``alphas``, with the core's ``noise.log_prob``.
@@ -224,7 +228,7 @@ def interval_log_likelihood(problem: NoiseProblem, alphas, distribution: str = '
     return totals[0] if len(totals) == 1 else np.logaddexp(*totals)
 
 
-def noise_statistic(problem: NoiseProblem, alphas) -> np.ndarray:
+def noise_statistic(problem: NoiseProblem, alphas: ArrayLike) -> np.ndarray:
     """
     Sum of the squared standardised errors of each interval (dimensionless, ``(n,)``).
 

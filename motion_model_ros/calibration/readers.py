@@ -14,7 +14,7 @@ stamps (the reference is interpolated); columns of a model that is not fitted ma
 
 import math
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -29,21 +29,21 @@ TWIST_TYPES = ('geometry_msgs/msg/Twist', 'geometry_msgs/msg/TwistStamped')
 CSV_COLUMNS = ('t', 'odom_x', 'odom_y', 'odom_yaw', 'v', 'omega', 'ref_x', 'ref_y', 'ref_yaw')
 
 
-def _stamp(header, bag_time_ns: int) -> float:
+def _stamp(header: Any, bag_time_ns: int) -> float:
     sec, nanosec = int(header.stamp.sec), int(header.stamp.nanosec)
     if sec == 0 and nanosec == 0:
         return bag_time_ns * 1e-9  # unset header stamp: fall back to the recording time
     return sec + nanosec * 1e-9
 
 
-def _yaw(q) -> float:
+def _yaw(q: Any) -> float:
     try:
         return yaw_from_quaternion(q.x, q.y, q.z, q.w)
     except ValueError:
         return math.nan
 
 
-def _pose_of(message, msgtype: str):
+def _pose_of(message: Any, msgtype: str) -> Tuple[float, float, float]:
     if msgtype == 'nav_msgs/msg/Odometry':
         pose = message.pose.pose
     elif msgtype == 'geometry_msgs/msg/PoseStamped':
@@ -91,7 +91,8 @@ def read_bag(path: str, odom_topic: str, reference_topic: str, cmd_topic: Option
                 raise InputError(f'{role} topic {topic} has type {topics[topic]}, expected '
                                  f'one of {", ".join(types)}')
             wanted.add(topic)
-        data: Dict[str, List] = {'odom': [], 'twist': [], 'reference': [], 'cmd': []}
+        data: Dict[str, List[Tuple[float, ...]]] = {'odom': [], 'twist': [], 'reference': [],
+                                                    'cmd': []}
         connections = [c for c in reader.connections if c.topic in wanted]
         for connection, bag_time, raw in reader.messages(connections=connections):
             message = typestore.deserialize_cdr(raw, connection.msgtype)

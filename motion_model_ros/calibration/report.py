@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Dict, List, Optional, Sequence, TYPE_CHECKING
+from typing import Any, Dict, List, Optional, Sequence, TYPE_CHECKING
 
 import numpy as np
 
@@ -218,13 +218,13 @@ def parameter_yaml(results: Sequence[CalibrationResult], model: Optional[str] = 
     return '\n'.join(lines) + '\n'
 
 
-def result_to_dict(result: CalibrationResult) -> dict:
+def result_to_dict(result: CalibrationResult) -> Dict[str, Any]:
     """Return a JSON-serialisable summary of a calibration result."""
     fit = result.fit
     low, high = fit.interval(0.95)
     held = result.heldout
 
-    def finite(value):
+    def finite(value: float) -> Optional[float]:
         value = float(value)
         return value if math.isfinite(value) else None
 

@@ -1,11 +1,12 @@
 """Planar rigid motions: relative pose, composition and geodesic interpolation."""
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..angles import wrap_angle
 
 
-def se2_relative(pose_a, pose_b) -> np.ndarray:
+def se2_relative(pose_a: ArrayLike, pose_b: ArrayLike) -> np.ndarray:
     """
     Return ``pose_b`` in the frame of ``pose_a``: ``(forward m, left m, turn rad)``, ``(..., 3)``.
 
@@ -20,7 +21,7 @@ def se2_relative(pose_a, pose_b) -> np.ndarray:
                      wrap_angle(pose_b[..., 2] - pose_a[..., 2])], axis=-1)
 
 
-def se2_compose(pose, delta) -> np.ndarray:
+def se2_compose(pose: ArrayLike, delta: ArrayLike) -> np.ndarray:
     """Return ``pose * delta`` (``delta`` in ``pose``'s frame), ``(..., 3)``, theta wrapped."""
     pose = np.asarray(pose, dtype=np.float64)
     delta = np.asarray(delta, dtype=np.float64)
@@ -42,7 +43,7 @@ def one_minus_cos_over(x: np.ndarray) -> np.ndarray:
         return np.where(np.abs(x) < 1e-6, 0.5 * x, (1.0 - np.cos(x)) / x)
 
 
-def se2_interpolate(pose_a, pose_b, fraction) -> np.ndarray:
+def se2_interpolate(pose_a: ArrayLike, pose_b: ArrayLike, fraction: ArrayLike) -> np.ndarray:
     """
     Interpolate along the SE(2) geodesic (constant twist) from ``pose_a`` to ``pose_b``.
 

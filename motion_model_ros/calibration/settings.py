@@ -2,7 +2,7 @@
 
 from dataclasses import dataclass
 import math
-from typing import Optional, Tuple
+from typing import Any, Optional, Tuple
 
 from ..noise import check_distribution
 from ..odometry_model import DEFAULT_MIN_TRANSLATION
@@ -78,7 +78,7 @@ class CalibrationSettings:
         return self
 
     @classmethod
-    def from_predictor_config(cls, config, **overrides) -> 'CalibrationSettings':
+    def from_predictor_config(cls, config: Any, **overrides: Any) -> 'CalibrationSettings':
         """Take the gates and distribution from a :class:`~.prediction.PredictorConfig`."""
         values = dict(distribution=config.distribution, update_min_d=config.update_min_d,
                       update_min_a=config.update_min_a, min_translation=config.min_translation,

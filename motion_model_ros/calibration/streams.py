@@ -3,9 +3,10 @@
 from collections import Counter
 from dataclasses import dataclass, field
 import math
-from typing import Dict, Tuple
+from typing import Dict, Optional, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..angles import wrap_angle
 from .errors import CalibrationError
@@ -104,7 +105,8 @@ class VelocityStream:
 INTERPOLATION_REASONS = {1: 'outside_reference', 2: 'reference_gap'}
 
 
-def interpolate_poses(stream: PoseStream, query, max_gap: float) -> Tuple[np.ndarray, np.ndarray]:
+def interpolate_poses(stream: PoseStream, query: ArrayLike,
+                      max_gap: float) -> Tuple[np.ndarray, np.ndarray]:
     """
     Interpolate a pose stream at the ``query`` stamps (s) along SE(2) geodesics.
 
@@ -138,7 +140,8 @@ def interpolate_poses(stream: PoseStream, query, max_gap: float) -> Tuple[np.nda
     return out, code
 
 
-def estimate_reference_jitter(stream: PoseStream, rest_start=None, rest_end=None) -> float:
+def estimate_reference_jitter(stream: PoseStream, rest_start: Optional[np.ndarray] = None,
+                              rest_end: Optional[np.ndarray] = None) -> float:
     """
     Estimate the reference's position noise (m, per axis).
 
@@ -149,7 +152,7 @@ def estimate_reference_jitter(stream: PoseStream, rest_start=None, rest_end=None
     variance ``1.5 sigma^2`` plus a term from changes of velocity, negligible at mocap rates
     but not at 10 Hz. Both median based, so creeping and dropouts do not inflate them.
     """
-    if rest_start is not None and len(rest_start) >= 10:
+    if rest_start is not None and rest_end is not None and len(rest_start) >= 10:
         moved = np.concatenate([rest_end[:, 0] - rest_start[:, 0],
                                 rest_end[:, 1] - rest_start[:, 1]])
         return float(1.4826 * np.median(np.abs(moved)) / math.sqrt(2.0))

@@ -10,6 +10,7 @@ import math
 from typing import Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import optimize, stats
 
 from ..angles import wrap_angle
@@ -89,7 +90,8 @@ class SystematicErrors:
                     and length >= LEVER_ARM_MINIMUM)
 
 
-def estimate_systematic_errors(control_delta, reference_delta) -> SystematicErrors:
+def estimate_systematic_errors(control_delta: ArrayLike,
+                               reference_delta: ArrayLike) -> SystematicErrors:
     """
     Estimate scale errors, heading offset and lever arm from relative motions ``(n, 3)``.
 
@@ -116,7 +118,7 @@ def estimate_systematic_errors(control_delta, reference_delta) -> SystematicErro
         ct, rt = c[rotating, 2], r[rotating, 2]
         weight = np.ones(ct.size)
         for iteration in range(3):
-            def rot_residual(k):
+            def rot_residual(k: np.ndarray) -> np.ndarray:
                 return (rt - k[0] * ct) * weight
             fit = optimize.least_squares(rot_residual, [k_r], loss='soft_l1',
                                          f_scale=1.0 if iteration else 0.01)
@@ -137,7 +139,7 @@ def estimate_systematic_errors(control_delta, reference_delta) -> SystematicErro
     cx = np.cos(chord_turn) * c[:, 0] - np.sin(chord_turn) * c[:, 1]
     cy = np.sin(chord_turn) * c[:, 0] + np.cos(chord_turn) * c[:, 1]
 
-    def position_residual(beta, scale):
+    def position_residual(beta: np.ndarray, scale: np.ndarray) -> np.ndarray:
         k, phi, lx, ly = beta
         px = k * cx + (cos_t - 1.0) * lx - sin_t * ly
         py = k * cy + sin_t * lx + (cos_t - 1.0) * ly
@@ -201,7 +203,8 @@ def correct_reference(reference: PoseStream, heading_offset: float = 0.0,
     return PoseStream(reference.stamps, poses, dict(reference.notes))
 
 
-def estimate_time_offset(control_stamps, control_velocity, reference: PoseStream,
+def estimate_time_offset(control_stamps: ArrayLike, control_velocity: ArrayLike,
+                         reference: PoseStream,
                          max_lag: float = 1.0, step: float = 0.005,
                          hold: bool = False) -> Tuple[float, float]:
     """

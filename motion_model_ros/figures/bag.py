@@ -2,10 +2,11 @@
 The bag figure's data: a bag's odometry fed to the prediction engine, or its recorded clouds.
 """
 
+from dataclasses import dataclass
 import math
 import os
 from pathlib import Path
-from typing import Any, List, NamedTuple, Tuple, Union
+from typing import Any, Callable, List, NamedTuple, Optional, Tuple, Union
 
 import numpy as np
 
@@ -25,7 +26,8 @@ CLOUD_TOPIC_NAME = 'particlecloud'
 CLOUD_MESSAGE_TYPE = 'geometry_msgs/msg/PoseArray'
 
 
-class RecordedClouds(NamedTuple):
+@dataclass(frozen=True)
+class RecordedClouds:
     """
     Clouds recorded in a bag (by the node, or by ``motion_model_offline``).
 
@@ -55,7 +57,7 @@ def _stamp_s(sec: int, nanosec: int, receive_ns: int) -> float:
     return receive_ns * 1e-9 if stamp == 0.0 else stamp
 
 
-def _open(bag: Union[str, os.PathLike]) -> Any:
+def _open(bag: Union[str, os.PathLike[str]]) -> Any:
     """Open a rosbag2 for reading (the bag tools' one opener); a bad bag is a :class:`BagError`."""
     try:
         import rosbags  # noqa: F401 - only to say how to install it
@@ -139,7 +141,7 @@ def _recorded_clouds(reader: Any, connections: List[Any],
                           kept)
 
 
-def read_odometry(bag: Union[str, os.PathLike], topic: str = BAG_TOPIC) -> OdometryTrack:
+def read_odometry(bag: Union[str, os.PathLike[str]], topic: str = BAG_TOPIC) -> OdometryTrack:
     """
     Read the ``nav_msgs/msg/Odometry`` messages on ``topic`` of a rosbag2.
 
@@ -153,7 +155,7 @@ def read_odometry(bag: Union[str, os.PathLike], topic: str = BAG_TOPIC) -> Odome
     return data
 
 
-def read_bag_figure(bag: Union[str, os.PathLike], topic: str = BAG_TOPIC, *,
+def read_bag_figure(bag: Union[str, os.PathLike[str]], topic: str = BAG_TOPIC, *,
                     clouds: bool = True, snapshots: int = BAG_SNAPSHOTS
                     ) -> Union[OdometryTrack, RecordedClouds]:
     """
@@ -190,7 +192,7 @@ def read_bag_figure(bag: Union[str, os.PathLike], topic: str = BAG_TOPIC, *,
 
 
 def bag_belief(track: OdometryTrack, noise: FigureNoise, samples: int, seed: int = 0,
-               snapshots: int = BAG_SNAPSHOTS):
+               snapshots: int = BAG_SNAPSHOTS) -> List[Tuple[float, int, np.ndarray]]:
     """
     Feed a bag's odometry into :class:`~motion_model_ros.prediction.MotionPredictor`.
 
@@ -208,7 +210,8 @@ def bag_belief(track: OdometryTrack, noise: FigureNoise, samples: int, seed: int
                              num_particles=int(samples), initial_cov=(0.0, 0.0, 0.0),
                              random_seed=int(seed))
 
-    def run(predictor, on_update=None):
+    def run(predictor: Any,
+            on_update: Optional[Callable[[float, Any], None]] = None) -> None:
         for stamp, (x, y, yaw), (v, omega) in zip(track.stamps, track.poses, track.twists):
             outcome = predictor.handle_odometry(float(stamp), float(x), float(y), float(yaw),
                                                 float(v), float(omega))
@@ -229,7 +232,7 @@ def bag_belief(track: OdometryTrack, noise: FigureNoise, samples: int, seed: int
         start = track.poses[first[0]]
         clouds.append((float(track.stamps[first[0]]), 0, np.tile(start, (int(samples), 1))))
 
-    def record(stamp: float, state) -> None:
+    def record(stamp: float, state: Any) -> None:
         if state.update_count in wanted:
             clouds.append((stamp, state.update_count, state.particles.poses.copy()))
 

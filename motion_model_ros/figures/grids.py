@@ -6,6 +6,7 @@ import math
 from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..alphas import OdometryAlphas, VelocityAlphas
 from ..odometry_model import motion_model_odometry, odometry_deltas, odometry_variances
@@ -20,7 +21,7 @@ AlphasLike = Union[VelocityAlphas, OdometryAlphas, Sequence[float]]
 Extent = Tuple[float, float, float, float]
 
 
-def heading_std(model: str, alphas: AlphasLike, u_t, dt: Optional[float] = None,
+def heading_std(model: str, alphas: AlphasLike, u_t: ArrayLike, dt: Optional[float] = None,
                 variance_from: str = 'control') -> float:
     """
     Return a lower bound (rad) on the spread of ``theta_t`` given the position ``(x_t, y_t)``.
@@ -86,7 +87,8 @@ def _grid_shape(grid: Union[int, Sequence[int]]) -> Tuple[int, int]:
     return nx, ny
 
 
-def cell_centres(extent: Extent, grid: Union[int, Sequence[int]]):
+def cell_centres(extent: Extent,
+                 grid: Union[int, Sequence[int]]) -> Tuple[np.ndarray, np.ndarray]:
     """Return the cell centres ``(xs, ys)`` (m) of an ``nx x ny`` grid over ``extent``."""
     nx, ny = _grid_shape(grid)
     xmin, xmax, ymin, ymax = (float(e) for e in extent)
@@ -97,10 +99,11 @@ def cell_centres(extent: Extent, grid: Union[int, Sequence[int]]):
     return xs, ys
 
 
-def density_grid_xy(model: str, alphas: AlphasLike, u_t, x_prev, extent: Extent,
-                    grid: Union[int, Sequence[int]], *, dt: Optional[float] = None,
-                    headings: Optional[int] = None, distribution: str = 'normal',
-                    variance_from: str = 'control', chunk_points: int = 1 << 20):
+def density_grid_xy(model: str, alphas: AlphasLike, u_t: ArrayLike, x_prev: ArrayLike,
+                    extent: Extent, grid: Union[int, Sequence[int]], *,
+                    dt: Optional[float] = None, headings: Optional[int] = None,
+                    distribution: str = 'normal', variance_from: str = 'control',
+                    chunk_points: int = 1 << 20) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     Return the density ``p(x_t, y_t | u_t, x_prev)`` (1/m^2) of a motion model on an x-y grid.
 

@@ -4,10 +4,11 @@ from dataclasses import dataclass
 import math
 import os
 from pathlib import Path
-from typing import List, Optional, Sequence, Tuple, Union
+from typing import Any, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from ..alphas import OdometryAlphas, VelocityAlphas
 from ..noise import (prob_normal_distribution, prob_triangular_distribution, sample_gaussian,
                      sample_normal_distribution, sample_triangular_distribution)
 from .bag import bag_belief, OdometryTrack, read_bag_figure, RecordedClouds
@@ -21,7 +22,7 @@ PROG = 'motion_model_figures'
 INSTALL_HINT = 'pip install motion_model_ros[figures]'
 
 
-def _figure_class():
+def _figure_class() -> Any:
     """Return ``matplotlib.figure.Figure`` (no pyplot: no GUI backend, no global state)."""
     try:
         from matplotlib.figure import Figure
@@ -31,17 +32,17 @@ def _figure_class():
     return Figure
 
 
-def _save(figure, path: Path, dpi: int = 100) -> Path:
+def _save(figure: Any, path: Path, dpi: int = 100) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=dpi, format='png')
     return path
 
 
-def _alpha_text(alphas) -> str:
+def _alpha_text(alphas: Union[OdometryAlphas, VelocityAlphas]) -> str:
     return ', '.join(f'{value:g}' for value in alphas.as_tuple())
 
 
-def draw_start_pose(ax, pose: Sequence[float], length: float, color: str = 'k') -> None:
+def draw_start_pose(ax: Any, pose: Sequence[float], length: float, color: str = 'k') -> None:
     """Draw the start pose as an arrow of ``length`` m along its heading, as in the book."""
     x, y, theta = pose
     ax.annotate('', xy=(x + length * math.cos(theta), y + length * math.sin(theta)),
@@ -50,7 +51,7 @@ def draw_start_pose(ax, pose: Sequence[float], length: float, color: str = 'k') 
     ax.plot([x], [y], 'o', color=color, ms=3)
 
 
-def _style_axes(ax, extent: Extent, ticks: bool = False) -> None:
+def _style_axes(ax: Any, extent: Extent, ticks: bool = False) -> None:
     ax.set_xlim(extent[0], extent[1])
     ax.set_ylim(extent[2], extent[3])
     ax.set_aspect('equal')
@@ -59,7 +60,7 @@ def _style_axes(ax, extent: Extent, ticks: bool = False) -> None:
         ax.set_yticks([])
 
 
-def draw_density(ax, xs: np.ndarray, ys: np.ndarray, density: np.ndarray, extent: Extent,
+def draw_density(ax: Any, xs: np.ndarray, ys: np.ndarray, density: np.ndarray, extent: Extent,
                  start: Sequence[float]) -> None:
     """Draw a density grid in grey (darker is more likely, as in the book) and the start pose."""
     from matplotlib.colors import PowerNorm
@@ -70,7 +71,7 @@ def draw_density(ax, xs: np.ndarray, ys: np.ndarray, density: np.ndarray, extent
     draw_start_pose(ax, start, 0.12 * (extent[1] - extent[0]))
 
 
-def draw_samples(ax, samples: np.ndarray, extent: Extent, start: Sequence[float]) -> None:
+def draw_samples(ax: Any, samples: np.ndarray, extent: Extent, start: Sequence[float]) -> None:
     """Draw samples (N, 3) as dots on the density's axes, and the start pose."""
     ax.plot(samples[:, 0], samples[:, 1], '.', color='k', ms=2.0, alpha=0.8)
     _style_axes(ax, extent)
@@ -89,7 +90,8 @@ class ModelPanels:
 
 
 def model_panels(model: str, samples: int, grid: int, seed: int = 0,
-                 config_dir=None, settings: Sequence[str] = SETTINGS) -> ModelPanels:
+                 config_dir: Optional[Union[str, os.PathLike[str]]] = None,
+                 settings: Sequence[str] = SETTINGS) -> ModelPanels:
     """Compute the densities and samples of ``model`` for the noise ``settings``."""
     noises = [load_figure_noise(f'{model}_{s}', config_dir) for s in settings]
     for noise in noises:
@@ -198,7 +200,8 @@ def render_noise(path: Path, seed: int = 0, variance: float = NOISE_VARIANCE,
     return _save(figure, path)
 
 
-def render_path(path: Path, samples: int, seed: int = 0, config_dir=None) -> Path:
+def render_path(path: Path, samples: int, seed: int = 0,
+                config_dir: Optional[Union[str, os.PathLike[str]]] = None) -> Path:
     """Draw Figure 5.10: sample sets of a non-sensing robot along a path of legs and turns."""
     Figure = _figure_class()
     noise = load_figure_noise('path', config_dir)
@@ -224,8 +227,8 @@ def render_path(path: Path, samples: int, seed: int = 0, config_dir=None) -> Pat
     return _save(figure, path)
 
 
-def render_bag(path: Path, bag: Union[str, os.PathLike], samples: int, seed: int = 0,
-               config_dir: Optional[Union[str, os.PathLike]] = None,
+def render_bag(path: Path, bag: Union[str, os.PathLike[str]], samples: int, seed: int = 0,
+               config_dir: Optional[Union[str, os.PathLike[str]]] = None,
                track: Optional[Union[OdometryTrack, RecordedClouds]] = None) -> Path:
     """
     Draw a bag's clouds over time and the path they follow.
@@ -278,10 +281,10 @@ def render_bag(path: Path, bag: Union[str, os.PathLike], samples: int, seed: int
     return _save(figure, path)
 
 
-def render_figures(out_dir: Union[str, os.PathLike], only: Optional[Sequence[str]] = None,
+def render_figures(out_dir: Union[str, os.PathLike[str]], only: Optional[Sequence[str]] = None,
                    samples: int = 500, grid: int = 200,
-                   bag: Optional[Union[str, os.PathLike]] = None, seed: int = 0,
-                   config_dir=None) -> List[Path]:
+                   bag: Optional[Union[str, os.PathLike[str]]] = None, seed: int = 0,
+                   config_dir: Optional[Union[str, os.PathLike[str]]] = None) -> List[Path]:
     """
     Render the figures named in ``only`` (default: all; ``'bag'`` only with ``bag``).
 

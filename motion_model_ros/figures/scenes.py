@@ -105,7 +105,7 @@ def default_config_dir() -> Path:
                        f'in any of {[str(c) for c in candidates]}; pass --config-dir')
 
 
-def _flatten(prefix: str, value, out: Dict[str, object]) -> None:
+def _flatten(prefix: str, value: object, out: Dict[str, object]) -> None:
     if isinstance(value, dict):
         for key, item in value.items():
             _flatten(f'{prefix}.{key}' if prefix else str(key), item, out)
@@ -113,7 +113,7 @@ def _flatten(prefix: str, value, out: Dict[str, object]) -> None:
         out[prefix] = value
 
 
-def load_parameters(path: Union[str, os.PathLike]) -> Dict[str, object]:
+def load_parameters(path: Union[str, os.PathLike[str]]) -> Dict[str, object]:
     """
     Read a ROS 2 parameter file and return its parameters with dotted names.
 
@@ -141,7 +141,7 @@ def load_parameters(path: Union[str, os.PathLike]) -> Dict[str, object]:
     return parameters
 
 
-def load_figure_noise(name: str, config_dir: Optional[Union[str, os.PathLike]] = None
+def load_figure_noise(name: str, config_dir: Optional[Union[str, os.PathLike[str]]] = None
                       ) -> FigureNoise:
     """
     Load ``config/figure_<name>.yaml`` (e.g. ``name='velocity_a'``) as a :class:`FigureNoise`.
@@ -189,7 +189,7 @@ def odometry_control(motion: Sequence[float] = ODOMETRY_MOTION,
     return np.stack([odom_prev, compose(odom_prev, motion)])
 
 
-def model_control(model: str):
+def model_control(model: str) -> Tuple[np.ndarray, np.ndarray, Optional[float]]:
     """Return ``(u_t, x_prev, dt)`` of the one-step figures of ``model`` (dt None: odometry)."""
     if model == 'velocity':
         return np.array(VELOCITY_CONTROL), np.array(VELOCITY_START), VELOCITY_DT
@@ -257,7 +257,8 @@ def snapshot_indices(count: int, snapshots: int) -> List[int]:
 
 
 def path_belief(noise: FigureNoise, samples: int, seed: int = 0,
-                odometry: Optional[np.ndarray] = None, snapshots: int = PATH_SNAPSHOTS):
+                odometry: Optional[np.ndarray] = None, snapshots: int = PATH_SNAPSHOTS
+                ) -> Tuple[np.ndarray, Dict[int, np.ndarray]]:
     """
     Return ``(odometry, clouds)``: the path's odometry poses and the belief along it.
 
