@@ -13,10 +13,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import stats
 
-from ..angles import wrap_angle
-from ..noise import check_distribution, log_prob, standard_noise
-from ..odometry_model import DEFAULT_MIN_TRANSLATION, odometry_deltas, odometry_variances
-from ..velocity_model import velocity_inverse, velocity_variances
+from ..core.angles import wrap_angle
+from ..core.noise import check_distribution, log_prob, standard_noise
+from ..core.odometry_model import DEFAULT_MIN_TRANSLATION, odometry_deltas, odometry_variances
+from ..core.velocity_model import velocity_inverse, velocity_variances
 from .errors import CalibrationError
 
 #: The error variables of each model (for labels).

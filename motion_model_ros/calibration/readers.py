@@ -18,8 +18,8 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
-from ..angles import yaw_from_quaternion
-from ..cli_common import open_bag
+from ..core.angles import yaw_from_quaternion
+from ..bags.open import open_bag
 from .errors import InputError
 from .streams import PoseStream, VelocityStream
 

@@ -3,7 +3,7 @@
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..angles import wrap_angle
+from ..core.angles import wrap_angle
 
 
 def se2_relative(pose_a: ArrayLike, pose_b: ArrayLike) -> np.ndarray:

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import optimize, stats
 
-from ..angles import wrap_angle
+from ..core.angles import wrap_angle
 from .se2 import se2_relative
 from .streams import PoseStream
 
@@ -118,7 +118,7 @@ def estimate_systematic_errors(control_delta: ArrayLike,
         ct, rt = c[rotating, 2], r[rotating, 2]
         weight = np.ones(ct.size)
         for iteration in range(3):
-            def rot_residual(k: np.ndarray) -> np.ndarray:
+            def rot_residual(k: np.ndarray, weight: np.ndarray = weight) -> np.ndarray:
                 return (rt - k[0] * ct) * weight
             fit = optimize.least_squares(rot_residual, [k_r], loss='soft_l1',
                                          f_scale=1.0 if iteration else 0.01)

@@ -1,6 +1,4 @@
-"""
-The bag figure's data: a bag's odometry fed to the prediction engine, or its recorded clouds.
-"""
+"""The bag figure's data: a bag's odometry through the prediction engine, or its clouds."""
 
 from dataclasses import dataclass
 import math
@@ -10,9 +8,10 @@ from typing import Any, Callable, List, NamedTuple, Optional, Tuple, Union
 
 import numpy as np
 
-from ..angles import yaw_from_quaternion
-from ..cdr import decode_pose_array
-from ..cli_common import one_line, open_bag
+from ..core.angles import yaw_from_quaternion
+from ..ros.cdr import decode_pose_array
+from ..bags.open import open_bag
+from ..errors import one_line
 from .errors import BagError, FiguresError
 from .scenes import FigureNoise, snapshot_indices
 
@@ -201,7 +200,7 @@ def bag_belief(track: OdometryTrack, noise: FigureNoise, samples: int, seed: int
     ``(stamp s, update count, particles (N, 3))`` at ``snapshots`` update times spread
     evenly over the updates (the start included).
     """
-    from ..prediction import MotionPredictor, PredictorConfig
+    from ..engine import MotionPredictor, PredictorConfig
 
     if noise.model != 'odometry':
         raise FiguresError(f'{noise.path}: the bag figure uses the odometry model, '

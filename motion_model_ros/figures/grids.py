@@ -1,6 +1,4 @@
-"""
-Densities of the motion models on an x-y grid, the heading marginalised (numpy only).
-"""
+"""Densities of the motion models on an x-y grid, the heading marginalised (numpy only)."""
 
 import math
 from typing import Optional, Sequence, Tuple, Union
@@ -8,9 +6,9 @@ from typing import Optional, Sequence, Tuple, Union
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..alphas import OdometryAlphas, VelocityAlphas
-from ..odometry_model import motion_model_odometry, odometry_deltas, odometry_variances
-from ..velocity_model import motion_model_velocity, velocity_variances
+from ..core.alphas import OdometryAlphas, VelocityAlphas
+from ..core.odometry_model import motion_model_odometry, odometry_deltas, odometry_variances
+from ..core.velocity_model import motion_model_velocity, velocity_variances
 
 #: Slices of the heading grid: at least (so that the density is smooth in theta for any
 #: user-supplied noise) and at most (memory and time bound, see :func:`heading_grid`).

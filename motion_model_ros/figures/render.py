@@ -8,9 +8,10 @@ from typing import Any, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from ..alphas import OdometryAlphas, VelocityAlphas
-from ..noise import (prob_normal_distribution, prob_triangular_distribution, sample_gaussian,
-                     sample_normal_distribution, sample_triangular_distribution)
+from ..core.alphas import OdometryAlphas, VelocityAlphas
+from ..core.noise import (prob_normal_distribution, prob_triangular_distribution,
+                          sample_gaussian, sample_normal_distribution,
+                          sample_triangular_distribution)
 from .bag import bag_belief, OdometryTrack, read_bag_figure, RecordedClouds
 from .errors import FiguresError, MissingMatplotlib
 from .grids import density_grid_xy, Extent

@@ -14,10 +14,11 @@ from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from ..alphas import OdometryAlphas, VelocityAlphas
-from ..angles import wrap_angle
-from ..odometry_model import sample_motion_model_odometry
-from ..velocity_model import sample_motion_model_velocity
+from .. import params
+from ..core.alphas import OdometryAlphas, VelocityAlphas
+from ..core.angles import wrap_angle
+from ..core.odometry_model import sample_motion_model_odometry
+from ..core.velocity_model import sample_motion_model_velocity
 from .errors import FiguresError
 from .grids import AlphasLike, Extent, mass_extent
 
@@ -105,69 +106,36 @@ def default_config_dir() -> Path:
                        f'in any of {[str(c) for c in candidates]}; pass --config-dir')
 
 
-def _flatten(prefix: str, value: object, out: Dict[str, object]) -> None:
-    if isinstance(value, dict):
-        for key, item in value.items():
-            _flatten(f'{prefix}.{key}' if prefix else str(key), item, out)
-    else:
-        out[prefix] = value
-
-
-def load_parameters(path: Union[str, os.PathLike[str]]) -> Dict[str, object]:
-    """
-    Read a ROS 2 parameter file and return its parameters with dotted names.
-
-    The file is ``<node name or /**>: {ros__parameters: {...}}``; nested mappings become
-    dotted names (``velocity: {alpha1: 0.1}`` is ``velocity.alpha1``), as ``ros2 run ...
-    --params-file`` reads them. The ``/**`` entry wins if several nodes are listed.
-    """
-    try:
-        import yaml
-    except ImportError as error:
-        raise FiguresError('reading parameter files needs PyYAML: pip install pyyaml') from error
-    path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise FiguresError(f'cannot read parameter file {path}: {error}') from error
-    if not isinstance(document, dict) or not document:
-        raise FiguresError(f'{path}: expected "<node>: ros__parameters: ..." at the top level')
-    key = '/**' if '/**' in document else next(iter(document))
-    node = document[key]
-    if not isinstance(node, dict) or not isinstance(node.get('ros__parameters'), dict):
-        raise FiguresError(f'{path}: entry {key!r} has no "ros__parameters" mapping')
-    parameters: Dict[str, object] = {}
-    _flatten('', node['ros__parameters'], parameters)
-    return parameters
-
-
 def load_figure_noise(name: str, config_dir: Optional[Union[str, os.PathLike[str]]] = None
                       ) -> FigureNoise:
     """
     Load ``config/figure_<name>.yaml`` (e.g. ``name='velocity_a'``) as a :class:`FigureNoise`.
 
     The file must set ``model`` and that model's ``<model>.alpha1 ..`` (6 for velocity, 4 for
-    odometry): the node's parameter names.
+    odometry): the node's parameter names, read with rcl's precedence and checked like the
+    node's (:mod:`~motion_model_ros.params`).
     """
     directory = Path(config_dir) if config_dir is not None else default_config_dir()
     path = directory / f'figure_{name}.yaml'
-    parameters = load_parameters(path)
-    model = parameters.get('model')
-    if model not in ('velocity', 'odometry'):
+    try:  # read as the node reads its --params-file, checked by the node's specs
+        given = params.parameters_for_node(params.read_parameter_file(path))
+        values = params.resolve_parameters(given)
+    except params.ParameterError as error:
+        raise FiguresError(str(error)) from None
+    model = values['model']
+    if model not in ('velocity', 'odometry') or 'model' not in given:
         raise FiguresError(f"{path}: parameter 'model' must be 'velocity' or 'odometry', "
-                           f'got {model!r}')
+                           f'got {given.get("model")!r}')
     count = 6 if model == 'velocity' else 4
     names = [f'{model}.alpha{i}' for i in range(1, count + 1)]
-    missing = [n for n in names if n not in parameters]
+    missing = [n for n in names if n not in given]
     if missing:
         raise FiguresError(f'{path}: missing parameters {missing}')
-    try:
-        if model == 'velocity':
-            alphas = VelocityAlphas(*(parameters[n] for n in names))
-        else:
-            alphas = OdometryAlphas(*(parameters[n] for n in names))
-    except ValueError as error:
-        raise FiguresError(f'{path}: {error}') from error
+    alphas: Union[VelocityAlphas, OdometryAlphas]
+    if model == 'velocity':
+        alphas = VelocityAlphas(*(float(values[n]) for n in names))
+    else:
+        alphas = OdometryAlphas(*(float(values[n]) for n in names))
     return FigureNoise(name, model, alphas, path)
 
 
@@ -216,7 +184,7 @@ def model_extent(model: str, noises: Sequence[FigureNoise], seed: int = 0) -> Ex
     plus a 10 % margin: the mass outside it is below ~1/EXTENT_SAMPLES per setting.
     """
     rng = np.random.default_rng(seed)
-    u_t, x_prev, dt = model_control(model)
+    _, x_prev, _ = model_control(model)
     points = [x_prev[None, :2]]
     for noise in noises:
         points.append(sample_model(model, noise.alphas, EXTENT_SAMPLES, rng)[:, :2])
@@ -253,7 +221,7 @@ def snapshot_indices(count: int, snapshots: int) -> List[int]:
     if count <= 0:
         return []
     picks = np.linspace(0, count - 1, max(1, min(snapshots, count)))
-    return sorted(set(int(round(p)) for p in picks))
+    return sorted({round(p) for p in picks})
 
 
 def path_belief(noise: FigureNoise, samples: int, seed: int = 0,

@@ -9,8 +9,8 @@ import math
 import numpy as np
 
 from motion_model_ros import calibration as cal
-from motion_model_ros.odometry_model import sample_motion_model_odometry
-from motion_model_ros.velocity_model import sample_motion_model_velocity
+from motion_model_ros.core.odometry_model import sample_motion_model_odometry
+from motion_model_ros.core.velocity_model import sample_motion_model_velocity
 
 
 ODOMETRY_SETTINGS = [(0.05, 0.01, 0.02, 0.005), (0.2, 0.001, 0.005, 0.05)]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from motion_model_ros import calibration as cal
-from motion_model_ros.prediction import MotionPredictor, PredictorConfig
+from motion_model_ros.engine import MotionPredictor, PredictorConfig
 
 from .synthetic import wiggly_odometry
 

@@ -3,8 +3,8 @@
 import numpy as np
 
 from motion_model_ros import calibration as cal
-from motion_model_ros.odometry_model import log_motion_model_odometry
-from motion_model_ros.velocity_model import log_motion_model_velocity
+from motion_model_ros.core.odometry_model import log_motion_model_odometry
+from motion_model_ros.core.velocity_model import log_motion_model_velocity
 
 from .synthetic import odometry_intervals, velocity_intervals, VELOCITY_SETTINGS, ODOMETRY_SETTINGS
 

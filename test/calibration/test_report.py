@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from motion_model_ros import calibration as cal
-from motion_model_ros.alphas import OdometryAlphas
-from motion_model_ros.prediction import PredictorConfig
+from motion_model_ros.core.alphas import OdometryAlphas
+from motion_model_ros.engine import PredictorConfig
 
 from .synthetic import biased_recording
 

@@ -1,12 +1,14 @@
 """The density grids: normalised, matching the samplers' histograms, heading resolved."""
 
+import ast
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from motion_model_ros import figures
-from motion_model_ros.velocity_model import sample_motion_model_velocity
+from motion_model_ros.core.velocity_model import sample_motion_model_velocity
 
 from .common import CONFIG, MODEL_SETTINGS, SETTING_IDS
 
@@ -128,7 +130,7 @@ def test_heading_grid_resolves_the_heading():
 
 def test_density_grid_api():
     """Shapes ``(nx,)``, ``(ny,)``, ``(ny, nx)`` (row = y); cell centres; zero heading noise."""
-    u_t, x_prev, dt = figures.model_control('odometry')
+    u_t, x_prev, _ = figures.model_control('odometry')
     alphas = figures.load_figure_noise('odometry_a', CONFIG).alphas
     xs, ys, density = figures.density_grid_xy('odometry', alphas, u_t, x_prev,
                                               (0.0, 2.0, -1.0, 2.0), (8, 12))
@@ -144,3 +146,15 @@ def test_density_grid_api():
         figures.density_grid_xy('velocity', (0.1, 0.1, 0.1, 0.1, 0.0, 0.0),
                                 *figures.model_control('velocity')[:2], (0, 1, 0, 1), 4,
                                 dt=1.0)
+
+
+def test_the_grids_need_numpy_only():
+    """``figures/grids.py`` imports the standard library, numpy and the core, nothing else."""
+    source = (Path(figures.__file__).parent / 'grids.py').read_text()
+    imported = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            imported |= {alias.name.split('.')[0] for alias in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            imported.add('.' * node.level + (node.module or '').split('.')[0])
+    assert imported <= {'math', 'typing', 'numpy', '..core'}, imported
