@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from motion_model_ros import calibration as cal
+from motion_model_ros import calibration as cal, params
 from motion_model_ros.core.alphas import OdometryAlphas
 from motion_model_ros.engine import PredictorConfig
 
@@ -76,3 +76,21 @@ def test_an_estimate_without_data_or_error_is_worded():
     assert str(cal.Estimate(0.01234, 0.0005)) == '0.01234 +- 0.0005'
     assert str(cal.Estimate(math.nan, math.inf)) == 'none'
     assert str(cal.Estimate(0.5, math.inf)) == '0.5 (standard error unknown: too few intervals)'
+
+
+def test_the_parameter_file_is_checked_and_loads_up_to_the_fit_bound(tmp_path):
+    """The fit's bound is the node's limit: an alpha there loads; above it, no file."""
+    odom, reference = biased_recording(scale=1.0, rotation_scale=1.0, heading_offset=0.0,
+                                       lever_arm=(0.0, 0.0))
+    result = cal.calibrate_odometry(odom, reference, cal.CalibrationSettings(folds=2))
+    result.fit.at_bound[:] = False
+    result.fit.alphas[2] = cal.ALPHA_MAX
+    path = tmp_path / 'alphas.yaml'
+    path.write_text(cal.parameter_yaml([result], write_settings=True))
+    sections = params.read_parameter_file(path)
+    values = params.resolve_parameters(params.parameters_for_node(sections))
+    assert values['odometry.alpha3'] == cal.ALPHA_MAX
+    assert params.config_from_parameters(values).odometry_alphas.alpha3 == cal.ALPHA_MAX
+    result.fit.alphas[2] = math.nextafter(cal.ALPHA_MAX, math.inf)
+    with pytest.raises(params.ParameterError, match=r'odometry\.alpha3 must be in'):
+        cal.parameter_yaml([result])
