@@ -46,7 +46,7 @@ class CalibrationResult:
     time_offset_estimate: Tuple[float, float]
     reference_jitter: float
     rest: RestOffsets
-    heldout: Optional[HeldOut]
+    heldout: HeldOut
     kind_counts: Dict[str, int]
     timing: Dict[str, float]
     dt: Optional[float] = None

@@ -66,7 +66,7 @@ class NoiseProblem:
         """Log of the uniform outlier density over the error box (same units as the model)."""
         return float(-np.sum(np.log(2.0 * self.outlier_box)))
 
-    def subset(self, index: ArrayLike) -> 'NoiseProblem':
+    def subset(self, index: np.ndarray) -> 'NoiseProblem':
         """Return the intervals selected by ``index`` (mask or indices), same outlier box."""
         alternative = None if self.alternative is None else self.alternative[index]
         return NoiseProblem(self.model, self.errors[index], self.features[index],

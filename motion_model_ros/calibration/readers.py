@@ -57,7 +57,7 @@ def _pose_of(message: Any, msgtype: str) -> Tuple[float, float, float]:
 
 
 def read_bag(path: str, odom_topic: str, reference_topic: str, cmd_topic: Optional[str],
-             need_odom: bool, need_cmd: bool) -> Dict[str, object]:
+             need_odom: bool, need_cmd: bool) -> Dict[str, Any]:
     """
     Read the streams from a rosbag2 directory (or file) with ``rosbags``.
 
@@ -95,7 +95,7 @@ def read_bag(path: str, odom_topic: str, reference_topic: str, cmd_topic: Option
                                                     'cmd': []}
         connections = [c for c in reader.connections if c.topic in wanted]
         for connection, bag_time, raw in reader.messages(connections=connections):
-            message = typestore.deserialize_cdr(raw, connection.msgtype)
+            message: Any = typestore.deserialize_cdr(raw, connection.msgtype)
             if connection.topic == reference_topic:
                 data['reference'].append((_stamp(message.header, bag_time),
                                           *_pose_of(message, connection.msgtype)))
@@ -112,7 +112,7 @@ def read_bag(path: str, odom_topic: str, reference_topic: str, cmd_topic: Option
                 data['cmd'].append((stamp, twist.linear.x, twist.angular.z))
     finally:
         reader.close()
-    streams: Dict[str, object] = {}
+    streams: Dict[str, Any] = {}
     for key, rows in data.items():
         if not rows:
             continue
@@ -126,7 +126,7 @@ def read_bag(path: str, odom_topic: str, reference_topic: str, cmd_topic: Option
     return streams
 
 
-def read_csv(path: str) -> Dict[str, object]:
+def read_csv(path: str) -> Dict[str, Any]:
     """Read the streams from a CSV file (see the module docstring for the columns)."""
     file = Path(path)
     if not file.is_file():
@@ -157,7 +157,7 @@ def read_csv(path: str) -> Dict[str, object]:
             raise InputError(f'{path}: row {number} has a cell that is not a number') from None
     table = np.asarray(rows, dtype=np.float64)
     column = {name: table[:, i] for i, name in enumerate(header)}
-    streams: Dict[str, object] = {}
+    streams: Dict[str, Any] = {}
 
     def poses(prefix: str) -> Optional[PoseStream]:
         names = [f'{prefix}_x', f'{prefix}_y', f'{prefix}_yaw']

@@ -79,7 +79,7 @@ def _odometry_of(reader: Any, connections: List[Any], topic: str) -> OdometryTra
     poses: List[Tuple[float, float, float]] = []
     twists: List[Tuple[float, float]] = []
     for connection, receive_ns, raw in reader.messages(connections=connections):
-        message = typestore.deserialize_cdr(raw, connection.msgtype)
+        message: Any = typestore.deserialize_cdr(raw, connection.msgtype)
         header = message.header.stamp
         pose = message.pose.pose
         q = pose.orientation

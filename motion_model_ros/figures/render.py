@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..core.alphas import OdometryAlphas, VelocityAlphas
 from ..core.noise import (prob_normal_distribution, prob_triangular_distribution,
@@ -43,9 +44,9 @@ def _alpha_text(alphas: Union[OdometryAlphas, VelocityAlphas]) -> str:
     return ', '.join(f'{value:g}' for value in alphas.as_tuple())
 
 
-def draw_start_pose(ax: Any, pose: Sequence[float], length: float, color: str = 'k') -> None:
+def draw_start_pose(ax: Any, pose: ArrayLike, length: float, color: str = 'k') -> None:
     """Draw the start pose as an arrow of ``length`` m along its heading, as in the book."""
-    x, y, theta = pose
+    x, y, theta = (float(value) for value in np.asarray(pose, dtype=np.float64))
     ax.annotate('', xy=(x + length * math.cos(theta), y + length * math.sin(theta)),
                 xytext=(x, y), arrowprops=dict(arrowstyle='-|>', color=color, lw=1.6,
                                                shrinkA=0, shrinkB=0, mutation_scale=12))
@@ -62,7 +63,7 @@ def _style_axes(ax: Any, extent: Extent, ticks: bool = False) -> None:
 
 
 def draw_density(ax: Any, xs: np.ndarray, ys: np.ndarray, density: np.ndarray, extent: Extent,
-                 start: Sequence[float]) -> None:
+                 start: ArrayLike) -> None:
     """Draw a density grid in grey (darker is more likely, as in the book) and the start pose."""
     from matplotlib.colors import PowerNorm
 
@@ -72,7 +73,7 @@ def draw_density(ax: Any, xs: np.ndarray, ys: np.ndarray, density: np.ndarray, e
     draw_start_pose(ax, start, 0.12 * (extent[1] - extent[0]))
 
 
-def draw_samples(ax: Any, samples: np.ndarray, extent: Extent, start: Sequence[float]) -> None:
+def draw_samples(ax: Any, samples: np.ndarray, extent: Extent, start: ArrayLike) -> None:
     """Draw samples (N, 3) as dots on the density's axes, and the start pose."""
     ax.plot(samples[:, 0], samples[:, 1], '.', color='k', ms=2.0, alpha=0.8)
     _style_axes(ax, extent)

@@ -13,6 +13,7 @@ import sys
 from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .. import params
 from ..core.alphas import OdometryAlphas, VelocityAlphas
@@ -141,10 +142,10 @@ def load_figure_noise(name: str, config_dir: Optional[Union[str, os.PathLike[str
 
 # --- controls ---------------------------------------------------------------------------------
 
-def compose(pose: Sequence[float], motion: Sequence[float]) -> np.ndarray:
+def compose(pose: ArrayLike, motion: ArrayLike) -> np.ndarray:
     """Return ``pose`` moved by ``(rot1, trans, rot2)`` (rad, m, rad): the odometry motion."""
-    x, y, theta = pose
-    rot1, trans, rot2 = motion
+    x, y, theta = (float(value) for value in np.asarray(pose, dtype=np.float64))
+    rot1, trans, rot2 = (float(value) for value in np.asarray(motion, dtype=np.float64))
     heading = theta + rot1
     return np.array([x + trans * math.cos(heading), y + trans * math.sin(heading),
                      float(wrap_angle(heading + rot2))])
