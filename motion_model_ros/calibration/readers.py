@@ -18,8 +18,9 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
-from ..core.angles import yaw_from_quaternion
 from ..bags.open import open_bag
+from ..core.angles import yaw_from_quaternion
+from ..ros.messages import stamp_to_seconds
 from .errors import InputError
 from .streams import PoseStream, VelocityStream
 
@@ -30,10 +31,10 @@ CSV_COLUMNS = ('t', 'odom_x', 'odom_y', 'odom_yaw', 'v', 'omega', 'ref_x', 'ref_
 
 
 def _stamp(header: Any, bag_time_ns: int) -> float:
-    sec, nanosec = int(header.stamp.sec), int(header.stamp.nanosec)
-    if sec == 0 and nanosec == 0:
-        return bag_time_ns * 1e-9  # unset header stamp: fall back to the recording time
-    return sec + nanosec * 1e-9
+    """Return a header stamp in seconds as the node reads it, or the recording time if unset."""
+    if int(header.stamp.sec) == 0 and int(header.stamp.nanosec) == 0:
+        return bag_time_ns / 1e9
+    return stamp_to_seconds(header.stamp)
 
 
 def _yaw(q: Any) -> float:
@@ -108,7 +109,7 @@ def read_bag(path: str, odom_topic: str, reference_topic: str, cmd_topic: Option
                 if connection.msgtype == 'geometry_msgs/msg/TwistStamped':
                     stamp, twist = _stamp(message.header, bag_time), message.twist
                 else:
-                    stamp, twist = bag_time * 1e-9, message
+                    stamp, twist = bag_time / 1e9, message
                 data['cmd'].append((stamp, twist.linear.x, twist.angular.z))
     finally:
         reader.close()

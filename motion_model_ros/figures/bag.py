@@ -8,10 +8,11 @@ from typing import Any, Callable, List, NamedTuple, Optional, Tuple, Union
 
 import numpy as np
 
-from ..core.angles import yaw_from_quaternion
-from ..ros.cdr import decode_pose_array
 from ..bags.open import open_bag
+from ..core.angles import yaw_from_quaternion
 from ..errors import one_line
+from ..ros.cdr import decode_pose_array
+from ..ros.messages import NS
 from .errors import BagError, FiguresError
 from .scenes import FigureNoise, snapshot_indices
 
@@ -51,9 +52,15 @@ class OdometryTrack(NamedTuple):
 
 
 def _stamp_s(sec: int, nanosec: int, receive_ns: int) -> float:
-    """Return a header stamp in seconds, or the bag's receive time where the stamp is zero."""
-    stamp = sec + nanosec * 1e-9
-    return receive_ns * 1e-9 if stamp == 0.0 else stamp
+    """
+    Return a header stamp in seconds as the node reads it, or the receive time if it is zero.
+
+    The float nearest to the exact nanosecond count (:func:`~..ros.messages.stamp_to_seconds`),
+    so that the clouds predicted here are the node's, stamp for stamp.
+    """
+    if sec == 0 and nanosec == 0:
+        return receive_ns / 1e9
+    return (int(sec) * NS + int(nanosec)) / 1e9
 
 
 def _open(bag: Union[str, os.PathLike[str]]) -> Any:

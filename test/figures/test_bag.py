@@ -8,6 +8,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
 
 from motion_model_ros import figures
+from motion_model_ros.ros.messages import stamp_to_seconds
 
 from .common import check_png, CONFIG, write_odometry_bag
 
@@ -50,7 +51,7 @@ def _clouds_read_by_rosbags(bag):
         connections = [c for c in reader.connections if c.topic == '/particlecloud']
         for connection, _, raw in reader.messages(connections=connections):
             message = store.deserialize_cdr(raw, connection.msgtype)
-            stamp = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+            stamp = stamp_to_seconds(message.header.stamp)  # as the node reads it
             clouds.append((stamp, np.array([
                 (p.position.x, p.position.y,
                  2.0 * math.atan2(p.orientation.z, p.orientation.w)) for p in message.poses])))
