@@ -32,7 +32,7 @@ density, so that slips and kidnappings do not drag the fit), and evaluates the f
 blocks of intervals against the Nav2 defaults: log-likelihood and coverage of the predicted
 cloud's 50/90/99 % regions, split by kind of motion.
 
-Units: metres, radians, seconds; alphas in the units of :mod:`motion_model_ros.alphas`.
+Units: metres, radians, seconds; alphas in the units of :mod:`motion_model_ros.core.alphas`.
 
 Where each part lives: :mod:`.se2` (planar motions), :mod:`.streams` (pose and velocity
 streams, interpolation), :mod:`.intervals` (cut like the node, kinds of motion), :mod:`.problem`

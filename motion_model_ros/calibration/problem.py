@@ -113,7 +113,7 @@ def odometry_problem(u: ArrayLike, x_prev: ArrayLike, x_t: ArrayLike, *,
     (m, rad) at the same instants.
 
     Errors are ``wrap(rot1 - rot1_hat)``, ``trans - trans_hat``, ``wrap(rot2 - rot2_hat)``
-    exactly as in :func:`~motion_model_ros.odometry_model.log_motion_model_odometry`, and the
+    exactly as in :func:`~motion_model_ros.core.odometry_model.log_motion_model_odometry`, and the
     variances are those of the sampler (from the control's deltas, ``variance_from='control'``).
     The sampler draws ``trans_hat = trans - noise``, which is negative whenever the noise
     exceeds the translation (rotation in place: half the time); the core's density, which
@@ -166,9 +166,9 @@ def velocity_problem(u: ArrayLike, dt: float, x_prev: ArrayLike, x_t: ArrayLike,
     ``(n, 3)`` (reference poses, m and rad).
 
     Errors are ``v - v_hat``, ``omega - omega_hat`` and ``-gamma_hat`` with
-    :func:`~motion_model_ros.velocity_model.velocity_inverse`, as in
-    :func:`~motion_model_ros.velocity_model.log_motion_model_velocity`. An interval in which the
-    node applies several constant-velocity pieces (commands changing inside the update period)
+    :func:`~motion_model_ros.core.velocity_model.velocity_inverse`, as in
+    :func:`~motion_model_ros.core.velocity_model.log_motion_model_velocity`. An interval in which
+    the node applies several constant-velocity pieces (commands changing inside the update period)
     is described by ``piece_controls`` ``(n, P, 2)`` and ``piece_weights`` ``(n, P)`` =
     ``(piece duration / dt)^2``: the node draws independent noise per piece, so to first order
     the interval's errors have variance ``sum_p weight_p var(u_p)`` (and ``u`` is the

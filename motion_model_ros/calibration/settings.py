@@ -79,7 +79,7 @@ class CalibrationSettings:
 
     @classmethod
     def from_predictor_config(cls, config: Any, **overrides: Any) -> 'CalibrationSettings':
-        """Take the gates and distribution from a :class:`~.prediction.PredictorConfig`."""
+        """Take the gates and distribution from a :class:`~..engine.config.PredictorConfig`."""
         values = dict(distribution=config.distribution, update_min_d=config.update_min_d,
                       update_min_a=config.update_min_a, min_translation=config.min_translation,
                       fold_reverse=config.fold_reverse, update_rate=config.update_rate,

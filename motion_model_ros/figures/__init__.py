@@ -4,9 +4,9 @@ The figures of Probabilistic Robotics chapter 5, drawn from this package's own m
 Every picture is computed by the package itself, so it doubles as a visual test of the core:
 
 * ``velocity_model.png``: Figures 5.3 and 5.4. Top row the density ``p(x_t | u_t, x_{t-1})`` of
-  :func:`~motion_model_ros.velocity_model.motion_model_velocity` (``jacobian=True``) on an x-y
+  :func:`~motion_model_ros.core.velocity_model.motion_model_velocity` (``jacobian=True``) on an x-y
   grid, the heading marginalised numerically; bottom row samples of
-  :func:`~motion_model_ros.velocity_model.sample_motion_model_velocity` on the same axes, for
+  :func:`~motion_model_ros.core.velocity_model.sample_motion_model_velocity` on the same axes, for
   the noise settings (a) moderate, (b) small angular / large translational error and (c) large
   angular / small translational error.
 * ``odometry_model.png``: Figures 5.8 and 5.9, the same for the odometry model (the density
@@ -16,7 +16,7 @@ Every picture is computed by the package itself, so it doubles as a visual test 
 * ``path_belief.png``: Figure 5.10, the belief of a non-sensing robot along a path of straight
   legs and 90-degree turns (the odometry sampler applied repeatedly to one particle set).
 * ``bag_cloud.png`` (only with ``--bag``): the cloud of
-  :class:`~motion_model_ros.prediction.MotionPredictor` fed with the ``/odom`` poses of a
+  :class:`~motion_model_ros.engine.predictor.MotionPredictor` fed with the ``/odom`` poses of a
   rosbag2 recording, at a few update times, over the odometry path; or, for a recording of
   the node (``particlecloud``, no ``/odom``), the clouds it recorded over their means' path.
 * ``hero.png``: one strip for the top of the README: velocity density | velocity samples |

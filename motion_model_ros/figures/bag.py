@@ -200,7 +200,7 @@ def read_bag_figure(bag: Union[str, os.PathLike[str]], topic: str = BAG_TOPIC, *
 def bag_belief(track: OdometryTrack, noise: FigureNoise, samples: int, seed: int = 0,
                snapshots: int = BAG_SNAPSHOTS) -> List[Tuple[float, int, np.ndarray]]:
     """
-    Feed a bag's odometry into :class:`~motion_model_ros.prediction.MotionPredictor`.
+    Feed a bag's odometry into :class:`~motion_model_ros.engine.predictor.MotionPredictor`.
 
     Odometry model with ``noise``, the node's default update gates, a point start at the
     first odometry pose (zero initial covariance) and a fixed seed. Returns a list of
