@@ -35,11 +35,11 @@ def check_parameter_file(path, models):
     for key, value in parameters.items():
         names |= {f'{key}.{sub}' for sub in value} if isinstance(value, dict) else {key}
     try:
-        from motion_model_ros import conversions
+        from motion_model_ros import params
     except ImportError:  # the node's module needs ROS message packages
         declared = None
     else:
-        declared = {spec.name for spec in conversions.PARAMETERS}
+        declared = {spec.name for spec in params.PARAMETERS}
     if declared is not None:
         assert names <= declared, names - declared
     for model in models:
