@@ -1,0 +1,96 @@
+"""The calibration's outputs: the parameter file the node loads, and the text report."""
+
+import math
+
+import numpy as np
+import pytest
+
+from motion_model_ros import calibration as cal, params
+from motion_model_ros.core.alphas import OdometryAlphas
+from motion_model_ros.engine import PredictorConfig
+
+from .synthetic import biased_recording
+
+
+def test_parameter_yaml_has_the_node_names():
+    yaml = pytest.importorskip('yaml')
+    odom, reference = biased_recording(scale=1.0, rotation_scale=1.0, heading_offset=0.0,
+                                       lever_arm=(0.0, 0.0))
+    result = cal.calibrate_odometry(odom, reference, cal.CalibrationSettings(folds=2))
+    text = cal.parameter_yaml([result], write_settings=True)
+    parameters = yaml.safe_load(text)['/**']['ros__parameters']
+    assert parameters['model'] == 'odometry'
+    odometry = dict(parameters['odometry'])
+    assert odometry.pop('min_translation') == 0.01 and odometry.pop('fold_reverse') is True
+    config = PredictorConfig(update_min_d=parameters['update_min_d'],
+                             update_min_a=parameters['update_min_a'],
+                             distribution=parameters['noise']['distribution'],
+                             odometry_alphas=OdometryAlphas(**odometry))
+    config.validate()
+
+
+def straight_recording(n=4001, rate=16.0, speed=0.5, jitter=2e-3, seed=3):
+    """
+    Odometry driving straight at constant speed, and the reference with jitter.
+
+    Stamps and positions are exact binary fractions, so the odometry's speed is exactly
+    constant: nothing turns, nothing stands still, and there is no velocity signal to
+    correlate for a time offset.
+    """
+    rng = np.random.default_rng(seed)
+    k = np.arange(n)
+    stamps = 100.0 + k / rate
+    odometry = np.column_stack([k * (speed / rate), np.zeros(n), np.zeros(n)])
+    reference = odometry + rng.normal(0.0, jitter, (n, 3))
+    return cal.PoseStream(stamps, odometry), cal.PoseStream(stamps, reference)
+
+
+def test_an_empty_category_says_there_were_none():
+    """No turning, no rest, no time-offset signal: the report says none, never nan +- inf."""
+    odom, reference = straight_recording()
+    result = cal.calibrate_odometry(odom, reference, cal.CalibrationSettings(folds=2))
+    assert result.rest.control_count == 0 and result.rest.reference_count == 0
+    assert not result.systematic.rotation_scale.estimated
+    assert result.kind_counts['turning'] == 0 and result.kind_counts['still'] == 0
+    assert math.isnan(result.time_offset_estimate[0])
+    report = result.summary()
+    assert 'nan' not in report and 'inf' not in report, report
+    lines = report.split('\n')
+
+    def line(start):
+        found = [text for text in lines if text.startswith(start)]
+        assert len(found) == 1, (start, report)
+        return found[0]
+
+    assert line('  rotation scale - 1:').endswith('none (fewer than 3 intervals turned)')
+    assert 'time offset (reference lags control): estimate none' in report
+    assert line('  at rest:') == (
+        '  at rest: control velocity while the reference stood still: none (0 intervals); '
+        'reference velocity while the control stood still: none (0 intervals)')
+    assert line('  turning ').split() == ['turning', '0', 'none']
+    assert line('  still ').split() == ['still', '0', 'none']
+
+
+def test_an_estimate_without_data_or_error_is_worded():
+    """``Estimate`` formats as value +- error, and says so when either is missing."""
+    assert str(cal.Estimate(0.01234, 0.0005)) == '0.01234 +- 0.0005'
+    assert str(cal.Estimate(math.nan, math.inf)) == 'none'
+    assert str(cal.Estimate(0.5, math.inf)) == '0.5 (standard error unknown: too few intervals)'
+
+
+def test_the_parameter_file_is_checked_and_loads_up_to_the_fit_bound(tmp_path):
+    """The fit's bound is the node's limit: an alpha there loads; above it, no file."""
+    odom, reference = biased_recording(scale=1.0, rotation_scale=1.0, heading_offset=0.0,
+                                       lever_arm=(0.0, 0.0))
+    result = cal.calibrate_odometry(odom, reference, cal.CalibrationSettings(folds=2))
+    result.fit.at_bound[:] = False
+    result.fit.alphas[2] = cal.ALPHA_MAX
+    path = tmp_path / 'alphas.yaml'
+    path.write_text(cal.parameter_yaml([result], write_settings=True))
+    sections = params.read_parameter_file(path)
+    values = params.resolve_parameters(params.parameters_for_node(sections))
+    assert values['odometry.alpha3'] == cal.ALPHA_MAX
+    assert params.config_from_parameters(values).odometry_alphas.alpha3 == cal.ALPHA_MAX
+    result.fit.alphas[2] = math.nextafter(cal.ALPHA_MAX, math.inf)
+    with pytest.raises(params.ParameterError, match=r'odometry\.alpha3 must be in'):
+        cal.parameter_yaml([result])
