@@ -186,7 +186,7 @@ def draw_figure(results: Dict[str, RunResult], bag: Path, path: Path,
 
     :param snapshots: how many clouds of each run to draw in the x-y panel.
     """
-    from ..figures import _figure_class, _save
+    from ..figures.render import _figure_class, _save
     truth = read_path(bag, '/ground_truth')
     figure = _figure_class()(figsize=(13, 5.2))
     grid = figure.add_gridspec(2, 2, width_ratios=(1.15, 1.0))
