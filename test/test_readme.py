@@ -40,7 +40,7 @@ def test_console_scripts_point_at_functions_that_exist():
     # what pip and colcon generate the console scripts from: 'name = module:function'
     setup = (ROOT / 'setup.py').read_text()
     targets = re.findall(r"'(motion_model_[a-z_]+) = ([\w.]+):(\w+)'", setup)
-    assert len(targets) == 7
+    assert len(targets) == 8  # the seven tools and the example measurement node
     code = ('import importlib\n' + ''.join(
         f'assert callable(importlib.import_module({module!r}).{function}), {name!r}\n'
         for name, module, function in targets) + 'print("ok")\n')
