@@ -49,6 +49,11 @@ is often best effort):
   each grid time;
 * velocity model from an unstamped ``Twist``: approximately only (the node's clock at receipt
   may lag the record time by one ``/clock`` tick): same statistics, not the same bits.
+* particle sets on ``/particles_in``: the same bits as well, if the node handles each set
+  between the same two messages as the bag orders them (a set handled before the odometry
+  message recorded just ahead of it re-applies the same motions with the noise drawn in
+  another order); the motion since each set's stamp is re-applied in both modes, and a set
+  stamped in the future is judged against the node's clock online, the record time offline.
 
 What differs by design: ``max_publish_rate`` (wall-time throttling) is ignored, every cloud is
 written; the initial cloud of ``initial_pose_from_odom: false`` is stamped with the bag's

@@ -355,13 +355,15 @@ def test_replay_errors_leave_no_recording(bags, tmp_path, case, expected):
 # particles_in: sets from a measurement step, in the bag, through the node and offline
 
 
-def with_particle_sets(bag, out, count=800, late_s=0.5, every_s=2.0, seed=3):
+def with_particle_sets(bag, out, count=800, late_s=0.5, every_s=2.0, gap_s=0.1, seed=3):
     """
     Copy ``bag`` with ``/particles_in`` sets added; return the new bag and the set count.
 
-    Every ``every_s`` s, recorded 10 ms after an odometry message and stamped ``late_s``
-    before it (so the motion since is re-applied): ``count`` particles around the odometry
-    pose of their stamp.
+    Every ``every_s`` s a set, stamped ``late_s`` before its record time (so the motion since
+    is re-applied): ``count`` particles around the odometry pose of their stamp. The odometry
+    within ``gap_s`` of each set is dropped, so that online too the set is handled between
+    the same two odometry messages as offline on a loaded machine (with 20 ms between them a
+    set overtook an odometry message once, and the two orders draw the noise differently).
     """
     rng = np.random.default_rng(seed)
     with Reader(bag) as reader:
@@ -381,7 +383,12 @@ def with_particle_sets(bag, out, count=800, late_s=0.5, every_s=2.0, seed=3):
         poses = centre + rng.normal(0.0, 0.05, (count, 3))
         extra.append(('/particles_in', 'geometry_msgs/msg/PoseArray', record + 10_000_000,
                       encode_pose_array(poses, 'odom', *divmod(stamp, 10**9))))
-    return rewrite_bag(bag, out, extra=extra), len(extra)
+    set_times = [record for _, _, record, _ in extra]
+
+    def drop_nearby_odometry(topic, msgtype, timestamp, data):
+        near = any(abs(timestamp - t) < gap_s * 1e9 for t in set_times)
+        return [] if topic == '/odom' and near else [(topic, msgtype, timestamp, data)]
+    return rewrite_bag(bag, out, drop_nearby_odometry, extra=extra), len(extra)
 
 
 @pytest.mark.parametrize('model', ['odometry', 'velocity_odom'])
