@@ -14,12 +14,15 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.xml')),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py') + glob('launch/*.launch.xml')),
     ],
     python_requires='>=3.10',
     install_requires=['setuptools', 'numpy'],
     extras_require={
         # ROS 2 Jazzy from PyPI wheels; on a ROS install these come from rosdep instead.
-        'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces', 'pyyaml'],
+        'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces',
+                'ros-jazzy-rcl-lifecycle', 'ros-jazzy-lifecycle-msgs', 'ros-jazzy-diagnostic-msgs',
+                'pyyaml'],
         'bags': ['rosbags>=0.10'],
         'figures': ['matplotlib'],
         'calibration': ['scipy'],

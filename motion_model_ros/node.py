@@ -1,9 +1,15 @@
 """
-The ROS 2 node around :class:`~motion_model_ros.prediction.MotionPredictor`.
+The ROS 2 node around :class:`~motion_model_ros.prediction.MotionPredictor`: a lifecycle node.
 
 The node only moves data: it converts messages to engine events (:mod:`.conversions`), feeds the
 engine, and publishes the cloud the engine keeps. Models, update gates, the velocity time grid
 and fault handling are the engine's, so the offline bag mode computes the same clouds.
+
+Lifecycle (``ros2 lifecycle``, a lifecycle manager; the README has the table): *configure*
+declares and validates the parameters and allocates the engine, publishers and ``~/reset``;
+*activate* subscribes and publishes; *deactivate* unsubscribes and publishes nothing, keeping
+the cloud; *cleanup* releases the engine; *shutdown* releases everything. With ``autostart``
+(default) the node configures and activates itself at start.
 
 Topics (all relative, so namespaces and remapping apply):
 
@@ -14,23 +20,29 @@ Topics (all relative, so namespaces and remapping apply):
   RMW may raise from inside the executor on such input);
 * publishes ``particlecloud`` (geometry_msgs/PoseArray, reliable, depth 5) and
   ``pose_estimate`` (geometry_msgs/PoseWithCovarianceStamped, reliable, transient local,
-  depth 1), both stamped with the time of the update they reflect;
+  depth 1), both stamped with the time of the update they reflect, and ``/diagnostics``
+  (diagnostic_msgs/DiagnosticArray, 1 Hz, in every state; :mod:`.diagnostics`);
 * service ``~/reset`` (std_srvs/Trigger).
 
-Publishing costs O(N), so it is skipped for a topic without subscribers: the cloud is encoded
-straight from the particle array to CDR bytes (:mod:`.cdr`) only when someone listens, and an
-estimate skipped that way is published as soon as a subscriber appears (checked every
-``ESTIMATE_POLL_PERIOD`` s), so late joiners still get the latest one.
+Late joiners: ``pose_estimate`` is published on every update (O(N), about 15 ns a particle),
+so its transient-local history always holds the current estimate. The cloud is encoded
+straight from the particle array to CDR bytes (:mod:`.cdr`) only when someone listens, and a
+new subscriber gets the current cloud at once (the publisher's matched event republishes it).
 
-Run with ``ros2 run motion_model_ros motion_model_node --ros-args --params-file FILE`` or
+Run with ``ros2 run motion_model_ros motion_model_node --ros-args --params-file FILE``,
+``ros2 launch motion_model_ros motion_model.launch.py`` or
 ``python -m motion_model_ros.node --ros-args ...``.
 """
 
+import functools
 import math
+import signal
 import sys
 import time
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+import traceback
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -38,23 +50,24 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import (PublisherEventCallbacks, QoSPublisherMatchedInfo,
+                                 SubscriptionEventCallbacks, UnsupportedEventTypeError)
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
 from . import conversions
+from . import diagnostics
 from .handling import encode_cloud, encode_estimate, MessageHandler
 from .prediction import MotionPredictor, PredictorConfig
 
 NODE_NAME = 'motion_model'
-#: Seconds between two reports of the same kind of warning.
-WARNING_PERIOD = 10.0
-#: Seconds between checks for a late subscriber of an estimate skipped for lack of them.
-ESTIMATE_POLL_PERIOD = 0.25
+#: Seconds between two /diagnostics reports (also when repeating warnings are found stopped).
+DIAGNOSTICS_PERIOD = 1.0
 
 Stamp = Tuple[int, int]  # (sec, nanosec)
 
@@ -70,63 +83,21 @@ INITIALPOSE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                              reliability=ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.VOLATILE)
 # A cloud of 10^5 particles is 5.6 MB; a short history bounds what DDS keeps for resends.
+# Volatile: a late joiner gets the current cloud from the matched event, never an old one.
 CLOUD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 POSE_ESTIMATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                                reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# as diagnostic_updater publishes
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
 
-_WARNINGS = {
-    'non_finite_odometry_pose': 'ignored an odometry message with a non-finite pose',
-    'non_finite_odometry_twist': 'odometry twist is not finite: pose used, twist ignored',
-    'invalid_quaternion': 'ignored an odometry message with a zero or non-finite quaternion',
-    'non_finite_command': 'ignored a velocity command that is not finite',
-    'control_too_large': 'ignored a velocity beyond 1e9 or so large that its noise overflows',
-    'odometry_pose_out_of_range': 'ignored an odometry message with a position beyond 1e9 m',
-    'non_finite_cloud': 'an update overflowed to a non-finite cloud: cloud re-drawn',
-    'malformed_message': 'ignored a message that could not be deserialised',
-    'invalid_parameter_request': 'rejected a malformed parameter request',
-    'non_finite_stamp': 'ignored a message with a non-finite stamp',
-    'zero_stamp': 'a message has no stamp (0): using the time of receipt instead',
-    'time_went_backwards': 'time went backwards: cloud re-initialised',
-    'odometry_jump': 'odometry jumped: re-anchored without moving the particles',
-    'initialpose_frame': 'ignored an initialpose in another frame',
-    'initialpose_invalid': 'ignored an invalid initialpose',
-    'cloud_not_published': 'could not encode the cloud',
-}
-
-
-class ThrottledWarnings:
-    """
-    Warn on the first occurrence of each kind, then at most once per ``period`` seconds.
-
-    A repeated report says how many occurrences were suppressed since the previous one, so a
-    flood of bad messages costs one log line per ``period`` and is still counted.
-    """
-
-    def __init__(self, logger: Any, period: float = WARNING_PERIOD, clock=time.monotonic):
-        self._logger = logger
-        self._period = period
-        self._clock = clock
-        self._state: Dict[str, List[float]] = {}  # kind -> [time of last report, suppressed]
-        self.counts: Dict[str, int] = {}
-
-    def warn(self, kind: str, detail: str = '') -> None:
-        """Count one occurrence of ``kind``; log it unless reported less than a period ago."""
-        self.counts[kind] = self.counts.get(kind, 0) + 1
-        now = self._clock()
-        state = self._state.get(kind)
-        text = _WARNINGS.get(kind, kind) + (f' ({detail})' if detail else '')
-        if state is None:
-            self._state[kind] = [now, 0]
-            self._logger.warning(f'{text} [{kind}; further ones at most every '
-                                 f'{self._period:g} s]')
-        elif now - state[0] >= self._period:
-            self._logger.warning(f'{text} [{kind}; {int(state[1])} more since the last report]')
-            state[0], state[1] = now, 0
-        else:
-            state[1] += 1
+SUCCESS = TransitionCallbackReturn.SUCCESS
+FAILURE = TransitionCallbackReturn.FAILURE
+ERROR = TransitionCallbackReturn.ERROR
 
 
 def _descriptor(spec: conversions.ParameterSpec) -> ParameterDescriptor:
@@ -142,77 +113,243 @@ def _descriptor(spec: conversions.ParameterSpec) -> ParameterDescriptor:
     return descriptor
 
 
-class MotionModelNode(Node):
+def _transition(method: Callable[..., TransitionCallbackReturn]) -> Callable[..., Any]:
+    """Log an exception of a transition callback (rclpy turns it into ERROR silently)."""
+    @functools.wraps(method)
+    def wrapper(self: 'MotionModelNode', state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            return method(self, state)
+        except Exception as error:  # becomes the error-processing transition
+            self.get_logger().error(f'{method.__name__} failed: {error!r}\n'
+                                    + traceback.format_exc())
+            return ERROR
+    return wrapper
+
+
+class MotionModelNode(LifecycleNode):
     """Particle prediction node: odometry / cmd_vel in, particlecloud / pose_estimate out."""
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        self._warnings = ThrottledWarnings(self.get_logger())
-        self._stats = {'updates': 0, 'clouds_published': 0, 'clouds_skipped_no_subscriber': 0,
-                       'pose_estimates_published': 0, 'pose_estimates_skipped_no_subscriber': 0,
-                       'publishes_deferred': 0}
-        self._declare_parameters()
-        values = self._parameter_values()
-        config = conversions.config_from_parameters(values)  # ValueError stops the start
-        self._values = values  # as applied, to tell what a parameter change changed
-        self._engine = MotionPredictor(config)
-        self._frame_id: str = values['global_frame_id']
-        self._max_poses: int = values['max_published_poses']
-        self._max_rate: float = values['max_publish_rate']
+        self._warnings = diagnostics.WarningLog(self.get_logger())
+        self._stats = {'clouds_published': 0, 'clouds_skipped_no_subscriber': 0,
+                       'clouds_republished_for_new_subscriber': 0,
+                       'pose_estimates_published': 0, 'publishes_deferred': 0,
+                       'clouds_coalesced': 0, 'inputs_lost': 0}
+        self._received: Dict[str, int] = {}  # input topic -> messages received
+        self._released_updates = 0  # updates of engines released by cleanup
+        self._rates = diagnostics.Rates()
+        self._update_rates = diagnostics.Rates()
         self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        # start-up problems main() reports as FATAL (a node exists by then: its name is right)
+        self.startup_error: Optional[str] = None
+        self.autostart = self._declare_autostart()
+        self._configure_error: Optional[str] = None
+        # configured state (see _allocate / _release)
+        self._values: Dict[str, Any] = {}  # as applied, to tell what a parameter change changed
+        self._engine: Optional[MotionPredictor] = None
+        self._handler: Optional[MessageHandler] = None
+        self._cloud_pub: Any = None
+        self._pose_pub: Any = None
+        self._reset_service: Any = None
+        self._frame_id = ''
+        self._max_poses = 0
+        self._max_rate = 0.0
+        self._started = False  # the initial cloud was requested (first activation)
+        self._cloud_stamp: Optional[Stamp] = None  # of the current cloud (published or not)
+        # active state (see _open_inputs / _close_inputs)
+        self._active = False
+        self._inputs: List[Any] = []
+        self._timer: Any = None
+        self._period = 0.1
+        self._flush_timer: Any = None
         self._pending: Optional[Stamp] = None  # stamp of a cloud not yet published
         self._last_publish = -math.inf  # time.monotonic() of the last publish
-        self._flush_timer = None
-        self._estimate_stamp: Optional[Stamp] = None  # of an estimate nobody subscribed to
-        # late-bound callbacks: the clock and the publishing stay the node's
-        self._handler = MessageHandler(
-            self._engine, self._frame_id, lambda: self._now(),
-            lambda stamp: self._request_publish(stamp), warn=self._warnings.warn,
-            info=lambda text: self.get_logger().info(text))
-
-        self._cloud_pub = self.create_publisher(PoseArray, 'particlecloud', CLOUD_QOS)
-        self._pose_pub = self.create_publisher(PoseWithCovarianceStamped, 'pose_estimate',
-                                               POSE_ESTIMATE_QOS)
-        self._subscribe(Odometry, 'odom', self._on_odometry, ODOM_QOS)
-        if values['cmd_vel_stamped']:
-            self._subscribe(TwistStamped, 'cmd_vel', self._on_twist_stamped, CMD_VEL_QOS)
-        else:
-            self._subscribe(Twist, 'cmd_vel', self._on_twist, CMD_VEL_QOS)
-        self._subscribe(PoseWithCovarianceStamped, 'initialpose', self._on_initial_pose,
-                        INITIALPOSE_QOS)
-        self.create_service(Trigger, '~/reset', self._on_reset)
-        self._timer = None
-        self._start_timer(config.update_rate)
-        self.create_timer(ESTIMATE_POLL_PERIOD, self._on_estimate_poll, clock=self._steady_clock)
+        self._receipt: Optional[float] = None  # perf_counter() at the current input's receipt
+        self._last_latency: Optional[float] = None
 
         self._guard_parameter_services()
         self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                      DIAGNOSTICS_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._on_diagnostics, clock=self._steady_clock)
 
-        self._handler.start()  # the initial cloud, unless it waits for the first odometry
+    # --- lifecycle -------------------------------------------------------------------------
+
+    @_transition
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Declare and validate the parameters, allocate the engine, publishers and service."""
+        try:
+            values, config = self._configuration()
+        except (ParameterException, ValueError, TypeError) as error:
+            self._configure_error = f'invalid parameters: {error}'
+            self.get_logger().error(f'configure failed: {self._configure_error}')
+            return FAILURE
+        self._configure_error = None
+        self._allocate(values, config)
         self.get_logger().info(
-            f'{config.model} model, {config.num_particles} particles in frame '
-            f"'{self._frame_id}'" + (', waiting for the first odometry pose'
-                                     if config.initial_pose_from_odom else ''))
+            f'configured: {config.model} model, {config.num_particles} particles in frame '
+            f"'{self._frame_id}'")
+        return super().on_configure(state)
+
+    @_transition
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Subscribe, enable the publishers and publish the current cloud."""
+        result = super().on_activate(state)  # the lifecycle publishers publish from now on
+        self._active = True
+        self._open_inputs()
+        if not self._started:
+            self._started = True
+            self._handler.start()  # the initial cloud, unless it waits for the first odometry
+        elif self._engine.anchored:
+            self._request_publish(self._cloud_stamp or self._now()[1])
+        waiting = not self._engine.anchored
+        self.get_logger().info('active' + (': the cloud waits for the first odometry pose'
+                                           if waiting else ''))
+        return result
+
+    @_transition
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Unsubscribe and stop publishing; the cloud and the parameters stay."""
+        self._close_inputs()
+        self.get_logger().info('inactive: inputs ignored, nothing published, cloud kept')
+        return super().on_deactivate(state)
+
+    @_transition
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release the engine, the publishers and the service (parameters keep their values)."""
+        self._release()
+        self.get_logger().info('unconfigured: engine released')
+        return super().on_cleanup(state)
+
+    @_transition
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release whatever the state before holds."""
+        self._close_inputs()
+        self._release()
+        return super().on_shutdown(state)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release everything after a failed transition; the node becomes unconfigured."""
+        try:
+            self._close_inputs()
+            self._release()
+        except Exception as error:  # finalized instead
+            self.get_logger().error(f'error processing failed: {error!r}')
+            return FAILURE
+        return SUCCESS
+
+    @property
+    def state_label(self) -> str:
+        """Get the lifecycle state: unconfigured, inactive, active, finalized (or a transition)."""
+        return self._state_machine.current_state[1]
+
+    def autostart_transitions(self) -> bool:
+        """Configure and activate (the ``autostart`` parameter); return whether both worked."""
+        if self.trigger_configure() != SUCCESS:
+            return False
+        return self.trigger_activate() == SUCCESS
+
+    def _allocate(self, values: Dict[str, Any], config: PredictorConfig) -> None:
+        self._values = values
+        self._engine = MotionPredictor(config)
+        self._frame_id = values['global_frame_id']
+        self._max_poses = values['max_published_poses']
+        self._max_rate = values['max_publish_rate']
+        self._started = False
+        self._cloud_stamp = None
+        # late-bound callbacks: the clock and the publishing stay the node's
+        self._handler = MessageHandler(
+            self._engine, self._frame_id, lambda: self._now(),
+            lambda stamp: self._request_publish(stamp), warn=self._warnings.warn,
+            info=lambda text: self.get_logger().info(text))
+        self._cloud_pub = self.create_lifecycle_publisher(
+            PoseArray, 'particlecloud', CLOUD_QOS,
+            event_callbacks=PublisherEventCallbacks(matched=self._on_cloud_matched))
+        self._pose_pub = self.create_lifecycle_publisher(
+            PoseWithCovarianceStamped, 'pose_estimate', POSE_ESTIMATE_QOS)
+        self._reset_service = self.create_service(Trigger, '~/reset', self._on_reset)
+
+    def _release(self) -> None:
+        for publisher in (self._cloud_pub, self._pose_pub):
+            if publisher is not None:
+                self.destroy_lifecycle_publisher(publisher)
+        if self._reset_service is not None:
+            self.destroy_service(self._reset_service)
+        if self._engine is not None:
+            self._engine.close()
+        if self._handler is not None:
+            self._released_updates += self._handler.updates
+        self._cloud_pub = self._pose_pub = self._reset_service = None
+        self._engine = self._handler = None
+        self._values = {}
+
+    def _open_inputs(self) -> None:
+        self._inputs = [self._subscribe(Odometry, 'odom', self._on_odometry, ODOM_QOS)]
+        if self._values['cmd_vel_stamped']:
+            self._inputs.append(self._subscribe(TwistStamped, 'cmd_vel', self._on_twist_stamped,
+                                                CMD_VEL_QOS))
+        else:
+            self._inputs.append(self._subscribe(Twist, 'cmd_vel', self._on_twist, CMD_VEL_QOS))
+        self._inputs.append(self._subscribe(PoseWithCovarianceStamped, 'initialpose',
+                                            self._on_initial_pose, INITIALPOSE_QOS))
+        self._start_timer(self._engine.config.update_rate)
+
+    def _close_inputs(self) -> None:
+        self._active = False
+        for subscription in self._inputs:
+            self.destroy_subscription(subscription)
+        self._inputs = []
+        for timer in (self._timer, self._flush_timer):
+            if timer is not None:
+                self.destroy_timer(timer)
+        self._timer = self._flush_timer = None
+        self._pending = None  # published on the next activation (as the current cloud)
 
     # --- parameters ------------------------------------------------------------------------
 
+    def _declare_autostart(self) -> bool:
+        descriptor = ParameterDescriptor(
+            description='Configure and activate at start (true), or wait in the unconfigured '
+                        'state for a lifecycle manager (false).', read_only=True)
+        try:
+            return bool(self.declare_parameter('autostart', True, descriptor).value)
+        except ParameterException as error:
+            self.startup_error = f'invalid parameters: autostart: {error}'
+            return False
+
     def _declare_parameters(self) -> None:
+        """Declare the parameters not declared yet (they stay declared across cleanup)."""
         # A YAML ``1`` for a float parameter is an int; rclpy would refuse it at declaration
         # (the pre-set callback below does the same conversion for changes at run time).
         overrides = getattr(self, '_parameter_overrides', {})
+        errors = []
         for spec in conversions.PARAMETERS:
+            if self.has_parameter(spec.name):
+                continue
             override = overrides.get(spec.name)
             if (spec.kind is float and override is not None
                     and override.type_ == Parameter.Type.INTEGER):
                 overrides[spec.name] = Parameter(spec.name, value=float(override.value))
-            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+            try:
+                self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+            except ParameterException as error:  # each reported, the rest still declared
+                errors.append(f'{spec.name}: {error}')
+        if errors:
+            raise ValueError('; '.join(errors))
+
+    def _configuration(self) -> Tuple[Dict[str, Any], PredictorConfig]:
+        self._declare_parameters()
+        values = self._parameter_values()
+        return values, conversions.config_from_parameters(values)
 
     def _guard_parameter_services(self) -> None:
         # rclpy's parameter services convert requests with Parameter.from_parameter_msg, which
         # raises on an unknown type code: one malformed request from any peer would leave the
-        # executor with the exception and stop the node. Same behaviour otherwise.
+        # executor with the exception and stop the node. They also let a parameter named ''
+        # through undeclared. Same behaviour otherwise.
         handlers = {SetParameters: self._on_set_parameters,
                     SetParametersAtomically: self._on_set_parameters_atomically}
         for service in self.services:  # rclpy's: named '<node name>/set_parameters...'
@@ -220,6 +357,13 @@ class MotionModelNode(Node):
                 service.callback = handlers[service.srv_type]
 
     def _parameters_of(self, messages: Sequence[Any]) -> List[Parameter]:
+        undeclared = [message.name for message in messages
+                      if not message.name or not self.has_parameter(message.name)]
+        if undeclared:
+            raise ParameterException(
+                'parameter not declared: ' + ', '.join(repr(name) for name in undeclared)
+                + ' (this node declares every parameter it has; an empty name is invalid)',
+                undeclared)
         try:
             return [Parameter.from_parameter_msg(message) for message in messages]
         except (ValueError, TypeError) as error:
@@ -239,7 +383,7 @@ class MotionModelNode(Node):
     def _on_set_parameters_atomically(
             self, request: SetParametersAtomically.Request,
             response: SetParametersAtomically.Response) -> SetParametersAtomically.Response:
-        try:
+        try:  # all or nothing: one undeclared or malformed entry refuses the whole request
             response.result = self.set_parameters_atomically(
                 self._parameters_of(request.parameters))
         except (ParameterException, ValueError, TypeError) as error:
@@ -263,7 +407,11 @@ class MotionModelNode(Node):
         return coerced
 
     def _check_parameters(self, parameters: List[Parameter]) -> SetParametersResult:
-        # Validate the node's whole candidate configuration, not each value alone.
+        # Validate the node's whole candidate configuration, not each value alone; before
+        # configure (or while declaring) only the descriptors' ranges apply, configure checks
+        # the whole.
+        if self._engine is None:
+            return SetParametersResult(successful=True)
         try:
             conversions.config_from_parameters(self._parameter_values(parameters))
         except ValueError as error:
@@ -271,6 +419,8 @@ class MotionModelNode(Node):
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, parameters: List[Parameter]) -> None:
+        if self._engine is None:
+            return  # configure reads them
         values = self._parameter_values()
         changed = {name: value for name, value in values.items()
                    if value != self._values.get(name)}
@@ -282,7 +432,7 @@ class MotionModelNode(Node):
         self._engine.reconfigure(config)
         self._max_poses = values['max_published_poses']
         self._max_rate = values['max_publish_rate']
-        if config.update_rate != old.update_rate:
+        if config.update_rate != old.update_rate and self._timer is not None:
             self._start_timer(config.update_rate)
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{name}={value!r}' for name, value in changed.items()))
@@ -294,9 +444,6 @@ class MotionModelNode(Node):
         sec, nanosec = divmod(nanoseconds, 1_000_000_000)
         return nanoseconds / 1e9, (sec, nanosec)
 
-    def _now_stamp(self) -> Stamp:
-        return self._now()[1]
-
     def _start_timer(self, rate: float) -> None:
         if self._timer is not None:
             self.destroy_timer(self._timer)
@@ -305,17 +452,33 @@ class MotionModelNode(Node):
 
     # --- inputs ----------------------------------------------------------------------------
 
-    def _subscribe(self, msg_type: Any, topic: str, handler: Any, qos: QoSProfile) -> None:
+    def _subscribe(self, msg_type: Any, topic: str, handler: Any, qos: QoSProfile) -> Any:
         """Subscribe to serialised ``msg_type`` on ``topic``; ``handler`` gets it deserialised."""
+        self._received.setdefault(topic, 0)
+
         def on_bytes(data: bytes) -> None:
+            self._received[topic] += 1
             try:
                 msg = deserialize_message(data, msg_type)
             except Exception as error:  # RMWError for truncated or garbage CDR
                 self._warnings.warn('malformed_message', f"on '{topic}', {len(data)} bytes: "
                                     f'{str(error).split(", at ")[0]}')
                 return
-            handler(msg)
-        self.create_subscription(msg_type, topic, on_bytes, qos, raw=True)
+            self._receipt = time.perf_counter()
+            try:
+                handler(msg)
+            finally:
+                self._receipt = None
+
+        events = SubscriptionEventCallbacks(message_lost=self._on_message_lost)
+        try:
+            return self.create_subscription(msg_type, topic, on_bytes, qos, raw=True,
+                                            event_callbacks=events)
+        except UnsupportedEventTypeError:  # an RMW without the message-lost event
+            return self.create_subscription(msg_type, topic, on_bytes, qos, raw=True)
+
+    def _on_message_lost(self, info: Any) -> None:
+        self._stats['inputs_lost'] += int(info.total_count_change)
 
     # The handling itself is handling.MessageHandler, shared with the offline mode.
     def _on_odometry(self, msg: Odometry) -> None:
@@ -328,7 +491,11 @@ class MotionModelNode(Node):
         self._handler.twist_stamped(msg)
 
     def _on_timer(self) -> None:
-        self._handler.timer(self._period)
+        self._receipt = time.perf_counter()
+        try:
+            self._handler.timer(self._period)
+        finally:
+            self._receipt = None
 
     def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
         self._handler.initial_pose(msg)
@@ -336,6 +503,8 @@ class MotionModelNode(Node):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
         response.message = self._handler.reset()
+        if not self._active:
+            response.message += ' (inactive: published on activation)'
         response.success = True
         return response
 
@@ -343,6 +512,11 @@ class MotionModelNode(Node):
 
     def _request_publish(self, stamp: Stamp) -> None:
         """Publish now, or when the max_publish_rate window ends (never drop the latest)."""
+        self._cloud_stamp = stamp
+        if not self._active:
+            return  # inactive: the cloud goes out on activation
+        if self._pending is not None:
+            self._stats['clouds_coalesced'] += 1  # superseded before it went out
         self._pending = stamp
         wait = (self._last_publish + 1.0 / self._max_rate - time.monotonic()
                 if self._max_rate > 0.0 else 0.0)
@@ -364,24 +538,25 @@ class MotionModelNode(Node):
         stamp, self._pending = self._pending, None
         self._last_publish = time.monotonic()
         if self._cloud_pub.get_subscription_count() > 0:
-            try:
-                data = encode_cloud(self._engine, self._frame_id, self._max_poses, stamp)
-            except ValueError as error:  # the engine keeps particles finite: never NaN out
-                self._warnings.warn('cloud_not_published', str(error))
-            else:
-                self._cloud_pub.publish(data)
-                self._stats['clouds_published'] += 1
+            self._publish_cloud(stamp)
         else:
             self._stats['clouds_skipped_no_subscriber'] += 1
-        if self._pose_pub.get_subscription_count() > 0:
-            self._publish_estimate(stamp)
-        else:
-            # O(N) work for nobody; _on_estimate_poll publishes it once someone subscribes
-            self._estimate_stamp = stamp
-            self._stats['pose_estimates_skipped_no_subscriber'] += 1
+        # every update, as AMCL's amcl_pose: the transient-local history stays current
+        self._publish_estimate(stamp)
+        if self._receipt is not None:
+            self._last_latency = time.perf_counter() - self._receipt
+
+    def _publish_cloud(self, stamp: Stamp) -> bool:
+        try:
+            data = encode_cloud(self._engine, self._frame_id, self._max_poses, stamp)
+        except ValueError as error:  # the engine keeps particles finite: never NaN out
+            self._warnings.warn('cloud_not_published', str(error))
+            return False
+        self._cloud_pub.publish(data)
+        self._stats['clouds_published'] += 1
+        return True
 
     def _publish_estimate(self, stamp: Stamp) -> None:
-        self._estimate_stamp = None
         try:
             data = encode_estimate(self._engine, self._frame_id, stamp)
         except ValueError as error:  # e.g. a covariance that overflowed
@@ -390,19 +565,63 @@ class MotionModelNode(Node):
         self._pose_pub.publish(data)  # transient local: late joiners get the latest
         self._stats['pose_estimates_published'] += 1
 
-    def _on_estimate_poll(self) -> None:
-        # a late joiner of pose_estimate gets the estimate that was skipped for lack of
-        # subscribers (unless a publish is pending: that one will include it)
-        if (self._estimate_stamp is not None and self._pending is None
-                and self._pose_pub.get_subscription_count() > 0):
-            self._publish_estimate(self._estimate_stamp)
+    def _on_cloud_matched(self, info: QoSPublisherMatchedInfo) -> None:
+        # a new subscriber gets the current cloud now (a standing robot publishes no other);
+        # a pending publish will include it anyway
+        if (info.current_count_change > 0 and self._active and self._pending is None
+                and self._cloud_stamp is not None and self._engine.anchored):
+            if self._publish_cloud(self._cloud_stamp):
+                self._stats['clouds_republished_for_new_subscriber'] += 1
 
-    # --- lifecycle -------------------------------------------------------------------------
+    # --- diagnostics -----------------------------------------------------------------------
+
+    def snapshot(self) -> diagnostics.Snapshot:
+        """Return the figures /diagnostics reports (rates since the previous call)."""
+        self._warnings.check()
+        input_rates = self._rates.update(self._received)
+        updates = self.updates
+        update_rate = self._update_rates.update({'updates': updates})['updates']
+        engine = self._engine
+        counts = self._warnings.counts
+        return diagnostics.Snapshot(
+            state=self.state_label, configure_error=self._configure_error,
+            model=engine.config.model if engine else '',
+            particles=len(engine.particles) if engine else 0,
+            anchored=engine.anchored if engine else True,
+            update_rate=update_rate, input_rates=dict(input_rates),
+            inputs_received=dict(self._received), inputs_lost=self._stats['inputs_lost'],
+            inputs_rejected=sum(count for kind, count in counts.items()
+                                if kind in diagnostics.REJECTED_INPUT_KINDS),
+            clouds_coalesced=self._stats['clouds_coalesced'], updates=updates,
+            clouds_published=(self._stats['clouds_published']
+                              + self._stats['clouds_republished_for_new_subscriber']),
+            estimates_published=self._stats['pose_estimates_published'],
+            last_update_latency=self._last_latency, warnings=dict(counts),
+            active_warnings=self._warnings.active)
+
+    def _on_diagnostics(self) -> None:
+        level, message, values = diagnostics.status(self.snapshot())
+        report = DiagnosticArray()
+        report.header.stamp = self.get_clock().now().to_msg()
+        name = self.get_fully_qualified_name().lstrip('/')
+        report.status = [DiagnosticStatus(
+            level=bytes([level]), name=f'{name}: motion model',
+            message=message, hardware_id='',
+            values=[KeyValue(key=key, value=value) for key, value in values])]
+        self._diagnostics_pub.publish(report)
+
+    # --- access ----------------------------------------------------------------------------
 
     @property
-    def engine(self) -> MotionPredictor:
-        """Get the prediction engine; it owns the particles."""
+    def engine(self) -> Optional[MotionPredictor]:
+        """Get the prediction engine, which owns the particles; None unless configured."""
         return self._engine
+
+    @property
+    def updates(self) -> int:
+        """Get the number of motion updates applied since the start (over every configure)."""
+        current = self._handler.updates if self._handler is not None else 0
+        return self._released_updates + current
 
     @property
     def config(self) -> PredictorConfig:
@@ -411,39 +630,81 @@ class MotionModelNode(Node):
 
     def log_statistics(self) -> None:
         """Log what the node did: updates, clouds published or skipped, warnings by kind."""
-        self._stats['updates'] = self._handler.updates
-        stats = ', '.join(f'{name}={value}' for name, value in self._stats.items())
+        stats = ', '.join(f'{name}={value}' for name, value in
+                          dict(updates=self.updates, **self._stats).items())
         warnings = ', '.join(f'{kind}={count}'
                              for kind, count in sorted(self._warnings.counts.items()))
         # a child logger: at shutdown the node's rosout publisher is already gone
         logger = rclpy.logging.get_logger(self.get_logger().name + '.statistics')
         logger.info(f'{stats}; warnings: {warnings or "none"}')
 
+    def close(self) -> None:
+        """Log the statistics and release everything (at process exit)."""
+        self.log_statistics()
+        self._close_inputs()
+        if self._engine is not None:
+            self._engine.close()
+        self.destroy_node()
+
+
+class _StopSignals:
+    """
+    SIGINT and SIGTERM request a clean stop, however often they come, and never raise.
+
+    Installed before ``rclpy.init``: rclpy's own handlers (which shut the context down, ending
+    the spin) call these after theirs; once the spin ended, both signals are ignored. So
+    Ctrl-C in a terminal plus the SIGINT that ``ros2 launch`` forwards, or a signal during
+    start-up or shutdown, end the process with exit code 0 and no traceback.
+    """
+
+    def __init__(self) -> None:
+        self.received: List[int] = []
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self.received.append(signum)
+
+    def ignore_further(self) -> None:
+        """Ignore both signals from now on."""
+        # SIG_IGN, not a Python handler: finalisation resets those to the default, under
+        # which a late signal still kills the process (exit code -2)
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
+
+    @property
+    def requested(self) -> bool:
+        """Whether a stop was requested."""
+        return bool(self.received)
+
 
 def main(args: Optional[Sequence[str]] = None) -> int:
     """Run the node until Ctrl-C or SIGTERM; return the process exit code."""
+    stop = _StopSignals()
     rclpy.init(args=args)
     node = None
     code = 0
     try:
-        try:
-            node = MotionModelNode()
-        except (ValueError, ParameterException) as error:  # only start-up parameters
-            rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid parameters: {error}')
+        node = MotionModelNode()
+        if node.startup_error:
+            node.get_logger().fatal(node.startup_error)
             code = 1
-        else:
-            try:
-                rclpy.spin(node)
-            except RuntimeError:  # RCLError: a wait set on a context SIGTERM just shut down
-                if rclpy.ok():  # (a known rclpy race, ros2/rclpy#398): else a real failure
-                    raise
-    except (KeyboardInterrupt, ExternalShutdownException):
+        elif node.autostart and not stop.requested and not node.autostart_transitions():
+            if not stop.requested:  # else a transition failed because the context is gone
+                node.get_logger().fatal(
+                    node._configure_error or f'autostart failed in state {node.state_label}')
+                code = 1
+        if code == 0 and not stop.requested:
+            rclpy.spin(node)
+    except ExternalShutdownException:
         pass
+    except RuntimeError:  # RCLError: a wait set on a context SIGTERM just shut down
+        if rclpy.ok():  # (a known rclpy race, ros2/rclpy#398): else a real failure
+            raise
     finally:
+        stop.ignore_further()
         if node is not None:
-            node.log_statistics()
-            node.engine.close()
-            node.destroy_node()
+            node.close()
         rclpy.try_shutdown()
     return code
 

@@ -243,6 +243,18 @@ class MotionPredictor:
         else:
             self._noise.start(count, distribution)
 
+    @property
+    def anchored(self) -> bool:
+        """
+        Whether the cloud has its start: False while it waits for the first odometry pose.
+
+        With ``initial_pose_from_odom`` the cloud waits for the first odometry message (or an
+        initial pose); until then no model moves it, so velocity commands before the anchor
+        are ignored (:meth:`handle_command` reports ``waiting_for_anchor``). Without it the
+        cloud starts at ``initial_pose`` at once.
+        """
+        return self._cloud_anchored
+
     def initialize(self, mean, covariance) -> None:
         """Re-draw the cloud from a Gaussian (``mean`` (3,), ``covariance`` 3x3, validated)."""
         self.particles = ParticleSet.from_gaussian(mean, covariance, self.config.num_particles,
@@ -256,6 +268,8 @@ class MotionPredictor:
             if self._odom_last is None:
                 self._cloud_anchored = False  # wait for the first odometry pose
                 self.particles = self._initial_cloud(self.config.initial_pose)
+                self._commands = []  # nothing moves a cloud that waits
+                self._next_tick = None
                 return
             mean = self._odom_last
         else:
@@ -344,6 +358,9 @@ class MotionPredictor:
         if not self._time_ok(stamp, outcome, 'command'):
             return outcome
         if self.config.model == 'velocity' and self.config.velocity_source == 'cmd_vel':
+            if not self._cloud_anchored:
+                outcome.rejected = 'waiting_for_anchor'  # the cloud starts at the anchor
+                return outcome
             if self._control_ok(v, omega):
                 self._record_command(stamp, v, omega)
             else:
@@ -404,6 +421,8 @@ class MotionPredictor:
         self._commands.append((stamp, float(v), float(omega)))
 
     def _advance_velocity(self, now: float, outcome: Outcome) -> None:
+        if not self._cloud_anchored:
+            return  # no motion before the anchor: the grid starts after it
         rate = self.config.update_rate
         if self._next_tick is None:
             if not self._commands:
