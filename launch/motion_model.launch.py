@@ -19,8 +19,8 @@ PACKAGE = 'motion_model_ros'
 #: (name, default, description) of every argument; the topic ones remap the node's topics.
 ARGUMENTS = (
     ('params_file', PathJoinSubstitution([FindPackageShare(PACKAGE), 'config', 'odometry.yaml']),
-     'Parameter file of the node (default: the installed odometry.yaml; velocity.yaml and '
-     'motion_model.yaml are next to it).'),
+     ('Parameter file of the node (default: the installed odometry.yaml; velocity.yaml and '
+      'motion_model.yaml are next to it).')),
     ('namespace', '', 'Namespace of the node and of its relative topics (e.g. /robot1).'),
     ('node_name', 'motion_model', 'Name of the node.'),
     ('use_sim_time', 'false',

@@ -44,19 +44,19 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from scipy import optimize, special, stats
 
-from .alphas import OdometryAlphas, VelocityAlphas
-from .angles import wrap_angle
-from .noise import check_distribution, log_prob, standard_noise
-from .odometry_model import DEFAULT_MIN_TRANSLATION, odometry_deltas, odometry_variances
-from .velocity_model import velocity_inverse, velocity_variances
+from .core.alphas import OdometryAlphas, VelocityAlphas
+from .core.angles import wrap_angle
+from .core.noise import check_distribution, log_prob, standard_noise
+from .core.odometry_model import (DEFAULT_MIN_TRANSLATION, odometry_deltas,
+                                  odometry_variances)
+from .core.velocity_model import velocity_inverse, velocity_variances
+from .params import ALPHA_MAX  # the node's limit: every fitted file loads
 
 #: Nav2 AMCL's default for every alpha: the baseline the fit is compared against.
 NAV2_DEFAULT_ALPHA = 0.2
 #: Lower bound of every fitted alpha (``s = log(alpha) >= log(ALPHA_MIN)``); an alpha at the
 #: bound is reported as consistent with 0.
 ALPHA_MIN = 1e-9
-#: Upper bound of every fitted alpha.
-ALPHA_MAX = 1e3
 #: Smallest systematic errors worth reporting as significant or correcting: lever arm (m),
 #: heading offset (rad), relative scale error.
 LEVER_ARM_MINIMUM = 0.002

@@ -115,7 +115,7 @@ class Rates:
         """Return each counter's rate since the previous call (0 on the first call)."""
         now = self._clock()
         if self._last is None:
-            self.rates = {name: 0.0 for name in counters}
+            self.rates = dict.fromkeys(counters, 0.0)
         else:
             then, previous = self._last
             elapsed = max(now - then, 1e-9)

@@ -1,0 +1,700 @@
+"""
+The ROS 2 lifecycle node around :class:`~motion_model_ros.engine.predictor.MotionPredictor`.
+
+The node only moves data: its handling (:mod:`.handling`) converts messages to engine events
+(:mod:`.messages`) and feeds the engine, and it publishes the cloud the engine keeps. Models,
+update gates, the velocity time grid and fault handling are the engine's, so the offline bag
+mode computes the same clouds.
+
+Lifecycle (``ros2 lifecycle``, a lifecycle manager; the README has the table): *configure*
+declares and validates the parameters and allocates the engine, publishers and ``~/reset``;
+*activate* subscribes and publishes; *deactivate* unsubscribes and publishes nothing, keeping
+the cloud; *cleanup* releases the engine; *shutdown* releases everything. With ``autostart``
+(default) the node configures and activates itself at start.
+
+Topics (all relative, so namespaces and remapping apply; names, types and QoS in
+:mod:`.interface`):
+
+* subscribes ``odom`` (nav_msgs/Odometry), ``cmd_vel`` (geometry_msgs/Twist, or TwistStamped
+  with ``cmd_vel_stamped``), ``initialpose`` (geometry_msgs/PoseWithCovarianceStamped); all
+  best effort, which also matches reliable publishers; taken as serialised bytes and
+  deserialised here, so that a malformed message is counted and reported, never fatal (an
+  RMW may raise from inside the executor on such input);
+* publishes ``particlecloud`` (geometry_msgs/PoseArray, reliable, depth 5) and
+  ``pose_estimate`` (geometry_msgs/PoseWithCovarianceStamped, reliable, transient local,
+  depth 1), both stamped with the time of the update they reflect, and ``/diagnostics``
+  (diagnostic_msgs/DiagnosticArray, 1 Hz, in every state; :mod:`.diagnostics`);
+* service ``~/reset`` (std_srvs/Trigger).
+
+Late joiners: ``pose_estimate`` is published on every update (O(N), about 15 ns a particle),
+so its transient-local history always holds the current estimate. The cloud is encoded
+straight from the particle array to CDR bytes (:mod:`.cdr`) only when someone listens, and a
+new subscriber gets the current cloud at once (the publisher's matched event republishes it).
+
+Run with ``ros2 run motion_model_ros motion_model_node --ros-args --params-file FILE``,
+``ros2 launch motion_model_ros motion_model.launch.py`` or
+``python -m motion_model_ros.ros.node --ros-args ...``.
+"""
+
+import functools
+import math
+import signal
+import sys
+import time
+import traceback
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped, Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import (PublisherEventCallbacks, QoSPublisherMatchedInfo,
+                                 SubscriptionEventCallbacks, UnsupportedEventTypeError)
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
+from std_srvs.srv import Trigger
+
+from . import diagnostics
+from .. import params
+from ..engine.config import PredictorConfig
+from ..engine.predictor import MotionPredictor
+from .handling import encode_cloud, encode_estimate, MessageHandler
+from .interface import (CLOUD, CMD_VEL, CMD_VEL_STAMPED, DIAGNOSTICS, INITIALPOSE, NODE_NAME,
+                        ODOM, POSE_ESTIMATE, qos_profile, RESET_SERVICE)
+from .messages import NS, Stamp
+
+#: Seconds between two /diagnostics reports (also when repeating warnings are found stopped).
+DIAGNOSTICS_PERIOD = 1.0
+
+SUCCESS = TransitionCallbackReturn.SUCCESS
+FAILURE = TransitionCallbackReturn.FAILURE
+ERROR = TransitionCallbackReturn.ERROR
+
+
+def _descriptor(spec: params.ParameterSpec) -> ParameterDescriptor:
+    descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+    if spec.choices:
+        descriptor.additional_constraints = 'one of: ' + ', '.join(spec.choices)
+    if spec.kind is float and spec.low is not None:
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+    elif spec.kind is int and spec.low is not None:
+        descriptor.integer_range = [IntegerRange(
+            from_value=int(spec.low), to_value=int(spec.high), step=0)]
+    return descriptor
+
+
+def _transition(method: Callable[..., TransitionCallbackReturn]) -> Callable[..., Any]:
+    """Log an exception of a transition callback (rclpy turns it into ERROR silently)."""
+    @functools.wraps(method)
+    def wrapper(self: 'MotionModelNode', state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            return method(self, state)
+        except Exception as error:  # becomes the error-processing transition
+            self.get_logger().error(f'{method.__name__} failed: {error!r}\n'
+                                    + traceback.format_exc())
+            return ERROR
+    return wrapper
+
+
+class MotionModelNode(LifecycleNode):
+    """Particle prediction node: odometry / cmd_vel in, particlecloud / pose_estimate out."""
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._warnings = diagnostics.WarningLog(self.get_logger())
+        self._stats = {'clouds_published': 0, 'clouds_skipped_no_subscriber': 0,
+                       'clouds_republished_for_new_subscriber': 0,
+                       'pose_estimates_published': 0, 'publishes_deferred': 0,
+                       'clouds_coalesced': 0, 'inputs_lost': 0}
+        self._received: Dict[str, int] = {}  # input topic -> messages received
+        self._released_updates = 0  # updates of engines released by cleanup
+        self._rates = diagnostics.Rates()
+        self._update_rates = diagnostics.Rates()
+        self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        # start-up problems main() reports as FATAL (a node exists by then: its name is right)
+        self.startup_error: Optional[str] = None
+        self.autostart = self._declare_autostart()
+        self._configure_error: Optional[str] = None
+        # configured state (see _allocate / _release)
+        self._values: Dict[str, Any] = {}  # as applied, to tell what a parameter change changed
+        self._engine: Optional[MotionPredictor] = None
+        self._handler: Optional[MessageHandler] = None
+        self._cloud_pub: Any = None
+        self._pose_pub: Any = None
+        self._reset_service: Any = None
+        self._frame_id = ''
+        self._max_poses = 0
+        self._max_rate = 0.0
+        self._started = False  # the initial cloud was requested (first activation)
+        self._cloud_stamp: Optional[Stamp] = None  # of the current cloud (published or not)
+        # active state (see _open_inputs / _close_inputs)
+        self._active = False
+        self._inputs: List[Any] = []
+        self._timer: Any = None
+        self._period = 0.1
+        self._flush_timer: Any = None
+        self._pending: Optional[Stamp] = None  # stamp of a cloud not yet published
+        self._last_publish = -math.inf  # time.monotonic() of the last publish
+        self._receipt: Optional[float] = None  # perf_counter() at the current input's receipt
+        self._last_latency: Optional[float] = None
+
+        self._guard_parameter_services()
+        self.add_pre_set_parameters_callback(self._coerce_parameters)
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS.name,
+                                                      qos_profile(DIAGNOSTICS))
+        self.create_timer(DIAGNOSTICS_PERIOD, self._on_diagnostics, clock=self._steady_clock)
+
+    # --- lifecycle -------------------------------------------------------------------------
+
+    @_transition
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Declare and validate the parameters, allocate the engine, publishers and service."""
+        try:
+            values, config = self._configuration()
+        except (ParameterException, ValueError, TypeError) as error:
+            self._configure_error = f'invalid parameters: {error}'
+            self.get_logger().error(f'configure failed: {self._configure_error}')
+            return FAILURE
+        self._configure_error = None
+        self._allocate(values, config)
+        self.get_logger().info(
+            f'configured: {config.model} model, {config.num_particles} particles in frame '
+            f"'{self._frame_id}'")
+        return super().on_configure(state)
+
+    @_transition
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Subscribe, enable the publishers and publish the current cloud."""
+        result = super().on_activate(state)  # the lifecycle publishers publish from now on
+        self._active = True
+        self._open_inputs()
+        if not self._started:
+            self._started = True
+            self._handler.start()  # the initial cloud, unless it waits for the first odometry
+        elif self._engine.anchored:
+            self._request_publish(self._cloud_stamp or self._now()[1])
+        waiting = not self._engine.anchored
+        self.get_logger().info('active' + (': the cloud waits for the first odometry pose'
+                                           if waiting else ''))
+        return result
+
+    @_transition
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Unsubscribe and stop publishing; the cloud and the parameters stay."""
+        self._close_inputs()
+        self.get_logger().info('inactive: inputs ignored, nothing published, cloud kept')
+        return super().on_deactivate(state)
+
+    @_transition
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release the engine, the publishers and the service (parameters keep their values)."""
+        self._release()
+        self.get_logger().info('unconfigured: engine released')
+        return super().on_cleanup(state)
+
+    @_transition
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release whatever the state before holds."""
+        self._close_inputs()
+        self._release()
+        return super().on_shutdown(state)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release everything after a failed transition; the node becomes unconfigured."""
+        try:
+            self._close_inputs()
+            self._release()
+        except Exception as error:  # finalized instead
+            self.get_logger().error(f'error processing failed: {error!r}')
+            return FAILURE
+        return SUCCESS
+
+    @property
+    def configure_error(self) -> Optional[str]:
+        """Get the reason the last configure failed (None after a successful one)."""
+        return self._configure_error
+
+    @property
+    def state_label(self) -> str:
+        """Get the lifecycle state: unconfigured, inactive, active, finalized (or a transition)."""
+        return self._state_machine.current_state[1]
+
+    def autostart_transitions(self) -> bool:
+        """Configure and activate (the ``autostart`` parameter); return whether both worked."""
+        if self.trigger_configure() != SUCCESS:
+            return False
+        return self.trigger_activate() == SUCCESS
+
+    def _allocate(self, values: Dict[str, Any], config: PredictorConfig) -> None:
+        self._values = values
+        self._engine = MotionPredictor(config)
+        self._frame_id = values['global_frame_id']
+        self._max_poses = values['max_published_poses']
+        self._max_rate = values['max_publish_rate']
+        self._started = False
+        self._cloud_stamp = None
+        # late-bound callbacks: the clock and the publishing stay the node's
+        self._handler = MessageHandler(
+            self._engine, self._frame_id, lambda: self._now(),  # noqa: PLW0108
+            lambda stamp: self._request_publish(stamp),  # noqa: PLW0108
+            warn=self._warnings.warn, info=lambda text: self.get_logger().info(text))
+        self._cloud_pub = self.create_lifecycle_publisher(
+            PoseArray, CLOUD.name, qos_profile(CLOUD),
+            event_callbacks=PublisherEventCallbacks(matched=self._on_cloud_matched))
+        self._pose_pub = self.create_lifecycle_publisher(
+            PoseWithCovarianceStamped, POSE_ESTIMATE.name, qos_profile(POSE_ESTIMATE))
+        self._reset_service = self.create_service(Trigger, RESET_SERVICE, self._on_reset)
+
+    def _release(self) -> None:
+        for publisher in (self._cloud_pub, self._pose_pub):
+            if publisher is not None:
+                self.destroy_lifecycle_publisher(publisher)
+        if self._reset_service is not None:
+            self.destroy_service(self._reset_service)
+        if self._engine is not None:
+            self._engine.close()
+        if self._handler is not None:
+            self._released_updates += self._handler.updates
+        self._cloud_pub = self._pose_pub = self._reset_service = None
+        self._engine = self._handler = None
+        self._values = {}
+
+    def _open_inputs(self) -> None:
+        self._inputs = [self._subscribe(Odometry, ODOM.name, self._on_odometry,
+                                        qos_profile(ODOM))]
+        if self._values['cmd_vel_stamped']:
+            self._inputs.append(self._subscribe(TwistStamped, CMD_VEL_STAMPED.name,
+                                                self._on_twist_stamped,
+                                                qos_profile(CMD_VEL_STAMPED)))
+        else:
+            self._inputs.append(self._subscribe(Twist, CMD_VEL.name, self._on_twist,
+                                                qos_profile(CMD_VEL)))
+        self._inputs.append(self._subscribe(PoseWithCovarianceStamped, INITIALPOSE.name,
+                                            self._on_initial_pose, qos_profile(INITIALPOSE)))
+        self._start_timer(self._engine.config.update_rate)
+
+    def _close_inputs(self) -> None:
+        self._active = False
+        for subscription in self._inputs:
+            self.destroy_subscription(subscription)
+        self._inputs = []
+        for timer in (self._timer, self._flush_timer):
+            if timer is not None:
+                self.destroy_timer(timer)
+        self._timer = self._flush_timer = None
+        self._pending = None  # published on the next activation (as the current cloud)
+
+    # --- parameters ------------------------------------------------------------------------
+
+    def _declare_autostart(self) -> bool:
+        descriptor = ParameterDescriptor(
+            description='Configure and activate at start (true), or wait in the unconfigured '
+                        'state for a lifecycle manager (false).', read_only=True)
+        try:
+            return bool(self.declare_parameter('autostart', True, descriptor).value)
+        except ParameterException as error:
+            self.startup_error = f'invalid parameters: autostart: {error}'
+            return False
+
+    def _declare_parameters(self) -> None:
+        """Declare the parameters not declared yet (they stay declared across cleanup)."""
+        # A YAML ``1`` for a float parameter is an int; rclpy would refuse it at declaration
+        # (the pre-set callback below does the same conversion for changes at run time).
+        overrides = getattr(self, '_parameter_overrides', {})
+        errors = []
+        for spec in params.PARAMETERS:
+            if self.has_parameter(spec.name):
+                continue
+            override = overrides.get(spec.name)
+            if (spec.kind is float and override is not None
+                    and override.type_ == Parameter.Type.INTEGER):
+                overrides[spec.name] = Parameter(spec.name, value=float(override.value))
+            try:
+                self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+            except ParameterException as error:  # each reported, the rest still declared
+                errors.append(f'{spec.name}: {error}')
+        if errors:
+            raise ValueError('; '.join(errors))
+
+    def _configuration(self) -> Tuple[Dict[str, Any], PredictorConfig]:
+        self._declare_parameters()
+        values = self._parameter_values()
+        return values, params.config_from_parameters(values)
+
+    def _guard_parameter_services(self) -> None:
+        # rclpy's parameter services convert requests with Parameter.from_parameter_msg, which
+        # raises on an unknown type code: one malformed request from any peer would leave the
+        # executor with the exception and stop the node. They also let a parameter named ''
+        # through undeclared. Same behaviour otherwise.
+        handlers = {SetParameters: self._on_set_parameters,
+                    SetParametersAtomically: self._on_set_parameters_atomically}
+        for service in self.services:  # rclpy's: named '<node name>/set_parameters...'
+            if service.srv_type in handlers:
+                service.callback = handlers[service.srv_type]
+
+    def _parameters_of(self, messages: Sequence[Any]) -> List[Parameter]:
+        undeclared = [message.name for message in messages
+                      if not message.name or not self.has_parameter(message.name)]
+        if undeclared:
+            raise ParameterException(
+                'parameter not declared: ' + ', '.join(repr(name) for name in undeclared)
+                + ' (this node declares every parameter it has; an empty name is invalid)',
+                undeclared)
+        try:
+            return [Parameter.from_parameter_msg(message) for message in messages]
+        except (ValueError, TypeError) as error:
+            self._warnings.warn('invalid_parameter_request', str(error))
+            raise
+
+    def _on_set_parameters(self, request: SetParameters.Request,
+                           response: SetParameters.Response) -> SetParameters.Response:
+        for message in request.parameters:  # one by one, as rclpy's own service does
+            try:
+                result = self.set_parameters_atomically(self._parameters_of([message]))
+            except (ParameterException, ValueError, TypeError) as error:
+                result = SetParametersResult(successful=False, reason=str(error))
+            response.results.append(result)
+        return response
+
+    def _on_set_parameters_atomically(
+            self, request: SetParametersAtomically.Request,
+            response: SetParametersAtomically.Response) -> SetParametersAtomically.Response:
+        try:  # all or nothing: one undeclared or malformed entry refuses the whole request
+            response.result = self.set_parameters_atomically(
+                self._parameters_of(request.parameters))
+        except (ParameterException, ValueError, TypeError) as error:
+            response.result = SetParametersResult(successful=False, reason=str(error))
+        return response
+
+    def _parameter_values(self, changes: Sequence[Parameter] = ()) -> Dict[str, Any]:
+        values = {spec.name: self.get_parameter(spec.name).value
+                  for spec in params.PARAMETERS}
+        values.update({p.name: p.value for p in changes if p.name in values})
+        return values
+
+    def _coerce_parameters(self, parameters: List[Parameter]) -> List[Parameter]:
+        coerced = []
+        for parameter in parameters:
+            spec = params.PARAMETER_SPECS.get(parameter.name)
+            if (spec is not None and spec.kind is float
+                    and parameter.type_ == Parameter.Type.INTEGER):
+                parameter = Parameter(parameter.name, value=float(parameter.value))
+            coerced.append(parameter)
+        return coerced
+
+    def _check_parameters(self, parameters: List[Parameter]) -> SetParametersResult:
+        # Validate the node's whole candidate configuration, not each value alone; before
+        # configure (or while declaring) only the descriptors' ranges apply, configure checks
+        # the whole.
+        if self._engine is None:
+            return SetParametersResult(successful=True)
+        try:
+            params.config_from_parameters(self._parameter_values(parameters))
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters: List[Parameter]) -> None:
+        if self._engine is None:
+            return  # configure reads them
+        values = self._parameter_values()
+        changed = {name: value for name, value in values.items()
+                   if value != self._values.get(name)}
+        if not changed:
+            return
+        self._values = values
+        config = params.config_from_parameters(values)  # validated in _check_parameters
+        old = self._engine.config
+        self._engine.reconfigure(config)
+        self._max_poses = values['max_published_poses']
+        self._max_rate = values['max_publish_rate']
+        if config.update_rate != old.update_rate and self._timer is not None:
+            self._start_timer(config.update_rate)
+        self.get_logger().info('parameters changed: ' + ', '.join(
+            f'{name}={value!r}' for name, value in changed.items()))
+
+    # --- time ------------------------------------------------------------------------------
+
+    def _now(self) -> Tuple[float, Stamp]:
+        nanoseconds = self.get_clock().now().nanoseconds
+        sec, nanosec = divmod(nanoseconds, NS)
+        return nanoseconds / 1e9, (sec, nanosec)
+
+    def _start_timer(self, rate: float) -> None:
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+        self._period = 1.0 / rate
+        self._timer = self.create_timer(self._period, self._on_timer)  # node clock: sim time
+
+    # --- inputs ----------------------------------------------------------------------------
+
+    def _subscribe(self, msg_type: Any, topic: str, handler: Any, qos: QoSProfile) -> Any:
+        """Subscribe to serialised ``msg_type`` on ``topic``; ``handler`` gets it deserialised."""
+        self._received.setdefault(topic, 0)
+
+        def on_bytes(data: bytes) -> None:
+            self._received[topic] += 1
+            try:
+                msg = deserialize_message(data, msg_type)
+            except Exception as error:  # RMWError for truncated or garbage CDR
+                self._warnings.warn('malformed_message', f"on '{topic}', {len(data)} bytes: "
+                                    f'{str(error).split(", at ")[0]}')
+                return
+            self._receipt = time.perf_counter()
+            try:
+                handler(msg)
+            finally:
+                self._receipt = None
+
+        events = SubscriptionEventCallbacks(message_lost=self._on_message_lost)
+        try:
+            return self.create_subscription(msg_type, topic, on_bytes, qos, raw=True,
+                                            event_callbacks=events)
+        except UnsupportedEventTypeError:  # an RMW without the message-lost event
+            return self.create_subscription(msg_type, topic, on_bytes, qos, raw=True)
+
+    def _on_message_lost(self, info: Any) -> None:
+        self._stats['inputs_lost'] += int(info.total_count_change)
+
+    # The handling itself is handling.MessageHandler, shared with the offline mode.
+    def _on_odometry(self, msg: Odometry) -> None:
+        self._handler.odometry(msg)
+
+    def _on_twist(self, msg: Twist) -> None:
+        self._handler.twist(msg)  # a Twist has no stamp: it holds from its receipt on
+
+    def _on_twist_stamped(self, msg: TwistStamped) -> None:
+        self._handler.twist_stamped(msg)
+
+    def _on_timer(self) -> None:
+        self._receipt = time.perf_counter()
+        try:
+            self._handler.timer(self._period)
+        finally:
+            self._receipt = None
+
+    def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
+        self._handler.initial_pose(msg)
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        response.message = self._handler.reset()
+        if not self._active:
+            response.message += ' (inactive: published on activation)'
+        response.success = True
+        return response
+
+    # --- output ----------------------------------------------------------------------------
+
+    def _request_publish(self, stamp: Stamp) -> None:
+        """Publish now, or when the max_publish_rate window ends (never drop the latest)."""
+        self._cloud_stamp = stamp
+        if not self._active:
+            return  # inactive: the cloud goes out on activation
+        if self._pending is not None:
+            self._stats['clouds_coalesced'] += 1  # superseded before it went out
+        self._pending = stamp
+        wait = (self._last_publish + 1.0 / self._max_rate - time.monotonic()
+                if self._max_rate > 0.0 else 0.0)
+        if wait <= 0.0:
+            self._publish_pending()
+        elif self._flush_timer is None or self._flush_timer.is_canceled():
+            self._stats['publishes_deferred'] += 1
+            if self._flush_timer is not None:
+                self.destroy_timer(self._flush_timer)
+            self._flush_timer = self.create_timer(wait, self._on_flush,
+                                                  clock=self._steady_clock)
+
+    def _on_flush(self) -> None:
+        self._flush_timer.cancel()  # one-shot; destroyed when the next one is made
+        if self._pending is not None:
+            self._publish_pending()
+
+    def _publish_pending(self) -> None:
+        stamp, self._pending = self._pending, None
+        self._last_publish = time.monotonic()
+        if self._cloud_pub.get_subscription_count() > 0:
+            self._publish_cloud(stamp)
+        else:
+            self._stats['clouds_skipped_no_subscriber'] += 1
+        # every update, as AMCL's amcl_pose: the transient-local history stays current
+        self._publish_estimate(stamp)
+        if self._receipt is not None:
+            self._last_latency = time.perf_counter() - self._receipt
+
+    def _publish_cloud(self, stamp: Stamp) -> bool:
+        try:
+            data = encode_cloud(self._engine, self._frame_id, self._max_poses, stamp)
+        except ValueError as error:  # the engine keeps particles finite: never NaN out
+            self._warnings.warn('cloud_not_published', str(error))
+            return False
+        self._cloud_pub.publish(data)
+        self._stats['clouds_published'] += 1
+        return True
+
+    def _publish_estimate(self, stamp: Stamp) -> None:
+        try:
+            data = encode_estimate(self._engine, self._frame_id, stamp)
+        except ValueError as error:  # e.g. a covariance that overflowed
+            self._warnings.warn('cloud_not_published', str(error))
+            return
+        self._pose_pub.publish(data)  # transient local: late joiners get the latest
+        self._stats['pose_estimates_published'] += 1
+
+    def _on_cloud_matched(self, info: QoSPublisherMatchedInfo) -> None:
+        # a new subscriber gets the current cloud now (a standing robot publishes no other);
+        # a pending publish will include it anyway
+        if (info.current_count_change > 0 and self._active and self._pending is None
+                and self._cloud_stamp is not None and self._engine.anchored
+                and self._publish_cloud(self._cloud_stamp)):
+            self._stats['clouds_republished_for_new_subscriber'] += 1
+
+    # --- diagnostics -----------------------------------------------------------------------
+
+    def snapshot(self) -> diagnostics.Snapshot:
+        """Return the figures /diagnostics reports (rates since the previous call)."""
+        self._warnings.check()
+        input_rates = self._rates.update(self._received)
+        updates = self.updates
+        update_rate = self._update_rates.update({'updates': updates})['updates']
+        engine = self._engine
+        counts = self._warnings.counts
+        return diagnostics.Snapshot(
+            state=self.state_label, configure_error=self._configure_error,
+            model=engine.config.model if engine else '',
+            particles=len(engine.particles) if engine else 0,
+            anchored=engine.anchored if engine else True,
+            update_rate=update_rate, input_rates=dict(input_rates),
+            inputs_received=dict(self._received), inputs_lost=self._stats['inputs_lost'],
+            inputs_rejected=sum(count for kind, count in counts.items()
+                                if kind in diagnostics.REJECTED_INPUT_KINDS),
+            clouds_coalesced=self._stats['clouds_coalesced'], updates=updates,
+            clouds_published=(self._stats['clouds_published']
+                              + self._stats['clouds_republished_for_new_subscriber']),
+            estimates_published=self._stats['pose_estimates_published'],
+            last_update_latency=self._last_latency, warnings=dict(counts),
+            active_warnings=self._warnings.active)
+
+    def _on_diagnostics(self) -> None:
+        level, message, values = diagnostics.status(self.snapshot())
+        report = DiagnosticArray()
+        report.header.stamp = self.get_clock().now().to_msg()
+        name = self.get_fully_qualified_name().lstrip('/')
+        report.status = [DiagnosticStatus(
+            level=bytes([level]), name=f'{name}: motion model',
+            message=message, hardware_id='',
+            values=[KeyValue(key=key, value=value) for key, value in values])]
+        self._diagnostics_pub.publish(report)
+
+    # --- access ----------------------------------------------------------------------------
+
+    @property
+    def engine(self) -> Optional[MotionPredictor]:
+        """Get the prediction engine, which owns the particles; None unless configured."""
+        return self._engine
+
+    @property
+    def updates(self) -> int:
+        """Get the number of motion updates applied since the start (over every configure)."""
+        current = self._handler.updates if self._handler is not None else 0
+        return self._released_updates + current
+
+    @property
+    def config(self) -> PredictorConfig:
+        """Get the engine's current configuration."""
+        return self._engine.config
+
+    def log_statistics(self) -> None:
+        """Log what the node did: updates, clouds published or skipped, warnings by kind."""
+        stats = ', '.join(f'{name}={value}' for name, value in
+                          dict(updates=self.updates, **self._stats).items())
+        warnings = ', '.join(f'{kind}={count}'
+                             for kind, count in sorted(self._warnings.counts.items()))
+        # a child logger: at shutdown the node's rosout publisher is already gone
+        logger = rclpy.logging.get_logger(self.get_logger().name + '.statistics')
+        logger.info(f'{stats}; warnings: {warnings or "none"}')
+
+    def close(self) -> None:
+        """Log the statistics and release everything (at process exit)."""
+        self.log_statistics()
+        self._close_inputs()
+        if self._engine is not None:
+            self._engine.close()
+        self.destroy_node()
+
+
+class _StopSignals:
+    """
+    SIGINT and SIGTERM request a clean stop, however often they come, and never raise.
+
+    Installed before ``rclpy.init``: rclpy's own handlers (which shut the context down, ending
+    the spin) call these after theirs; once the spin ended, both signals are ignored. So
+    Ctrl-C in a terminal plus the SIGINT that ``ros2 launch`` forwards, or a signal during
+    start-up or shutdown, end the process with exit code 0 and no traceback.
+    """
+
+    def __init__(self) -> None:
+        self.received: List[int] = []
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self.received.append(signum)
+
+    def ignore_further(self) -> None:
+        """Ignore both signals from now on."""
+        # SIG_IGN, not a Python handler: finalisation resets those to the default, under
+        # which a late signal still kills the process (exit code -2)
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
+
+    @property
+    def requested(self) -> bool:
+        """Whether a stop was requested."""
+        return bool(self.received)
+
+
+def main(args: Optional[Sequence[str]] = None) -> int:
+    """Run the node until Ctrl-C or SIGTERM; return the process exit code."""
+    stop = _StopSignals()
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = MotionModelNode()
+        if node.startup_error:
+            node.get_logger().fatal(node.startup_error)
+            code = 1
+        elif (node.autostart and not stop.requested and not node.autostart_transitions()
+              and not stop.requested):  # else a transition failed as the context is gone
+            node.get_logger().fatal(
+                node.configure_error or f'autostart failed in state {node.state_label}')
+            code = 1
+        if code == 0 and not stop.requested:
+            rclpy.spin(node)
+    except ExternalShutdownException:
+        pass
+    except RuntimeError:  # RCLError: a wait set on a context SIGTERM just shut down
+        if rclpy.ok():  # (a known rclpy race, ros2/rclpy#398): else a real failure
+            raise
+    finally:
+        stop.ignore_further()
+        if node is not None:
+            node.close()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
