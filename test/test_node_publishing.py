@@ -1,5 +1,5 @@
 """
-Publishing cost and QoS: no encoding without subscribers, late joiners, remapping.
+Publishing cost and QoS: no cloud encoding without subscribers, late joiners, remapping.
 
 "No publish work without a subscriber" is checked with the node's own counters (logged in its
 statistics line at shutdown) rather than with timing: a count is exact and independent of the
@@ -33,14 +33,15 @@ def test_no_publish_work_without_subscribers_and_late_joiners(node):
     silent = RosClient('/robot', cloud=False, estimate=False, odom_topic='wheel/odom')
     blind = viewer = None
     try:
-        # nobody listens: neither the cloud nor the estimate is computed
+        # nobody listens: the cloud is not encoded; the estimate is (every update, so that
+        # its transient-local history is current)
         silent.wait_for_node()
         quiet = [silent.odometry((0.0, 0.0, 0.0))]  # initialises the cloud: a publish
         time.sleep(0.05)
         quiet.append(silent.move((0.3, 0.0, 0.0)))  # crosses update_min_d
         time.sleep(0.3)
 
-        # a late pose_estimate subscriber gets the skipped estimate (no new update needed)
+        # a late pose_estimate subscriber gets the current estimate (no new update needed)
         blind = RosClient('/robot', cloud=False, odom_topic='wheel/odom')
         blind.wait_for_node()
         first = blind.wait_for_estimate((0, 0), timeout=3.0)
@@ -60,7 +61,10 @@ def test_no_publish_work_without_subscribers_and_late_joiners(node):
         # transient local: the late joiner got the latest estimate without a new update
         latched = viewer.wait_for_estimate((0, 0))
         assert latched is not None and _stamp(latched) == stamps[-1]
-        assert viewer.clouds == []
+        # and the current cloud, sent when its subscription matched (volatile: no older one)
+        current = viewer.wait_for_cloud((0, 0), timeout=1.0)
+        assert current is not None and current.stamp == stamps[-1]
+        assert [c.stamp for c in viewer.clouds] == [stamps[-1]]
         mark = viewer.mark()
         later = []
         for _ in range(2):
@@ -80,6 +84,6 @@ def test_no_publish_work_without_subscribers_and_late_joiners(node):
     stats = dict(re.findall(r'(\w+)=(\d+)', re.search(r'statistics\]: (.*)', output).group(1)))
     assert int(stats['clouds_skipped_no_subscriber']) == len(quiet) + len(stamps)
     assert int(stats['clouds_published']) == len(later)
-    assert int(stats['pose_estimates_skipped_no_subscriber']) == len(quiet)
-    assert int(stats['pose_estimates_published']) == 1 + len(stamps) + len(later)
+    assert int(stats['clouds_republished_for_new_subscriber']) == 1  # the viewer's
+    assert int(stats['pose_estimates_published']) == len(quiet) + len(stamps) + len(later)
     assert int(stats['updates']) == len(quiet) - 1 + len(stamps) + len(later)

@@ -525,7 +525,8 @@ class MotionModelNode(LifecycleNode):
         stamp, self._pending = self._pending, None
         self._last_publish = time.monotonic()
         if self._cloud_pub.get_subscription_count() > 0:
-            self._publish_cloud(stamp)
+            if self._publish_cloud(stamp):
+                self._stats['clouds_published'] += 1
         else:
             self._stats['clouds_skipped_no_subscriber'] += 1
         # every update, as AMCL's amcl_pose: the transient-local history stays current
@@ -540,7 +541,6 @@ class MotionModelNode(LifecycleNode):
             self._warnings.warn('cloud_not_published', str(error))
             return False
         self._cloud_pub.publish(data)
-        self._stats['clouds_published'] += 1
         return True
 
     def _publish_estimate(self, stamp: Stamp) -> None:
