@@ -19,7 +19,10 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 import uuid
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped, Twist, TwistStamped
+from lifecycle_msgs.msg import TransitionEvent
+from lifecycle_msgs.srv import ChangeState, GetState
 from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import ParameterType
@@ -187,12 +190,15 @@ class RosClient:
 
     It publishes odometry (reliable and best effort), cmd_vel (Twist or TwistStamped),
     initialpose and optionally /clock, records every particlecloud (raw, decoded with
-    :func:`decode_pose_array`) and pose_estimate, and calls the node's services.
+    :func:`decode_pose_array`) and pose_estimate, and calls the node's services; with
+    ``lifecycle`` it also drives the node's lifecycle services and records its transition
+    events, with ``diagnostics`` it records the node's statuses on /diagnostics.
     """
 
     def __init__(self, namespace: str = '', node_name: str = 'motion_model', *,
                  cloud: bool = True, estimate: bool = True, stamped: bool = False,
-                 clock: bool = False, odom_topic: str = 'odom') -> None:
+                 clock: bool = False, odom_topic: str = 'odom', lifecycle: bool = False,
+                 diagnostics: bool = False) -> None:
         self.namespace = namespace.rstrip('/')
         self.node_path = f'{self.namespace}/{node_name}'
         self.context = Context()
@@ -221,6 +227,17 @@ class RosClient:
         self.set_atomic_client = node.create_client(
             SetParametersAtomically, f'{self.node_path}/set_parameters_atomically')
         self.get_client = node.create_client(GetParameters, f'{self.node_path}/get_parameters')
+        self.transitions: List[Tuple[str, str]] = []  # (start, goal) state labels
+        self.statuses: List[DiagnosticStatus] = []
+        if lifecycle:
+            self.change_state_client = node.create_client(
+                ChangeState, f'{self.node_path}/change_state')
+            self.get_state_client = node.create_client(GetState, f'{self.node_path}/get_state')
+            node.create_subscription(TransitionEvent, f'{self.node_path}/transition_event',
+                                     self._on_transition, RELIABLE)
+        if diagnostics:
+            node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
+                                     RELIABLE)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -254,6 +271,33 @@ class RosClient:
         with self._lock:
             self.estimates.append(msg)
             self._lock.notify_all()
+
+    def _on_transition(self, msg: TransitionEvent) -> None:
+        with self._lock:
+            self.transitions.append((msg.start_state.label, msg.goal_state.label))
+            self._lock.notify_all()
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        name = self.node_path.lstrip('/') + ':'  # the node's statuses only
+        with self._lock:
+            self.statuses += [status for status in msg.status if status.name.startswith(name)]
+            self._lock.notify_all()
+
+    def wait_for_status(self, predicate: Callable[[DiagnosticStatus], bool],
+                        timeout: float = 5.0) -> Optional[DiagnosticStatus]:
+        """Return the first status from now on that satisfies ``predicate``."""
+        deadline = time.monotonic() + timeout
+        with self._lock:
+            index = len(self.statuses)
+            while True:
+                while index < len(self.statuses):
+                    if predicate(self.statuses[index]):
+                        return self.statuses[index]
+                    index += 1
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self._lock.wait(remaining)
 
     def mark(self) -> Tuple[int, int]:
         """Return the counts of clouds and estimates received so far (for ``since=``)."""
@@ -417,6 +461,16 @@ class RosClient:
             raise TimeoutError(f'service {client.srv_name} did not answer')
         return future.result()
 
+    def change_state(self, transition_id: int) -> bool:
+        """Request a lifecycle transition (lifecycle_msgs/Transition id); return its success."""
+        request = ChangeState.Request()
+        request.transition.id = transition_id
+        return bool(self._call(self.change_state_client, request, timeout=20.0).success)
+
+    def get_state(self) -> str:
+        """Return the node's lifecycle state label."""
+        return str(self._call(self.get_state_client, GetState.Request()).current_state.label)
+
     def reset(self) -> Trigger.Response:
         return self._call(self.reset_client, Trigger.Request())
 
@@ -441,6 +495,21 @@ class RosClient:
         request.names = [name.replace('__', '.') for name in names]
         values = self._call(self.get_client, request).values
         return [_value(value) for value in values]
+
+
+def status_values(status: DiagnosticStatus) -> Dict[str, str]:
+    """Return the key-values of a diagnostic status as a dict."""
+    return {pair.key: pair.value for pair in status.values}
+
+
+def wait_until(condition: Callable[[], bool], timeout: float = 10.0) -> bool:
+    """Poll ``condition`` every 50 ms until it holds (True) or ``timeout`` s passed (False)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.05)
+    return condition()
 
 
 def _quaternion(yaw: float) -> Tuple[float, float, float, float]:

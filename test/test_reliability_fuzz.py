@@ -7,10 +7,10 @@ deserialisation step, then :class:`~motion_model_ros.handling.MessageHandler`: c
 :class:`fuzz_messages.MessageFuzzer`: good and spoiled odometry, commands and initial poses,
 timer ticks, resets, clock jumps and malformed CDR bytes. After every event the particles
 must be finite and as many as configured, every cloud the node would publish must encode, no
-event may take long (a hang is a failure), and the warnings must be exactly one line when a kind
-starts and one when a repeating kind stops. A good trajectory after the abuse must still move the cloud. Parameter
-sets are fuzzed the same way: an invalid set is refused whole, a valid one is taken exactly
-and works at the next update.
+event may take long (a hang is a failure), and the warnings must be exactly one line when a
+kind starts and one when a repeating kind stops. A good trajectory after the abuse must still
+move the cloud. Parameter sets are fuzzed the same way: an invalid set is refused whole, a
+valid one is taken exactly and works at the next update.
 """
 
 import math
@@ -67,9 +67,8 @@ class Pipeline:
     The node's input path without rclpy: its raw-bytes step, then its own MessageHandler.
 
     ``now`` is the node clock (s; it may jump back like a looped /clock); ``wall`` is the
-    monotonic clock of the warning log, checked
-once a second of it (as the node's diagnostics timer does). Every cloud the node would publish is encoded as
-    the node encodes it.
+    monotonic clock of the warning log, checked once a second of it (as the node's diagnostics
+    timer does). Every cloud the node would publish is encoded as the node encodes it.
     """
 
     def __init__(self, config: PredictorConfig, now: float) -> None:
