@@ -1,6 +1,5 @@
 """
-Over real DDS: /diagnostics, warnings that log at start and stop, late joiners, the start of
-the velocity model, and parameter names the node refuses.
+Diagnostics, warnings, late joiners, the velocity start and parameter names, over real DDS.
 
 * ``/diagnostics`` at 1 Hz carries the lifecycle state, rates, counts, warnings by kind, the
   last update latency and the particle count; a repeating warning makes it WARN.
