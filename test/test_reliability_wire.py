@@ -30,6 +30,8 @@ from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.serialization import deserialize_message, serialize_message
 from ros_harness import NodeProcess, RosClient
 
+from motion_model_ros.ros.diagnostics import QUIET_PERIOD
+
 pytestmark = pytest.mark.ros
 
 MESSAGES = 300  # typed messages per node
@@ -43,7 +45,8 @@ NODES = {
     'vel': {**COMMON, 'model': 'velocity', 'cmd_vel_stamped': True, 'update_rate': 50.0},
 }
 RCLError = rclpy_implementation.RCLError
-REPORT = re.compile(r'\[(\w+); (further ones at most every|(\d+) more since)')
+# a kind's log lines: when it starts, and when it stopped (after repeating)
+REPORT = re.compile(r'\[(\w+)(?:; further ones counted in /diagnostics|\] (stopped): )')
 
 
 @pytest.fixture(scope='module')
@@ -58,13 +61,13 @@ def nodes():
 
 
 def _reports(output):
-    """Return ``{kind: [first reports, repeated reports]}`` from the node's log."""
+    """Return ``{kind: [start lines, stop lines]}`` from the node's log."""
     reports = {}
     for line in output.splitlines():
         match = REPORT.search(line)
         if match:
             counts = reports.setdefault(match.group(1), [0, 0])
-            counts[0 if match.group(3) is None else 1] += 1
+            counts[0 if match.group(2) is None else 1] += 1
     return reports
 
 
@@ -177,9 +180,10 @@ def test_fuzzed_wire_input(nodes, name):
         if name == 'vel':
             expected.add('control_too_large')
         assert expected <= set(reports), (sorted(reports), node.output[-3000:])
-        for kind, (first, repeated) in reports.items():
-            assert first == 1, (kind, node.output)  # once per kind ...
-            assert repeated <= elapsed // 10 + 1, (kind, node.output)  # ... then throttled
+        for kind, (starts, stops) in reports.items():
+            # one line when a kind starts, one when it stops: a new start only after a stop
+            assert 1 <= starts <= stops + 1 and stops <= starts, (kind, node.output)
+            assert starts <= elapsed // QUIET_PERIOD + 1, (kind, node.output)
         assert 'Traceback' not in node.output
     finally:
         client.close()

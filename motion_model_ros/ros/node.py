@@ -529,6 +529,9 @@ class MotionModelNode(LifecycleNode):
                 self._stats['clouds_published'] += 1
         else:
             self._stats['clouds_skipped_no_subscriber'] += 1
+        # the cloud is out: the next update's noise may be drawn on the other core while the
+        # estimate is computed here (the handler's own start is then a no-op)
+        self._engine.start_prefetch()
         # every update, as AMCL's amcl_pose: the transient-local history stays current
         self._publish_estimate(stamp)
         if self._receipt is not None:
