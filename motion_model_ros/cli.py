@@ -15,20 +15,21 @@ code  meaning
       (or, for a recording, closed and kept)
 ====  ======================================================================================
 
-The node (``motion_model_node``) is a ROS node, not a tool: it exits 0 on Ctrl-C or SIGTERM and
-1 when its start-up parameters are invalid (logged as a fatal error by rclpy's logger).
+The node (``motion_model_node``) is a ROS node, not a tool: it exits 0 on Ctrl-C or SIGTERM,
+however many arrive (:class:`StopSignals`), and 1 when its start-up parameters are invalid
+under ``autostart`` (logged as a fatal error by its logger).
 """
 
 import os
 import signal
 import sys
 import threading
-from typing import Any, Callable, Dict, Optional
+from typing import Any, Callable, Dict, List, Optional
 
 from .errors import one_line, ToolError
 
-__all__ = ['EXIT_INTERNAL', 'EXIT_INTERRUPTED', 'EXIT_OK', 'EXIT_USAGE', 'ToolError',
-           'install_signal_handlers', 'one_line', 'run_tool']
+__all__ = ['EXIT_INTERNAL', 'EXIT_INTERRUPTED', 'EXIT_OK', 'EXIT_USAGE', 'StopSignals',
+           'ToolError', 'install_signal_handlers', 'one_line', 'run_tool']
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -86,3 +87,36 @@ def run_tool(prog: str, body: Callable[[], int], interrupted: str = 'interrupted
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+class StopSignals:
+    """
+    SIGINT and SIGTERM request a clean stop, however often they come, and never raise.
+
+    The node's convention (not a tool's: those raise KeyboardInterrupt, see
+    :func:`install_signal_handlers`). Installed before ``rclpy.init``: rclpy's own handlers
+    (which shut the context down, ending the spin) call these after theirs; once the spin
+    ended, both signals are ignored. So Ctrl-C in a terminal plus the SIGINT that
+    ``ros2 launch`` forwards, or a signal during start-up or shutdown, end the process with
+    exit code 0 and no traceback.
+    """
+
+    def __init__(self) -> None:
+        self.received: List[int] = []
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self.received.append(signum)
+
+    def ignore_further(self) -> None:
+        """Ignore both signals from now on."""
+        # SIG_IGN, not a Python handler: finalisation resets those to the default, under
+        # which a late signal still kills the process (exit code -2)
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
+
+    @property
+    def requested(self) -> bool:
+        """Get whether a stop was requested."""
+        return bool(self.received)

@@ -652,7 +652,9 @@ def test_stamped_commands_and_missing_stamps(bags, tmp_path):
     values = {**SEEDED, 'model': 'velocity'}
     reference = run_offline(bags['sqlite3'], tmp_path / 'reference', values)
     stats = run_offline(source, tmp_path / 'stamped', {**values, 'cmd_vel_stamped': True})
-    assert stats.warnings == {'zero_stamp': 400}
+    # the bag's first command comes before its first odometry pose, the cloud's anchor
+    assert reference.warnings == {'waiting_for_anchor': 1}
+    assert stats.warnings == {'zero_stamp': 400, 'waiting_for_anchor': 1}
     assert stats.clouds == reference.clouds
     assert bag_messages(tmp_path / 'stamped') == bag_messages(tmp_path / 'reference')
     with pytest.raises(OfflineError, match='the node subscribes geometry_msgs/msg/Twist'):

@@ -39,7 +39,7 @@ class MessageHandler:
     :param publish: called with the stamp of a cloud to publish (the particles as they are at
         the call).
     :param warn: called with ``(kind, detail)`` of a rejected or unusual input (the node's
-        throttled warnings).
+        :class:`~motion_model_ros.ros.diagnostics.WarningLog`).
     :param info: called with an informational log line.
     :param defer_prefetch: set the engine's ``defer_prefetch``: the next update's noise is
         drawn only after :meth:`handle` has requested the cloud
@@ -63,8 +63,8 @@ class MessageHandler:
         self.updates = 0  # motion updates applied
 
     def start(self) -> None:
-        """Publish the initial cloud unless it waits for the first odometry pose."""
-        if not self.engine.config.initial_pose_from_odom:
+        """Publish the initial cloud unless it waits for its anchor (the first odometry pose)."""
+        if self.engine.anchored:
             self.publish(self.now()[1])  # transient local: late joiners get the estimate
 
     def odometry(self, msg: Any) -> None:

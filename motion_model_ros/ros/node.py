@@ -38,7 +38,6 @@ Run with ``ros2 run motion_model_ros motion_model_node --ros-args --params-file 
 
 import functools
 import math
-import signal
 import sys
 import time
 import traceback
@@ -47,9 +46,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
-from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import (PublisherEventCallbacks, QoSPublisherMatchedInfo,
@@ -64,12 +61,14 @@ from std_srvs.srv import Trigger
 
 from . import diagnostics
 from .. import params
+from ..cli import StopSignals
 from ..engine.config import PredictorConfig
 from ..engine.predictor import MotionPredictor
 from .handling import encode_cloud, encode_estimate, MessageHandler
 from .interface import (CLOUD, CMD_VEL, CMD_VEL_STAMPED, DIAGNOSTICS, INITIALPOSE, NODE_NAME,
                         ODOM, POSE_ESTIMATE, qos_profile, RESET_SERVICE)
 from .messages import NS, Stamp
+from .parameters import descriptor, GuardedParameterServices
 
 #: Seconds between two /diagnostics reports (also when repeating warnings are found stopped).
 DIAGNOSTICS_PERIOD = 1.0
@@ -77,19 +76,6 @@ DIAGNOSTICS_PERIOD = 1.0
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
 ERROR = TransitionCallbackReturn.ERROR
-
-
-def _descriptor(spec: params.ParameterSpec) -> ParameterDescriptor:
-    descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
-    if spec.choices:
-        descriptor.additional_constraints = 'one of: ' + ', '.join(spec.choices)
-    if spec.kind is float and spec.low is not None:
-        descriptor.floating_point_range = [FloatingPointRange(
-            from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
-    elif spec.kind is int and spec.low is not None:
-        descriptor.integer_range = [IntegerRange(
-            from_value=int(spec.low), to_value=int(spec.high), step=0)]
-    return descriptor
 
 
 def _transition(method: Callable[..., TransitionCallbackReturn]) -> Callable[..., Any]:
@@ -105,7 +91,7 @@ def _transition(method: Callable[..., TransitionCallbackReturn]) -> Callable[...
     return wrapper
 
 
-class MotionModelNode(LifecycleNode):
+class MotionModelNode(GuardedParameterServices, LifecycleNode):
     """Particle prediction node: odometry / cmd_vel in, particlecloud / pose_estimate out."""
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
@@ -321,7 +307,7 @@ class MotionModelNode(LifecycleNode):
                     and override.type_ == Parameter.Type.INTEGER):
                 overrides[spec.name] = Parameter(spec.name, value=float(override.value))
             try:
-                self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+                self.declare_parameter(spec.name, spec.default, descriptor(spec))
             except ParameterException as error:  # each reported, the rest still declared
                 errors.append(f'{spec.name}: {error}')
         if errors:
@@ -332,66 +318,11 @@ class MotionModelNode(LifecycleNode):
         values = self._parameter_values()
         return values, params.config_from_parameters(values)
 
-    def _guard_parameter_services(self) -> None:
-        # rclpy's parameter services convert requests with Parameter.from_parameter_msg, which
-        # raises on an unknown type code: one malformed request from any peer would leave the
-        # executor with the exception and stop the node. They also let a parameter named ''
-        # through undeclared. Same behaviour otherwise.
-        handlers = {SetParameters: self._on_set_parameters,
-                    SetParametersAtomically: self._on_set_parameters_atomically}
-        for service in self.services:  # rclpy's: named '<node name>/set_parameters...'
-            if service.srv_type in handlers:
-                service.callback = handlers[service.srv_type]
-
-    def _parameters_of(self, messages: Sequence[Any]) -> List[Parameter]:
-        undeclared = [message.name for message in messages
-                      if not message.name or not self.has_parameter(message.name)]
-        if undeclared:
-            raise ParameterException(
-                'parameter not declared: ' + ', '.join(repr(name) for name in undeclared)
-                + ' (this node declares every parameter it has; an empty name is invalid)',
-                undeclared)
-        try:
-            return [Parameter.from_parameter_msg(message) for message in messages]
-        except (ValueError, TypeError) as error:
-            self._warnings.warn('invalid_parameter_request', str(error))
-            raise
-
-    def _on_set_parameters(self, request: SetParameters.Request,
-                           response: SetParameters.Response) -> SetParameters.Response:
-        for message in request.parameters:  # one by one, as rclpy's own service does
-            try:
-                result = self.set_parameters_atomically(self._parameters_of([message]))
-            except (ParameterException, ValueError, TypeError) as error:
-                result = SetParametersResult(successful=False, reason=str(error))
-            response.results.append(result)
-        return response
-
-    def _on_set_parameters_atomically(
-            self, request: SetParametersAtomically.Request,
-            response: SetParametersAtomically.Response) -> SetParametersAtomically.Response:
-        try:  # all or nothing: one undeclared or malformed entry refuses the whole request
-            response.result = self.set_parameters_atomically(
-                self._parameters_of(request.parameters))
-        except (ParameterException, ValueError, TypeError) as error:
-            response.result = SetParametersResult(successful=False, reason=str(error))
-        return response
-
     def _parameter_values(self, changes: Sequence[Parameter] = ()) -> Dict[str, Any]:
         values = {spec.name: self.get_parameter(spec.name).value
                   for spec in params.PARAMETERS}
         values.update({p.name: p.value for p in changes if p.name in values})
         return values
-
-    def _coerce_parameters(self, parameters: List[Parameter]) -> List[Parameter]:
-        coerced = []
-        for parameter in parameters:
-            spec = params.PARAMETER_SPECS.get(parameter.name)
-            if (spec is not None and spec.kind is float
-                    and parameter.type_ == Parameter.Type.INTEGER):
-                parameter = Parameter(parameter.name, value=float(parameter.value))
-            coerced.append(parameter)
-        return coerced
 
     def _check_parameters(self, parameters: List[Parameter]) -> SetParametersResult:
         # Validate the node's whole candidate configuration, not each value alone; before
@@ -424,6 +355,9 @@ class MotionModelNode(LifecycleNode):
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{name}={value!r}' for name, value in changed.items()))
 
+    def _warn(self, kind: str, detail: str) -> None:
+        self._warnings.warn(kind, detail)
+
     # --- time ------------------------------------------------------------------------------
 
     def _now(self) -> Tuple[float, Stamp]:
@@ -444,6 +378,7 @@ class MotionModelNode(LifecycleNode):
         self._received.setdefault(topic, 0)
 
         def on_bytes(data: bytes) -> None:
+            receipt = time.perf_counter()
             self._received[topic] += 1
             try:
                 msg = deserialize_message(data, msg_type)
@@ -451,7 +386,7 @@ class MotionModelNode(LifecycleNode):
                 self._warnings.warn('malformed_message', f"on '{topic}', {len(data)} bytes: "
                                     f'{str(error).split(", at ")[0]}')
                 return
-            self._receipt = time.perf_counter()
+            self._receipt = receipt
             try:
                 handler(msg)
             finally:
@@ -637,40 +572,9 @@ class MotionModelNode(LifecycleNode):
         self.destroy_node()
 
 
-class _StopSignals:
-    """
-    SIGINT and SIGTERM request a clean stop, however often they come, and never raise.
-
-    Installed before ``rclpy.init``: rclpy's own handlers (which shut the context down, ending
-    the spin) call these after theirs; once the spin ended, both signals are ignored. So
-    Ctrl-C in a terminal plus the SIGINT that ``ros2 launch`` forwards, or a signal during
-    start-up or shutdown, end the process with exit code 0 and no traceback.
-    """
-
-    def __init__(self) -> None:
-        self.received: List[int] = []
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, self._on_signal)
-
-    def _on_signal(self, signum: int, frame: Any) -> None:
-        self.received.append(signum)
-
-    def ignore_further(self) -> None:
-        """Ignore both signals from now on."""
-        # SIG_IGN, not a Python handler: finalisation resets those to the default, under
-        # which a late signal still kills the process (exit code -2)
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, signal.SIG_IGN)
-
-    @property
-    def requested(self) -> bool:
-        """Whether a stop was requested."""
-        return bool(self.received)
-
-
 def main(args: Optional[Sequence[str]] = None) -> int:
     """Run the node until Ctrl-C or SIGTERM; return the process exit code."""
-    stop = _StopSignals()
+    stop = StopSignals()
     rclpy.init(args=args)
     node = None
     code = 0
