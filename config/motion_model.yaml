@@ -68,7 +68,8 @@
       yy: 0.25
       aa: 0.0685
     # Centre the initial cloud (and ~/reset) on the latest odometry pose instead of
-    # initial_pose.
+    # initial_pose; until the first one the cloud waits (no velocity command moves it,
+    # nothing is published).
     initial_pose_from_odom: true
 
     # read-only. Seed of the random generator; negative = fresh entropy on every start.

@@ -16,4 +16,6 @@
     cmd_vel_timeout: 0.5  # s: an older command counts as a stop
     cmd_vel_stamped: false  # true: geometry_msgs/TwistStamped on cmd_vel
     num_particles: 2000
-    initial_pose_from_odom: true  # start the cloud at the first odometry pose
+    # start the cloud at the first odometry pose; commands before it are ignored. A robot
+    # without odometry sets false: the cloud starts at initial_pose at once.
+    initial_pose_from_odom: true

@@ -139,7 +139,8 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
                   'Variance of yaw of the initial cloud (rad^2).', 0.0, 100.0),
     ParameterSpec('initial_pose_from_odom', _DEFAULT.initial_pose_from_odom,
                   'Centre the initial cloud (and ~/reset) on the latest odometry pose instead '
-                  'of initial_pose.'),
+                  'of initial_pose; until the first one the cloud waits (no velocity command '
+                  'moves it, nothing is published).'),
     ParameterSpec('random_seed', _DEFAULT.random_seed,
                   'Seed of the random generator; negative = fresh entropy on every start.',
                   read_only=True),
