@@ -31,6 +31,9 @@ SKIPPED: Dict[str, str] = {
                        'test_demo.py runs',
     'cd ~/ros2_ws/src': 'needs a ROS 2 install (rosdep, colcon, ros2 run); '
                         'test_colcon_build.py builds and starts the package with colcon',
+    'ros2 launch motion_model_ros': 'needs ros2 launch (not on PyPI); test_launch_files.py '
+                                    'checks the launch files statically (they were run with '
+                                    'ros2 launch from a ROS command line built from source)',
     '.venv/bin/python benchmarks/run_all.py': (
         'the full run takes about 6 minutes and rewrites benchmarks/results.md; --quick still '
         'runs the DDS scenarios (shorter): minutes of a loaded machine, too long for a test'),

@@ -6,7 +6,8 @@ declare the same documented arguments with the same defaults, start the installe
 ``motion_model_node`` of this package with the installed ``config/odometry.yaml`` by default,
 pass every argument on (parameters, namespace, name, log level, remappings), and setup.py
 installs them under ``share/motion_model_ros/launch`` next to the parameter files. They were
-run for real with ``ros2 launch`` from a ROS command line built from source (see the README).
+run for real with ``ros2 launch`` from a ROS command line built from source (ros2cli, launch
+and launch_ros on the ROS 2 Jazzy wheels), outside this test suite.
 """
 
 import ast
