@@ -11,7 +11,9 @@ domain. It must be imported before anything that imports rclpy.
 
 from dataclasses import asdict, dataclass, field
 import math
+import atexit
 import os
+import shutil
 import platform
 import statistics
 import sys
@@ -41,7 +43,10 @@ def setup_ros_environment() -> Dict[str, str]:
         os.environ[CLAIMED_DOMAIN] = str(domain_id)
     dds_domain.set_local_dds_environment(domain_id)
     if not os.environ.get('MOTION_MODEL_BENCH_LOG_DIR'):
-        os.environ['MOTION_MODEL_BENCH_LOG_DIR'] = tempfile.mkdtemp(prefix='motion_model_bench_')
+        # made by the first benchmark process, removed when it exits (its children inherit it)
+        log_dir = tempfile.mkdtemp(prefix='motion_model_bench_')
+        atexit.register(shutil.rmtree, log_dir, ignore_errors=True)
+        os.environ['MOTION_MODEL_BENCH_LOG_DIR'] = log_dir
     os.environ['ROS_LOG_DIR'] = os.environ['MOTION_MODEL_BENCH_LOG_DIR']
     # The project runs with field checks on; they slow the message-object baseline down.
     os.environ.setdefault('ROS_PYTHON_CHECK_FIELDS', '1')

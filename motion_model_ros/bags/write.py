@@ -63,8 +63,8 @@ def check_new_bag(out: PathLike, *, overwrite: bool = False, inputs: Sequence[Pa
         ``--overwrite``).
     :raises BagExistsError: ``out`` exists and ``overwrite`` is false, or it is no rosbag2
         directory (never replaced).
-    :raises BagError: ``out`` is an input or inside one, or its parent directory does not
-        exist.
+    :raises BagError: ``out`` is an input or inside one. A missing parent directory is no error:
+        the writer creates it, as rosbag2 does.
     """
     target = Path(out)
     for bag in map(Path, inputs):
@@ -81,8 +81,8 @@ def check_new_bag(out: PathLike, *, overwrite: bool = False, inputs: Sequence[Pa
         if any(target.iterdir()) and not (target / 'metadata.yaml').exists():
             raise BagExistsError(f'{str(target)!r} exists and is not a rosbag2 directory; '
                                  'not replacing it')
-    if not target.parent.is_dir():
-        raise BagError(f'parent directory of output bag {str(target)!r} does not exist')
+    if target.parent.exists() and not target.parent.is_dir():
+        raise BagError(f'parent of output bag {str(target)!r} is not a directory')
 
 
 @dataclass(frozen=True)
@@ -121,6 +121,7 @@ class BagWriter:
         self.written = 0
         self._writer: Any = None
         try:
+            self.partial.parent.mkdir(parents=True, exist_ok=True)
             self.partial.mkdir()
             store = get_typestore(Stores.ROS2_JAZZY)
             writer = Writer(self.partial / f'{self.out.name}_0', version=Writer.VERSION_LATEST,

@@ -581,6 +581,11 @@ def _empty_dir(path):
     return path
 
 
+def _file(path):
+    path.write_text('')
+    return path
+
+
 def _empty_odom_bag(path):
     with Writer(path, version=Writer.VERSION_LATEST) as writer:
         writer.add_connection('/odom', 'nav_msgs/msg/Odometry', typestore=STORE)
@@ -605,7 +610,7 @@ def _empty_odom_bag(path):
     ('odom_without_messages', 'odometry topic /odom has no messages'),
     ('unknown_type', "odometry topic /odom has type mystery_msgs/msg/Widget"),
     ('missing_cmd_vel', 'needs /no_cmd, which is not in the bag'),
-    ('output_parent_missing', 'parent directory of output bag'),
+    ('output_parent_not_a_directory', 'is not a directory'),
     ('output_is_input', 'is the input bag'),
 ])
 def test_errors_exit_2_with_one_line(bags, tmp_path, case, expected):
@@ -623,7 +628,7 @@ def test_errors_exit_2_with_one_line(bags, tmp_path, case, expected):
         'unknown_type': lambda: [unknown_type_bag(tmp_path / 'b'), out],
         'missing_cmd_vel': lambda: [bags['sqlite3'], out, '-p', 'model:=velocity',
                                     '--cmd-vel-topic', '/no_cmd'],
-        'output_parent_missing': lambda: [bags['sqlite3'], tmp_path / 'no' / 'out'],
+        'output_parent_not_a_directory': lambda: [bags['sqlite3'], _file(tmp_path / 'f') / 'out'],
         'output_is_input': lambda: [bags['sqlite3'], bags['sqlite3'], '--overwrite'],
     }[case]()
     result = run_cli(*args)

@@ -81,9 +81,14 @@ def test_overwrite_replaces_only_a_bag_and_only_when_complete(tmp_path):
     assert (precious / 'todo.txt').read_text() == 'keep me'
 
 
-def test_bad_storage_and_missing_parent(tmp_path):
+def test_bad_storage_and_parents(tmp_path):
     with pytest.raises(StorageError, match="unknown storage 'rosbag1' \\(use sqlite3 or mcap\\)"):
         BagWriter(tmp_path / 'x', TOPICS, 'rosbag1')
-    with pytest.raises(BagError, match='parent directory of output bag'):
-        ThreadedBagWriter(tmp_path / 'no' / 'x', TOPICS)
     assert list(tmp_path.iterdir()) == []
+    (tmp_path / 'file').write_text('')
+    with pytest.raises(BagError, match='parent of output bag .* is not a directory'):
+        ThreadedBagWriter(tmp_path / 'file' / 'x', TOPICS)
+    # a missing parent is created, as rosbag2 does
+    ThreadedBagWriter(tmp_path / 'new' / 'deeper' / 'x', TOPICS).close()
+    assert sorted(p.name for p in (tmp_path / 'new' / 'deeper' / 'x').iterdir()) == \
+        ['metadata.yaml', 'x_0.db3']
