@@ -9,12 +9,12 @@ so that the working tree is measured. Benchmark processes started by a benchmark
 domain. It must be imported before anything that imports rclpy.
 """
 
+import atexit
 from dataclasses import asdict, dataclass, field
 import math
-import atexit
 import os
-import shutil
 import platform
+import shutil
 import statistics
 import sys
 import tempfile
