@@ -29,7 +29,7 @@ import json
 import math
 from pathlib import Path
 import sys
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -37,6 +37,8 @@ from .angles import yaw_from_quaternion
 from .calibration import (CalibrationError, CalibrationResult, CalibrationSettings, KINDS,
                           NAV2_DEFAULT_ALPHA, parameter_yaml, PoseStream, VelocityStream)
 from .calibration import calibrate_odometry, calibrate_velocity
+from .calibration_keyframes import calibrate_keyframes
+from .calibration_readers import detect_format, LOG_FORMATS, read_carmen, read_mrclam
 
 POSE_TYPES = ('nav_msgs/msg/Odometry', 'geometry_msgs/msg/PoseStamped',
               'geometry_msgs/msg/PoseWithCovarianceStamped', 'geometry_msgs/msg/TransformStamped')
@@ -206,6 +208,32 @@ def read_csv(path: str) -> Dict[str, object]:
     return streams
 
 
+def read_log(path: str, log_format: str, models: Sequence[str],
+             requested: str) -> Tuple[Dict[str, object], str]:
+    """
+    Read a public log (see :mod:`motion_model_ros.calibration_readers`).
+
+    :return: ``(streams, description)``: ``{'keyframes': KeyframeIntervals}`` for a CARMEN log
+        (odometry model), ``{'cmd': VelocityStream, 'reference': PoseStream}`` for MRCLAM
+        (velocity model).
+    """
+    if log_format == 'auto':
+        log_format = detect_format(path)
+    if log_format == 'carmen':
+        if requested == 'velocity':
+            raise InputError(f'{path}: a CARMEN log has no velocity commands; use '
+                             '--model odometry')
+        keyframes = read_carmen(path)
+        return {'keyframes': keyframes}, (f'CARMEN log {path}: {keyframes.keyframes} '
+                                          f'keyframes, {len(keyframes)} intervals')
+    if requested == 'odometry':
+        raise InputError(f'{path}: MRCLAM has commanded velocities, no odometry poses; use '
+                         '--model velocity')
+    commands, reference, paths = read_mrclam(path)
+    return {'cmd': commands, 'reference': reference}, \
+        f'MRCLAM {paths["odometry"]} (commands), {paths["groundtruth"]} (Vicon)'
+
+
 # --- output -----------------------------------------------------------------------------------
 
 def result_to_dict(result: CalibrationResult) -> dict:
@@ -350,6 +378,11 @@ def build_parser() -> argparse.ArgumentParser:
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument('--bag', help='rosbag2 directory (sqlite3 or mcap)')
     source.add_argument('--csv', help='CSV file (see the epilog for the columns)')
+    source.add_argument('--log', help='a public log: a corrected CARMEN log (*.log[.gz], '
+                        'odometry model on its keyframe intervals) or an MRCLAM robot '
+                        '(RobotN_Odometry.dat or RobotN_Groundtruth.dat, velocity model)')
+    parser.add_argument('--format', choices=('auto',) + LOG_FORMATS, default='auto',
+                        help='format of --log (default: from its name or first line)')
     parser.add_argument('--odom-topic', default='/odom', help='nav_msgs/Odometry topic')
     parser.add_argument('--reference-topic', default='/ground_truth',
                         help='reference poses: PoseStamped, PoseWithCovarianceStamped, '
@@ -431,15 +464,17 @@ def run(args: argparse.Namespace, out=None) -> int:
                            need_cmd=need_cmd)
         source = f'bag {args.bag}: odometry {args.odom_topic}, reference ' \
                  f'{args.reference_topic}' + (f', commands {args.cmd_topic}' if need_cmd else '')
+    elif args.log:
+        streams, source = read_log(args.log, args.format, models, args.model)
     else:
         streams = read_csv(args.csv)
         source = f'CSV {args.csv}'
     velocities = streams.get('twist') if args.velocity_source == 'odom' else streams.get('cmd')
-    if args.csv and args.velocity_source == 'odom':
+    if (args.csv or args.log) and args.velocity_source == 'odom':
         velocities = streams.get('cmd')  # the CSV's v, omega are whatever was measured
     available = []
     for model in models:
-        if model == 'odometry' and 'odom' not in streams:
+        if model == 'odometry' and 'odom' not in streams and 'keyframes' not in streams:
             if args.model != 'both':
                 raise InputError('the odometry model needs odometry poses '
                                  '(--odom-topic / odom_x, odom_y, odom_yaw columns)')
@@ -461,7 +496,9 @@ def run(args: argparse.Namespace, out=None) -> int:
     for model in available:
         for distribution in distributions:
             settings = _settings(args, distribution)
-            if model == 'odometry':
+            if model == 'odometry' and 'keyframes' in streams:
+                result = calibrate_keyframes(streams['keyframes'], settings)
+            elif model == 'odometry':
                 result = calibrate_odometry(streams['odom'], streams['reference'], settings)
             else:
                 result = calibrate_velocity(velocities, streams['reference'], settings)

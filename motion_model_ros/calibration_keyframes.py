@@ -1,0 +1,158 @@
+"""
+Calibration of the odometry model from pre-cut keyframe intervals (a SLAM log).
+
+A keyframe log (:func:`~motion_model_ros.calibration_readers.read_carmen`) gives the reference
+only at its keyframes, so the intervals are the keyframe intervals, not the node's update gates:
+every one is used (none is merged, split or dropped for being short; the outlier component and
+the estimated reference noise take care of the ill-conditioned ones). The alphas then describe
+motions of the keyframes' size (the noise is not rate-invariant: a node with much smaller gates
+needs another calibration). Reference-side systematic errors (the lever arm of the laser and a
+heading offset) are estimated and, under ``reference_correction='auto'``, removed from the
+reference poses when significant.
+"""
+
+from collections import Counter
+import math
+import time
+from typing import Dict, Optional, Tuple
+
+import numpy as np
+
+from .angles import wrap_angle
+from .calibration import (_finish, _decide_corrections, _rest_offsets, _still, CalibrationError,
+                          CalibrationResult, CalibrationSettings, classify_motion,
+                          estimate_systematic_errors, odometry_problem, se2_relative)
+from .calibration_readers import KeyframeIntervals
+
+#: Odometry that moved less than this (m, rad) over an interval stood still: its reference
+#: motion measures the reference's own noise.
+REST_MOTION = 1e-4
+
+
+def correct_poses(poses: np.ndarray, heading_offset: float = 0.0,
+                  lever_arm: Tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """
+    Map reference poses ``(n, 3)`` back to the robot's frame (as ``correct_reference``).
+
+    The reference measures a point at ``lever_arm`` (m, robot frame) with heading
+    ``robot + heading_offset`` (rad): ``theta = theta_ref - phi``, ``p = p_ref - R(theta) l``.
+    """
+    poses = np.array(poses, dtype=np.float64)
+    theta = wrap_angle(poses[:, 2] - heading_offset)
+    c, s = np.cos(theta), np.sin(theta)
+    poses[:, 0] -= c * lever_arm[0] - s * lever_arm[1]
+    poses[:, 1] -= s * lever_arm[0] + c * lever_arm[1]
+    poses[:, 2] = theta
+    return poses
+
+
+def keyframe_rest_noise(intervals: KeyframeIntervals) -> Tuple[float, float, int]:
+    """
+    Estimate the reference noise from the intervals in which the odometry stood still.
+
+    :return: ``(position sd m per axis, heading sd rad, intervals used)``; each end carries
+        independent noise, so a displacement has variance ``2 sd^2`` (median based, NaN with
+        fewer than 10 such intervals).
+    """
+    motion = intervals.odometry_motion
+    rest = np.all(np.abs(motion) < REST_MOTION, axis=1)
+    count = int(np.count_nonzero(rest))
+    if count < 10:
+        return math.nan, math.nan, count
+    moved = intervals.reference_motion[rest]
+    position = np.concatenate([moved[:, 0], moved[:, 1]])
+    return (float(1.4826 * np.median(np.abs(position)) / math.sqrt(2.0)),
+            float(1.4826 * np.median(np.abs(moved[:, 2])) / math.sqrt(2.0)), count)
+
+
+def keyframe_durations(intervals: KeyframeIntervals) -> Tuple[np.ndarray, Dict[str, int]]:
+    """
+    Return each interval's duration (s) for classifying its kind, and notes.
+
+    Stamps printed too coarsely to resolve a keyframe interval (``1.13486e+09`` in the CSAIL
+    log: a resolution of 10^4 s) or going backwards are useless; such intervals get 1 s, which
+    turns the kinds' speed thresholds into distances (``still_speed`` m, ``still_turn_rate``
+    rad).
+    """
+    durations = intervals.durations.astype(np.float64)
+    notes: Dict[str, int] = {}
+    bad = ~np.isfinite(durations) | (durations <= 0.0) | (durations > 3600.0)
+    if np.any(bad):
+        notes['keyframe_stamps_unresolved'] = int(np.count_nonzero(bad))
+    return np.where(bad, 1.0, durations), notes
+
+
+def calibrate_keyframes(intervals: KeyframeIntervals,
+                        settings: Optional[CalibrationSettings] = None) -> CalibrationResult:
+    """
+    Calibrate the odometry model's alpha1..alpha4 on every keyframe interval of a SLAM log.
+
+    ``settings``: ``distribution``, ``min_translation``, ``fold_reverse``,
+    ``reference_min_translation``, ``reference_correction``, ``correct_scale``, ``robust``,
+    ``max_outlier_fraction``, ``reference_jitter``, ``folds``, ``block_length`` and the kinds'
+    thresholds apply; the gates, jump limits, reference gap and time offset do not (the log
+    is cut already, and odometry and reference share the keyframes' stamps). An interval is
+    never dropped: ``ill_conditioned`` is ignored.
+    """
+    settings = (settings or CalibrationSettings()).validate()
+    began = time.perf_counter()
+    timing: Dict[str, float] = {}
+    n = len(intervals)
+    if n == 0:
+        raise CalibrationError('the keyframe log has no intervals')
+    notes = {f'log_{k}': v for k, v in intervals.notes.items()}
+    durations, duration_notes = keyframe_durations(intervals)
+    notes.update(duration_notes)
+    finite = np.all(np.isfinite(intervals.odom_start), axis=1) & \
+        np.all(np.isfinite(intervals.odom_end), axis=1) & \
+        np.all(np.isfinite(intervals.reference_start), axis=1) & \
+        np.all(np.isfinite(intervals.reference_end), axis=1)
+    drops: Counter = Counter()
+    if not np.all(finite):
+        drops['non_finite'] = int(np.count_nonzero(~finite))
+        intervals = intervals.subset(finite)
+        durations = durations[finite]
+    u = np.stack([intervals.odom_start, intervals.odom_end], axis=1)
+    control_delta = se2_relative(u[:, 0], u[:, 1])
+    x_prev, x_t = intervals.reference_start, intervals.reference_end
+    systematic = estimate_systematic_errors(control_delta, se2_relative(x_prev, x_t))
+    corrections = _decide_corrections(systematic, settings)
+    systematic_after = None
+    if corrections:
+        lever = (corrections.get('lever_arm_x', 0.0), corrections.get('lever_arm_y', 0.0))
+        x_prev = correct_poses(x_prev, corrections.get('heading_offset', 0.0), lever)
+        x_t = correct_poses(x_t, corrections.get('heading_offset', 0.0), lever)
+        systematic_after = estimate_systematic_errors(control_delta, se2_relative(x_prev, x_t))
+    corrections['time_offset'] = 0.0
+    if settings.correct_scale:
+        k_t = 1.0 + systematic.translation_scale.value
+        k_r = 1.0 + (systematic.rotation_scale.value
+                     if np.isfinite(systematic.rotation_scale.value) else 0.0)
+        from .calibration import se2_compose
+        control_delta = control_delta * np.array([k_t, k_t, k_r])
+        u = np.stack([u[:, 0], se2_compose(u[:, 0], control_delta)], axis=1)
+        corrections['translation_scale'] = k_t
+        corrections['rotation_scale'] = k_r
+    jitter = settings.reference_jitter
+    if jitter is None:
+        position_sd, _, rest_count = keyframe_rest_noise(intervals)
+        jitter = position_sd if np.isfinite(position_sd) else 0.0
+        notes['reference_noise_rest_intervals'] = rest_count
+    reference_delta = se2_relative(x_prev, x_t)
+    rest = _rest_offsets(control_delta, reference_delta, durations,
+                         _still(control_delta, durations, settings, 0.0),
+                         _still(reference_delta, durations, settings, jitter))
+    problem = odometry_problem(u, x_prev, x_t, min_translation=settings.min_translation,
+                               fold_reverse=settings.fold_reverse,
+                               reference_min_translation=settings.reference_min_translation)
+    control_trans = np.hypot(control_delta[:, 0], control_delta[:, 1])
+    kinds = classify_motion(control_trans, control_delta[:, 2], durations, settings.still_speed,
+                            settings.still_turn_rate, settings.turn_radius)
+    timing['prepare'] = time.perf_counter() - began
+    return _finish('odometry', problem, kinds, settings, drops, intervals_cut=n, notes=notes,
+                   systematic=systematic, systematic_after=systematic_after,
+                   corrections=corrections, time_offset_estimate=(math.nan, math.nan),
+                   reference_jitter=float(jitter), rest=rest, timing=timing)
+
+
+__all__ = ['calibrate_keyframes', 'correct_poses', 'keyframe_durations', 'keyframe_rest_noise']

@@ -1,0 +1,185 @@
+"""Readers of corrected CARMEN logs and UTIAS MRCLAM files: exact values on small files."""
+
+import gzip
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from motion_model_ros.calibration import CalibrationError
+from motion_model_ros.calibration_readers import (detect_format, mrclam_paths, read_carmen,
+                                                  read_mrclam)
+
+# ../shared/data beside the repository; a worktree elsewhere names it in the environment
+SHARED = Path(os.environ.get('MOTION_MODEL_SHARED_DATA',
+                             Path(__file__).resolve().parents[1].parent / 'shared' / 'data'))
+
+
+def flaser(x, y, theta, stamp, readings=3):
+    ranges = ' '.join(['1.5'] * readings)
+    return f'FLASER {readings} {ranges} {x} {y} {theta} {x} {y} {theta} {stamp} host {stamp}'
+
+
+def odom(x, y, theta, stamp):
+    return f'ODOM {x} {y} {theta} 0 0 0 {stamp} host {stamp}'
+
+
+# Three keyframes, the restart rule after each, a second interval without any wheel motion,
+# a reset stamp that is not 0 (as in freiburg-079) and odometry before/after the keyframes.
+CARMEN_LINES = [
+    '# CARMEN log', 'PARAM robot_use_laser on nohost 0',
+    odom(0, 0, 0, 1.0), odom(0.5, 0, 0, 1.5),
+    flaser(0.4, 0.1, 0.05, 1.5), odom(0.4, 0.1, 0.05, 0), 'NEFF 30',
+    odom(0.9, 0.1, 0.05, 2.0), odom(1.4, 0.2, 0.3, 2.5),
+    flaser(1.3, 0.3, 0.25, 2.5), odom(1.3, 0.3, 0.25, 5.36), 'NEFF 29.9',
+    flaser(1.31, 0.29, 0.26, 3.0), odom(1.31, 0.29, 0.26, 0), 'NEFF 29.8',
+    odom(1.31, 0.29, 1.26, 3.5),
+]
+
+
+def write(path, lines, compress=False):
+    text = '\n'.join(lines) + '\n'
+    if compress:
+        with gzip.open(path, 'wt') as handle:
+            handle.write(text)
+    else:
+        path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize('compress', [False, True])
+def test_carmen_keyframe_intervals_follow_the_restart_rule(tmp_path, compress):
+    log = read_carmen(write(tmp_path / 'robot.log', CARMEN_LINES, compress))
+    assert log.keyframes == 3 and len(log) == 2
+    np.testing.assert_array_equal(log.start_stamps, [1.5, 2.5])
+    np.testing.assert_array_equal(log.end_stamps, [2.5, 3.0])
+    # interval 0: from the reset pose after keyframe 0 to the last ODOM before keyframe 1
+    np.testing.assert_array_equal(log.odom_start, [[0.4, 0.1, 0.05], [1.3, 0.3, 0.25]])
+    # interval 1: no ODOM between the reset and the next keyframe: no wheel motion
+    np.testing.assert_array_equal(log.odom_end, [[1.4, 0.2, 0.3], [1.3, 0.3, 0.25]])
+    np.testing.assert_array_equal(log.reference_start, [[0.4, 0.1, 0.05], [1.3, 0.3, 0.25]])
+    np.testing.assert_array_equal(log.reference_end, [[1.3, 0.3, 0.25], [1.31, 0.29, 0.26]])
+    assert log.notes == {'skipped_PARAM': 1, 'skipped_NEFF': 3,
+                         'odometry_before_first_keyframe': 2, 'reset_stamp_not_zero': 1,
+                         'odometry_after_last_keyframe': 1}
+    # the motions in the start frame: odometry (1.0, 0.1) in frame rotated by 0.05
+    c, s = np.cos(0.05), np.sin(0.05)
+    np.testing.assert_allclose(log.odometry_motion[0], [c * 1.0 + s * 0.1, c * 0.1 - s * 1.0,
+                                                        0.25], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(log.odometry_motion[1], [0.0, 0.0, 0.0])
+
+
+def test_carmen_without_reset_uses_continuous_odometry(tmp_path):
+    lines = [odom(0, 0, 0, 1.0), flaser(5, 5, 1, 1.0), odom(1, 0, 0, 2.0),
+             flaser(6, 5, 1, 2.0), odom(2, 0, 0.5, 3.0), flaser(7, 5, 1.5, 3.0)]
+    log = read_carmen(write(tmp_path / 'plain.log', lines))
+    np.testing.assert_array_equal(log.odom_start, [[0, 0, 0], [1, 0, 0]])
+    np.testing.assert_array_equal(log.odom_end, [[1, 0, 0], [2, 0, 0.5]])
+    assert log.notes['keyframes_without_reset'] == 2
+
+
+@pytest.mark.parametrize('lines,message', [
+    ([odom(0, 0, 0, 1)], '0 FLASER keyframe'),
+    ([flaser(0, 0, 0, 1), 'ODOM 1 2 3'], 'ODOM needs'),
+    ([flaser(0, 0, 0, 1), odom('a', 0, 0, 1)], 'not a number'),
+    ([flaser(0, 0, 0, 1), odom('nan', 0, 0, 1)], 'non-finite'),
+    (['FLASER 180 1 2 3'], 'needs at least 189 fields'),
+    (['FLASER x'], 'number of readings'),
+])
+def test_carmen_bad_lines_name_file_and_line(tmp_path, lines, message):
+    path = write(tmp_path / 'bad.log', lines)
+    with pytest.raises(CalibrationError, match=message) as info:
+        read_carmen(path)
+    if 'keyframe' not in message:
+        assert f'{path}:' in str(info.value)
+
+
+def test_carmen_missing_and_truncated_files(tmp_path):
+    with pytest.raises(CalibrationError, match='no such file'):
+        read_carmen(tmp_path / 'missing.log')
+    whole = gzip.compress(('\n'.join(CARMEN_LINES * 50) + '\n').encode())
+    path = tmp_path / 'cut.log.gz'
+    path.write_bytes(whole[:len(whole) // 2])
+    with pytest.raises(CalibrationError, match='truncated|cannot read'):
+        read_carmen(path)
+
+
+def test_mrclam_reads_both_files_from_either_name(tmp_path):
+    header = ['# UTIAS MRCLAM', '# Time [s] ...']
+    write(tmp_path / 'Robot3_Odometry.dat', header + ['10.0 \t 0.1 \t -0.2', '10.01 0.1 0.0',
+                                                      '10.02 0 0'])
+    write(tmp_path / 'Robot3_Groundtruth.dat', header + ['9.9 1.0 2.0 3.0',
+                                                         '10.05 1.1 2.0 -3.2'])
+    for name in ('Robot3_Odometry.dat', 'Robot3_Groundtruth.dat'):
+        commands, reference, paths = read_mrclam(tmp_path / name)
+        np.testing.assert_array_equal(commands.stamps, [10.0, 10.01, 10.02])
+        np.testing.assert_array_equal(commands.velocities, [[0.1, -0.2], [0.1, 0.0], [0, 0]])
+        np.testing.assert_array_equal(reference.stamps, [9.9, 10.05])
+        # yaw wrapped into [-pi, pi)
+        np.testing.assert_allclose(reference.poses, [[1.0, 2.0, 3.0],
+                                                     [1.1, 2.0, -3.2 + 2 * np.pi]], atol=1e-15)
+        assert paths['odometry'].endswith('Robot3_Odometry.dat')
+
+
+def test_mrclam_errors(tmp_path):
+    write(tmp_path / 'Robot1_Odometry.dat', ['1 2 3'])
+    with pytest.raises(CalibrationError, match='Groundtruth.dat: no such file'):
+        read_mrclam(tmp_path / 'Robot1_Odometry.dat')
+    write(tmp_path / 'Robot1_Groundtruth.dat', ['1 2 3'])
+    with pytest.raises(CalibrationError, match='Groundtruth.dat:1: expected 4 columns, got 3'):
+        read_mrclam(tmp_path / 'Robot1_Odometry.dat')
+    write(tmp_path / 'Robot1_Groundtruth.dat', ['# only a header'])
+    with pytest.raises(CalibrationError, match='no data rows'):
+        read_mrclam(tmp_path / 'Robot1_Odometry.dat')
+    write(tmp_path / 'Robot1_Groundtruth.dat', ['1 2 3 x'])
+    with pytest.raises(CalibrationError, match=':1: a value is not a number'):
+        read_mrclam(tmp_path / 'Robot1_Odometry.dat')
+    with pytest.raises(CalibrationError, match='not an MRCLAM file name'):
+        mrclam_paths(tmp_path / 'odometry.txt')
+
+
+def test_format_detection(tmp_path):
+    assert detect_format('x/Robot2_Groundtruth.dat') == 'mrclam'
+    assert detect_format('x/aces-corrected.log.gz') == 'carmen'
+    assert detect_format(write(tmp_path / 'recording', CARMEN_LINES)) == 'carmen'
+    with pytest.raises(CalibrationError, match='--format'):
+        detect_format(write(tmp_path / 'other.txt', ['1 2 3']))
+
+
+@pytest.mark.shared_data
+@pytest.mark.parametrize('name,keyframes,odom_lines', [
+    ('aces-corrected.log.gz', 440, 7814),
+    ('csail-corrected.log.gz', 406, 2394),
+    ('freiburg-079-corrected.log.gz', 4791, 9725),
+])
+def test_real_carmen_logs_match_the_data_readme(name, keyframes, odom_lines):
+    path = SHARED / 'carmen_corrected' / name
+    if not path.is_file():
+        pytest.skip(f'real recording not present at {path}')
+    log = read_carmen(path)
+    assert log.keyframes == keyframes and len(log) == keyframes - 1
+    # every keyframe is followed by its reset line, and every ODOM line is accounted for:
+    # resets + lines inside intervals + before the first / after the last keyframe
+    assert 'keyframes_without_reset' not in log.notes
+    assert log.notes['skipped_NEFF'] == keyframes
+    inside = odom_lines - keyframes - log.notes['odometry_before_first_keyframe'] - \
+        log.notes.get('odometry_after_last_keyframe', 0)
+    assert inside > 0
+    # the reference starts where the odometry was reset
+    np.testing.assert_array_equal(log.odom_start, log.reference_start)
+    if name.startswith('freiburg'):
+        assert log.notes['reset_stamp_not_zero'] == 19  # the non-monotonic stamps
+
+
+@pytest.mark.shared_data
+@pytest.mark.parametrize('robot,commands,poses', [(1, 61785, 49241), (2, 65005, 59705)])
+def test_real_mrclam_robots_match_the_data_readme(robot, commands, poses):
+    path = SHARED / 'utias_mrclam_dataset6' / f'Robot{robot}_Odometry.dat'
+    if not path.is_file():
+        pytest.skip(f'real recording not present at {path}')
+    velocity, reference, _ = read_mrclam(path)
+    duplicates = velocity.notes.get('duplicate_stamp', 0)
+    assert len(velocity) + duplicates == commands and len(reference) == poses
+    assert np.all(velocity.velocities[:, 0] >= 0.0) and np.max(velocity.velocities[:, 0]) <= 0.09
+    assert np.all(np.abs(velocity.velocities[:, 1]) <= 0.57)
