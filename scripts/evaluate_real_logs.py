@@ -1,0 +1,216 @@
+#!/usr/bin/env python3
+"""
+Evaluate the calibration on the shared real logs with a temporal split; print Markdown tables.
+
+For each dataset (three corrected CARMEN logs: odometry model on the keyframe intervals; MRCLAM
+dataset 6, robots 1 and 2: velocity model on the commanded velocities against Vicon) the
+calibration runs with ``motion_model_calibrate``'s defaults (normal noise) on the first half of
+the recording, and the fitted alphas are judged on **every** interval of the second half
+(standing still and turning in place included; only intervals without a reference are left
+out, counted) in pose space, against Nav2's defaults (every alpha 0.2), with the model convolved
+with the reference noise (estimated on the first half, see
+:mod:`motion_model_ros.calibration_evaluation`) and, for comparison, with the model alone.
+
+Usage (from the repository; the data is read from ``../shared/data`` or ``--data``)::
+
+    PYTHONPATH=$PWD python3 scripts/evaluate_real_logs.py [--data DIR] [--only NAME]
+"""
+
+import argparse
+import math
+import os
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+
+from motion_model_ros import calibration as cal
+from motion_model_ros import calibration_evaluation as ev
+from motion_model_ros.calibration_keyframes import calibrate_keyframes, correct_poses
+from motion_model_ros.calibration_readers import read_carmen, read_mrclam
+
+DATASETS = (
+    ('ACES', 'carmen', 'carmen_corrected/aces-corrected.log.gz'),
+    ('CSAIL', 'carmen', 'carmen_corrected/csail-corrected.log.gz'),
+    ('Freiburg 079', 'carmen', 'carmen_corrected/freiburg-079-corrected.log.gz'),
+    ('MRCLAM robot 1', 'mrclam', 'utias_mrclam_dataset6/Robot1_Odometry.dat'),
+    ('MRCLAM robot 2', 'mrclam', 'utias_mrclam_dataset6/Robot2_Odometry.dat'),
+)
+NAV2 = cal.NAV2_DEFAULT_ALPHA
+
+
+def _corrected(poses, corrections):
+    lever = (corrections.get('lever_arm_x', 0.0), corrections.get('lever_arm_y', 0.0))
+    return correct_poses(poses, corrections.get('heading_offset', 0.0), lever)
+
+
+def evaluate_carmen(path: Path, settings: cal.CalibrationSettings) -> dict:
+    """Fit on the first half of the keyframe intervals, judge the second half."""
+    log = read_carmen(path)
+    half = len(log) // 2
+    fit_part, judge_part = log.subset(np.arange(half)), log.subset(np.arange(half, len(log)))
+    result = calibrate_keyframes(fit_part, settings)
+
+    def prepared(part, alphas):
+        u = np.stack([part.odom_start, part.odom_end], axis=1)
+        observed = cal.se2_relative(_corrected(part.reference_start, result.corrections),
+                                    _corrected(part.reference_end, result.corrections))
+        mean, cov = ev.odometry_prediction(u, alphas, settings.min_translation,
+                                           settings.fold_reverse)
+        durations = np.where(part.durations > 0, part.durations, 1.0)
+        kinds = ev.odometry_kinds(u, durations, settings.still_speed, settings.still_turn_rate,
+                                  settings.turn_radius)
+        return observed, mean, cov, kinds
+
+    fitted = result.fit.alphas_object().as_tuple()
+    observed, mean, cov, _ = prepared(fit_part, fitted)
+    noise = ev.estimate_reference_noise(observed, mean, cov)
+    observed, mean, cov, kinds = prepared(judge_part, fitted)
+    _, nav2_mean, nav2_cov, _ = prepared(judge_part, (NAV2,) * 4)
+    subset = np.ones(len(judge_part), bool)  # a keyframe log uses every interval
+    return dict(result=result, noise=noise, excluded={}, judged=len(judge_part),
+                total=len(judge_part), fit_total=len(fit_part),
+                fitted={name: ev.judge(observed, mean, cov, kinds, n)
+                        for name, n in (('alone', None), ('convolved', noise))},
+                nav2={name: ev.judge(observed, nav2_mean, nav2_cov, kinds, n)
+                      for name, n in (('alone', None), ('convolved', noise))},
+                subset=ev.judge(observed, mean, cov, kinds, noise, mask=subset))
+
+
+def _velocity_intervals(commands, reference, settings, result, start, stop):
+    """Every grid interval in ``[start, stop)`` with the fit's corrections and time offset."""
+    keep = (commands.stamps >= start) & (commands.stamps < stop)
+    part = cal.VelocityStream(commands.stamps[keep], commands.velocities[keep])
+    corrections = result.corrections
+    tau = corrections.get('time_offset', 0.0)
+    grid = cal.velocity_grid_intervals(part, settings.update_rate, settings.cmd_vel_timeout,
+                                       until=min(stop, reference.stamps[-1] - tau))
+    corrected = reference
+    if any(k in corrections for k in ('heading_offset', 'lever_arm_x')):
+        corrected = cal.PoseStream(reference.stamps, _corrected(reference.poses, corrections))
+    x_prev, code0 = cal.interpolate_poses(corrected, grid.start + tau, settings.max_reference_gap)
+    x_t, code1 = cal.interpolate_poses(corrected, grid.end + tau, settings.max_reference_gap)
+    code = np.maximum(code0, code1)
+    return grid, x_prev, x_t, code
+
+
+def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings) -> dict:
+    """Fit on the first half of the overlap of commands and Vicon, judge the second half."""
+    commands, reference, _ = read_mrclam(path)
+    begin = max(commands.stamps[0], reference.stamps[0])
+    end = min(commands.stamps[-1], reference.stamps[-1])
+    middle = 0.5 * (begin + end)
+    first = commands.stamps < middle
+    result = cal.calibrate_velocity(
+        cal.VelocityStream(commands.stamps[first], commands.velocities[first]),
+        cal.PoseStream(reference.stamps[reference.stamps < middle + 1.0],
+                       reference.poses[reference.stamps < middle + 1.0]), settings)
+    dt = 1.0 / settings.update_rate
+
+    def prepared(start, stop, alphas):
+        grid, x_prev, x_t, code = _velocity_intervals(commands, reference, settings, result,
+                                                      start, stop)
+        ok = code == 0
+        observed = cal.se2_relative(x_prev[ok], x_t[ok])
+        mean, cov = ev.velocity_prediction(grid.piece_controls[ok], grid.piece_durations[ok],
+                                           dt, alphas)
+        kinds = ev.velocity_kinds(grid.piece_controls[ok], grid.piece_durations[ok], dt,
+                                  settings.still_speed, settings.still_turn_rate,
+                                  settings.turn_radius)
+        reasons = {cal.INTERPOLATION_REASONS[c]: int(np.count_nonzero(code == c))
+                   for c in cal.INTERPOLATION_REASONS if np.any(code == c)}
+        return observed, mean, cov, kinds, grid.moving[ok], reasons, code.size
+
+    fitted = result.fit.alphas_object().as_tuple()
+    observed, mean, cov, _, _, _, fit_total = prepared(begin, middle, fitted)
+    noise = ev.estimate_reference_noise(observed, mean, cov)
+    observed, mean, cov, kinds, moving, reasons, total = prepared(middle, end + 1.0, fitted)
+    _, nav2_mean, nav2_cov, *_ = prepared(middle, end + 1.0, (NAV2,) * 6)
+    # the fit's own filter on the held-out half: moving, reference well-conditioned
+    chord = np.hypot(observed[:, 0], observed[:, 1])
+    subset = moving & ~((chord > 0) & (chord < 10.0 * math.sqrt(2.0) * result.reference_jitter))
+    return dict(result=result, noise=noise, excluded=reasons, judged=observed.shape[0],
+                total=total, fit_total=fit_total,
+                fitted={name: ev.judge(observed, mean, cov, kinds, n)
+                        for name, n in (('alone', None), ('convolved', noise))},
+                nav2={name: ev.judge(observed, nav2_mean, nav2_cov, kinds, n)
+                      for name, n in (('alone', None), ('convolved', noise))},
+                subset=ev.judge(observed, mean, cov, kinds, noise, mask=subset))
+
+
+def _percent(value: float) -> str:
+    return 'n/a' if not math.isfinite(value) else f'{100 * value:.0f}'
+
+
+def _cells(judgement: ev.Judgement, kind: str) -> str:
+    return '/'.join(_percent(judgement.coverage[kind][level][0]) for level in ev.JUDGE_LEVELS)
+
+
+def print_tables(name: str, model: str, outcome: dict, out) -> None:
+    """Print one dataset's Markdown rows (one per kind)."""
+    result = outcome['result']
+    dropped = ', '.join(f'{k} {v}' for k, v in sorted(result.dropped.items())) or 'none'
+    print(f'\n### {name} ({model} model)\n', file=out)
+    print(f'- fit (first half): {result.intervals_used} of {outcome["fit_total"]} intervals '
+          f'used ({result.intervals_cut} with motion; dropped: {dropped}); alphas '
+          + ', '.join(f'{a:.3g}' for a in result.fit.alphas_object().as_tuple()), file=out)
+    applied = {k: v for k, v in result.corrections.items() if v}
+    print('- reference corrections applied: '
+          + (', '.join(f'{k} {v:.4g}' for k, v in applied.items()) or 'none'), file=out)
+    print(f'- reference noise: {outcome["noise"]}; judged {outcome["judged"]} of '
+          f'{outcome["total"]} held-out intervals (excluded: '
+          + (', '.join(f'{k} {v}' for k, v in outcome['excluded'].items()) or 'none') + ')',
+          file=out)
+    print('\n| kind | n | coverage 50/90/99 % fitted (model alone) | Nav2 (alone) | '
+          'fit\'s subset: n, fitted | log-lik. fitted vs Nav2 (alone) |', file=out)
+    print('|---|---|---|---|---|---|', file=out)
+    fitted, nav2, subset = outcome['fitted'], outcome['nav2'], outcome['subset']
+    for kind in ev.JUDGE_KINDS + ('all',):
+        count = fitted['convolved'].coverage[kind][0.5][1]
+        if count == 0:
+            continue
+        sub_n = subset.coverage[kind][0.5][1]
+        print(f'| {kind} | {count} | {_cells(fitted["convolved"], kind)} '
+              f'({_cells(fitted["alone"], kind)}) | {_cells(nav2["convolved"], kind)} '
+              f'({_cells(nav2["alone"], kind)}) | {sub_n}: '
+              f'{_cells(subset, kind) if sub_n else "n/a"} | '
+              f'{fitted["convolved"].mean_log_density[kind]:.2f} vs '
+              f'{nav2["convolved"].mean_log_density[kind]:.2f} '
+              f'({fitted["alone"].mean_log_density[kind]:.3g} vs '
+              f'{nav2["alone"].mean_log_density[kind]:.3g}) |', file=out)
+
+
+def main(argv=None) -> int:
+    """Run the evaluation; return the exit status."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    default = Path(os.environ.get('MOTION_MODEL_SHARED_DATA',
+                                  Path(__file__).resolve().parents[1].parent / 'shared' / 'data'))
+    parser.add_argument('--data', type=Path, default=default, help='the shared data folder')
+    parser.add_argument('--only', help='evaluate the datasets whose name contains this')
+    args = parser.parse_args(argv)
+    settings = cal.CalibrationSettings()  # motion_model_calibrate's defaults, normal noise
+    print('Temporal split: fit on the first half, judge every interval of the second half. '
+          'Coverage in % of the 50/90/99 % regions, convolved with the reference noise '
+          '(model alone in brackets); log-likelihood: mean log density of the relative '
+          'motion, log 1/(m^2 rad).')
+    for name, kind, relative in DATASETS:
+        if args.only and args.only.lower() not in name.lower():
+            continue
+        path = args.data / relative
+        if not path.is_file():
+            print(f'\n### {name}: {path} not found', file=sys.stdout)
+            continue
+        began = time.perf_counter()
+        try:
+            outcome = (evaluate_carmen if kind == 'carmen' else evaluate_mrclam)(path, settings)
+        except cal.CalibrationError as exc:
+            print(f'\n### {name}\n\ncalibration failed: {exc}')
+            continue
+        print_tables(name, 'odometry' if kind == 'carmen' else 'velocity', outcome, sys.stdout)
+        print(f'\n({time.perf_counter() - began:.1f} s)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
