@@ -1309,16 +1309,22 @@ class CalibrationSettings:
     ``fold_reverse``, ``max_odom_jump_distance`` (m), ``max_odom_jump_angle`` (rad),
     ``reference_min_translation`` (m, see :func:`odometry_problem`). Velocity
     model: ``update_rate`` (Hz), ``cmd_vel_timeout`` (s). Alignment: ``max_reference_gap`` (s),
-    ``time_offset`` (s added to the control's stamps to query the reference; ``None`` estimates
-    and applies it). ``reference_correction``: ``'auto'`` (correct a significant heading offset
-    / lever arm of the reference, estimated against the odometry; against velocity commands,
-    whose latency and scale errors confound them, only report), ``'on'``, ``'off'``.
+    ``time_offset`` (s added to the control's stamps to query the reference; ``None``, the
+    default, estimates it and applies it under ``reference_correction``).
+    ``reference_correction``: the reference-side errors (time offset, heading offset, lever arm
+    of the reference), for both models: ``'auto'`` (remove each when significant: a heading
+    offset or lever arm beyond 3 standard errors and 2 mrad / 2 mm, a time offset with a
+    correlation peak >= 0.3 beyond two control periods and 20 ms), ``'on'`` (always),
+    ``'off'``.
     ``correct_scale``: also rescale the control by the estimated scale errors (then the
     alphas suit a recalibrated odometry).
     ``robust``: outlier component of weight at most ``max_outlier_fraction`` (see
     :func:`fit_alphas`). ``ill_conditioned``: ``'drop'`` or ``'floor'`` (keep; the
     outlier component floors them). ``reference_jitter`` (m, ``None`` estimates it).
     ``folds``/``block_length``: held-out evaluation in contiguous blocks.
+    ``fit_space``: ``'pose'`` (normal noise: refit the alphas jointly with the reference noise on
+    every interval in pose space, :mod:`~motion_model_ros.calibration_pose`; those alphas are
+    written) or ``'noise'`` (the noise-space fit only).
     """
 
     distribution: str = 'normal'
@@ -1332,7 +1338,7 @@ class CalibrationSettings:
     update_rate: float = 10.0
     cmd_vel_timeout: float = 0.5
     max_reference_gap: float = 0.5
-    time_offset: Optional[float] = 0.0
+    time_offset: Optional[float] = None
     reference_correction: str = 'auto'
     correct_scale: bool = False
     robust: bool = True
@@ -1346,12 +1352,15 @@ class CalibrationSettings:
     still_turn_rate: float = 0.01
     turn_radius: float = 0.05
     levels: Tuple[float, ...] = LEVELS
+    fit_space: str = 'pose'
 
     def validate(self) -> 'CalibrationSettings':
         """Return ``self`` if consistent, else raise :class:`CalibrationError`."""
         check_distribution(self.distribution)
         if self.reference_correction not in ('auto', 'on', 'off'):
             raise CalibrationError("reference_correction must be 'auto', 'on' or 'off'")
+        if self.fit_space not in ('pose', 'noise'):
+            raise CalibrationError("fit_space must be 'pose' or 'noise'")
         if self.ill_conditioned not in ('drop', 'floor'):
             raise CalibrationError("ill_conditioned must be 'drop' or 'floor'")
         for name in ('update_min_d', 'update_min_a', 'min_translation', 'cmd_vel_timeout'):
@@ -1443,6 +1452,15 @@ class CalibrationResult:
     timing: Dict[str, float]
     dt: Optional[float] = None
     warnings: List[str] = field(default_factory=list)
+    #: the pose-space fit on every interval (:class:`~.calibration_pose.PoseStage`), if run
+    pose: Optional[object] = None
+
+    @property
+    def alphas(self) -> np.ndarray:
+        """Return the alphas to use: the pose-space fit's if run, else the noise-space fit's."""
+        if self.pose is not None:
+            return np.asarray(self.pose.fit.alphas)
+        return np.asarray(self.fit.alphas_object().as_tuple())
 
     def summary(self) -> str:
         """Return a human-readable report (see :func:`format_report`)."""
@@ -1612,6 +1630,38 @@ def _finish(model: str, problem: NoiseProblem, kinds: np.ndarray, settings: Cali
         dt=problem.dt, **fields_)
 
 
+#: An estimated time offset is applied (``time_offset=None``) when the correlation peak is at
+#: least this high and the offset exceeds two control periods and 20 ms.
+TIME_OFFSET_MIN_CORRELATION = 0.3
+
+
+def _auto_time_offset(estimate: Tuple[float, float], period: float,
+                      settings: CalibrationSettings) -> float:
+    """Return the estimated time offset if significant and corrections are allowed, else 0."""
+    tau, correlation = estimate
+    if settings.reference_correction == 'off' or not np.isfinite(tau):
+        return 0.0
+    if settings.reference_correction == 'on':
+        return float(tau)
+    significant = correlation >= TIME_OFFSET_MIN_CORRELATION and \
+        abs(tau) > max(2.0 * period, 0.02)
+    return float(tau) if significant else 0.0
+
+
+def _pose_stage(result: CalibrationResult, problem, kinds: np.ndarray, subset: np.ndarray,
+                drops: Dict[str, int], settings: CalibrationSettings) -> None:
+    """Run the pose-space fit on every interval with a reference (see ``fit_space``)."""
+    from .calibration_pose import pose_stage
+    began = time.perf_counter()
+    excluded = {k: v for k, v in drops.items() if k in INTERPOLATION_REASONS.values()}
+    result.pose = pose_stage(problem, kinds, subset, excluded, starts=[result.fit.alphas],
+                             robust=settings.robust,
+                             max_outlier_fraction=settings.max_outlier_fraction,
+                             folds=settings.folds, block_length=settings.block_length,
+                             seed=settings.seed, levels=settings.levels)
+    result.timing['pose_space'] = time.perf_counter() - began
+
+
 def _time_offset_warning(result: CalibrationResult, period: float) -> None:
     tau, correlation = result.time_offset_estimate
     applied = result.corrections.get('time_offset', 0.0)
@@ -1648,7 +1698,7 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
                                         odom_velocity, reference)
     tau = settings.time_offset
     if tau is None:
-        tau = tau_estimate[0] if np.isfinite(tau_estimate[0]) else 0.0
+        tau = _auto_time_offset(tau_estimate, float(np.median(np.diff(odom.stamps))), settings)
     jitter = settings.reference_jitter
     if jitter is None:
         still = np.flatnonzero(np.all(odom_delta == 0.0, axis=1))
@@ -1735,6 +1785,15 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
                      corrections=corrections, time_offset_estimate=tau_estimate,
                      reference_jitter=float(jitter), rest=rest, timing=timing)
     _time_offset_warning(result, float(np.median(odom_dt)))
+    if settings.fit_space == 'pose' and result.fit.distribution == 'normal':
+        from .calibration_evaluation import odometry_kinds
+        from .calibration_pose import odometry_pose_problem
+        judge_kinds = odometry_kinds(u, duration, settings.still_speed, settings.still_turn_rate,
+                                     settings.turn_radius)
+        subset = ~ill if settings.ill_conditioned == 'drop' else np.ones(ill.shape, bool)
+        _pose_stage(result, odometry_pose_problem(u, x_prev, x_t, settings.min_translation,
+                                                  settings.fold_reverse),
+                    judge_kinds, subset, drops, settings)
     return result
 
 
@@ -1760,7 +1819,8 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
                                         hold=True)
     tau = settings.time_offset
     if tau is None:
-        tau = tau_estimate[0] if np.isfinite(tau_estimate[0]) else 0.0
+        period = float(np.median(np.diff(commands.stamps))) if len(commands) > 1 else 0.0
+        tau = _auto_time_offset(tau_estimate, period, settings)
     grid = velocity_grid_intervals(commands, settings.update_rate, settings.cmd_vel_timeout,
                                    until=min(reference.stamps[-1] - tau,
                                              commands.stamps[-1] + settings.cmd_vel_timeout))
@@ -1799,9 +1859,9 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
     control_delta = np.stack([chord * np.cos(half), chord * np.sin(half), w * dt], axis=1)
     systematic = estimate_systematic_errors(control_delta[moving],
                                             se2_relative(x_prev[moving], x_t[moving]))
-    # commands predict the motion poorly (latency, scale): their lever arm and heading offset
-    # estimates are confounded, so 'auto' only reports them
-    corrections = _decide_corrections(systematic, settings, measured_control=False)
+    # estimated after the time alignment and with the scale errors in the model, so that
+    # latency and scale do not pass for a lever arm or a heading offset
+    corrections = _decide_corrections(systematic, settings)
     systematic_after = None
     if corrections:
         reference = _apply_corrections(reference, corrections)
@@ -1846,6 +1906,21 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
                      corrections=corrections, time_offset_estimate=tau_estimate,
                      reference_jitter=float(jitter), rest=rest, timing=timing)
     _time_offset_warning(result, dt)
+    if settings.fit_space == 'pose' and result.fit.distribution == 'normal':
+        from .calibration_evaluation import velocity_kinds
+        from .calibration_pose import velocity_pose_problem
+        all_pieces = grid.piece_controls[ok]
+        if settings.correct_scale:
+            all_pieces = all_pieces * factor
+        judge_kinds = velocity_kinds(all_pieces, grid.piece_durations[ok], dt,
+                                     settings.still_speed, settings.still_turn_rate,
+                                     settings.turn_radius)
+        subset = grid.moving[ok].copy()
+        if settings.ill_conditioned == 'drop':
+            subset[np.flatnonzero(subset)[ill]] = False
+        _pose_stage(result, velocity_pose_problem(all_pieces, grid.piece_durations[ok], dt,
+                                                  x_prev[ok], x_t[ok]),
+                    judge_kinds, subset, drops, settings)
     return result
 
 
@@ -1956,6 +2031,9 @@ def format_report(result: CalibrationResult) -> str:
                  f'stood still: v {rest.reference_v} m/s, omega {rest.reference_omega} rad/s '
                  f'({rest.reference_count} intervals)')
     lines.append(f'  reference jitter: {result.reference_jitter * 1000:.3f} mm')
+    if result.pose is not None:
+        from .calibration_pose import format_pose_stage
+        lines.extend(format_pose_stage(result.pose, ALPHA_UNITS[result.model]))
     for warning in result.warnings:
         lines.append(f'warning: {warning}')
     return '\n'.join(lines)
@@ -2009,7 +2087,7 @@ def parameter_yaml(results: Sequence[CalibrationResult], model: Optional[str] = 
         lines += ['    noise:', f'      distribution: {chosen.fit.distribution}']
     for result in results:
         lines.append(f'    {result.model}:')
-        for j, value in enumerate(result.fit.alphas_object().as_tuple()):
+        for j, value in enumerate(result.alphas):
             lines.append(f'      alpha{j + 1}: {float(value)!r}')
         if write_settings:
             lines += extra[result.model]

@@ -408,12 +408,12 @@ def build_parser() -> argparse.ArgumentParser:
     data = parser.add_argument_group('alignment and robustness')
     data.add_argument('--max-reference-gap', type=float, default=0.5,
                       help='longest reference gap to interpolate across, s')
-    data.add_argument('--time-offset', default='0',
+    data.add_argument('--time-offset', default='auto',
                       help='s added to the control stamps to query the reference, or "auto" '
-                           '(estimate and apply); default 0 (estimate is reported)')
+                           '(estimate; applied under --reference-correction); default auto')
     data.add_argument('--reference-correction', choices=('auto', 'on', 'off'), default='auto',
-                      help='correct the reference\'s heading offset and lever arm '
-                           '(auto: when significant)')
+                      help='remove the reference\'s time offset, heading offset and lever arm '
+                           '(auto: each when significant; both models)')
     data.add_argument('--correct-scale', action='store_true',
                       help='also rescale the control by the estimated scale errors')
     data.add_argument('--no-robust', action='store_true', help='no outlier component')

@@ -22,6 +22,8 @@ from .angles import wrap_angle
 from .calibration import (_finish, _decide_corrections, _rest_offsets, _still, CalibrationError,
                           CalibrationResult, CalibrationSettings, classify_motion,
                           estimate_systematic_errors, odometry_problem, se2_relative)
+from .calibration_evaluation import odometry_kinds
+from .calibration_pose import odometry_pose_problem, pose_stage
 from .calibration_readers import KeyframeIntervals
 
 #: Odometry that moved less than this (m, rad) over an interval stood still: its reference
@@ -149,10 +151,23 @@ def calibrate_keyframes(intervals: KeyframeIntervals,
     kinds = classify_motion(control_trans, control_delta[:, 2], durations, settings.still_speed,
                             settings.still_turn_rate, settings.turn_radius)
     timing['prepare'] = time.perf_counter() - began
-    return _finish('odometry', problem, kinds, settings, drops, intervals_cut=n, notes=notes,
-                   systematic=systematic, systematic_after=systematic_after,
-                   corrections=corrections, time_offset_estimate=(math.nan, math.nan),
-                   reference_jitter=float(jitter), rest=rest, timing=timing)
+    result = _finish('odometry', problem, kinds, settings, drops, intervals_cut=n, notes=notes,
+                     systematic=systematic, systematic_after=systematic_after,
+                     corrections=corrections, time_offset_estimate=(math.nan, math.nan),
+                     reference_jitter=float(jitter), rest=rest, timing=timing)
+    if settings.fit_space == 'pose' and result.fit.distribution == 'normal':
+        began = time.perf_counter()
+        pose_problem = odometry_pose_problem(u, x_prev, x_t, settings.min_translation,
+                                             settings.fold_reverse)
+        judge_kinds = odometry_kinds(u, durations, settings.still_speed,
+                                     settings.still_turn_rate, settings.turn_radius)
+        result.pose = pose_stage(pose_problem, judge_kinds, ~problem.impossible(), {},
+                                 starts=[result.fit.alphas], robust=settings.robust,
+                                 max_outlier_fraction=settings.max_outlier_fraction,
+                                 folds=settings.folds, block_length=settings.block_length,
+                                 seed=settings.seed, levels=settings.levels)
+        result.timing['pose_space'] = time.perf_counter() - began
+    return result
 
 
 __all__ = ['calibrate_keyframes', 'correct_poses', 'keyframe_durations', 'keyframe_rest_noise']
