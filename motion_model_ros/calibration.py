@@ -1316,8 +1316,11 @@ class CalibrationSettings:
     offset or lever arm beyond 3 standard errors and 2 mrad / 2 mm, a time offset with a
     correlation peak >= 0.3 beyond two control periods and 20 ms), ``'on'`` (always),
     ``'off'``.
-    ``correct_scale``: also rescale the control by the estimated scale errors (then the
-    alphas suit a recalibrated odometry).
+    ``robot_correction``: the robot-side errors (odometry translation and rotation scale;
+    velocity scales and offsets, :mod:`~motion_model_ros.calibration_robot`), removed from the
+    control before the fit and written into the parameter file for the node to apply:
+    ``'auto'`` (each when significant), ``'on'``, ``'off'``. ``correct_scale``: the same as
+    ``robot_correction='on'`` (kept for compatibility).
     ``robust``: outlier component of weight at most ``max_outlier_fraction`` (see
     :func:`fit_alphas`). ``ill_conditioned``: ``'drop'`` or ``'floor'`` (keep; the
     outlier component floors them). ``reference_jitter`` (m, ``None`` estimates it).
@@ -1341,6 +1344,7 @@ class CalibrationSettings:
     time_offset: Optional[float] = None
     reference_correction: str = 'auto'
     correct_scale: bool = False
+    robot_correction: str = 'auto'
     robust: bool = True
     max_outlier_fraction: float = 0.05
     ill_conditioned: str = 'drop'
@@ -1359,6 +1363,8 @@ class CalibrationSettings:
         check_distribution(self.distribution)
         if self.reference_correction not in ('auto', 'on', 'off'):
             raise CalibrationError("reference_correction must be 'auto', 'on' or 'off'")
+        if self.robot_correction not in ('auto', 'on', 'off'):
+            raise CalibrationError("robot_correction must be 'auto', 'on' or 'off'")
         if self.fit_space not in ('pose', 'noise'):
             raise CalibrationError("fit_space must be 'pose' or 'noise'")
         if self.ill_conditioned not in ('drop', 'floor'):
@@ -1454,6 +1460,10 @@ class CalibrationResult:
     warnings: List[str] = field(default_factory=list)
     #: the pose-space fit on every interval (:class:`~.calibration_pose.PoseStage`), if run
     pose: Optional[object] = None
+    #: robot-side corrections applied to the control and written for the node (factors for
+    #: scales), and their estimates (scales as deviations from 1)
+    robot_corrections: Dict[str, float] = field(default_factory=dict)
+    robot_estimates: Dict[str, Estimate] = field(default_factory=dict)
 
     @property
     def alphas(self) -> np.ndarray:
@@ -1630,6 +1640,19 @@ def _finish(model: str, problem: NoiseProblem, kinds: np.ndarray, settings: Cali
         dt=problem.dt, **fields_)
 
 
+def _robot_mode(settings: CalibrationSettings) -> str:
+    return 'on' if settings.correct_scale else settings.robot_correction
+
+
+def _odometry_robot_corrections(systematic: SystematicErrors, settings: CalibrationSettings
+                                ) -> Tuple[Dict[str, Estimate], Dict[str, float]]:
+    """Return the odometry's scale estimates and the factors to apply (``robot_correction``)."""
+    from .calibration_robot import decide
+    estimates = {'translation_scale': systematic.translation_scale,
+                 'rotation_scale': systematic.rotation_scale}
+    return estimates, decide(estimates, _robot_mode(settings))
+
+
 #: An estimated time offset is applied (``time_offset=None``) when the correlation peak is at
 #: least this high and the offset exceeds two control periods and 20 ms.
 TIME_OFFSET_MIN_CORRELATION = 0.3
@@ -1746,15 +1769,11 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
     else:
         x_prev, x_t = x_prev[ok], x_t[ok]
     corrections['time_offset'] = float(tau)
-    if settings.correct_scale:
-        k_t = 1.0 + systematic.translation_scale.value
-        k_r = 1.0 + (systematic.rotation_scale.value
-                     if np.isfinite(systematic.rotation_scale.value) else 0.0)
-        scaled = control_delta * np.array([k_t, k_t, k_r])
-        u = np.stack([u[:, 0], se2_compose(u[:, 0], scaled)], axis=1)
-        corrections['translation_scale'] = k_t
-        corrections['rotation_scale'] = k_r
-        control_delta = scaled
+    robot_estimates, robot = _odometry_robot_corrections(systematic, settings)
+    if robot:
+        from .calibration_robot import apply_odometry_corrections
+        control_delta = apply_odometry_corrections(control_delta, robot)
+        u = np.stack([u[:, 0], se2_compose(u[:, 0], control_delta)], axis=1)
     reference_delta = se2_relative(x_prev, x_t)
     rest = _rest_offsets(control_delta, reference_delta, duration,
                          _still(control_delta, duration, settings, 0.0),
@@ -1785,6 +1804,7 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
                      corrections=corrections, time_offset_estimate=tau_estimate,
                      reference_jitter=float(jitter), rest=rest, timing=timing)
     _time_offset_warning(result, float(np.median(odom_dt)))
+    result.robot_corrections, result.robot_estimates = robot, robot_estimates
     if settings.fit_space == 'pose' and result.fit.distribution == 'normal':
         from .calibration_evaluation import odometry_kinds
         from .calibration_pose import odometry_pose_problem
@@ -1877,14 +1897,13 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
     pieces = grid.piece_controls[moving]
     weights = np.square(grid.piece_durations[moving] / dt)
     mean = grid.mean_control[moving]
-    if settings.correct_scale:
-        k_t = 1.0 + systematic.translation_scale.value
-        k_r = 1.0 + (systematic.rotation_scale.value
-                     if np.isfinite(systematic.rotation_scale.value) else 0.0)
-        factor = np.array([k_t, k_r])
-        pieces, mean = pieces * factor, mean * factor
-        corrections['translation_scale'] = k_t
-        corrections['rotation_scale'] = k_r
+    from .calibration_robot import (apply_velocity_corrections, decide,
+                                    estimate_velocity_corrections)
+    robot_estimates = estimate_velocity_corrections(mean, reference_delta[moving], dt)
+    robot = decide(robot_estimates, _robot_mode(settings))
+    if robot:
+        pieces = apply_velocity_corrections(pieces, robot)
+        mean = np.sum(pieces * grid.piece_durations[moving][..., None], axis=1) / dt
     notes['multi_piece_intervals'] = int(np.count_nonzero(
         np.count_nonzero(grid.piece_durations[moving], axis=1) > 1))
     problem = velocity_problem(mean, dt, x_prev[moving], x_t[moving], piece_controls=pieces,
@@ -1906,12 +1925,14 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
                      corrections=corrections, time_offset_estimate=tau_estimate,
                      reference_jitter=float(jitter), rest=rest, timing=timing)
     _time_offset_warning(result, dt)
+    result.robot_corrections, result.robot_estimates = robot, robot_estimates
     if settings.fit_space == 'pose' and result.fit.distribution == 'normal':
         from .calibration_evaluation import velocity_kinds
         from .calibration_pose import velocity_pose_problem
         all_pieces = grid.piece_controls[ok]
-        if settings.correct_scale:
-            all_pieces = all_pieces * factor
+        if robot:
+            all_pieces = np.where(grid.piece_durations[ok][..., None] > 0.0,
+                                  apply_velocity_corrections(all_pieces, robot), 0.0)
         judge_kinds = velocity_kinds(all_pieces, grid.piece_durations[ok], dt,
                                      settings.still_speed, settings.still_turn_rate,
                                      settings.turn_radius)
@@ -2012,6 +2033,13 @@ def format_report(result: CalibrationResult) -> str:
                  + ('  SIGNIFICANT' if sys_.heading_offset.significant else ''))
     lines.append(f'  lever arm (m):         x {sys_.lever_arm_x}, y {sys_.lever_arm_y}'
                  + ('  SIGNIFICANT' if sys_.lever_arm_significant else ''))
+    for name, estimate in result.robot_estimates.items():
+        label = f'{name} - 1' if name.endswith('scale') else name
+        applied_value = result.robot_corrections.get(name)
+        lines.append(f'  robot side, {label}: {estimate}'
+                     + ('  SIGNIFICANT' if estimate.significant else '')
+                     + (f'  -> applied, written as {result.model}.{name}: {applied_value:.5g}'
+                        if applied_value is not None else ''))
     applied = {k: v for k, v in result.corrections.items() if k != 'time_offset'}
     if applied:
         lines.append('  corrected before the fit: ' + ', '.join(
@@ -2089,6 +2117,8 @@ def parameter_yaml(results: Sequence[CalibrationResult], model: Optional[str] = 
         lines.append(f'    {result.model}:')
         for j, value in enumerate(result.alphas):
             lines.append(f'      alpha{j + 1}: {float(value)!r}')
+        for name, value in sorted(result.robot_corrections.items()):
+            lines.append(f'      {name}: {float(value)!r}')
         if write_settings:
             lines += extra[result.model]
     return '\n'.join(lines) + '\n'

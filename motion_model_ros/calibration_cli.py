@@ -414,8 +414,12 @@ def build_parser() -> argparse.ArgumentParser:
     data.add_argument('--reference-correction', choices=('auto', 'on', 'off'), default='auto',
                       help='remove the reference\'s time offset, heading offset and lever arm '
                            '(auto: each when significant; both models)')
+    data.add_argument('--robot-correction', choices=('auto', 'on', 'off'), default='auto',
+                      help='remove the robot-side errors (odometry translation/rotation scale, '
+                           'velocity scales and offsets) from the control and write them for '
+                           'the node (auto: each when significant)')
     data.add_argument('--correct-scale', action='store_true',
-                      help='also rescale the control by the estimated scale errors')
+                      help='the same as --robot-correction on')
     data.add_argument('--no-robust', action='store_true', help='no outlier component')
     data.add_argument('--max-outlier-fraction', type=float, default=0.05)
     data.add_argument('--ill-conditioned', choices=('drop', 'floor'), default='drop')
@@ -447,7 +451,8 @@ def _settings(args: argparse.Namespace, distribution: str) -> CalibrationSetting
         fold_reverse=not args.no_fold_reverse, update_rate=args.update_rate,
         cmd_vel_timeout=args.cmd_vel_timeout, max_reference_gap=args.max_reference_gap,
         time_offset=time_offset, reference_correction=args.reference_correction,
-        correct_scale=args.correct_scale, robust=not args.no_robust,
+        correct_scale=args.correct_scale, robot_correction=args.robot_correction,
+        robust=not args.no_robust,
         max_outlier_fraction=args.max_outlier_fraction, ill_conditioned=args.ill_conditioned,
         reference_jitter=args.reference_jitter, folds=args.folds, seed=args.seed).validate()
 

@@ -19,12 +19,14 @@ from typing import Dict, Optional, Tuple
 import numpy as np
 
 from .angles import wrap_angle
-from .calibration import (_finish, _decide_corrections, _rest_offsets, _still, CalibrationError,
-                          CalibrationResult, CalibrationSettings, classify_motion,
-                          estimate_systematic_errors, odometry_problem, se2_relative)
+from .calibration import (_decide_corrections, _finish, _odometry_robot_corrections,
+                          _rest_offsets, _still, CalibrationError, CalibrationResult,
+                          CalibrationSettings, classify_motion, estimate_systematic_errors,
+                          odometry_problem, se2_compose, se2_relative)
 from .calibration_evaluation import odometry_kinds
 from .calibration_pose import odometry_pose_problem, pose_stage
 from .calibration_readers import KeyframeIntervals
+from .calibration_robot import apply_odometry_corrections
 
 #: Odometry that moved less than this (m, rad) over an interval stood still: its reference
 #: motion measures the reference's own noise.
@@ -126,15 +128,10 @@ def calibrate_keyframes(intervals: KeyframeIntervals,
         x_t = correct_poses(x_t, corrections.get('heading_offset', 0.0), lever)
         systematic_after = estimate_systematic_errors(control_delta, se2_relative(x_prev, x_t))
     corrections['time_offset'] = 0.0
-    if settings.correct_scale:
-        k_t = 1.0 + systematic.translation_scale.value
-        k_r = 1.0 + (systematic.rotation_scale.value
-                     if np.isfinite(systematic.rotation_scale.value) else 0.0)
-        from .calibration import se2_compose
-        control_delta = control_delta * np.array([k_t, k_t, k_r])
+    robot_estimates, robot = _odometry_robot_corrections(systematic, settings)
+    if robot:
+        control_delta = apply_odometry_corrections(control_delta, robot)
         u = np.stack([u[:, 0], se2_compose(u[:, 0], control_delta)], axis=1)
-        corrections['translation_scale'] = k_t
-        corrections['rotation_scale'] = k_r
     jitter = settings.reference_jitter
     if jitter is None:
         position_sd, _, rest_count = keyframe_rest_noise(intervals)
@@ -155,6 +152,7 @@ def calibrate_keyframes(intervals: KeyframeIntervals,
                      systematic=systematic, systematic_after=systematic_after,
                      corrections=corrections, time_offset_estimate=(math.nan, math.nan),
                      reference_jitter=float(jitter), rest=rest, timing=timing)
+    result.robot_corrections, result.robot_estimates = robot, robot_estimates
     if settings.fit_space == 'pose' and result.fit.distribution == 'normal':
         began = time.perf_counter()
         pose_problem = odometry_pose_problem(u, x_prev, x_t, settings.min_translation,

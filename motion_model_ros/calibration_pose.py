@@ -49,8 +49,9 @@ class PoseProblem:
     Every interval in pose space, the sufficient data of the pose-space fit.
 
     ``observed`` and ``mean`` ``(n, 3)``: relative motions ``(forward m, left m, turn rad)``
-    of the reference and of the control's noise-free prediction; ``basis`` ``(n, p + 2, 3, 3)``: the covariance of each
-    interval is ``sum_k beta_k basis[:, k]`` (``p`` alphas, then position and heading noise).
+    of the reference and of the control's noise-free prediction; ``basis``
+    ``(n, p + 2, 3, 3)``: the covariance of each interval is ``sum_k beta_k basis[:, k]``
+    (``p`` alphas, then position and heading noise).
     """
 
     model: str

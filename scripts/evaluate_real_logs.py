@@ -28,6 +28,7 @@ import numpy as np
 from motion_model_ros import calibration as cal
 from motion_model_ros import calibration_evaluation as ev
 from motion_model_ros.calibration_keyframes import calibrate_keyframes, correct_poses
+from motion_model_ros.calibration_pose import odometry_pose_problem, velocity_pose_problem
 from motion_model_ros.calibration_readers import read_carmen, read_mrclam
 
 DATASETS = (
@@ -45,54 +46,42 @@ def _corrected(poses, corrections):
     return correct_poses(poses, corrections.get('heading_offset', 0.0), lever)
 
 
+def _outcome(result, problem, kinds, subset, excluded, fit_total, total) -> dict:
+    """Judge a held-out pose-space problem with the fit's alphas and reference noise."""
+    alphas = result.alphas
+    nav2 = np.full(alphas.shape, NAV2)
+    if result.pose is not None:
+        noise = result.pose.fit.noise
+    else:  # a noise-space fit: estimate the noise with its alphas fixed
+        noise = ev.ReferenceNoise(0.0, 0.0, 'none')
+    judged = {}
+    for name, values in (('fitted', alphas), ('nav2', nav2)):
+        judged[name] = {
+            'alone': ev.judge(problem.observed, problem.mean, problem.covariance(values, None),
+                              kinds, None),
+            'convolved': ev.judge(problem.observed, problem.mean,
+                                  problem.covariance(values, noise), kinds, None)}
+    return dict(result=result, noise=noise, excluded=excluded, judged=len(problem), total=total,
+                fit_total=fit_total, fitted=judged['fitted'], nav2=judged['nav2'],
+                subset=ev.judge(problem.observed, problem.mean,
+                                problem.covariance(alphas, noise), kinds, None, mask=subset))
+
+
 def evaluate_carmen(path: Path, settings: cal.CalibrationSettings) -> dict:
     """Fit on the first half of the keyframe intervals, judge the second half."""
     log = read_carmen(path)
     half = len(log) // 2
     fit_part, judge_part = log.subset(np.arange(half)), log.subset(np.arange(half, len(log)))
     result = calibrate_keyframes(fit_part, settings)
-
-    def prepared(part, alphas):
-        u = np.stack([part.odom_start, part.odom_end], axis=1)
-        observed = cal.se2_relative(_corrected(part.reference_start, result.corrections),
-                                    _corrected(part.reference_end, result.corrections))
-        mean, cov = ev.odometry_prediction(u, alphas, settings.min_translation,
-                                           settings.fold_reverse)
-        durations = np.where(part.durations > 0, part.durations, 1.0)
-        kinds = ev.odometry_kinds(u, durations, settings.still_speed, settings.still_turn_rate,
-                                  settings.turn_radius)
-        return observed, mean, cov, kinds
-
-    fitted = result.fit.alphas_object().as_tuple()
-    observed, mean, cov, _ = prepared(fit_part, fitted)
-    noise = ev.estimate_reference_noise(observed, mean, cov)
-    observed, mean, cov, kinds = prepared(judge_part, fitted)
-    _, nav2_mean, nav2_cov, _ = prepared(judge_part, (NAV2,) * 4)
+    u = np.stack([judge_part.odom_start, judge_part.odom_end], axis=1)
+    problem = odometry_pose_problem(u, _corrected(judge_part.reference_start, result.corrections),
+                                    _corrected(judge_part.reference_end, result.corrections),
+                                    settings.min_translation, settings.fold_reverse)
+    durations = np.where(judge_part.durations > 0, judge_part.durations, 1.0)
+    kinds = ev.odometry_kinds(u, durations, settings.still_speed, settings.still_turn_rate,
+                              settings.turn_radius)
     subset = np.ones(len(judge_part), bool)  # a keyframe log uses every interval
-    return dict(result=result, noise=noise, excluded={}, judged=len(judge_part),
-                total=len(judge_part), fit_total=len(fit_part),
-                fitted={name: ev.judge(observed, mean, cov, kinds, n)
-                        for name, n in (('alone', None), ('convolved', noise))},
-                nav2={name: ev.judge(observed, nav2_mean, nav2_cov, kinds, n)
-                      for name, n in (('alone', None), ('convolved', noise))},
-                subset=ev.judge(observed, mean, cov, kinds, noise, mask=subset))
-
-
-def _velocity_intervals(commands, reference, settings, result, start, stop):
-    """Every grid interval in ``[start, stop)`` with the fit's corrections and time offset."""
-    keep = (commands.stamps >= start) & (commands.stamps < stop)
-    part = cal.VelocityStream(commands.stamps[keep], commands.velocities[keep])
-    corrections = result.corrections
-    tau = corrections.get('time_offset', 0.0)
-    grid = cal.velocity_grid_intervals(part, settings.update_rate, settings.cmd_vel_timeout,
-                                       until=min(stop, reference.stamps[-1] - tau))
-    corrected = reference
-    if any(k in corrections for k in ('heading_offset', 'lever_arm_x')):
-        corrected = cal.PoseStream(reference.stamps, _corrected(reference.poses, corrections))
-    x_prev, code0 = cal.interpolate_poses(corrected, grid.start + tau, settings.max_reference_gap)
-    x_t, code1 = cal.interpolate_poses(corrected, grid.end + tau, settings.max_reference_gap)
-    code = np.maximum(code0, code1)
-    return grid, x_prev, x_t, code
+    return _outcome(result, problem, kinds, subset, {}, len(fit_part), len(judge_part))
 
 
 def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings) -> dict:
@@ -102,41 +91,35 @@ def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings) -> dict:
     end = min(commands.stamps[-1], reference.stamps[-1])
     middle = 0.5 * (begin + end)
     first = commands.stamps < middle
+    early = reference.stamps < middle + 1.0
     result = cal.calibrate_velocity(
         cal.VelocityStream(commands.stamps[first], commands.velocities[first]),
-        cal.PoseStream(reference.stamps[reference.stamps < middle + 1.0],
-                       reference.poses[reference.stamps < middle + 1.0]), settings)
+        cal.PoseStream(reference.stamps[early], reference.poses[early]), settings)
     dt = 1.0 / settings.update_rate
-
-    def prepared(start, stop, alphas):
-        grid, x_prev, x_t, code = _velocity_intervals(commands, reference, settings, result,
-                                                      start, stop)
-        ok = code == 0
-        observed = cal.se2_relative(x_prev[ok], x_t[ok])
-        mean, cov = ev.velocity_prediction(grid.piece_controls[ok], grid.piece_durations[ok],
-                                           dt, alphas)
-        kinds = ev.velocity_kinds(grid.piece_controls[ok], grid.piece_durations[ok], dt,
-                                  settings.still_speed, settings.still_turn_rate,
-                                  settings.turn_radius)
-        reasons = {cal.INTERPOLATION_REASONS[c]: int(np.count_nonzero(code == c))
-                   for c in cal.INTERPOLATION_REASONS if np.any(code == c)}
-        return observed, mean, cov, kinds, grid.moving[ok], reasons, code.size
-
-    fitted = result.fit.alphas_object().as_tuple()
-    observed, mean, cov, _, _, _, fit_total = prepared(begin, middle, fitted)
-    noise = ev.estimate_reference_noise(observed, mean, cov)
-    observed, mean, cov, kinds, moving, reasons, total = prepared(middle, end + 1.0, fitted)
-    _, nav2_mean, nav2_cov, *_ = prepared(middle, end + 1.0, (NAV2,) * 6)
-    # the fit's own filter on the held-out half: moving, reference well-conditioned
+    keep = commands.stamps >= middle
+    part = cal.VelocityStream(commands.stamps[keep], commands.velocities[keep])
+    corrections = result.corrections
+    tau = corrections.get('time_offset', 0.0)
+    grid = cal.velocity_grid_intervals(part, settings.update_rate, settings.cmd_vel_timeout,
+                                       until=min(end + 1.0, reference.stamps[-1] - tau))
+    corrected = cal.PoseStream(reference.stamps, _corrected(reference.poses, corrections))
+    x_prev, code0 = cal.interpolate_poses(corrected, grid.start + tau, settings.max_reference_gap)
+    x_t, code1 = cal.interpolate_poses(corrected, grid.end + tau, settings.max_reference_gap)
+    code = np.maximum(code0, code1)
+    ok = code == 0
+    excluded = {cal.INTERPOLATION_REASONS[c]: int(np.count_nonzero(code == c))
+                for c in cal.INTERPOLATION_REASONS if np.any(code == c)}
+    pieces, durations = grid.piece_controls[ok], grid.piece_durations[ok]
+    problem = velocity_pose_problem(pieces, durations, dt, x_prev[ok], x_t[ok])
+    kinds = ev.velocity_kinds(pieces, durations, dt, settings.still_speed,
+                              settings.still_turn_rate, settings.turn_radius)
+    # the noise-space fit's own filter on the held-out half: moving, well-conditioned
+    observed = problem.observed
     chord = np.hypot(observed[:, 0], observed[:, 1])
-    subset = moving & ~((chord > 0) & (chord < 10.0 * math.sqrt(2.0) * result.reference_jitter))
-    return dict(result=result, noise=noise, excluded=reasons, judged=observed.shape[0],
-                total=total, fit_total=fit_total,
-                fitted={name: ev.judge(observed, mean, cov, kinds, n)
-                        for name, n in (('alone', None), ('convolved', noise))},
-                nav2={name: ev.judge(observed, nav2_mean, nav2_cov, kinds, n)
-                      for name, n in (('alone', None), ('convolved', noise))},
-                subset=ev.judge(observed, mean, cov, kinds, noise, mask=subset))
+    subset = grid.moving[ok] & ~((chord > 0) &
+                                 (chord < 10.0 * math.sqrt(2.0) * result.reference_jitter))
+    return _outcome(result, problem, kinds, subset, excluded, result.intervals_cut +
+                    result.dropped.get('standing_still', 0), code.size)
 
 
 def _percent(value: float) -> str:
@@ -153,11 +136,16 @@ def print_tables(name: str, model: str, outcome: dict, out) -> None:
     dropped = ', '.join(f'{k} {v}' for k, v in sorted(result.dropped.items())) or 'none'
     print(f'\n### {name} ({model} model)\n', file=out)
     print(f'- fit (first half): {result.intervals_used} of {outcome["fit_total"]} intervals '
-          f'used ({result.intervals_cut} with motion; dropped: {dropped}); alphas '
-          + ', '.join(f'{a:.3g}' for a in result.fit.alphas_object().as_tuple()), file=out)
+          f'used by the noise-space fit ({result.intervals_cut} with motion; dropped: '
+          f'{dropped}); written alphas ' + ', '.join(f'{a:.3g}' for a in result.alphas)
+          + (f' (pose-space fit on {result.pose.fit.n_intervals} intervals)'
+             if result.pose is not None else ''), file=out)
     applied = {k: v for k, v in result.corrections.items() if v}
     print('- reference corrections applied: '
-          + (', '.join(f'{k} {v:.4g}' for k, v in applied.items()) or 'none'), file=out)
+          + (', '.join(f'{k} {v:.4g}' for k, v in applied.items()) or 'none')
+          + '; robot-side (written for the node): '
+          + (', '.join(f'{k} {v:.4g}' for k, v in result.robot_corrections.items()) or 'none'),
+          file=out)
     print(f'- reference noise: {outcome["noise"]}; judged {outcome["judged"]} of '
           f'{outcome["total"]} held-out intervals (excluded: '
           + (', '.join(f'{k} {v}' for k, v in outcome['excluded'].items()) or 'none') + ')',
