@@ -183,3 +183,65 @@ def test_real_mrclam_robots_match_the_data_readme(robot, commands, poses):
     assert len(velocity) + duplicates == commands and len(reference) == poses
     assert np.all(velocity.velocities[:, 0] >= 0.0) and np.max(velocity.velocities[:, 0]) <= 0.09
     assert np.all(np.abs(velocity.velocities[:, 1]) <= 0.57)
+
+
+def synthetic_keyframe_log(path, seed=7, keyframes=600, lever=(0.1, 0.0), scale=1.03,
+                           reference_sd=0.005):
+    """
+    A corrected CARMEN log of a robot with a laser ``lever`` m ahead of its centre.
+
+    Odometry under-reports translation by ``scale``; the corrected (laser) poses carry
+    ``reference_sd`` m / rad of noise. Turning in place in a quarter of the intervals.
+    """
+    from motion_model_ros.calibration import se2_compose, se2_relative
+    rng = np.random.default_rng(seed)
+    robot = np.zeros(3)
+    lines = []
+    stamp = 10.0
+    previous_corrected = None
+    for k in range(keyframes):
+        laser = se2_compose(robot, [lever[0], lever[1], 0.0])
+        corrected = laser + rng.normal(0, reference_sd, 3) * [1, 1, 0.5]
+        if previous_corrected is not None:
+            lines.append(odom(*np.round(odometry_end, 9), stamp))
+        lines.append(flaser(*np.round(corrected, 9), stamp))
+        lines.append(odom(*np.round(corrected, 9), 0))
+        previous_corrected = corrected
+        if rng.random() < 0.25:
+            motion = np.array([0.0, 0.0, rng.uniform(-1.5, 1.5)])
+        else:
+            motion = np.array([rng.uniform(0.2, 1.5), rng.normal(0, 0.02), rng.normal(0, 0.2)])
+        robot = se2_compose(robot, motion)
+        measured = motion * [1 / scale, 1 / scale, 1.0] + rng.normal(0, 1, 3) * \
+            [0.01 * abs(motion[0]) + 1e-4, 0.005 * abs(motion[0]) + 1e-4,
+             0.02 * abs(motion[2]) + 1e-4]
+        odometry_end = se2_compose(corrected, measured)
+        stamp += 1.0
+        assert np.all(np.isfinite(se2_relative(corrected, odometry_end)))
+    return write(path, lines)
+
+
+def test_cli_on_a_keyframe_log_uses_every_interval_and_writes_the_corrections(tmp_path,
+                                                                            capsys):
+    import json
+    yaml = pytest.importorskip('yaml')
+    from motion_model_ros import calibration_cli
+    log = synthetic_keyframe_log(tmp_path / 'robot.log')
+    out, summary = tmp_path / 'alphas.yaml', tmp_path / 'summary.json'
+    status = calibration_cli.main(['--log', str(log), '--distribution', 'normal', '-o', str(out),
+                                   '--json', str(summary), '--folds', '3'])
+    text = capsys.readouterr().out
+    assert status == 0, text
+    (result,) = json.loads(summary.read_text())
+    assert result['intervals_used'] == result['intervals_cut'] == 599
+    systematic = result['systematic']
+    for name, truth in (('lever_arm_x', 0.1), ('lever_arm_y', 0.0),
+                        ('translation_scale', 0.03)):
+        estimate = systematic[name]
+        assert abs(estimate['value'] - truth) < 4 * estimate['stderr'], (name, estimate)
+    assert result['corrections']['lever_arm_x'] == systematic['lever_arm_x']['value']
+    parameters = yaml.safe_load(out.read_text())['/**']['ros__parameters']
+    assert parameters['model'] == 'odometry'
+    assert abs(parameters['odometry']['translation_scale'] - 1.03) < \
+        4 * systematic['translation_scale']['stderr']
+    assert 'every interval, held out' in text and 'turning' in text

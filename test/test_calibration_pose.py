@@ -1,0 +1,210 @@
+"""
+Pose-space judging and fitting with a noisy reference: exact values, then recovery.
+
+Synthetic intervals come from the package's own samplers plus Gaussian reference noise at both
+ends; tolerances are 4 reported standard errors (alphas, noise) or 4 binomial standard errors
+(coverage), never tuned.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from motion_model_ros import calibration_evaluation as ev
+from motion_model_ros import calibration_pose as cp
+from motion_model_ros import calibration_robot as robot
+from motion_model_ros.odometry_model import sample_motion_model_odometry
+from motion_model_ros.velocity_model import sample_motion_model_velocity
+
+Z4 = 4.0
+
+
+def test_reference_covariance_is_exact():
+    motion = np.array([[0.3, 0.4, 0.1]])
+    cov = ev.reference_covariance(motion, ev.ReferenceNoise(0.01, 0.02))[0]
+    sp2, st2 = 1e-4, 4e-4
+    lever = np.array([0.4, -0.3])  # d r_xy / d theta_a = (r_y, -r_x)
+    expected = np.zeros((3, 3))
+    expected[:2, :2] = 2 * sp2 * np.eye(2) + st2 * np.outer(lever, lever)
+    expected[:2, 2] = expected[2, :2] = -st2 * lever
+    expected[2, 2] = 2 * st2
+    np.testing.assert_allclose(cov, expected, rtol=1e-15, atol=0)
+
+
+def test_odometry_prediction_of_a_straight_drive_is_exact():
+    u = np.array([[[1.0, 2.0, 0.5], [1.0 + 2 * math.cos(0.5), 2.0 + 2 * math.sin(0.5), 0.5]]])
+    alphas = (0.1, 0.02, 0.03, 0.04)
+    mean, cov = ev.odometry_prediction(u, alphas, 0.01, True)
+    np.testing.assert_allclose(mean, [[2.0, 0.0, 0.0]], atol=1e-12)
+    var_rot = 0.02 * 4.0  # alpha1 * 0 + alpha2 * trans^2, for rot1 and rot2
+    var_trans = 0.03 * 4.0
+    # x = trans (var_trans), y = trans * rot1 (4 var_rot), theta = rot1 + rot2
+    expected = np.array([[var_trans, 0, 0], [0, 4 * var_rot, 2 * var_rot],
+                         [0, 2 * var_rot, 2 * var_rot]])
+    np.testing.assert_allclose(cov[0], expected, rtol=1e-12, atol=1e-15)
+
+
+def test_velocity_prediction_of_a_straight_drive_is_exact():
+    dt = 0.1
+    pieces = np.array([[[0.5, 0.0]]])
+    durations = np.array([[dt]])
+    alphas = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
+    mean, cov = ev.velocity_prediction(pieces, durations, dt, alphas)
+    np.testing.assert_allclose(mean, [[0.05, 0.0, 0.0]], atol=1e-15)
+    var_v, var_w, var_g = 0.1 * 0.25, 0.3 * 0.25, 0.5 * 0.25
+    # d/dv = (dt, 0, 0); d/domega = (0, v dt^2 / 2, dt); d/dgamma = (0, 0, dt)
+    g = np.array([[dt, 0, 0], [0, 0.5 * 0.5 * dt * dt, 0], [0, dt, dt]])
+    expected = g @ np.diag([var_v, var_w, var_g]) @ g.T
+    np.testing.assert_allclose(cov[0], expected, rtol=1e-6, atol=1e-15)
+
+
+def test_gaussian_judge_is_exact_for_a_diagonal_covariance():
+    cov = np.diag([4.0, 9.0, 0.25])[None]
+    d2, log_p = ev.gaussian_judge(np.array([[2.0, 3.0, 0.5]]), np.zeros((1, 3)), cov)
+    ridge = ev.RIDGE
+    exact = 4 / (4 + ridge) + 9 / (9 + ridge) + 0.25 / (0.25 + ridge)
+    assert d2[0] == pytest.approx(exact, rel=1e-14)
+    expected = -0.5 * (exact + math.log((4 + ridge) * (9 + ridge) * (0.25 + ridge))) \
+        - 1.5 * math.log(2 * math.pi)
+    assert log_p[0] == pytest.approx(expected, rel=1e-14)
+
+
+def test_kinds():
+    straight = [[0, 0, 0], [0.5, 0, 0]]
+    turn = [[0, 0, 0], [0.001, 0, 1.0]]
+    corner = [[0, 0, 0], [0.5, 0.2, 1.0]]
+    still = [[0, 0, 0], [0.001, 0, 0.001]]
+    kinds = ev.odometry_kinds(np.array([straight, turn, corner, still]), np.ones(4))
+    assert [ev.JUDGE_KINDS[k] for k in kinds] == ['driving', 'turning', 'mixed', 'still']
+    dt = 0.1
+    pieces = np.array([[[0.5, 0.0], [0, 0]], [[0.0, 1.0], [0, 0]], [[0.5, 0], [0, 0]],
+                       [[0, 0], [0, 0]], [[0.5, 0], [0.0, 1.0]]])
+    durations = np.array([[dt, 0], [dt, 0], [0.05, 0], [0, 0], [0.05, 0.05]])
+    kinds = ev.velocity_kinds(pieces, durations, dt)
+    assert [ev.JUDGE_KINDS[k] for k in kinds] == ['driving', 'turning', 'mixed', 'still',
+                                                  'mixed']
+
+
+def _noisy(rng, poses, noise):
+    return poses + rng.standard_normal(poses.shape) * [noise.position, noise.position,
+                                                        noise.heading]
+
+
+def odometry_data(seed, n, alphas, noise):
+    """Driving, turning in place and standing still, sampled, with a noisy reference."""
+    rng = np.random.default_rng(seed)
+    prev = np.column_stack([rng.uniform(-5, 5, n), rng.uniform(-5, 5, n),
+                            rng.uniform(-3, 3, n)])
+    trans = rng.uniform(0.05, 0.5, n)
+    kind = rng.random(n)
+    trans[kind < 0.3] = 0.0  # turning in place
+    rot1 = np.where(kind < 0.3, 0.0, rng.normal(0, 0.2, n))
+    rot2 = np.where(kind < 0.3, rng.uniform(-1, 1, n), rng.normal(0, 0.2, n))
+    still = kind > 0.9
+    trans[still], rot1[still], rot2[still] = 0.0, 0.0, 0.0
+    heading = prev[:, 2] + rot1
+    now = np.column_stack([prev[:, 0] + trans * np.cos(heading),
+                           prev[:, 1] + trans * np.sin(heading), heading + rot2])
+    u = np.stack([prev, now], axis=1)
+    x_prev = np.column_stack([rng.uniform(-5, 5, n), rng.uniform(-5, 5, n),
+                              rng.uniform(-3, 3, n)])
+    x_t = sample_motion_model_odometry(u, x_prev, alphas, rng)
+    return u, _noisy(rng, x_prev, noise), _noisy(rng, x_t, noise)
+
+
+def test_pose_objective_gradient_matches_finite_differences():
+    noise = ev.ReferenceNoise(0.01, 0.005)
+    u, x_prev, x_t = odometry_data(1, 500, (0.02, 0.005, 0.01, 0.002), noise)
+    objective = cp._PoseObjective(cp.odometry_pose_problem(u, x_prev, x_t, 0.01, True), True)
+    theta = np.append(np.log([0.03, 0.004, 0.02, 0.001, 2e-4, 3e-5]), -3.0)
+    _, gradient = objective(theta)
+    step = 1e-6
+    numeric = [(objective(theta + e)[0] - objective(theta - e)[0]) / (2 * step)
+               for e in np.eye(theta.size) * step]
+    np.testing.assert_allclose(gradient, numeric, rtol=1e-5, atol=1e-9)
+
+
+def test_pose_fit_recovers_alphas_and_reference_noise():
+    alphas = np.array([0.02, 0.005, 0.01, 0.002])
+    noise = ev.ReferenceNoise(0.01, 0.005)
+    u, x_prev, x_t = odometry_data(2, 3000, alphas, noise)
+    fit = cp.fit_pose(cp.odometry_pose_problem(u, x_prev, x_t, 0.01, True), robust=False)
+    truth = np.log(np.concatenate([alphas, [noise.position ** 2, noise.heading ** 2]]))
+    found = np.log(np.concatenate([fit.alphas, [fit.noise.position ** 2,
+                                                fit.noise.heading ** 2]]))
+    assert np.all(np.isfinite(fit.se_log))
+    assert np.all(np.abs(found - truth) < Z4 * fit.se_log), (found - truth) / fit.se_log
+
+
+def test_pose_stage_covers_held_out_intervals_at_the_nominal_rate():
+    alphas = (0.02, 0.005, 0.01, 0.002)
+    u, x_prev, x_t = odometry_data(3, 3000, alphas, ev.ReferenceNoise(0.01, 0.005))
+    problem = cp.odometry_pose_problem(u, x_prev, x_t, 0.01, True)
+    kinds = ev.odometry_kinds(u, np.ones(len(problem)))
+    stage = cp.pose_stage(problem, kinds, np.ones(len(problem), bool), {}, robust=False,
+                          folds=3)
+    for kind in ('driving', 'turning', 'still', 'all'):
+        for level in (0.5, 0.9):
+            fraction, count = stage.heldout.coverage[kind][level]
+            assert count > 200
+            # binomial standard error; the linearised cloud of these small alphas adds < 1 %
+            tolerance = Z4 * math.sqrt(level * (1 - level) / count) + 0.01
+            assert abs(fraction - level) < tolerance, (kind, level, fraction, count)
+    # the fitted prediction beats Nav2's defaults on every kind
+    for kind in ('driving', 'turning', 'still'):
+        assert stage.heldout.mean_log_density[kind] >= stage.nav2.mean_log_density[kind]
+
+
+def test_standing_still_velocity_intervals_measure_the_reference_noise():
+    """Zero commands: no model spread, so the fit's noise is the reference's alone."""
+    rng = np.random.default_rng(4)
+    n, dt = 2000, 0.1
+    pieces = np.zeros((n, 1, 2))
+    durations = np.zeros((n, 1))
+    moving = rng.random(n) < 0.5
+    pieces[moving, 0] = np.column_stack([rng.uniform(0.1, 0.5, moving.sum()),
+                                        rng.uniform(-1, 1, moving.sum())])
+    durations[moving] = dt
+    alphas = (0.05, 0.01, 0.02, 0.1, 0.01, 0.02)
+    x_prev = np.zeros((n, 3))
+    x_t = np.zeros((n, 3))
+    for index in np.flatnonzero(moving):
+        x_t[index] = sample_motion_model_velocity(pieces[index, 0], x_prev[index:index + 1], dt,
+                                                  alphas, rng)[0]
+    noise = ev.ReferenceNoise(0.002, 0.003)
+    problem = cp.velocity_pose_problem(pieces, durations, dt, _noisy(rng, x_prev, noise),
+                                       _noisy(rng, x_t, noise))
+    fit = cp.fit_pose(problem, robust=False)
+    assert abs(math.log(fit.noise.position ** 2 / noise.position ** 2)) < Z4 * fit.se_log[6]
+    assert abs(math.log(fit.noise.heading ** 2 / noise.heading ** 2)) < Z4 * fit.se_log[7]
+
+
+def test_robot_corrections_apply_exactly_and_a_stop_stays_a_stop():
+    corrections = {'v_scale': 0.9, 'v_offset': 0.01, 'omega_scale': 1.1, 'omega_offset': -0.02}
+    out = robot.apply_velocity_corrections([[0.5, 1.0], [0.0, 0.0], [0.0, 0.5]], corrections)
+    np.testing.assert_allclose(out, [[0.46, 1.08], [0.0, 0.0], [0.01, 0.53]], rtol=1e-15)
+    scaled = robot.apply_odometry_corrections([[1.0, 0.5, 0.2]], {'translation_scale': 1.02,
+                                                                  'rotation_scale': 0.98})
+    np.testing.assert_allclose(scaled, [[1.02, 0.51, 0.196]], rtol=1e-15)
+    assert robot.decide({'v_scale': robot.Estimate(0.05, 0.001, 0.002),
+                         'v_offset': robot.Estimate(0.001, 0.01, 0.002)}, 'auto') == \
+        {'v_scale': 1.05}
+
+
+def test_velocity_corrections_are_estimated():
+    rng = np.random.default_rng(5)
+    n, dt = 4000, 0.1
+    # forwards and backwards: the speeds spread enough for an offset (SPREAD_FOR_OFFSET)
+    controls = np.column_stack([rng.uniform(-0.3, 0.6, n), rng.uniform(-1, 1, n)])
+    truth = {'v_scale': 0.95, 'v_offset': 0.0, 'omega_scale': 1.08, 'omega_offset': 0.03}
+    actual = robot.apply_velocity_corrections(controls, truth)
+    x_t = sample_motion_model_velocity(actual, np.zeros((n, 3)), dt,
+                                       (0.01, 0.001, 0.01, 0.01, 0.001, 0.001), rng)
+    estimates = robot.estimate_velocity_corrections(controls, x_t, dt)
+    for name, value in truth.items():
+        estimate = estimates[name]
+        expected = value - 1.0 if name.endswith('scale') else value
+        assert abs(estimate.value - expected) < Z4 * estimate.stderr, (name, estimate)
+    constant = np.column_stack([np.full(n, 0.3), controls[:, 1]])
+    assert math.isnan(robot.estimate_velocity_corrections(constant, x_t, dt)['v_offset'].value)
