@@ -188,7 +188,7 @@ def test_real_mrclam_robots_match_the_data_readme(robot, commands, poses):
 def synthetic_keyframe_log(path, seed=7, keyframes=600, lever=(0.1, 0.0), scale=1.03,
                            reference_sd=0.005):
     """
-    A corrected CARMEN log of a robot with a laser ``lever`` m ahead of its centre.
+    Write a corrected CARMEN log of a robot with a laser ``lever`` m ahead of its centre.
 
     Odometry under-reports translation by ``scale``; the corrected (laser) poses carry
     ``reference_sd`` m / rad of noise. Turning in place in a quarter of the intervals.
