@@ -26,10 +26,10 @@ import time
 import numpy as np
 
 from motion_model_ros import calibration as cal
-from motion_model_ros import calibration_evaluation as ev
-from motion_model_ros.calibration_keyframes import calibrate_keyframes, correct_poses
-from motion_model_ros.calibration_pose import odometry_pose_problem, velocity_pose_problem
-from motion_model_ros.calibration_readers import read_carmen, read_mrclam
+from motion_model_ros.calibration import judge as ev
+from motion_model_ros.calibration.keyframes import calibrate_keyframes, correct_poses
+from motion_model_ros.calibration.logs import read_carmen, read_mrclam
+from motion_model_ros.calibration.pose import odometry_pose_problem, velocity_pose_problem
 
 DATASETS = (
     ('ACES', 'carmen', 'carmen_corrected/aces-corrected.log.gz'),

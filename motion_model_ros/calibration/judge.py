@@ -35,9 +35,9 @@ from typing import Dict, Optional, Sequence, Tuple
 import numpy as np
 from scipy import optimize, stats
 
-from .angles import wrap_angle
-from .odometry_model import odometry_deltas, odometry_variances
-from .velocity_model import velocity_variances
+from ..angles import wrap_angle
+from ..odometry_model import odometry_deltas, odometry_variances
+from ..velocity_model import velocity_variances
 
 #: Kinds of interval of the every-interval table (by the control).
 JUDGE_KINDS = ('driving', 'turning', 'still', 'mixed')

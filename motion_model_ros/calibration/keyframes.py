@@ -1,7 +1,7 @@
 """
 Calibration of the odometry model from pre-cut keyframe intervals (a SLAM log).
 
-A keyframe log (:func:`~motion_model_ros.calibration_readers.read_carmen`) gives the reference
+A keyframe log (:func:`.logs.read_carmen`) gives the reference
 only at its keyframes, so the intervals are the keyframe intervals, not the node's update gates:
 every one is used (none is merged, split or dropped for being short; the outlier component and
 the estimated reference noise take care of the ill-conditioned ones). The alphas then describe
@@ -18,15 +18,19 @@ from typing import Dict, Optional, Tuple
 
 import numpy as np
 
-from .angles import wrap_angle
-from .calibration import (_decide_corrections, _finish, _odometry_robot_corrections,
-                          _rest_offsets, _still, CalibrationError, CalibrationResult,
-                          CalibrationSettings, classify_motion, estimate_systematic_errors,
-                          odometry_problem, se2_compose, se2_relative)
-from .calibration_evaluation import odometry_kinds
-from .calibration_pose import odometry_pose_problem, pose_stage
-from .calibration_readers import KeyframeIntervals
-from .calibration_robot import apply_odometry_corrections
+from ..angles import wrap_angle
+from .errors import CalibrationError
+from .intervals import classify_motion
+from .judge import odometry_kinds
+from .logs import KeyframeIntervals
+from .pipeline import (_decide_corrections, _finish, _odometry_robot_corrections, _still,
+                       CalibrationResult)
+from .pose import odometry_pose_problem, pose_stage
+from .problem import odometry_problem
+from .robot import apply_odometry_corrections
+from .se2 import se2_compose, se2_relative
+from .settings import CalibrationSettings
+from .systematic import estimate_systematic_errors, rest_offsets
 
 #: Odometry that moved less than this (m, rad) over an interval stood still: its reference
 #: motion measures the reference's own noise.
@@ -138,9 +142,9 @@ def calibrate_keyframes(intervals: KeyframeIntervals,
         jitter = position_sd if np.isfinite(position_sd) else 0.0
         notes['reference_noise_rest_intervals'] = rest_count
     reference_delta = se2_relative(x_prev, x_t)
-    rest = _rest_offsets(control_delta, reference_delta, durations,
-                         _still(control_delta, durations, settings, 0.0),
-                         _still(reference_delta, durations, settings, jitter))
+    rest = rest_offsets(control_delta, reference_delta, durations,
+                        _still(control_delta, durations, settings, 0.0),
+                        _still(reference_delta, durations, settings, jitter))
     problem = odometry_problem(u, x_prev, x_t, min_translation=settings.min_translation,
                                fold_reverse=settings.fold_reverse,
                                reference_min_translation=settings.reference_min_translation)

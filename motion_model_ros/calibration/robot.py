@@ -28,7 +28,7 @@ from typing import Dict, Tuple
 import numpy as np
 from scipy import optimize
 
-from .calibration import Estimate, SCALE_MINIMUM
+from .systematic import Estimate, SCALE_MINIMUM
 
 #: Smallest velocity offsets worth correcting: 2 mm/s and 2 mrad/s.
 OFFSET_MINIMUM = 0.002

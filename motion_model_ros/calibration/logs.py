@@ -31,8 +31,10 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from .angles import wrap_angle
-from .calibration import CalibrationError, PoseStream, se2_relative, VelocityStream
+from ..angles import wrap_angle
+from .errors import CalibrationError
+from .se2 import se2_relative
+from .streams import PoseStream, VelocityStream
 
 #: A reset ODOM line repeats the keyframe's corrected pose; both are printed with the same
 #: precision, so they agree to far better than this (m, rad).
@@ -322,5 +324,34 @@ def detect_format(path) -> str:
                            'RobotN_Odometry.dat / RobotN_Groundtruth.dat)')
 
 
+def read_log(path: str, log_format: str = 'auto', requested: str = 'both'
+             ) -> Tuple[Dict[str, object], str]:
+    """
+    Read a public log for ``motion_model_calibrate --log``.
+
+    :param log_format: ``'auto'`` (:func:`detect_format`), ``'carmen'`` or ``'mrclam'``.
+    :param requested: the ``--model`` asked for; a model the log cannot give is an error.
+    :return: ``(streams, description)``: ``{'keyframes': KeyframeIntervals}`` for a CARMEN log
+        (odometry model), ``{'cmd': VelocityStream, 'reference': PoseStream}`` for MRCLAM
+        (velocity model).
+    """
+    from .errors import InputError
+    if log_format == 'auto':
+        log_format = detect_format(path)
+    if log_format == 'carmen':
+        if requested == 'velocity':
+            raise InputError(f'{path}: a CARMEN log has no velocity commands; use '
+                             '--model odometry')
+        keyframes = read_carmen(path)
+        return {'keyframes': keyframes}, (f'CARMEN log {path}: {keyframes.keyframes} '
+                                          f'keyframes, {len(keyframes)} intervals')
+    if requested == 'odometry':
+        raise InputError(f'{path}: MRCLAM has commanded velocities, no odometry poses; use '
+                         '--model velocity')
+    commands, reference, paths = read_mrclam(path)
+    return {'cmd': commands, 'reference': reference}, \
+        f'MRCLAM {paths["odometry"]} (commands), {paths["groundtruth"]} (Vicon)'
+
+
 __all__ = ['KeyframeIntervals', 'LOG_FORMATS', 'RESET_TOLERANCE', 'detect_format',
-           'mrclam_paths', 'read_carmen', 'read_mrclam']
+           'mrclam_paths', 'read_carmen', 'read_log', 'read_mrclam']

@@ -11,9 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from motion_model_ros import calibration_evaluation as ev
-from motion_model_ros import calibration_pose as cp
-from motion_model_ros import calibration_robot as robot
+from motion_model_ros.calibration import judge as ev
+from motion_model_ros.calibration import pose as cp
+from motion_model_ros.calibration import robot
 from motion_model_ros.odometry_model import sample_motion_model_odometry
 from motion_model_ros.velocity_model import sample_motion_model_velocity
 

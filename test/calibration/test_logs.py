@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from motion_model_ros.calibration import CalibrationError
-from motion_model_ros.calibration_readers import (detect_format, mrclam_paths, read_carmen,
+from motion_model_ros.calibration.logs import (detect_format, mrclam_paths, read_carmen,
                                                   read_mrclam)
 
 # ../shared/data beside the repository; a worktree elsewhere names it in the environment
 SHARED = Path(os.environ.get('MOTION_MODEL_SHARED_DATA',
-                             Path(__file__).resolve().parents[1].parent / 'shared' / 'data'))
+                             Path(__file__).resolve().parents[2].parent / 'shared' / 'data'))
 
 
 def flaser(x, y, theta, stamp, readings=3):
@@ -193,7 +193,7 @@ def synthetic_keyframe_log(path, seed=7, keyframes=600, lever=(0.1, 0.0), scale=
     Odometry under-reports translation by ``scale``; the corrected (laser) poses carry
     ``reference_sd`` m / rad of noise. Turning in place in a quarter of the intervals.
     """
-    from motion_model_ros.calibration import se2_compose, se2_relative
+    from motion_model_ros.calibration.se2 import se2_compose, se2_relative
     rng = np.random.default_rng(seed)
     robot = np.zeros(3)
     lines = []
@@ -225,7 +225,7 @@ def test_cli_on_a_keyframe_log_uses_every_interval_and_writes_the_corrections(tm
                                                                             capsys):
     import json
     yaml = pytest.importorskip('yaml')
-    from motion_model_ros import calibration_cli
+    from motion_model_ros.calibration import cli as calibration_cli
     log = synthetic_keyframe_log(tmp_path / 'robot.log')
     out, summary = tmp_path / 'alphas.yaml', tmp_path / 'summary.json'
     status = calibration_cli.main(['--log', str(log), '--distribution', 'normal', '-o', str(out),

@@ -5,14 +5,14 @@ The noise-space fit (:func:`~motion_model_ros.calibration.fit_alphas`) takes the
 exact: standing still has no noise at all, and the reference's direction of motion is undefined
 when it barely moved (turning in place, small keyframe steps), so such intervals have to be
 dropped and a noisy reference inflates the alphas. Here every interval is compared in pose space
-(see :mod:`motion_model_ros.calibration_evaluation`): the reference's relative motion ``r``
+(see :mod:`.judge`): the reference's relative motion ``r``
 against the node's linearised prediction, convolved with the reference noise,
 
     r ~ N(mu, sum_j alpha_j M_j + sigma_p^2 R_p + sigma_theta^2 R_theta)
 
 with ``M_j = G diag(F_j) G^T`` (``F_j`` the variances of the noise variables for a unit
 ``alpha_j``, ``G`` the motion's Jacobian with respect to them) and ``R_p``, ``R_theta`` the
-reference-noise terms of :func:`~motion_model_ros.calibration_evaluation.reference_covariance`.
+reference-noise terms of :func:`.judge.reference_covariance`.
 The covariance is linear in ``beta = (alphas, sigma_p^2, sigma_theta^2)``; the fit maximises the
 log-likelihood (optionally mixed with a uniform outlier density of weight ``eps``) over
 ``log beta`` with L-BFGS-B and the analytic gradient
@@ -31,11 +31,13 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 from scipy import optimize, special, stats
 
-from .angles import wrap_angle
-from .calibration import ALPHA_MAX, ALPHA_MIN, CalibrationError, NAV2_DEFAULT_ALPHA
-from .calibration_evaluation import (JUDGE_KINDS, JUDGE_LEVELS, judge, Judgement,
-                                     odometry_prediction, reference_covariance, ReferenceNoise,
-                                     RIDGE, velocity_prediction)
+from ..angles import wrap_angle
+from .errors import CalibrationError
+from .fit import ALPHA_MAX, ALPHA_MIN, NAV2_DEFAULT_ALPHA
+from .heldout import _assign_folds
+from .judge import (JUDGE_KINDS, JUDGE_LEVELS, judge, Judgement, odometry_prediction,
+                    reference_covariance, ReferenceNoise, RIDGE, velocity_prediction)
+from .se2 import se2_relative
 
 #: Bounds of the fitted variances (alphas in their units; sigma^2 in m^2 and rad^2).
 VARIANCE_MIN = 1e-14
@@ -96,7 +98,6 @@ def odometry_pose_problem(u, x_prev, x_t, min_translation: float,
                           fold_reverse: bool) -> PoseProblem:
     """Build the pose-space problem of odometry intervals (``u`` ``(n, 2, 3)``)."""
     u = np.asarray(u, dtype=np.float64)
-    from .calibration import se2_relative
     observed = se2_relative(x_prev, x_t)
     mean, _ = odometry_prediction(u, np.zeros(4), min_translation, fold_reverse)
     basis = [odometry_prediction(u, np.eye(4)[j], min_translation, fold_reverse)[1]
@@ -109,7 +110,6 @@ def odometry_pose_problem(u, x_prev, x_t, min_translation: float,
 def velocity_pose_problem(piece_controls, piece_durations, dt: float, x_prev,
                           x_t) -> PoseProblem:
     """Build the pose-space problem of velocity intervals (the node's pieces, ``dt`` s)."""
-    from .calibration import se2_relative
     observed = se2_relative(x_prev, x_t)
     mean, _ = velocity_prediction(piece_controls, piece_durations, dt, np.zeros(6))
     basis = [velocity_prediction(piece_controls, piece_durations, dt, np.eye(6)[j])[1]
@@ -253,8 +253,13 @@ def fit_pose(problem: PoseProblem, *, starts: Sequence[Sequence[float]] = (),
                 hessian[:, column] = (objective(plus)[1][free] - objective(minus)[1][free]) \
                     * objective.n / 2e-4
             hessian = 0.5 * (hessian + hessian.T)
+            # a parameter the data do not touch (no rotation: alpha1) has no curvature
+            largest = max(float(np.max(np.abs(hessian))), 1e-300)
+            informed = np.abs(np.diag(hessian)) > 1e-9 * largest
+            keep = np.flatnonzero(informed)
             try:
-                se[free] = np.sqrt(np.abs(np.diag(np.linalg.inv(hessian))))
+                inverse = np.linalg.inv(hessian[np.ix_(keep, keep)])
+                se[free[keep]] = np.sqrt(np.abs(np.diag(inverse)))
             except np.linalg.LinAlgError:
                 pass
     total, _, _ = objective.per_interval(theta)
@@ -303,7 +308,6 @@ def pose_stage(problem: PoseProblem, kinds: np.ndarray, subset_mask: np.ndarray,
     contiguous blocks of ``block_length`` intervals; Nav2's defaults are judged with the same
     fold's reference noise, so that both are convolved alike.
     """
-    from .calibration import _assign_folds
     fit = fit_pose(problem, starts=starts, robust=robust,
                    max_outlier_fraction=max_outlier_fraction)
     n = len(problem)
@@ -339,8 +343,13 @@ def format_pose_stage(stage: PoseStage, units: Sequence[str]) -> List[str]:
              f'{fit.agreeing_starts}/{fit.starts} starts agree, converged={fit.converged}']
     for j, alpha in enumerate(fit.alphas):
         se = fit.se_log[j]
-        bound = '  (at a bound)' if fit.at_bound[j] else ''
-        lines.append(f'  alpha{j + 1} = {alpha:.4g}  se(log) {se:.3f}{bound}  [{units[j]}]')
+        if fit.at_bound[j]:
+            error = 'at its bound'
+        elif math.isfinite(se):
+            error = f'se(log) {se:.3f}'
+        else:
+            error = 'not determined by these data (the motions that excite it are missing)'
+        lines.append(f'  alpha{j + 1} = {alpha:.4g}  {error}  [{units[j]}]')
     lines.append(f'  reference noise: {fit.noise}; outlier weight {fit.outlier_fraction:.2%}')
     excluded = ', '.join(f'{k} {v}' for k, v in sorted(stage.excluded.items())) or 'none'
     lines.append(f'every interval, held out ({stage.folds}-fold, blocks of '
