@@ -234,6 +234,16 @@ def parameter_yaml(results: Sequence[CalibrationResult], model: Optional[str] = 
     return '\n'.join(lines) + '\n'
 
 
+def _judgement_dict(judged: Any, finite: Any) -> Dict[str, Any]:
+    """Return a pose-space judgement's coverage and mean log density as plain values."""
+    coverage = {kind: {str(level): {'fraction': finite(value[0]), 'intervals': value[1]}
+                       for level, value in levels.items()}
+                for kind, levels in judged.coverage.items()}
+    return {'coverage': coverage,
+            'mean_log_density': {kind: finite(value)
+                                 for kind, value in judged.mean_log_density.items()}}
+
+
 def result_to_dict(result: CalibrationResult) -> Dict[str, Any]:
     """Return a JSON-serialisable summary of a calibration result."""
     fit = result.fit
@@ -289,12 +299,7 @@ def result_to_dict(result: CalibrationResult) -> Dict[str, Any]:
             'outlier_fraction': stage.fit.outlier_fraction,
             'intervals': stage.fit.n_intervals,
             'excluded': stage.excluded,
-            'heldout': {name: {'coverage': {kind: {str(level): {'fraction': finite(value[0]),
-                                                                 'intervals': value[1]}
-                                                   for level, value in levels.items()}
-                                            for kind, levels in judged.coverage.items()},
-                               'mean_log_density': {kind: finite(value) for kind, value in
-                                                    judged.mean_log_density.items()}}
+            'heldout': {name: _judgement_dict(judged, finite)
                         for name, judged in (('fitted', stage.heldout), ('nav2', stage.nav2),
                                              ('subset', stage.subset))},
         }

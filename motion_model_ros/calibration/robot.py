@@ -100,7 +100,7 @@ def estimate_velocity_corrections(controls, reference_delta, dt: float) -> Dict[
 
 def decide(estimates: Dict[str, Estimate], mode: str) -> Dict[str, float]:
     """
-    Return the corrections to apply: the significant estimates under ``'auto'``, all under ``'on'``.
+    Return the corrections to apply: the significant ones under ``'auto'``, all under ``'on'``.
 
     Scales are returned as factors (``1 + estimate``), offsets as they are.
     """
