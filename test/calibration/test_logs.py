@@ -9,7 +9,7 @@ import pytest
 
 from motion_model_ros.calibration import CalibrationError
 from motion_model_ros.calibration.logs import (detect_format, mrclam_paths, read_carmen,
-                                                  read_mrclam)
+                                               read_mrclam)
 
 # ../shared/data beside the repository; a worktree elsewhere names it in the environment
 SHARED = Path(os.environ.get('MOTION_MODEL_SHARED_DATA',
@@ -199,6 +199,7 @@ def synthetic_keyframe_log(path, seed=7, keyframes=600, lever=(0.1, 0.0), scale=
     lines = []
     stamp = 10.0
     previous_corrected = None
+    odometry_end = np.zeros(3)
     for k in range(keyframes):
         laser = se2_compose(robot, [lever[0], lever[1], 0.0])
         corrected = laser + rng.normal(0, reference_sd, 3) * [1, 1, 0.5]
