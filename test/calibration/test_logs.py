@@ -222,8 +222,7 @@ def synthetic_keyframe_log(path, seed=7, keyframes=600, lever=(0.1, 0.0), scale=
     return write(path, lines)
 
 
-def test_cli_on_a_keyframe_log_uses_every_interval_and_writes_the_corrections(tmp_path,
-                                                                            capsys):
+def test_cli_on_a_keyframe_log_uses_every_interval_and_writes_corrections(tmp_path, capsys):
     import json
     yaml = pytest.importorskip('yaml')
     from motion_model_ros.calibration import cli as calibration_cli
