@@ -46,19 +46,20 @@ the joint fit of alphas and reference noise), :mod:`.robot` (robot-side correcti
 applies) and :mod:`.cli` (``motion_model_calibrate``).
 """
 
+from ..engine.gates import VelocityGrid
+from ..params import ALPHA_MAX
 from .errors import CalibrationError
-from .fit import (ALPHA_MAX, ALPHA_MIN, AlphaFit, fit_alphas, fit_odometry_alphas,
+from .fit import (ALPHA_MIN, AlphaFit, fit_alphas, fit_odometry_alphas,
                   fit_velocity_alphas, moment_alphas, NAV2_DEFAULT_ALPHA)
 from .heldout import cross_validate, HeldOut
-from .intervals import (classify_motion, KINDS, odometry_gate_intervals, VelocityGrid,
-                        velocity_grid_intervals)
+from .intervals import classify_motion, KINDS, odometry_gate_intervals, velocity_grid_intervals
 from .keyframes import calibrate_keyframes
 from .logs import KeyframeIntervals, read_carmen, read_log, read_mrclam
 from .pipeline import calibrate_odometry, calibrate_velocity, CalibrationResult
 from .pose import fit_pose, PoseFit, PoseProblem, PoseStage
 from .problem import (interval_log_likelihood, noise_statistic, NoiseProblem, odometry_problem,
                       region_threshold, velocity_problem)
-from .report import format_report, parameter_yaml
+from .report import format_report, parameter_values, parameter_yaml
 from .se2 import se2_compose, se2_interpolate, se2_relative
 from .settings import CalibrationSettings, LEVELS
 from .streams import estimate_reference_jitter, interpolate_poses, PoseStream, VelocityStream
@@ -76,6 +77,6 @@ __all__ = [
     'estimate_systematic_errors', 'estimate_time_offset', 'fit_alphas', 'fit_odometry_alphas',
     'fit_velocity_alphas', 'format_report', 'interpolate_poses', 'interval_log_likelihood',
     'moment_alphas', 'noise_statistic', 'odometry_gate_intervals', 'odometry_problem',
-    'parameter_yaml', 'region_threshold', 'se2_compose', 'se2_interpolate', 'se2_relative',
-    'velocity_grid_intervals', 'velocity_problem',
+    'parameter_values', 'parameter_yaml', 'region_threshold', 'se2_compose', 'se2_interpolate',
+    'se2_relative', 'velocity_grid_intervals', 'velocity_problem',
 ]

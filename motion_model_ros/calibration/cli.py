@@ -23,13 +23,15 @@ from typing import List, Optional, Sequence, TextIO
 
 import numpy as np
 
-from ..cli_common import one_line, run_tool, ToolError
-from .errors import CalibrationError, InputError
+from ..cli import run_tool
+from ..errors import one_line, ToolError
+from ..params import write_parameter_file
+from .errors import InputError
 from .keyframes import calibrate_keyframes
 from .logs import LOG_FORMATS, read_log
 from .pipeline import calibrate_odometry, calibrate_velocity, CalibrationResult
 from .readers import read_bag, read_csv
-from .report import parameter_yaml, plot_calibration, result_to_dict
+from .report import parameter_values, plot_calibration, result_to_dict
 from .settings import CalibrationSettings
 
 PROG = 'motion_model_calibrate'
@@ -39,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     """Return the command's argument parser."""
     parser = argparse.ArgumentParser(
         prog=PROG,
-        description='Fit the motion models\' alphas (maximum likelihood) to odometry or '
+        description="Fit the motion models' alphas (maximum likelihood) to odometry or "
                     'velocities against reference poses, from a rosbag2 or a CSV file.',
         epilog='CSV columns: t,odom_x,odom_y,odom_yaw,v,omega,ref_x,ref_y,ref_yaw (s, m, rad, '
                'm/s, rad/s; empty cells where a stream has no sample).')
@@ -60,13 +62,13 @@ def build_parser() -> argparse.ArgumentParser:
                         help='which model to fit (default: %(default)s)')
     parser.add_argument('--velocity-source', choices=('cmd_vel', 'odom'), default='cmd_vel',
                         help='velocity model input: commands or the odometry twist, as the '
-                             'node\'s velocity_source (default: %(default)s)')
+                             "node's velocity_source (default: %(default)s)")
     parser.add_argument('--distribution', choices=('normal', 'triangular', 'both'),
                         default='both', help='noise distribution(s) to fit')
     parser.add_argument('--yaml-distribution', choices=('normal', 'triangular', 'best'),
-                        default='normal', help='whose alphas go into the YAML: the node\'s '
+                        default='normal', help="whose alphas go into the YAML: the node's "
                         'distribution, or the better by held-out likelihood')
-    gates = parser.add_argument_group('the node\'s settings (intervals are cut like the node)')
+    gates = parser.add_argument_group("the node's settings (intervals are cut like the node)")
     gates.add_argument('--update-min-d', type=float, default=0.25, help='m')
     gates.add_argument('--update-min-a', type=float, default=0.2, help='rad')
     gates.add_argument('--min-translation', type=float, default=0.01, help='m')
@@ -139,8 +141,9 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
                            args.cmd_topic if need_cmd else None,
                            need_odom='odometry' in models or args.velocity_source == 'odom',
                            need_cmd=need_cmd)
-        source = f'bag {args.bag}: odometry {args.odom_topic}, reference ' \
-                 f'{args.reference_topic}' + (f', commands {args.cmd_topic}' if need_cmd else '')
+        source = (f'bag {args.bag}: odometry {args.odom_topic}, reference '
+                  f'{args.reference_topic}'
+                  + (f', commands {args.cmd_topic}' if need_cmd else ''))
     elif args.log:
         streams, source = read_log(args.log, args.format, args.model)
     else:
@@ -192,9 +195,10 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
             pick = matching[0] if matching else candidates[0]
         chosen.append(pick)
     if args.output:
-        text = parameter_yaml(chosen, model=chosen[0].model, write_settings=args.write_settings,
-                              source=source, velocity_source=args.velocity_source)
-        Path(args.output).write_text(text)
+        values, comments = parameter_values(chosen, model=chosen[0].model,
+                                            write_settings=args.write_settings, source=source,
+                                            velocity_source=args.velocity_source)
+        write_parameter_file(args.output, values, comments=comments, overwrite=True)
         picked = ', '.join(f'{r.model}/{r.fit.distribution}' for r in chosen)
         print(f'wrote {args.output} ({picked}'
               '; the alphas suit the node with the interval settings above)', file=out)
@@ -215,11 +219,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     def body() -> int:
         try:
             return run(args)
-        except (InputError, CalibrationError, OSError) as exc:
+        except OSError as exc:  # an output that cannot be written
             raise ToolError(one_line(exc)) from None
 
-    return run_tool(PROG, body, 'MOTION_MODEL_CALIBRATE_DEBUG',
-                    interrupted='interrupted (no output written)')
+    return run_tool(PROG, body, interrupted='interrupted (no output written)')
 
 
 __all__ = ['build_parser', 'main', 'plot_calibration', 'read_bag', 'read_csv',

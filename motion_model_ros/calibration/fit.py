@@ -16,9 +16,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import optimize, special, stats
 
-from ..alphas import OdometryAlphas, VelocityAlphas
-from ..noise import check_distribution
-from ..odometry_model import DEFAULT_MIN_TRANSLATION
+from ..core.alphas import OdometryAlphas, VelocityAlphas
+from ..core.noise import check_distribution
+from ..core.odometry_model import DEFAULT_MIN_TRANSLATION
+from ..params import ALPHA_MAX  # the fit's bound is the node's limit: every fit loads
 from .errors import CalibrationError
 from .problem import interval_log_likelihood, NoiseProblem, odometry_problem, velocity_problem
 
@@ -27,8 +28,6 @@ NAV2_DEFAULT_ALPHA = 0.2
 #: Lower bound of every fitted alpha (``s = log(alpha) >= log(ALPHA_MIN)``); an alpha at the
 #: bound is reported as consistent with 0.
 ALPHA_MIN = 1e-9
-#: Upper bound of every fitted alpha.
-ALPHA_MAX = 1e3
 
 _SQRT6 = math.sqrt(6.0)
 _LOG6 = math.log(6.0)

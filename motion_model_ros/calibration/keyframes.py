@@ -18,7 +18,7 @@ from typing import Dict, Optional, Tuple
 
 import numpy as np
 
-from ..angles import wrap_angle
+from ..core.angles import wrap_angle
 from .errors import CalibrationError
 from .intervals import classify_motion
 from .judge import odometry_kinds

@@ -31,7 +31,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from ..angles import wrap_angle
+from ..core.angles import wrap_angle
 from .errors import CalibrationError
 from .se2 import se2_relative
 from .streams import PoseStream, VelocityStream

@@ -46,7 +46,7 @@ class CalibrationResult:
     time_offset_estimate: Tuple[float, float]
     reference_jitter: float
     rest: RestOffsets
-    heldout: Optional[HeldOut]
+    heldout: HeldOut
     kind_counts: Dict[str, int]
     timing: Dict[str, float]
     dt: Optional[float] = None
@@ -379,7 +379,7 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
     jitter = settings.reference_jitter
     if jitter is None:
         # deep rest: no motion command for a second (the robot may coast after a stop)
-        window = max(1, int(round(settings.update_rate)))
+        window = max(1, round(settings.update_rate))
         moving_count = np.convolve(grid.moving.astype(float), np.ones(window), 'full')
         recent = moving_count[:grid.moving.size]
         deep = standing & (recent == 0.0)

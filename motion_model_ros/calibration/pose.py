@@ -31,9 +31,10 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 from scipy import optimize, special, stats
 
-from ..angles import wrap_angle
+from ..core.angles import wrap_angle
+from ..params import ALPHA_MAX
 from .errors import CalibrationError
-from .fit import ALPHA_MAX, ALPHA_MIN, NAV2_DEFAULT_ALPHA
+from .fit import ALPHA_MIN, NAV2_DEFAULT_ALPHA
 from .heldout import _assign_folds
 from .judge import (JUDGE_KINDS, JUDGE_LEVELS, judge, Judgement, odometry_prediction,
                     reference_covariance, ReferenceNoise, RIDGE, velocity_prediction)

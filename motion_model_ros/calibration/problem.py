@@ -13,10 +13,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import stats
 
-from ..angles import wrap_angle
-from ..noise import check_distribution, log_prob, standard_noise
-from ..odometry_model import DEFAULT_MIN_TRANSLATION, odometry_deltas, odometry_variances
-from ..velocity_model import velocity_inverse, velocity_variances
+from ..core.angles import wrap_angle
+from ..core.noise import check_distribution, log_prob, standard_noise
+from ..core.odometry_model import DEFAULT_MIN_TRANSLATION, odometry_deltas, odometry_variances
+from ..core.velocity_model import velocity_inverse, velocity_variances
 from .errors import CalibrationError
 
 #: The error variables of each model (for labels).
@@ -66,7 +66,7 @@ class NoiseProblem:
         """Log of the uniform outlier density over the error box (same units as the model)."""
         return float(-np.sum(np.log(2.0 * self.outlier_box)))
 
-    def subset(self, index: ArrayLike) -> 'NoiseProblem':
+    def subset(self, index: np.ndarray) -> 'NoiseProblem':
         """Return the intervals selected by ``index`` (mask or indices), same outlier box."""
         alternative = None if self.alternative is None else self.alternative[index]
         return NoiseProblem(self.model, self.errors[index], self.features[index],

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import itertools
 import math
-from typing import Any, Dict, List, Optional, Sequence, TYPE_CHECKING
+from typing import Any, Dict, List, Optional, Sequence, Tuple, TYPE_CHECKING
 
 import numpy as np
 
+from ..params import parameter_file_text
 from .errors import CalibrationError, InputError
 from .fit import ALPHA_MIN, AlphaFit, NAV2_DEFAULT_ALPHA
 from .intervals import KINDS
@@ -84,7 +86,7 @@ def format_report(result: CalibrationResult) -> str:
         lines.append('held-out coverage of the predicted cloud (fraction of truths inside the '
                      'p-region):')
         header = '  kind        n     ' + '  '.join(
-            f'fit {int(round(100 * lv))}% / nav2' for lv in s.levels)
+            f'fit {round(100 * lv)}% / nav2' for lv in s.levels)
         lines.append(header)
         for kind in KINDS + ('all',):
             count = held.coverage['fitted'][kind][s.levels[0]][1]
@@ -177,61 +179,78 @@ def _systematic_text(result: CalibrationResult) -> List[str]:
     return lines
 
 
+def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] = None,
+                     write_settings: bool = False, source: str = '',
+                     velocity_source: Optional[str] = None
+                     ) -> Tuple[Dict[str, Any], List[str]]:
+    """
+    Return the node parameters a calibration sets, and the comments that go with them.
+
+    ``model``, ``odometry.alpha1..4``, ``velocity.alpha1..6`` for the models in ``results``
+    (the pose-space fit's alphas if it ran), and the robot-side corrections that were applied
+    (``odometry.translation_scale``, ``odometry.rotation_scale``, ``velocity.v_scale``,
+    ``velocity.v_offset``, ``velocity.omega_scale``, ``velocity.omega_offset``);
+    ``model`` defaults to the first result's. The interval settings the alphas belong to are
+    in the comments, or with ``write_settings`` also parameters (``update_min_d``,
+    ``update_min_a``, ``update_rate``, ``cmd_vel_timeout``, ``odometry.min_translation``,
+    ``odometry.fold_reverse``, ``velocity.source``, ``noise.distribution``).
+    """
+    if not results:
+        raise CalibrationError('no calibration results to write')
+    model = model or results[0].model
+    comments = ['Motion model alphas fitted by motion_model_calibrate (maximum likelihood).']
+    if source:
+        comments.append(f'Data: {source}')
+    settings: Dict[str, Any] = {}
+    extra: Dict[str, Dict[str, Any]] = {'odometry': {}, 'velocity': {}}
+    for result in results:
+        s = result.settings
+        if result.model == 'odometry':
+            comments.append(f'odometry: {result.fit.distribution} noise, intervals cut with '
+                            f'update_min_d={s.update_min_d}, update_min_a={s.update_min_a}, '
+                            f'min_translation={s.min_translation}, '
+                            f'fold_reverse={s.fold_reverse}; {result.intervals_used} intervals.')
+            settings.update({'update_min_d': float(s.update_min_d),
+                             'update_min_a': float(s.update_min_a)})
+            extra['odometry'] = {'odometry.min_translation': float(s.min_translation),
+                                 'odometry.fold_reverse': bool(s.fold_reverse)}
+        else:
+            comments.append(f'velocity: {result.fit.distribution} noise, update_rate='
+                            f'{s.update_rate} Hz, cmd_vel_timeout={s.cmd_vel_timeout} s; '
+                            f'{result.intervals_used} intervals.')
+            settings.update({'update_rate': float(s.update_rate),
+                             'cmd_vel_timeout': float(s.cmd_vel_timeout)})
+            if velocity_source:
+                extra['velocity'] = {'velocity.source': velocity_source}
+    comments.append('The noise is not rate-invariant: use these alphas with these settings.')
+    values: Dict[str, Any] = {'model': model}
+    if write_settings:
+        values.update(settings)
+        chosen = next((r for r in results if r.model == model), results[0])
+        values['noise.distribution'] = chosen.fit.distribution
+    for result in results:
+        for j, value in enumerate(result.alphas):
+            values[f'{result.model}.alpha{j + 1}'] = float(value)
+        # robot-side corrections the node applies to its input (:mod:`.robot`)
+        for name, value in sorted(result.robot_corrections.items()):
+            values[f'{result.model}.{name}'] = float(value)
+        if write_settings:
+            values.update(extra[result.model])
+    return values, comments
+
+
 def parameter_yaml(results: Sequence[CalibrationResult], model: Optional[str] = None,
                    write_settings: bool = False, source: str = '',
                    velocity_source: Optional[str] = None) -> str:
     """
     Return a ROS 2 parameter file the node loads directly (``--params-file``).
 
-    ``/**: ros__parameters: model, odometry.alpha1..4, velocity.alpha1..6`` for the models in
-    ``results``; ``model`` defaults to the first result's. The interval settings the alphas
-    belong to are written as comments, or with ``write_settings`` as the node's parameters
-    (``update_min_d``, ``update_min_a``, ``update_rate``, ``cmd_vel_timeout``,
-    ``odometry.min_translation``, ``odometry.fold_reverse``, ``velocity.source``,
-    ``noise.distribution``).
+    The values and comments of :func:`parameter_values` for ``/**``, written and checked by
+    the node's own specs (:func:`~motion_model_ros.params.parameter_file_text`).
     """
-    if not results:
-        raise CalibrationError('no calibration results to write')
-    model = model or results[0].model
-    lines = ['# Motion model alphas fitted by motion_model_calibrate (maximum likelihood).']
-    if source:
-        lines.append(f'# Data: {source}')
-    top: List[str] = []
-    extra: Dict[str, List[str]] = {'odometry': [], 'velocity': []}
-    for result in results:
-        s = result.settings
-        if result.model == 'odometry':
-            lines.append(f'# odometry: {result.fit.distribution} noise, intervals cut with '
-                         f'update_min_d={s.update_min_d}, update_min_a={s.update_min_a}, '
-                         f'min_translation={s.min_translation}, fold_reverse={s.fold_reverse}; '
-                         f'{result.intervals_used} intervals.')
-            top += [f'    update_min_d: {float(s.update_min_d)!r}',
-                    f'    update_min_a: {float(s.update_min_a)!r}']
-            extra['odometry'] += [f'      min_translation: {float(s.min_translation)!r}',
-                                  f'      fold_reverse: {"true" if s.fold_reverse else "false"}']
-        else:
-            lines.append(f'# velocity: {result.fit.distribution} noise, update_rate='
-                         f'{s.update_rate} Hz, cmd_vel_timeout={s.cmd_vel_timeout} s; '
-                         f'{result.intervals_used} intervals.')
-            top += [f'    update_rate: {float(s.update_rate)!r}',
-                    f'    cmd_vel_timeout: {float(s.cmd_vel_timeout)!r}']
-            if velocity_source:
-                extra['velocity'].append(f'      source: {velocity_source}')
-    lines.append('# The noise is not rate-invariant: use these alphas with these settings.')
-    lines += ['/**:', '  ros__parameters:', f'    model: {model}']
-    if write_settings:
-        lines += top
-        chosen = next((r for r in results if r.model == model), results[0])
-        lines += ['    noise:', f'      distribution: {chosen.fit.distribution}']
-    for result in results:
-        lines.append(f'    {result.model}:')
-        for j, value in enumerate(result.alphas):
-            lines.append(f'      alpha{j + 1}: {float(value)!r}')
-        for name, value in sorted(result.robot_corrections.items()):
-            lines.append(f'      {name}: {float(value)!r}')
-        if write_settings:
-            lines += extra[result.model]
-    return '\n'.join(lines) + '\n'
+    values, comments = parameter_values(results, model, write_settings, source,
+                                        velocity_source)
+    return parameter_file_text(values, comments=comments)
 
 
 def _judgement_dict(judged: Any, finite: Any) -> Dict[str, Any]:
@@ -282,7 +301,7 @@ def result_to_dict(result: CalibrationResult) -> Dict[str, Any]:
                        for name in ('translation_scale', 'rotation_scale', 'heading_offset',
                                     'lever_arm_x', 'lever_arm_y')},
         'warnings': result.warnings,
-        'settings': {k: v for k, v in vars(result.settings).items()},
+        'settings': dict(vars(result.settings)),
         'written_alphas': [float(a) for a in result.alphas],
         'robot_corrections': result.robot_corrections,
         'robot_estimates': {name: {'value': finite(e.value), 'stderr': finite(e.stderr)}
@@ -352,7 +371,7 @@ def plot_calibration(results: Sequence[CalibrationResult], path: str) -> None:
             if np.count_nonzero(keep) >= 20:
                 edges = np.quantile(spread[keep], np.linspace(0, 1, 11))
                 centres, rms = [], []
-                for low, high in zip(edges[:-1], edges[1:]):
+                for low, high in itertools.pairwise(edges):
                     inside = keep & (spread >= low) & (spread <= high)
                     if np.count_nonzero(inside) >= 5:
                         centres.append(float(np.sqrt(low * high)) if low > 0 else high)

@@ -4,8 +4,8 @@ from dataclasses import dataclass
 import math
 from typing import Any, Optional, Tuple
 
-from ..noise import check_distribution
-from ..odometry_model import DEFAULT_MIN_TRANSLATION
+from ..core.noise import check_distribution
+from ..core.odometry_model import DEFAULT_MIN_TRANSLATION
 from .errors import CalibrationError
 
 #: Levels of the predicted cloud's regions whose coverage is reported.

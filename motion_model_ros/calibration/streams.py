@@ -8,7 +8,7 @@ from typing import Dict, Optional, Tuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..angles import wrap_angle
+from ..core.angles import wrap_angle
 from .errors import CalibrationError
 from .se2 import se2_interpolate
 

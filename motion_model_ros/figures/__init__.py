@@ -44,7 +44,7 @@ from .grids import (cell_centres, density_grid_xy, grid_mass, heading_grid, head
                     mass_extent)
 from .render import model_panels, ModelPanels, render_figures
 from .scenes import (compose, default_config_dir, FIGURE_FILES, FigureNoise, FIGURES,
-                     load_figure_noise, load_parameters, model_control, model_extent,
+                     load_figure_noise, model_control, model_extent,
                      ODOMETRY_MOTION, odometry_control, path_belief, path_odometry,
                      sample_model, SETTINGS, snapshot_indices)
 
@@ -53,7 +53,7 @@ __all__ = [
     'ModelPanels', 'ODOMETRY_MOTION', 'OdometryTrack', 'RecordedClouds', 'SETTINGS',
     'bag_belief', 'build_parser', 'cell_centres', 'compose', 'default_config_dir',
     'density_grid_xy', 'grid_mass', 'heading_grid', 'heading_std', 'load_figure_noise',
-    'load_parameters', 'main', 'mass_extent', 'model_control', 'model_extent', 'model_panels',
+    'main', 'mass_extent', 'model_control', 'model_extent', 'model_panels',
     'odometry_control', 'path_belief', 'path_odometry', 'read_bag_figure', 'read_odometry',
     'render_figures', 'sample_model', 'snapshot_indices',
 ]

@@ -4,8 +4,9 @@ import argparse
 import sys
 from typing import Optional, Sequence
 
-from ..cli_common import one_line, run_tool, ToolError
-from .errors import FiguresError, MissingMatplotlib
+from ..cli import run_tool
+from ..errors import one_line, ToolError
+from .errors import MissingMatplotlib
 from .render import PROG, render_figures
 from .scenes import FIGURES
 
@@ -50,13 +51,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         except MissingMatplotlib as error:  # an installation to fix, not bad input: status 1
             print(f'{PROG}: error: {error}', file=sys.stderr)
             return 1
-        except (FiguresError, OSError) as error:
+        except OSError as error:  # an output that cannot be written
             raise ToolError(one_line(error)) from None
         for path in written:
             print(path)
         return 0
 
-    return run_tool(PROG, body, 'MOTION_MODEL_FIGURES_DEBUG')
+    return run_tool(PROG, body)
 
 
 if __name__ == '__main__':

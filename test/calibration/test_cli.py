@@ -8,11 +8,11 @@ import pytest
 
 from motion_model_ros.calibration import cli as calibration_cli
 from motion_model_ros.calibration.readers import CSV_COLUMNS
-from motion_model_ros.alphas import OdometryAlphas, VelocityAlphas
-from motion_model_ros.prediction import PredictorConfig
+from motion_model_ros.core.alphas import OdometryAlphas, VelocityAlphas
+from motion_model_ros.engine import PredictorConfig
 
 yaml = pytest.importorskip('yaml')
-sample_bag = pytest.importorskip('motion_model_ros.sample_bag')
+sample_bag = pytest.importorskip('motion_model_ros.bags.sample_bag')
 
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
 
@@ -177,7 +177,8 @@ def test_cli_velocity_model_from_the_odometry_twist(bag, tmp_path, capsys):
 
 def test_the_bag_tools_say_the_same_about_a_missing_bag(tmp_path, capsys):
     """One opener, one message: calibrate, figures and offline word a missing bag alike."""
-    from motion_model_ros import figures, offline
+    from motion_model_ros import figures
+    from motion_model_ros.bags import offline
 
     missing = str(tmp_path / 'no_bag')
     messages = []

@@ -27,7 +27,7 @@ def test_analytic_gradient_matches_finite_differences(distribution, robust):
     theta = np.log(np.array(ODOMETRY_SETTINGS[0]) * 1.3)
     if robust:
         theta = np.append(theta, -4.0)
-    value, gradient = objective(theta)
+    _, gradient = objective(theta)
     h = 1e-6
     numeric = [(objective(theta + h * e)[0] - objective(theta - h * e)[0]) / (2 * h)
                for e in np.eye(theta.size)]

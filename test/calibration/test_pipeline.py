@@ -3,7 +3,7 @@
 import numpy as np
 
 from motion_model_ros import calibration as cal
-from motion_model_ros.velocity_model import sample_motion_model_velocity
+from motion_model_ros.core.velocity_model import sample_motion_model_velocity
 
 from .synthetic import VELOCITY_SETTINGS
 

@@ -14,8 +14,8 @@ import pytest
 from motion_model_ros.calibration import judge as ev
 from motion_model_ros.calibration import pose as cp
 from motion_model_ros.calibration import robot
-from motion_model_ros.odometry_model import sample_motion_model_odometry
-from motion_model_ros.velocity_model import sample_motion_model_velocity
+from motion_model_ros.core.odometry_model import sample_motion_model_odometry
+from motion_model_ros.core.velocity_model import sample_motion_model_velocity
 
 Z4 = 4.0
 
@@ -87,8 +87,8 @@ def test_kinds():
 
 
 def _noisy(rng, poses, noise):
-    return poses + rng.standard_normal(poses.shape) * [noise.position, noise.position,
-                                                        noise.heading]
+    scale = [noise.position, noise.position, noise.heading]
+    return poses + rng.standard_normal(poses.shape) * scale
 
 
 def odometry_data(seed, n, alphas, noise):

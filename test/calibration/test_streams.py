@@ -3,7 +3,7 @@
 import numpy as np
 
 from motion_model_ros import calibration as cal
-from motion_model_ros.angles import wrap_angle
+from motion_model_ros.core.angles import wrap_angle
 
 
 def test_se2_interpolation_is_exact_on_arcs_and_reports_gaps():

@@ -32,8 +32,8 @@ def test_bag_belief_follows_the_odometry(odometry_bag):
 
 @pytest.fixture(scope='module')
 def recorded_bag(tmp_path_factory, odometry_bag):
-    """A recording of the node's output: motion_model_offline over the sample bag (no /odom)."""
-    from motion_model_ros.offline import run_offline
+    """Record the node's output: motion_model_offline over the sample bag (no /odom)."""
+    from motion_model_ros.bags.offline import run_offline
 
     out = tmp_path_factory.mktemp('recorded') / 'clouds'
     stats = run_offline(odometry_bag, out, {'num_particles': 300, 'random_seed': 4})

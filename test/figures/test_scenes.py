@@ -3,7 +3,7 @@
 import pytest
 import yaml
 
-from motion_model_ros import figures
+from motion_model_ros import figures, params
 
 from .common import CONFIG, MODEL_SETTINGS
 
@@ -48,25 +48,29 @@ def test_settings_follow_the_book():
 
 
 def test_the_node_reads_the_same_noise():
-    """The node's own parameter conversion turns each figure file into the figure's alphas."""
-    try:
-        from motion_model_ros.conversions import config_from_parameters
-    except ImportError:  # written concurrently with this file
-        pytest.skip('motion_model_ros.conversions (the node parameters) is not available')
+    """The node's own parameter reading turns each figure file into the figure's alphas."""
     for path in sorted(CONFIG.glob('figure_*.yaml')):
         noise = figures.load_figure_noise(path.stem[len('figure_'):], CONFIG)
-        config = config_from_parameters(figures.load_parameters(path))
+        config = params.config_from_parameters(
+            params.parameters_for_node(params.read_parameter_file(path)))
         assert config.model == noise.model
         assert config.sampler_alphas == noise.alphas, path.name
 
 
-def test_load_parameters_reads_dotted_and_nested_names(tmp_path):
-    """Nested mappings and dotted keys both give the node's dotted parameter names."""
-    path = tmp_path / 'p.yaml'
-    path.write_text('/**:\n  ros__parameters:\n    model: odometry\n'
-                    '    odometry.alpha1: 0.1\n    odometry:\n      alpha2: 0.2\n')
-    assert figures.load_parameters(path) == {'model': 'odometry', 'odometry.alpha1': 0.1,
-                                             'odometry.alpha2': 0.2}
-    path.write_text('/**:\n  parameters: {}\n')
-    with pytest.raises(figures.FiguresError, match='ros__parameters'):
-        figures.load_parameters(path)
+def test_figure_files_are_read_as_the_node_reads_them(tmp_path):
+    """Dotted and nested names, rcl's precedence (the node's section over /**), checks."""
+    (tmp_path / 'figure_x.yaml').write_text(
+        '/**:\n  ros__parameters:\n    model: odometry\n    odometry.alpha1: 0.1\n'
+        '    odometry:\n      alpha2: 0.2\n      alpha3: 0.3\n      alpha4: 0.4\n'
+        'motion_model:\n  ros__parameters:\n    odometry.alpha4: 0.04\n')
+    noise = figures.load_figure_noise('x', tmp_path)
+    assert noise.model == 'odometry'
+    assert noise.alphas.as_tuple() == (0.1, 0.2, 0.3, 0.04)
+    (tmp_path / 'figure_y.yaml').write_text(
+        '/**:\n  ros__parameters:\n    model: odometry\n'
+        '    odometry: {alpha1: 0.1, alpha2: 0.2, alpha3: 0.3, alpha4: 5.0e3}\n')
+    with pytest.raises(figures.FiguresError, match=r'odometry\.alpha4 must be in'):
+        figures.load_figure_noise('y', tmp_path)
+    (tmp_path / 'figure_z.yaml').write_text('/**:\n  parameters: {}\n')
+    with pytest.raises(figures.FiguresError, match="parameter 'model' must be"):
+        figures.load_figure_noise('z', tmp_path)
