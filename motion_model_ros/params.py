@@ -21,6 +21,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 from .core.alphas import OdometryAlphas, VelocityAlphas
 from .core.particles import MAX_PARTICLES
 from .engine.config import MODELS, PredictorConfig, VELOCITY_SOURCES
+from .engine.corrections import InputCorrections, OFFSET_MAX, SCALE_RANGE
 from .errors import one_line, ToolError
 
 PathLike = Union[str, 'os.PathLike[str]']
@@ -96,6 +97,25 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
                   'Sampler of the normal distribution: exact (numpy Gaussian) or book_12 '
                   "(the book's sum of 12 uniforms). Ignored for triangular.",
                   choices=tuple(NORMAL_SAMPLERS)),
+    ParameterSpec('odometry.translation_scale', _DEFAULT.input_corrections.translation_scale,
+                  "Odometry model: factor on the odometry increment's translation before the "
+                  'model (a systematic scale error the calibration found; 1 = none).',
+                  *SCALE_RANGE),
+    ParameterSpec('odometry.rotation_scale', _DEFAULT.input_corrections.rotation_scale,
+                  "Odometry model: factor on the odometry increment's rotation before the "
+                  'model (1 = none).', *SCALE_RANGE),
+    ParameterSpec('velocity.v_scale', _DEFAULT.input_corrections.v_scale,
+                  'Velocity model: v becomes v_scale v + v_offset before the model (a full '
+                  'stop stays a stop; 1 = none).', *SCALE_RANGE),
+    ParameterSpec('velocity.v_offset', _DEFAULT.input_corrections.v_offset,
+                  'Velocity model: offset added to v (m/s) of a command that is not a full '
+                  'stop (0 = none).', -OFFSET_MAX, OFFSET_MAX),
+    ParameterSpec('velocity.omega_scale', _DEFAULT.input_corrections.omega_scale,
+                  'Velocity model: omega becomes omega_scale omega + omega_offset before the '
+                  'model (1 = none).', *SCALE_RANGE),
+    ParameterSpec('velocity.omega_offset', _DEFAULT.input_corrections.omega_offset,
+                  'Velocity model: offset added to omega (rad/s) of a command that is not a '
+                  'full stop (0 = none).', -OFFSET_MAX, OFFSET_MAX),
     ParameterSpec('odometry.min_translation', _DEFAULT.min_translation,
                   'Odometry model: below this translation (m) a motion counts as rotation in '
                   'place (delta_rot1 = 0).', 0.0, 1.0),
@@ -248,6 +268,9 @@ def config_from_parameters(values: Mapping[str, Any]) -> PredictorConfig:
         max_odom_jump_distance=v['odom_jump.max_distance'],
         max_odom_jump_angle=v['odom_jump.max_angle'],
         fast_trig=v['fast_trig'],
+        input_corrections=InputCorrections(
+            v['odometry.translation_scale'], v['odometry.rotation_scale'], v['velocity.v_scale'],
+            v['velocity.v_offset'], v['velocity.omega_scale'], v['velocity.omega_offset']),
     )
     return config.validate()
 

@@ -82,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help='s added to the control stamps to query the reference, or "auto" '
                            '(estimate; applied under --reference-correction); default auto')
     data.add_argument('--reference-correction', choices=('auto', 'on', 'off'), default='auto',
-                      help='remove the reference\'s time offset, heading offset and lever arm '
+                      help="remove the reference's time offset, heading offset and lever arm "
                            '(auto: each when significant; both models)')
     data.add_argument('--robot-correction', choices=('auto', 'on', 'off'), default='auto',
                       help='remove the robot-side errors (odometry translation/rotation scale, '

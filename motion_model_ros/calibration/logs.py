@@ -303,7 +303,7 @@ def detect_format(path) -> str:
     if _MRCLAM_NAME.match(path.name):
         return 'mrclam'
     name = path.name.lower()
-    if name.endswith('.log') or name.endswith('.log.gz'):
+    if name.endswith(('.log', '.log.gz')):
         return 'carmen'
     if not path.is_file():
         raise CalibrationError(f'{path}: no such file')

@@ -339,9 +339,9 @@ def pose_stage(problem: PoseProblem, kinds: np.ndarray, subset_mask: np.ndarray,
 def format_pose_stage(stage: PoseStage, units: Sequence[str]) -> List[str]:
     """Return the report's lines: the pose-space alphas and the every-interval table."""
     fit = stage.fit
-    lines = [f'pose-space fit on every interval ({fit.n_intervals}; the model convolved with '
-             f'the reference noise, fitted jointly): {fit.seconds:.2f} s, '
-             f'{fit.agreeing_starts}/{fit.starts} starts agree, converged={fit.converged}']
+    lines = [(f'pose-space fit on every interval ({fit.n_intervals}; the model convolved with '
+              f'the reference noise, fitted jointly): {fit.seconds:.2f} s, '
+              f'{fit.agreeing_starts}/{fit.starts} starts agree, converged={fit.converged}')]
     for j, alpha in enumerate(fit.alphas):
         se = fit.se_log[j]
         if fit.at_bound[j]:
@@ -356,22 +356,25 @@ def format_pose_stage(stage: PoseStage, units: Sequence[str]) -> List[str]:
     lines.append(f'every interval, held out ({stage.folds}-fold, blocks of '
                  f'{stage.block_length}); excluded (no reference to judge against): {excluded}')
     levels = list(stage.heldout.coverage['all'])
-    head = '/'.join(f'{int(round(100 * lv))}' for lv in levels)
+    head = '/'.join(f'{round(100 * lv)}' for lv in levels)
     lines.append(f'  kind          n  fitted {head}   Nav2 {head}   log-lik fitted / Nav2   '
-                 f'noise-space fit\'s subset: n, fitted {head}')
+                 f"noise-space fit's subset: n, fitted {head}")
+
+    def cells(judgement: Judgement, kind: str) -> str:
+        return '/'.join(f'{100 * judgement.coverage[kind][lv][0]:.0f}' for lv in levels)
+
     for kind in JUDGE_KINDS + ('all',):
         count = stage.heldout.coverage[kind][levels[0]][1]
         if count == 0:
             continue
 
-        def cells(judgement: Judgement) -> str:
-            return '/'.join(f'{100 * judgement.coverage[kind][lv][0]:.0f}' for lv in levels)
-
         sub = stage.subset.coverage[kind][levels[0]][1]
-        lines.append(f'  {kind:9s} {count:6d}  {cells(stage.heldout):>14s}  '
-                     f'{cells(stage.nav2):>12s}   {stage.heldout.mean_log_density[kind]:8.3f} / '
-                     f'{stage.nav2.mean_log_density[kind]:8.3f}   {sub:6d}  '
-                     + (cells(stage.subset) if sub else 'n/a'))
+        fitted_ll = stage.heldout.mean_log_density[kind]
+        nav2_ll = stage.nav2.mean_log_density[kind]
+        lines.append(f'  {kind:9s} {count:6d}  {cells(stage.heldout, kind):>14s}  '
+                     f'{cells(stage.nav2, kind):>12s}   {fitted_ll:8.3f} / '
+                     f'{nav2_ll:8.3f}   {sub:6d}  '
+                     + (cells(stage.subset, kind) if sub else 'n/a'))
     return lines
 
 

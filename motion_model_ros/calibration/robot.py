@@ -28,6 +28,7 @@ from typing import Dict, Tuple
 import numpy as np
 from scipy import optimize
 
+from ..engine.corrections import OFFSET_MAX, SCALE_RANGE
 from .systematic import Estimate, SCALE_MINIMUM
 
 #: Smallest velocity offsets worth correcting: 2 mm/s and 2 mrad/s.
@@ -102,7 +103,9 @@ def decide(estimates: Dict[str, Estimate], mode: str) -> Dict[str, float]:
     """
     Return the corrections to apply: the significant ones under ``'auto'``, all under ``'on'``.
 
-    Scales are returned as factors (``1 + estimate``), offsets as they are.
+    Scales are returned as factors (``1 + estimate``), offsets as they are; a value outside the
+    node's range (:data:`~motion_model_ros.engine.corrections.SCALE_RANGE`, ``OFFSET_MAX``) is
+    never applied.
     """
     chosen: Dict[str, float] = {}
     if mode == 'off':
@@ -110,8 +113,11 @@ def decide(estimates: Dict[str, Estimate], mode: str) -> Dict[str, float]:
     for name, estimate in estimates.items():
         if not np.isfinite(estimate.value):
             continue
-        if mode == 'on' or estimate.significant:
-            chosen[name] = estimate.value + (1.0 if name.endswith('scale') else 0.0)
+        value = estimate.value + (1.0 if name.endswith('scale') else 0.0)
+        legal = SCALE_RANGE[0] <= value <= SCALE_RANGE[1] if name.endswith('scale') \
+            else abs(value) <= OFFSET_MAX
+        if legal and (mode == 'on' or estimate.significant):  # the node refuses the rest
+            chosen[name] = value
     return chosen
 
 

@@ -13,6 +13,7 @@ from typing import Dict, Tuple, Type, Union
 from ..core.alphas import OdometryAlphas, VelocityAlphas
 from ..core.noise import check_distribution
 from ..core.particles import MAX_PARTICLES
+from .corrections import InputCorrections
 
 Alphas = Union[OdometryAlphas, VelocityAlphas]
 
@@ -85,6 +86,8 @@ class PredictorConfig:
     max_odom_jump_angle: float = math.pi / 2
     fast_trig: bool = False
     prefetch_noise: bool = True
+    #: robot-side corrections applied to the input before the model (:mod:`.corrections`)
+    input_corrections: InputCorrections = field(default_factory=InputCorrections)
 
     def validate(self) -> 'PredictorConfig':
         """Return ``self`` if every field is legal, else raise ``ValueError`` naming it."""
@@ -112,6 +115,7 @@ class PredictorConfig:
         if len(self.initial_cov) != 3 or not all(
                 math.isfinite(c) and c >= 0.0 for c in self.initial_cov):
             raise ValueError('initial_cov must be 3 finite numbers >= 0 (xx, yy, aa)')
+        self.input_corrections.validate()
         return self
 
     @property

@@ -299,8 +299,10 @@ class MotionPredictor:
             return
         config = self.config
         count = len(self.particles)
+        # the gate saw the raw odometry; the sampler gets it corrected (identity by default)
+        corrected = config.input_corrections.odometry_pose(reference, pose)
         sample_motion_model_odometry(
-            np.stack([reference, pose]), self.particles.poses, config.odometry_alphas,
+            np.stack([reference, corrected]), self.particles.poses, config.odometry_alphas,
             self._noise.rng, config.distribution, min_translation=config.min_translation,
             fold_reverse=config.fold_reverse, out=self.particles.poses, check_finite=False,
             fast_trig=config.fast_trig,
@@ -400,7 +402,9 @@ class MotionPredictor:
         config = self.config
         count = len(self.particles)
         applied = False
-        for control, dt in pieces:
+        corrections = config.input_corrections
+        for raw, dt in pieces:
+            control = corrections.velocity(*raw)
             if not self._control_ok(*control):  # recorded before an alpha change
                 outcome.rejected = 'control_too_large'
                 outcome.detail = f'command v={control[0]:g} m/s, omega={control[1]:g} rad/s'

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from motion_model_ros import params
 from motion_model_ros.calibration import cli as calibration_cli
 from motion_model_ros.calibration.readers import CSV_COLUMNS
 from motion_model_ros.core.alphas import OdometryAlphas, VelocityAlphas
@@ -24,28 +25,27 @@ def bag(tmp_path_factory):
     return path
 
 
+ROBOT_CORRECTIONS = {'odometry': {'translation_scale', 'rotation_scale'},
+                     'velocity': {'v_scale', 'v_offset', 'omega_scale', 'omega_offset'}}
+
+
 def check_parameter_file(path, models):
-    """Check that the YAML is what the node loads: /**: ros__parameters: model, alphas."""
+    """
+    Check that the YAML is what the node loads: /**: ros__parameters: model, alphas.
+
+    Read and checked by the node's own rules (``params.resolve_parameters``: every name
+    declared, every value in range), then the alphas and robot-side corrections looked at.
+    """
     document = yaml.safe_load(path.read_text())
     assert list(document) == ['/**']
     parameters = document['/**']['ros__parameters']
     assert parameters['model'] in models
-    # every (dotted) name is one the node declares
-    names = set()
-    for key, value in parameters.items():
-        names |= {f'{key}.{sub}' for sub in value} if isinstance(value, dict) else {key}
-    try:
-        from motion_model_ros import conversions
-    except ImportError:  # the node's module needs ROS message packages
-        declared = None
-    else:
-        declared = {spec.name for spec in conversions.PARAMETERS}
-    if declared is not None:
-        assert names <= declared, names - declared
+    resolved = params.resolve_parameters(params.parameters_from_sources([('file', str(path))]))
+    params.config_from_parameters(resolved)
     for model in models:
         values = dict(parameters[model])
         settings = {'min_translation', 'fold_reverse'} if model == 'odometry' else {'source'}
-        for name in settings & set(values):
+        for name in (settings | ROBOT_CORRECTIONS[model]) & set(values):
             values.pop(name)
         count = 4 if model == 'odometry' else 6
         assert sorted(values) == [f'alpha{j}' for j in range(1, count + 1)]
