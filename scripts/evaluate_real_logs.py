@@ -103,8 +103,9 @@ def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings) -> dict:
     grid = cal.velocity_grid_intervals(part, settings.update_rate, settings.cmd_vel_timeout,
                                        until=min(end + 1.0, reference.stamps[-1] - tau))
     corrected = cal.PoseStream(reference.stamps, _corrected(reference.poses, corrections))
-    x_prev, code0 = cal.interpolate_poses(corrected, grid.start + tau, settings.max_reference_gap)
-    x_t, code1 = cal.interpolate_poses(corrected, grid.end + tau, settings.max_reference_gap)
+    gap = result.settings.max_reference_gap  # as the fit derived it
+    x_prev, code0 = cal.interpolate_poses(corrected, grid.start + tau, gap)
+    x_t, code1 = cal.interpolate_poses(corrected, grid.end + tau, gap)
     code = np.maximum(code0, code1)
     ok = code == 0
     excluded = {cal.INTERPOLATION_REASONS[c]: int(np.count_nonzero(code == c))

@@ -17,6 +17,7 @@ usable intervals), with a one-line error on stderr.
 
 import argparse
 import json
+import math
 from pathlib import Path
 import sys
 from typing import List, Optional, Sequence, TextIO
@@ -76,8 +77,15 @@ def build_parser() -> argparse.ArgumentParser:
     gates.add_argument('--update-rate', type=float, default=10.0, help='Hz (velocity model)')
     gates.add_argument('--cmd-vel-timeout', type=float, default=0.5, help='s')
     data = parser.add_argument_group('alignment and robustness')
-    data.add_argument('--max-reference-gap', type=float, default=0.5,
-                      help='longest reference gap to interpolate across, s')
+    data.add_argument('--max-reference-gap', type=float, default=None,
+                      help='longest reference gap to interpolate across, s (default: 3 median '
+                           'sample periods of the reference, at least 0.5 s)')
+    data.add_argument('--max-odom-jump-distance', type=float, default=1.0,
+                      help="an odometry step longer than this (m) is a reset, as the node's "
+                           'odom_jump.max_distance (default: %(default)s)')
+    data.add_argument('--max-odom-jump-angle', type=float, default=math.pi / 2,
+                      help='an odometry turn larger than this (rad) in one step is a reset, as '
+                           "the node's odom_jump.max_angle (default: pi/2)")
     data.add_argument('--time-offset', default='auto',
                       help='s added to the control stamps to query the reference, or "auto" '
                            '(estimate; applied under --reference-correction); default auto')
@@ -124,6 +132,8 @@ def _settings(args: argparse.Namespace, distribution: str) -> CalibrationSetting
         update_min_a=args.update_min_a, min_translation=args.min_translation,
         fold_reverse=not args.no_fold_reverse, update_rate=args.update_rate,
         cmd_vel_timeout=args.cmd_vel_timeout, max_reference_gap=args.max_reference_gap,
+        max_odom_jump_distance=args.max_odom_jump_distance,
+        max_odom_jump_angle=args.max_odom_jump_angle,
         time_offset=time_offset, reference_correction=args.reference_correction,
         correct_scale=args.correct_scale, robot_correction=args.robot_correction,
         fit_space=args.fit_space, robust=not args.no_robust,

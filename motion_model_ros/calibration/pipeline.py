@@ -57,6 +57,8 @@ class CalibrationResult:
     #: scales), and their estimates (scales as deviations from 1)
     robot_corrections: Dict[str, float] = field(default_factory=dict)
     robot_estimates: Dict[str, Estimate] = field(default_factory=dict)
+    #: settings derived from the data, and how (printed in the report)
+    derived: Dict[str, str] = field(default_factory=dict)
 
     @property
     def alphas(self) -> np.ndarray:
@@ -109,6 +111,7 @@ def _apply_corrections(reference: PoseStream, corrections: Dict[str, float]) -> 
 def _finish(model: str, problem: NoiseProblem, kinds: np.ndarray, settings: CalibrationSettings,
             drops: 'Counter[str]', **fields_: Any) -> CalibrationResult:
     timing = fields_.pop('timing')
+    hints: Dict[str, str] = fields_.pop('hints', {})
     began = time.perf_counter()
     impossible = problem.impossible()
     if np.any(impossible):
@@ -116,9 +119,12 @@ def _finish(model: str, problem: NoiseProblem, kinds: np.ndarray, settings: Cali
         problem = problem.subset(~impossible)
         kinds = kinds[~impossible]
     if len(problem) < 3 * problem.n_alphas:
+        causes = [f'{reason} ({count}): {hints[reason]}'
+                  for reason, count in drops.most_common() if reason in hints]
         raise CalibrationError(f'only {len(problem)} usable intervals for the {model} model '
                                f'(dropped: {dict(drops)}); need at least '
-                               f'{3 * problem.n_alphas}')
+                               f'{3 * problem.n_alphas}'
+                               + ('. ' + '; '.join(causes) if causes else ''))
     fit = fit_alphas(problem, settings.distribution, robust=settings.robust,
                      max_outlier_fraction=settings.max_outlier_fraction)
     timing['fit'] = time.perf_counter() - began
@@ -150,6 +156,36 @@ def _finish(model: str, problem: NoiseProblem, kinds: np.ndarray, settings: Cali
         intervals_used=len(problem), dropped=dict(drops), heldout=heldout,
         kind_counts=_kind_counts(kinds), timing=timing, warnings=warnings,
         dt=problem.dt, **fields_)
+
+
+def _drop_hints(settings: CalibrationSettings, reference: PoseStream, control_stamps: np.ndarray,
+                jitter: float, odom: Optional[PoseStream] = None) -> Dict[str, str]:
+    """Say, for each reason an interval can be dropped, which flag or data property caused it."""
+    steps = np.diff(reference.stamps)
+    period = float(np.median(steps)) if steps.size else math.nan
+    longest = float(np.max(steps)) if steps.size else math.nan
+    hints = {
+        'reference_gap': f'raise --max-reference-gap (now {settings.max_reference_gap:g} s; the '
+                         f"reference's median sample period is {period:.3g} s, its longest gap "
+                         f'{longest:.3g} s)',
+        'outside_reference': f'the reference covers {reference.stamps[0]:.3f} to '
+                             f'{reference.stamps[-1]:.3f} s, the control {control_stamps[0]:.3f} '
+                             f'to {control_stamps[-1]:.3f} s: another clock? (--time-offset)',
+        'ill_conditioned': f'the reference moved less than 10 sqrt(2) times its jitter '
+                           f'({jitter * 1000:.3g} mm, estimated): --ill-conditioned floor or '
+                           '--reference-jitter',
+        'standing_still': 'no command in force over the interval (the node does not update)',
+        'impossible_under_model': 'an error whose variance is 0 for every alpha',
+    }
+    if odom is not None and len(odom) > 1:
+        step = se2_relative(odom.poses[:-1], odom.poses[1:])
+        hints['odometry_jump'] = (
+            f'raise --max-odom-jump-distance / --max-odom-jump-angle (now '
+            f'{settings.max_odom_jump_distance:g} m / {settings.max_odom_jump_angle:.3g} rad; the '
+            f'largest step is {float(np.max(np.hypot(step[:, 0], step[:, 1]))):.3g} m, '
+            f'{float(np.max(np.abs(step[:, 2]))):.3g} rad); an odometry that restarts at '
+            'every keyframe (a corrected CARMEN log) is read with --log')
+    return hints
 
 
 def _robot_mode(settings: CalibrationSettings) -> str:
@@ -220,6 +256,7 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
     another calibration (the noise is not rate-invariant).
     """
     settings = (settings or CalibrationSettings()).validate()
+    settings, gap_text = settings.with_reference_gap(reference.stamps)
     timing: Dict[str, float] = {}
     began = time.perf_counter()
     notes = {f'odometry_{k}': v for k, v in odom.notes.items()}
@@ -251,9 +288,13 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
     if jumps:
         drops['odometry_jump'] = jumps
     if first.size == 0:
+        jumped = '' if not jumps else (
+            f'; {jumps} steps were odometry jumps, each a restart of the gates: '
+            + _drop_hints(settings, reference, odom.stamps, 0.0, odom)['odometry_jump'])
         raise CalibrationError('the odometry never passed the update gates '
-                               f'(update_min_d={settings.update_min_d} m, '
-                               f'update_min_a={settings.update_min_a} rad): no intervals')
+                               f'(--update-min-d {settings.update_min_d} m, '
+                               f'--update-min-a {settings.update_min_a} rad): no intervals'
+                               + jumped)
     t0, t1 = odom.stamps[first], odom.stamps[last]
 
     def intervals(ref: PoseStream) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -314,7 +355,9 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
     result = _finish('odometry', problem, kinds, settings, drops, intervals_cut=int(first.size),
                      notes=notes, systematic=systematic, systematic_after=systematic_after,
                      corrections=corrections, time_offset_estimate=tau_estimate,
-                     reference_jitter=float(jitter), rest=rest, timing=timing)
+                     reference_jitter=float(jitter), rest=rest, timing=timing,
+                     hints=_drop_hints(settings, reference, odom.stamps, jitter, odom))
+    result.derived['max_reference_gap'] = gap_text
     _time_offset_warning(result, float(np.median(odom_dt)))
     result.robot_corrections, result.robot_estimates = robot, robot_estimates
     if settings.fit_space == 'pose' and result.fit.distribution == 'normal':
@@ -341,6 +384,7 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
     not fitted; they measure the reference's motion at rest.
     """
     settings = (settings or CalibrationSettings()).validate()
+    settings, gap_text = settings.with_reference_gap(reference.stamps)
     timing: Dict[str, float] = {}
     began = time.perf_counter()
     notes = {f'velocity_{k}': v for k, v in commands.notes.items()}
@@ -434,7 +478,9 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
                      intervals_cut=int(np.count_nonzero(grid.moving)), notes=notes,
                      systematic=systematic, systematic_after=systematic_after,
                      corrections=corrections, time_offset_estimate=tau_estimate,
-                     reference_jitter=float(jitter), rest=rest, timing=timing)
+                     reference_jitter=float(jitter), rest=rest, timing=timing,
+                     hints=_drop_hints(settings, reference, commands.stamps, jitter))
+    result.derived['max_reference_gap'] = gap_text
     _time_offset_warning(result, dt)
     result.robot_corrections, result.robot_estimates = robot, robot_estimates
     if settings.fit_space == 'pose' and result.fit.distribution == 'normal':

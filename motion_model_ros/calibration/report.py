@@ -101,6 +101,8 @@ def format_report(result: CalibrationResult) -> str:
             lines.append(f'  {kind:9s} {count:6d}  ' + '  '.join(cells))
     lines += _systematic_text(result)
     lines.append(f'  reference jitter: {result.reference_jitter * 1000:.3f} mm')
+    for name, how in result.derived.items():
+        lines.append(f'  {name}: {how}')
     if result.pose is not None:
         from .pose import format_pose_stage
         lines.extend(format_pose_stage(result.pose, ALPHA_UNITS[result.model]))

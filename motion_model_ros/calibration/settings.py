@@ -1,12 +1,28 @@
 """How the calibration cuts intervals and runs the fit: :class:`CalibrationSettings`."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 from typing import Any, Optional, Tuple
+
+import numpy as np
 
 from ..core.noise import check_distribution
 from ..core.odometry_model import DEFAULT_MIN_TRANSLATION
 from .errors import CalibrationError
+
+#: The derived reference gap: this many median sample periods of the reference, at least
+#: :data:`REFERENCE_GAP_MIN` s (a 60 Hz motion capture: 0.5 s; keyframes every 2 s: 6 s).
+REFERENCE_GAP_PERIODS = 3.0
+REFERENCE_GAP_MIN = 0.5
+
+
+def derived_reference_gap(stamps: np.ndarray) -> Tuple[float, float]:
+    """Return ``(longest gap to interpolate across, median sample period)`` (s)."""
+    steps = np.diff(np.asarray(stamps, dtype=np.float64))
+    steps = steps[steps > 0.0]
+    period = float(np.median(steps)) if steps.size else 0.0
+    return max(REFERENCE_GAP_MIN, REFERENCE_GAP_PERIODS * period), period
+
 
 #: Levels of the predicted cloud's regions whose coverage is reported.
 LEVELS = (0.5, 0.9, 0.99)
@@ -20,7 +36,8 @@ class CalibrationSettings:
     Odometry model: ``update_min_d`` (m), ``update_min_a`` (rad), ``min_translation`` (m),
     ``fold_reverse``, ``max_odom_jump_distance`` (m), ``max_odom_jump_angle`` (rad),
     ``reference_min_translation`` (m, see :func:`odometry_problem`). Velocity
-    model: ``update_rate`` (Hz), ``cmd_vel_timeout`` (s). Alignment: ``max_reference_gap`` (s),
+    model: ``update_rate`` (Hz), ``cmd_vel_timeout`` (s). Alignment: ``max_reference_gap`` (s;
+    ``None``, the default, derives it from the reference, :func:`derived_reference_gap`),
     ``time_offset`` (s added to the control's stamps to query the reference; ``None``, the
     default, estimates it and applies it under ``reference_correction``).
     ``reference_correction``: the reference-side errors (time offset, heading offset, lever arm
@@ -52,7 +69,7 @@ class CalibrationSettings:
     max_odom_jump_angle: float = math.pi / 2
     update_rate: float = 10.0
     cmd_vel_timeout: float = 0.5
-    max_reference_gap: float = 0.5
+    max_reference_gap: Optional[float] = None
     time_offset: Optional[float] = None
     reference_correction: str = 'auto'
     correct_scale: bool = False
@@ -84,13 +101,23 @@ class CalibrationSettings:
         for name in ('update_min_d', 'update_min_a', 'min_translation', 'cmd_vel_timeout'):
             if not getattr(self, name) >= 0.0:
                 raise CalibrationError(f'{name} must be >= 0')
-        for name in ('update_rate', 'max_reference_gap', 'max_odom_jump_distance',
-                     'max_odom_jump_angle'):
+        for name in ('update_rate', 'max_odom_jump_distance', 'max_odom_jump_angle'):
             if not getattr(self, name) > 0.0:
                 raise CalibrationError(f'{name} must be > 0')
+        if self.max_reference_gap is not None and not self.max_reference_gap > 0.0:
+            raise CalibrationError('max_reference_gap must be > 0 (or None: derived)')
         if self.folds < 2 or self.block_length < 1:
             raise CalibrationError('folds must be >= 2 and block_length >= 1')
         return self
+
+    def with_reference_gap(self, stamps: np.ndarray) -> Tuple['CalibrationSettings', str]:
+        """Return the settings with ``max_reference_gap`` set, and how it was chosen."""
+        if self.max_reference_gap is not None:
+            return self, f'{self.max_reference_gap:g} s (set)'
+        gap, period = derived_reference_gap(stamps)
+        return replace(self, max_reference_gap=gap), (
+            f"{gap:.3g} s (derived: {REFERENCE_GAP_PERIODS:g} x the reference's median sample "
+            f'period {period:.3g} s, at least {REFERENCE_GAP_MIN:g} s)')
 
     @classmethod
     def from_predictor_config(cls, config: Any, **overrides: Any) -> 'CalibrationSettings':
