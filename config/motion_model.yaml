@@ -19,6 +19,11 @@
       # Take rotation noise from min(|rot|, pi - |rot|): reversing is as noisy as
       # driving forwards (as AMCL does). false = the book's formula.
       fold_reverse: true
+      # Robot-side corrections (motion_model_calibrate writes them), in [0.1, 10]: the
+      # odometry increment's translation and rotation are multiplied by these before the
+      # model. 1 = none.
+      translation_scale: 1.0
+      rotation_scale: 1.0
 
     velocity:
       # Noise of the velocity model, each in [0, 10]; v in m/s, omega in rad/s:
@@ -31,6 +36,13 @@
       # Input of the velocity model: cmd_vel (commanded) or odom (measured twist of the
       # odometry message).
       source: cmd_vel
+      # Robot-side corrections (motion_model_calibrate writes them): the input (v, omega)
+      # becomes (v_scale v + v_offset, omega_scale omega + omega_offset) before the model;
+      # a full stop stays a stop. Scales in [0.1, 10], offsets in [-10, 10] m/s, rad/s.
+      v_scale: 1.0
+      v_offset: 0.0
+      omega_scale: 1.0
+      omega_offset: 0.0
 
     noise:
       # Error distribution of both models: normal or triangular (Table 5.4).

@@ -30,6 +30,7 @@ from motion_model_ros.calibration import judge as ev
 from motion_model_ros.calibration.keyframes import calibrate_keyframes, correct_poses
 from motion_model_ros.calibration.logs import read_carmen, read_mrclam
 from motion_model_ros.calibration.pose import odometry_pose_problem, velocity_pose_problem
+from motion_model_ros.calibration.streams import INTERPOLATION_REASONS
 
 DATASETS = (
     ('ACES', 'carmen', 'carmen_corrected/aces-corrected.log.gz'),
@@ -108,8 +109,8 @@ def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings) -> dict:
     x_t, code1 = cal.interpolate_poses(corrected, grid.end + tau, gap)
     code = np.maximum(code0, code1)
     ok = code == 0
-    excluded = {cal.INTERPOLATION_REASONS[c]: int(np.count_nonzero(code == c))
-                for c in cal.INTERPOLATION_REASONS if np.any(code == c)}
+    excluded = {INTERPOLATION_REASONS[c]: int(np.count_nonzero(code == c))
+                for c in INTERPOLATION_REASONS if np.any(code == c)}
     pieces, durations = grid.piece_controls[ok], grid.piece_durations[ok]
     problem = velocity_pose_problem(pieces, durations, dt, x_prev[ok], x_t[ok])
     kinds = ev.velocity_kinds(pieces, durations, dt, settings.still_speed,

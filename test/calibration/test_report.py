@@ -82,7 +82,9 @@ def test_the_parameter_file_is_checked_and_loads_up_to_the_fit_bound(tmp_path):
     """The fit's bound is the node's limit: an alpha there loads; above it, no file."""
     odom, reference = biased_recording(scale=1.0, rotation_scale=1.0, heading_offset=0.0,
                                        lever_arm=(0.0, 0.0))
-    result = cal.calibrate_odometry(odom, reference, cal.CalibrationSettings(folds=2))
+    # the noise-space fit's alphas are the ones written (no pose-space refit)
+    result = cal.calibrate_odometry(odom, reference,
+                                    cal.CalibrationSettings(folds=2, fit_space='noise'))
     result.fit.at_bound[:] = False
     result.fit.alphas[2] = cal.ALPHA_MAX
     path = tmp_path / 'alphas.yaml'
