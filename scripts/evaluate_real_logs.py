@@ -27,6 +27,7 @@ import numpy as np
 
 from motion_model_ros import calibration as cal
 from motion_model_ros.calibration import judge as ev
+from motion_model_ros.calibration import robot
 from motion_model_ros.calibration.keyframes import calibrate_keyframes, correct_poses
 from motion_model_ros.calibration.logs import read_carmen, read_mrclam
 from motion_model_ros.calibration.pose import odometry_pose_problem, velocity_pose_problem
@@ -75,6 +76,10 @@ def evaluate_carmen(path: Path, settings: cal.CalibrationSettings) -> dict:
     fit_part, judge_part = log.subset(np.arange(half)), log.subset(np.arange(half, len(log)))
     result = calibrate_keyframes(fit_part, settings)
     u = np.stack([judge_part.odom_start, judge_part.odom_end], axis=1)
+    if result.robot_corrections:  # the node scales its odometry input as the fit did
+        delta = robot.apply_odometry_corrections(cal.se2_relative(u[:, 0], u[:, 1]),
+                                                 result.robot_corrections)
+        u = np.stack([u[:, 0], cal.se2_compose(u[:, 0], delta)], axis=1)
     problem = odometry_pose_problem(u, _corrected(judge_part.reference_start, result.corrections),
                                     _corrected(judge_part.reference_end, result.corrections),
                                     settings.min_translation, settings.fold_reverse)
@@ -112,6 +117,10 @@ def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings) -> dict:
     excluded = {INTERPOLATION_REASONS[c]: int(np.count_nonzero(code == c))
                 for c in INTERPOLATION_REASONS if np.any(code == c)}
     pieces, durations = grid.piece_controls[ok], grid.piece_durations[ok]
+    if result.robot_corrections:  # the node corrects its commands as the fit did
+        pieces = np.where(durations[..., None] > 0.0,
+                          robot.apply_velocity_corrections(pieces, result.robot_corrections),
+                          0.0)
     problem = velocity_pose_problem(pieces, durations, dt, x_prev[ok], x_t[ok])
     kinds = ev.velocity_kinds(pieces, durations, dt, settings.still_speed,
                               settings.still_turn_rate, settings.turn_radius)
