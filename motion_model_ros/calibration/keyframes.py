@@ -157,6 +157,7 @@ def calibrate_keyframes(intervals: KeyframeIntervals,
                      corrections=corrections, time_offset_estimate=(math.nan, math.nan),
                      reference_jitter=float(jitter), rest=rest, timing=timing)
     result.robot_corrections, result.robot_estimates = robot, robot_estimates
+    result.keyframes = True
     if settings.fit_space == 'pose' and result.fit.distribution == 'normal':
         began = time.perf_counter()
         pose_problem = odometry_pose_problem(u, x_prev, x_t, settings.min_translation,

@@ -59,6 +59,8 @@ class CalibrationResult:
     robot_estimates: Dict[str, Estimate] = field(default_factory=dict)
     #: settings derived from the data, and how (printed in the report)
     derived: Dict[str, str] = field(default_factory=dict)
+    #: the intervals were a keyframe log's (:func:`.keyframes.calibrate_keyframes`)
+    keyframes: bool = False
 
     @property
     def alphas(self) -> np.ndarray:

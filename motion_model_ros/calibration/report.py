@@ -41,7 +41,12 @@ def format_report(result: CalibrationResult) -> str:
     s = result.settings
     fit = result.fit
     lines = [f'== {result.model} model, {fit.distribution} noise ==']
-    if result.model == 'odometry':
+    if result.keyframes:
+        lines.append(f"intervals: the log's keyframe intervals (every one), "
+                     f'min_translation={s.min_translation} m, fold_reverse={s.fold_reverse}; '
+                     "these alphas suit updates of the keyframes' size (the noise is not "
+                     'rate-invariant)')
+    elif result.model == 'odometry':
         lines.append(f'intervals cut like the node: update_min_d={s.update_min_d} m, '
                      f'update_min_a={s.update_min_a} rad, min_translation={s.min_translation}'
                      f' m, fold_reverse={s.fold_reverse}; these alphas suit the node only '
@@ -207,7 +212,13 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
     extra: Dict[str, Dict[str, Any]] = {'odometry': {}, 'velocity': {}}
     for result in results:
         s = result.settings
-        if result.model == 'odometry':
+        if result.model == 'odometry' and result.keyframes:
+            comments.append(f'odometry: {result.fit.distribution} noise, on the keyframe '
+                            f'intervals of a SLAM log ({result.intervals_used}); choose '
+                            "update_min_d / update_min_a near the keyframes' spacing.")
+            extra['odometry'] = {'odometry.min_translation': float(s.min_translation),
+                                 'odometry.fold_reverse': bool(s.fold_reverse)}
+        elif result.model == 'odometry':
             comments.append(f'odometry: {result.fit.distribution} noise, intervals cut with '
                             f'update_min_d={s.update_min_d}, update_min_a={s.update_min_a}, '
                             f'min_translation={s.min_translation}, '
