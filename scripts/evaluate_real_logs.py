@@ -180,6 +180,25 @@ def print_tables(name: str, model: str, outcome: dict, out) -> None:
               f'{nav2["alone"].mean_log_density[kind]:.3g}) |', file=out)
 
 
+def summary_rows(name: str, model: str, outcome: dict) -> list:
+    """Return the README table's rows of one dataset (kinds with intervals)."""
+    result, noise = outcome['result'], outcome['noise']
+    fitted, nav2 = outcome['fitted']['convolved'], outcome['nav2']['convolved']
+    used = result.pose.fit.n_intervals if result.pose is not None else result.intervals_used
+    head = [f'{name} ({model})', f'{used}/{outcome["fit_total"]}',
+            f'{noise.position * 1000:.3g} mm, {noise.heading * 1000:.2g} mrad']
+    rows = []
+    for kind in ev.JUDGE_KINDS:
+        count = fitted.coverage[kind][0.5][1]
+        if count < 5:  # a kind with a handful of intervals has no coverage worth a row
+            continue
+        cells = head if not rows else ['', '', '']
+        rows.append('| ' + ' | '.join(cells + [
+            f'{kind} ({count})', _cells(fitted, kind), _cells(nav2, kind),
+            f'{fitted.mean_log_density[kind]:.2f} / {nav2.mean_log_density[kind]:.2f}']) + ' |')
+    return rows
+
+
 def main(argv=None) -> int:
     """Run the evaluation; return the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
@@ -187,12 +206,16 @@ def main(argv=None) -> int:
                                   Path(__file__).resolve().parents[1].parent / 'shared' / 'data'))
     parser.add_argument('--data', type=Path, default=default, help='the shared data folder')
     parser.add_argument('--only', help='evaluate the datasets whose name contains this')
+    parser.add_argument('--summary', action='store_true',
+                        help="also print the README's table (one row per dataset and kind)")
     args = parser.parse_args(argv)
     settings = cal.CalibrationSettings()  # motion_model_calibrate's defaults, normal noise
     print('Temporal split: fit on the first half, judge every interval of the second half. '
           'Coverage in % of the 50/90/99 % regions, convolved with the reference noise '
           '(model alone in brackets); log-likelihood: mean log density of the relative '
           'motion, log 1/(m^2 rad).')
+    summary = ['| dataset (model) | used | reference noise | kind (n) | fitted 50/90/99 | '
+               'Nav2 50/90/99 | log-lik. fitted / Nav2 |', '|---|---|---|---|---|---|---|']
     for name, kind, relative in DATASETS:
         if args.only and args.only.lower() not in name.lower():
             continue
@@ -206,8 +229,12 @@ def main(argv=None) -> int:
         except cal.CalibrationError as exc:
             print(f'\n### {name}\n\ncalibration failed: {exc}')
             continue
-        print_tables(name, 'odometry' if kind == 'carmen' else 'velocity', outcome, sys.stdout)
+        model = 'odometry' if kind == 'carmen' else 'velocity'
+        print_tables(name, model, outcome, sys.stdout)
+        summary += summary_rows(name, model, outcome)
         print(f'\n({time.perf_counter() - began:.1f} s)')
+    if args.summary:
+        print('\n' + '\n'.join(summary))
     return 0
 
 
