@@ -245,3 +245,65 @@ def test_cli_on_a_keyframe_log_uses_every_interval_and_writes_corrections(tmp_pa
     assert abs(parameters['odometry']['translation_scale'] - 1.03) < \
         4 * systematic['translation_scale']['stderr']
     assert 'every interval, held out' in text and 'turning' in text
+
+
+def synthetic_mrclam(folder, seed=9, duration=240.0, delay=0.15, omega_scale=0.9,
+                     lever=(-0.04, 0.0), heading_offset=0.02, vicon_sd=3e-4):
+    """
+    Write an MRCLAM robot with known reference- and robot-side errors.
+
+    Commands at 100 Hz; the robot turns ``omega_scale`` x as commanded, ``delay`` s later;
+    Vicon at 60 Hz on a marker at ``lever`` m with a heading offset (rad).
+    """
+    rng = np.random.default_rng(seed)
+    step = 0.001
+    t = np.arange(0.0, duration, step)
+    hold = (t // 2.0).astype(int)  # a new command every 2 s, a stop in one of five
+    v_levels = rng.uniform(0.05, 0.3, hold[-1] + 1) * (rng.random(hold[-1] + 1) > 0.2)
+    w_levels = rng.uniform(-0.6, 0.6, hold[-1] + 1) * (v_levels > 0)
+    v, w = v_levels[hold], w_levels[hold]
+    lag = int(round(delay / step))
+    v_true = np.concatenate([np.zeros(lag), v[:-lag]])
+    w_true = omega_scale * np.concatenate([np.zeros(lag), w[:-lag]])
+    heading = np.cumsum(w_true) * step
+    x = np.cumsum(v_true * np.cos(heading)) * step
+    y = np.cumsum(v_true * np.sin(heading)) * step
+    c, s = np.cos(heading), np.sin(heading)
+    marker = np.column_stack([x + c * lever[0] - s * lever[1], y + s * lever[0] + c * lever[1],
+                              heading + heading_offset])
+    stamp0 = 1248444000.0
+    command_rows = np.arange(0, t.size, 10)
+    vicon_rows = np.round(np.arange(0.0, duration - 0.01, 1 / 60) / step).astype(int)
+    noisy = marker[vicon_rows] + rng.normal(0.0, vicon_sd, (vicon_rows.size, 3)) * [1, 1, 3]
+    write(folder / 'Robot1_Odometry.dat', ['# Time [s] v [m/s] omega [rad/s]'] + [
+        f'{stamp0 + t[k]:.3f} {v[k]:.3f} {w[k]:.3f}' for k in command_rows])
+    write(folder / 'Robot1_Groundtruth.dat', ['# Time [s] x [m] y [m] theta [rad]'] + [
+        f'{stamp0 + t[k]:.3f} {p[0]:.7f} {p[1]:.7f} {p[2]:.5f}'
+        for k, p in zip(vicon_rows, noisy)])
+    return folder / 'Robot1_Odometry.dat'
+
+
+def test_cli_on_an_mrclam_robot_removes_the_reference_errors_and_writes_omega_scale(tmp_path,
+                                                                                    capsys):
+    import json
+    from motion_model_ros import params
+    from motion_model_ros.calibration import cli as calibration_cli
+    path = synthetic_mrclam(tmp_path)
+    out, summary = tmp_path / 'velocity.yaml', tmp_path / 'summary.json'
+    status = calibration_cli.main(['--log', str(path), '--distribution', 'normal', '-o', str(out),
+                                   '--json', str(summary), '--folds', '3'])
+    text = capsys.readouterr().out
+    assert status == 0, text
+    (result,) = json.loads(summary.read_text())
+    corrections = result['corrections']
+    # the estimate's resolution is about one command period (10 ms) on a 5 ms grid search
+    assert abs(corrections['time_offset'] - 0.15) < 0.02, corrections
+    systematic = result['systematic']
+    for name, truth in (('lever_arm_x', -0.04), ('heading_offset', 0.02)):
+        assert abs(corrections[name] - truth) < 4 * systematic[name]['stderr'] + 0.002, name
+    omega = result['robot_estimates']['omega_scale']
+    assert abs(omega['value'] - (0.9 - 1.0)) < 4 * omega['stderr'] + 0.01, omega
+    values = params.resolve_parameters(params.parameters_from_sources([('file', str(out))]))
+    config = params.config_from_parameters(values)
+    assert config.model == 'velocity'
+    assert config.input_corrections.omega_scale == pytest.approx(1.0 + omega['value'])
