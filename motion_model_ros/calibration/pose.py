@@ -26,7 +26,7 @@ determine it.
 from dataclasses import dataclass
 import math
 import time
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from scipy import optimize, special, stats
@@ -295,6 +295,84 @@ class PoseStage:
     excluded: Dict[str, int]
     folds: int
     block_length: int
+    heavy_tails: Optional['HeavyTails'] = None
+
+
+@dataclass
+class HeavyTails:
+    """
+    Held-out diagnostic of a heavy-tailed error: the multivariate Student-t in pose space.
+
+    Each fold fits the t's degrees of freedom ``dof`` and a covariance factor ``scale`` by
+    maximum likelihood on its training intervals, the fold's Gaussian covariance fixed, and
+    judges its test intervals: ``log_density`` and ``coverage`` by kind (as :class:`Judgement`);
+    ``dof`` and ``scale`` are the folds' medians. Not a node distribution (yet): it says how much
+    a heavy-tailed one would gain.
+    """
+
+    dof: float
+    scale: float
+    log_density: np.ndarray
+    mean_log_density: Dict[str, float]
+    coverage: Dict[str, Dict[float, Tuple[float, int]]]
+
+
+def _student_log_density(d2: np.ndarray, logdet: np.ndarray, dof: float,
+                         scale: float) -> np.ndarray:
+    """Return the log density of a 3-D Student-t, covariance factor ``scale`` (Gaussian d2)."""
+    return (special.gammaln(0.5 * (dof + 3.0)) - special.gammaln(0.5 * dof)
+            - 1.5 * math.log(dof * math.pi) - 0.5 * (logdet + 3.0 * math.log(scale))
+            - 0.5 * (dof + 3.0) * np.log1p(d2 / (scale * dof)))
+
+
+def _fit_student(d2: np.ndarray, logdet: np.ndarray) -> Tuple[float, float]:
+    """Return the ML ``(dof, scale)`` of a Student-t given the Gaussian ``d2`` and ``logdet``."""
+    def negative(x: np.ndarray) -> float:
+        value = -float(np.sum(_student_log_density(d2, logdet, 2.0 + math.exp(x[0]),
+                                                   math.exp(x[1]))))
+        return value if math.isfinite(value) else 1e300
+
+    result = optimize.minimize(negative, [math.log(3.0), 0.0], method='Nelder-Mead',
+                               options={'xatol': 1e-4, 'fatol': 1e-8, 'maxiter': 400})
+    return 2.0 + math.exp(result.x[0]), math.exp(result.x[1])
+
+
+def _heavy_tails(problem: PoseProblem, covariance: np.ndarray, train_covariance: List,
+                 assignment: np.ndarray, kinds: np.ndarray,
+                 levels: Sequence[float]) -> HeavyTails:
+    """Per fold: fit the t on the training intervals, judge the test intervals."""
+    residual = problem.residual
+    log_density = np.empty(len(problem))
+    inside = {level: np.zeros(len(problem), bool) for level in levels}
+    dofs, scales = [], []
+    for fold, train_cov in train_covariance:
+        test = assignment == fold
+        train = ~test
+        d2_train, logdet_train = _mahalanobis(residual[train], train_cov)
+        dof, scale = _fit_student(d2_train, logdet_train)
+        dofs.append(dof)
+        scales.append(scale)
+        d2, logdet = _mahalanobis(residual[test], covariance[test])
+        log_density[test] = _student_log_density(d2, logdet, dof, scale)
+        for level in levels:  # d2 / (3 scale) is F(3, dof)
+            inside[level][test] = d2 / (3.0 * scale) <= stats.f.ppf(level, 3, dof)
+    coverage: Dict[str, Dict[float, Tuple[float, int]]] = {}
+    means: Dict[str, float] = {}
+    for index, kind in enumerate(JUDGE_KINDS + ('all',)):
+        selected = np.ones(kinds.shape, bool) if kind == 'all' else kinds == index
+        count = int(np.count_nonzero(selected))
+        coverage[kind] = {level: (float(np.mean(inside[level][selected])) if count
+                                  else math.nan, count) for level in levels}
+        means[kind] = float(np.mean(log_density[selected])) if count else math.nan
+    return HeavyTails(float(np.median(dofs)), float(np.median(scales)), log_density, means,
+                      coverage)
+
+
+def _mahalanobis(residual: np.ndarray,
+                 covariance: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    cov = covariance + RIDGE * np.eye(3)
+    solved = np.linalg.solve(cov, residual[..., None])[..., 0]
+    return np.einsum('ni,ni->n', residual, solved), np.linalg.slogdet(cov)[1]
 
 
 def pose_stage(problem: PoseProblem, kinds: np.ndarray, subset_mask: np.ndarray,
@@ -317,15 +395,18 @@ def pose_stage(problem: PoseProblem, kinds: np.ndarray, subset_mask: np.ndarray,
     covariance = np.empty((n, 3, 3))
     nav2_covariance = np.empty((n, 3, 3))
     nav2 = np.full(problem.n_alphas, NAV2_DEFAULT_ALPHA)
+    train_covariance = []
     for fold in range(folds):
         test = assignment == fold
         if not np.any(test):
             continue
-        part = fit_pose(problem.subset(~test), starts=[fit.alphas], robust=robust,
+        training = problem.subset(~test)
+        part = fit_pose(training, starts=[fit.alphas], robust=robust,
                         max_outlier_fraction=max_outlier_fraction, uncertainty=False)
         held = problem.subset(test)
         covariance[test] = held.covariance(part.alphas, part.noise)
         nav2_covariance[test] = held.covariance(nav2, part.noise)
+        train_covariance.append((fold, training.covariance(part.alphas, part.noise)))
     observed, mean = problem.observed, problem.mean
     heldout = judge(observed, mean, covariance, kinds, None, levels)
     return PoseStage(fit=fit, heldout=heldout,
@@ -333,7 +414,9 @@ def pose_stage(problem: PoseProblem, kinds: np.ndarray, subset_mask: np.ndarray,
                      subset=judge(observed, mean, covariance, kinds, None, levels,
                                   mask=subset_mask),
                      subset_mask=np.asarray(subset_mask, bool), excluded=dict(excluded),
-                     folds=folds, block_length=block_length)
+                     folds=folds, block_length=block_length,
+                     heavy_tails=_heavy_tails(problem, covariance, train_covariance, assignment,
+                                              np.asarray(kinds), levels))
 
 
 def format_pose_stage(stage: PoseStage, units: Sequence[str]) -> List[str]:
@@ -360,7 +443,7 @@ def format_pose_stage(stage: PoseStage, units: Sequence[str]) -> List[str]:
     lines.append(f'  kind          n  fitted {head}   Nav2 {head}   log-lik fitted / Nav2   '
                  f"noise-space fit's subset: n, fitted {head}")
 
-    def cells(judgement: Judgement, kind: str) -> str:
+    def cells(judgement: Union[Judgement, HeavyTails], kind: str) -> str:
         return '/'.join(f'{100 * judgement.coverage[kind][lv][0]:.0f}' for lv in levels)
 
     for kind in JUDGE_KINDS + ('all',):
@@ -375,6 +458,15 @@ def format_pose_stage(stage: PoseStage, units: Sequence[str]) -> List[str]:
                      f'{cells(stage.nav2, kind):>12s}   {fitted_ll:8.3f} / '
                      f'{nav2_ll:8.3f}   {sub:6d}  '
                      + (cells(stage.subset, kind) if sub else 'n/a'))
+    tails = stage.heavy_tails
+    if tails is not None:
+        gain = tails.mean_log_density['all'] - stage.heldout.mean_log_density['all']
+        lines.append(f'heavy tails (diagnostic, not a node distribution yet): a Student-t in '
+                     f'pose space (dof {tails.dof:.3g}, covariance x {tails.scale:.3g}, fitted '
+                     f'per fold) changes the held-out log-likelihood by {gain:+.3f} per interval; '
+                     'coverage ' + ', '.join(
+                         f'{kind} {cells(tails, kind)}' for kind in JUDGE_KINDS + ('all',)
+                         if tails.coverage[kind][levels[0]][1]))
     return lines
 
 
@@ -383,6 +475,7 @@ def region_inside(d2: np.ndarray, level: float) -> np.ndarray:
     return d2 <= stats.chi2.ppf(level, 3)
 
 
-__all__ = ['PoseFit', 'PoseProblem', 'PoseStage', 'REFERENCE_VARIANCE_MAX', 'VARIANCE_MIN',
+__all__ = ['HeavyTails', 'PoseFit', 'PoseProblem', 'PoseStage', 'REFERENCE_VARIANCE_MAX',
+           'VARIANCE_MIN',
            'fit_pose', 'format_pose_stage', 'pose_stage',
            'odometry_pose_problem', 'region_inside', 'velocity_pose_problem']

@@ -208,3 +208,29 @@ def test_velocity_corrections_are_estimated():
         assert abs(estimate.value - expected) < Z4 * estimate.stderr, (name, estimate)
     constant = np.column_stack([np.full(n, 0.3), controls[:, 1]])
     assert math.isnan(robot.estimate_velocity_corrections(constant, x_t, dt)['v_offset'].value)
+
+
+def test_the_heavy_tail_diagnostic_finds_gaussian_data_gaussian_and_t_data_heavy():
+    """Gaussian intervals: the t's dof runs away and gains nothing; scale-mixed: it gains."""
+    alphas = (0.02, 0.005, 0.01, 0.002)
+    u, x_prev, x_t = odometry_data(3, 3000, alphas, ev.ReferenceNoise(0.01, 0.005))
+    kinds = ev.odometry_kinds(u, np.ones(len(u)))
+    everything = np.ones(len(u), bool)
+    gaussian = cp.pose_stage(cp.odometry_pose_problem(u, x_prev, x_t, 0.01, True), kinds,
+                             everything, {}, robust=False, folds=3)
+    tails = gaussian.heavy_tails
+    assert tails.dof > 30.0
+    assert abs(tails.mean_log_density['all'] - gaussian.heldout.mean_log_density['all']) < 0.01
+    # the same intervals with extra reference noise of a random scale per interval (a normal
+    # scale mixture with 4 degrees of freedom: heavy-tailed)
+    rng = np.random.default_rng(7)
+    weight = np.sqrt(4.0 / rng.chisquare(4.0, len(u)))[:, None]
+    x_heavy = x_t + rng.standard_normal(x_t.shape) * [0.02, 0.02, 0.01] * weight
+    heavy = cp.pose_stage(cp.odometry_pose_problem(u, x_prev, x_heavy, 0.01, True), kinds,
+                          everything, {}, robust=False, folds=3)
+    tails = heavy.heavy_tails
+    assert tails.dof < 30.0
+    assert tails.mean_log_density['all'] > heavy.heldout.mean_log_density['all']
+    for level in (0.5, 0.9, 0.99):
+        fraction, count = tails.coverage['all'][level]
+        assert abs(fraction - level) < Z4 * math.sqrt(level * (1 - level) / count)
