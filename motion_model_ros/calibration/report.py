@@ -335,6 +335,10 @@ def result_to_dict(result: CalibrationResult) -> Dict[str, Any]:
                         for name, judged in (('fitted', stage.heldout), ('nav2', stage.nav2),
                                              ('subset', stage.subset))},
         }
+        if stage.heavy_tails is not None:
+            summary['pose_space']['heavy_tails'] = {
+                'dof': finite(stage.heavy_tails.dof), 'scale': finite(stage.heavy_tails.scale),
+                **_judgement_dict(stage.heavy_tails, finite)}
     if held is not None:
         summary['heldout'] = {
             'folds': held.folds,
