@@ -50,11 +50,14 @@ def test_console_scripts_point_at_functions_that_exist():
 
 
 def test_files_the_readme_points_to_exist():
-    for path in re.findall(r'\(((?:docs|config|benchmarks|scripts)/[^)\s]+)\)', README):
+    for path in re.findall(r'\(((?:docs|config|benchmarks|scripts|launch)/[^)\s]+)\)', README):
         assert (ROOT / path).exists(), path
-    for path in re.findall(r'`((?:config|benchmarks|scripts|motion_model_ros)/[\w./]+)`',
-                           README):
-        assert (ROOT / path).exists(), path
+    # in code spans, also in the other docs: files and globs of the repository
+    for doc in [README] + [p.read_text() for p in sorted((ROOT / 'docs').glob('*.md'))]:
+        for path in re.findall(
+                r'`(?:[^`]*\s)?((?:config|benchmarks|scripts|launch|test|motion_model_ros)/'
+                r'[\w./*]+)', doc):
+            assert list(ROOT.glob(path.rstrip('.'))), path
 
 
 def test_topics_and_service_in_the_readme_are_the_nodes():
