@@ -39,7 +39,11 @@ streams, interpolation), :mod:`.intervals` (cut like the node, kinds of motion),
 (errors and variance features, log-likelihood), :mod:`.fit` (the optimiser, uncertainty),
 :mod:`.systematic` (biases and corrections), :mod:`.heldout` (cross-validation),
 :mod:`.settings`, :mod:`.pipeline` (streams to result), :mod:`.report` (text, JSON, plot,
-parameter file), :mod:`.readers` (bags, CSV) and :mod:`.cli` (``motion_model_calibrate``).
+parameter file), :mod:`.readers` (bags, CSV), :mod:`.logs` (public logs: corrected CARMEN,
+MRCLAM), :mod:`.keyframes` (a keyframe log's intervals to result), :mod:`.judge` and
+:mod:`.pose` (every interval in pose space, the model convolved with the reference noise;
+the joint fit of alphas and reference noise), :mod:`.robot` (robot-side corrections the node
+applies) and :mod:`.cli` (``motion_model_calibrate``).
 """
 
 from ..engine.gates import VelocityGrid
@@ -49,7 +53,10 @@ from .fit import (ALPHA_MIN, AlphaFit, fit_alphas, fit_odometry_alphas,
                   fit_velocity_alphas, moment_alphas, NAV2_DEFAULT_ALPHA)
 from .heldout import cross_validate, HeldOut
 from .intervals import classify_motion, KINDS, odometry_gate_intervals, velocity_grid_intervals
+from .keyframes import calibrate_keyframes
+from .logs import KeyframeIntervals, read_carmen, read_log, read_mrclam
 from .pipeline import calibrate_odometry, calibrate_velocity, CalibrationResult
+from .pose import fit_pose, PoseFit, PoseProblem, PoseStage
 from .problem import (interval_log_likelihood, noise_statistic, NoiseProblem, odometry_problem,
                       region_threshold, velocity_problem)
 from .report import format_report, parameter_values, parameter_yaml
@@ -61,7 +68,9 @@ from .systematic import (correct_reference, Estimate, estimate_systematic_errors
 
 __all__ = [
     'ALPHA_MAX', 'ALPHA_MIN', 'AlphaFit', 'CalibrationError', 'CalibrationResult',
-    'CalibrationSettings', 'Estimate', 'HeldOut', 'KINDS', 'LEVELS', 'NAV2_DEFAULT_ALPHA',
+    'CalibrationSettings', 'Estimate', 'HeldOut', 'KINDS', 'KeyframeIntervals', 'PoseFit',
+    'PoseProblem', 'PoseStage', 'calibrate_keyframes', 'fit_pose', 'read_carmen', 'read_log',
+    'read_mrclam', 'LEVELS', 'NAV2_DEFAULT_ALPHA',
     'NoiseProblem', 'PoseStream', 'RestOffsets', 'SystematicErrors', 'VelocityGrid',
     'VelocityStream', 'calibrate_odometry', 'calibrate_velocity', 'classify_motion',
     'correct_reference', 'cross_validate', 'estimate_reference_jitter',

@@ -177,6 +177,18 @@ class MotionPredictor:
         else:
             self._noise.start(count, distribution)
 
+    @property
+    def anchored(self) -> bool:
+        """
+        Whether the cloud has its start: False while it waits for the first odometry pose.
+
+        With ``initial_pose_from_odom`` the cloud waits for the first odometry message (or an
+        initial pose); until then no model moves it, so velocity commands before the anchor
+        are ignored (:meth:`handle_command` reports ``waiting_for_anchor``). Without it the
+        cloud starts at ``initial_pose`` at once.
+        """
+        return self._cloud_anchored
+
     def initialize(self, mean: npt.ArrayLike, covariance: npt.ArrayLike) -> None:
         """Re-draw the cloud from a Gaussian (``mean`` (3,), ``covariance`` 3x3, validated)."""
         self.particles = ParticleSet.from_gaussian(mean, covariance, self.config.num_particles,
@@ -191,6 +203,8 @@ class MotionPredictor:
             if self._odom_last is None:
                 self._cloud_anchored = False  # wait for the first odometry pose
                 self.particles = self._initial_cloud(self.config.initial_pose)
+                self._commands = []  # nothing moves a cloud that waits
+                self._next_tick = None
                 self.history.restart(self._last_stamp)
                 return
             mean: npt.ArrayLike = self._odom_last
@@ -281,6 +295,9 @@ class MotionPredictor:
         if not self._time_ok(stamp, outcome, 'command'):
             return outcome
         if self.config.uses_commands:
+            if not self._cloud_anchored:
+                outcome.rejected = 'waiting_for_anchor'  # the cloud starts at the anchor
+                return outcome
             if self._control_ok(v, omega):
                 self._record_command(stamp, v, omega)
             else:
@@ -308,7 +325,10 @@ class MotionPredictor:
         turned = abs(wrap_angle(pose[2] - reference[2]))
         if not gate_passed(moved, turned, self.config.update_min_d, self.config.update_min_a):
             return
-        odometry = np.stack([reference, pose])
+        # the gate saw the raw odometry; the sampler gets it corrected (identity by default),
+        # and so does a set that comes back late (the history keeps the corrected pair)
+        corrected = self.config.input_corrections.odometry_pose(reference, pose)
+        odometry = np.stack([reference, corrected])
         self._sample_odometry(odometry)
         self._odom_reference = pose
         self._applied(stamp, outcome, AppliedMotion(stamp, odometry=odometry))
@@ -349,6 +369,8 @@ class MotionPredictor:
         self._commands.append((stamp, float(v), float(omega)))
 
     def _advance_velocity(self, now: float, outcome: Outcome) -> None:
+        if not self._cloud_anchored:
+            return  # no motion before the anchor: the grid starts after it
         rate = self.config.update_rate
         if self._next_tick is None:
             if not self._commands:
@@ -414,8 +436,10 @@ class MotionPredictor:
         del commands[:keep_from]
         if not pieces:
             return  # standing still: nothing moved, so there is no new cloud
-        applied = []
-        for control, dt in pieces:
+        applied = []  # the corrected controls: what a set that comes back late gets too
+        corrections = self.config.input_corrections
+        for raw, dt in pieces:
+            control = corrections.velocity(*raw)
             if not self._control_ok(*control):  # recorded before an alpha change
                 outcome.rejected = 'control_too_large'
                 outcome.detail = f'command v={control[0]:g} m/s, omega={control[1]:g} rad/s'

@@ -10,6 +10,6 @@ from pathlib import Path
 
 from motion_model_ros.testing import (  # noqa: F401
     Cloud, compose, format_parameter, NodeProcess, now_stamp, pose_error, replay_bag,
-    ReplayError, RosClient, RosProcess, stamp_seconds)
+    ReplayError, RosClient, RosProcess, stamp_seconds, status_values, wait_until)
 
 REPO = Path(__file__).resolve().parents[2]
