@@ -74,6 +74,7 @@ def test_ros_process_output_and_temporary_log(tmp_path):
     process = RosProcess([sys.executable, '-c', script],
                          env={**os.environ, 'ROS_DOMAIN_ID': '0'}).start()
     assert process.wait_for_output('LOCALHOST', timeout=20)
+    assert process.process.wait(20) == 0  # it ends by itself (a SIGINT now could race it)
     assert process.stop() == 0
     log = process.log_path
     process.close()
@@ -82,6 +83,7 @@ def test_ros_process_output_and_temporary_log(tmp_path):
     kept = RosProcess([sys.executable, '-c', 'print("kept")'], log_path=tmp_path / 'p.log')
     with kept:
         assert kept.wait_for_output('kept', timeout=20)
+        kept.process.wait(20)
     assert (tmp_path / 'p.log').read_text().strip() == 'kept'
 
 
