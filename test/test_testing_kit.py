@@ -135,3 +135,15 @@ def test_node_started_in_a_lifecycle_state(tmp_path):
         assert drive_lifecycle(node.node_path, 'unconfigured') == 'unconfigured'
         with pytest.raises(TimeoutError):
             drive_lifecycle('/kit/no_such_node', 'active', timeout=1.0)
+
+
+@pytest.mark.ros
+def test_the_node_started_inactive_through_the_fixture(motion_model_node, ros_client):
+    node = motion_model_node({'initial_pose_from_odom': False, 'num_particles': 10},
+                             namespace='/kit_lc', lifecycle_state='inactive')
+    client = ros_client('/kit_lc', lifecycle=True)
+    assert client.get_state() == 'inactive'
+    assert drive_lifecycle(node.node_path, 'active') == 'active'
+    client.wait_for_node()
+    assert client.anchor((1.0, 2.0, 0.5)).poses.shape == (10, 3)  # active: clouds flow
+    assert client.get_state() == 'active' and node.alive()
