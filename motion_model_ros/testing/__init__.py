@@ -50,7 +50,7 @@ else:
 #: Names of :mod:`.client`, imported on first use: it imports rclpy, which the environment
 #: helpers (imported by the project's conftest and scripts before DDS is set up) need not.
 _CLIENT_NAMES = ('Cloud', 'drive_lifecycle', 'now_stamp', 'RosClient', 'seconds_stamp',
-                 'stamp_seconds', 'status_values', 'wait_until')
+                 'stamp_seconds', 'status_values', 'wait_for_graph', 'wait_until')
 
 
 def __getattr__(name: str):
@@ -68,6 +68,6 @@ __all__ = [
     'isolated_environment', 'NodeProcess', 'now_stamp', 'pose_error', 'position_spread',
     'read_clouds', 'read_estimates', 'read_path', 'replay_bag', 'ReplayError',
     'ros_arguments', 'RosClient', 'RosProcess', 'seconds_stamp', 'stamp_seconds',
-    'status_values', 'wait_until',
+    'status_values', 'wait_for_graph', 'wait_until',
     'tracking_error', 'TrackingError',
 ]

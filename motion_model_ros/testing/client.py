@@ -471,6 +471,34 @@ def wait_until(condition: Callable[[], bool], timeout: float = 10.0) -> bool:
     return condition()
 
 
+def wait_for_graph(subscribers: Optional[Dict[str, int]] = None,
+                   publishers: Optional[Dict[str, int]] = None, timeout: float = 30.0) -> None:
+    """
+    Wait until each topic has at least the given numbers of subscribers and publishers.
+
+    For a stack started as processes: e.g. ``wait_for_graph({'particlecloud': 1})`` before a
+    replay, so that a measurement node hears the first clouds (discovery takes a moment, more
+    on a loaded machine). Names as seen from the root namespace (``'particlecloud'`` is
+    ``/particlecloud``).
+
+    :raises TimeoutError: not all were seen within ``timeout`` s.
+    """
+    context = _private_context()
+    node = rclpy.create_node(f'test_graph_{uuid.uuid4().hex[:8]}', context=context)
+    try:
+        def ready() -> bool:
+            return (all(node.count_subscribers(topic) >= count
+                        for topic, count in (subscribers or {}).items())
+                    and all(node.count_publishers(topic) >= count
+                            for topic, count in (publishers or {}).items()))
+        if not wait_until(ready, timeout):
+            raise TimeoutError(f'subscribers {subscribers}, publishers {publishers} not all '
+                               f'seen within {timeout} s')
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+
+
 def drive_lifecycle(node_path: str, target: str, timeout: float = 20.0) -> str:
     """
     Bring the lifecycle node ``node_path`` from its current state to ``target``; return it.
