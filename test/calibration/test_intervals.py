@@ -29,8 +29,9 @@ def test_velocity_intervals_match_the_node_grid():
     commands = np.column_stack([rng.uniform(0, 0.5, 300), rng.uniform(-1, 1, 300)])
     commands[100:120] = 0.0
     stamps[200:] += 2.0  # a gap longer than the command timeout
+    # commands only: the cloud starts at initial_pose at once instead of waiting for odometry
     predictor = MotionPredictor(PredictorConfig(model='velocity', num_particles=1,
-                                                random_seed=1))
+                                                random_seed=1, initial_pose_from_odom=False))
     updates = []
     for stamp, (v, omega) in zip(stamps, commands):
         updates += predictor.handle_command(stamp, v, omega).update_stamps

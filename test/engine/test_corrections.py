@@ -67,8 +67,9 @@ def test_the_odometry_model_samples_the_corrected_increment():
 
 
 def test_the_velocity_model_samples_the_corrected_command():
+    # commands only: the cloud starts at initial_pose at once instead of waiting for odometry
     base = dict(model='velocity', num_particles=500, random_seed=4, prefetch_noise=False,
-                update_rate=10.0)
+                update_rate=10.0, initial_pose_from_odom=False)
     corrections = InputCorrections(v_scale=2.0, omega_scale=1.0, omega_offset=0.1)
     scaled = PredictorConfig(input_corrections=corrections, **base)
     neutral = PredictorConfig(**base)

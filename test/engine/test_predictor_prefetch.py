@@ -117,7 +117,9 @@ def test_velocity_requests_replaced_within_one_event_keep_the_order():
     A jump of the clock processes many grid times at once, each a sampler call; none of
     their requests is started, so each draws inline, and the one left is started afterwards.
     """
-    config = dataclasses.replace(BASE, model='velocity', update_rate=50.0, cmd_vel_timeout=1.0)
+    # commands only: the cloud starts at initial_pose at once instead of waiting for odometry
+    config = dataclasses.replace(BASE, model='velocity', update_rate=50.0, cmd_vel_timeout=1.0,
+                                 initial_pose_from_odom=False)
     engines = {name: MotionPredictor(dataclasses.replace(config, prefetch_noise=prefetch))
                for name, prefetch in (('off', False), ('on', True), ('deferred', True))}
     engines['deferred'].defer_prefetch = True
