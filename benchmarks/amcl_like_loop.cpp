@@ -16,13 +16,30 @@
 // Box-Muller method on drand48() that keeps one of its two values and rejects w >= 1 (as the
 // pf library's generator does) or std::normal_distribution on std::mt19937.
 //
+// The omnidirectional loop re-creates Nav2's OmniMotionModel::odometryUpdate in the same style:
+// with delta = (dx, dy, angle_diff(yaw_now, yaw_prev)) of the odometry, t = |(dx, dy)| and
+// r = delta[2], every particle draws
+//
+//   trans_hat  = t + gauss(sqrt(a3 t^2 + a4 r^2))
+//   rot_hat    = r + gauss(sqrt(a1 r^2 + a2 t^2))
+//   strafe_hat =     gauss(sqrt(a4 r^2 + a5 t^2))
+//
+// and moves along its own bearing b = angle_diff(atan2(dy, dx), yaw_prev) + yaw, recomputed
+// for every particle as Nav2 does: x += trans_hat cos b + strafe_hat sin b,
+// y += trans_hat sin b - strafe_hat cos b, yaw += rot_hat (not normalised).
+//
 // Usage: amcl_like_loop N REPEATS; prints "name N best_ns_per_particle checksum" lines.
+//        amcl_like_loop sample MODEL N SEED x0 y0 yaw0 x1 y1 yaw1 ALPHA...: reads N start poses
+//        (x, y, yaw as 3 N native doubles) from stdin, applies one update of MODEL (omni: 5
+//        alphas; odometry: 4) from odometry pose 0 to pose 1 with the polar generator seeded
+//        by srand48(SEED), writes the 3 N doubles of the new poses to stdout.
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <random>
 #include <vector>
 
@@ -98,6 +115,32 @@ void odometry_update(
   }
 }
 
+template<class Gaussian>
+void omni_update(
+  std::vector<Particle> & particles, const double odom_prev[3], const double odom_now[3],
+  const double alpha[5], Gaussian & gauss)
+{
+  const double delta[3] = {odom_now[0] - odom_prev[0], odom_now[1] - odom_prev[1],
+    angle_diff(odom_now[2], odom_prev[2])};
+  const double old_yaw = odom_now[2] - delta[2];
+  const double trans = std::sqrt(delta[0] * delta[0] + delta[1] * delta[1]);
+  const double rot = delta[2];
+  const double sd_trans = std::sqrt(alpha[2] * trans * trans + alpha[3] * rot * rot);
+  const double sd_rot = std::sqrt(alpha[0] * rot * rot + alpha[1] * trans * trans);
+  const double sd_strafe = std::sqrt(alpha[3] * rot * rot + alpha[4] * trans * trans);
+  for (Particle & p : particles) {
+    const double bearing = angle_diff(std::atan2(delta[1], delta[0]), old_yaw) + p.pose[2];
+    const double cs = std::cos(bearing);
+    const double sn = std::sin(bearing);
+    const double trans_hat = trans + gauss(sd_trans);
+    const double rot_hat = rot + gauss(sd_rot);
+    const double strafe_hat = gauss(sd_strafe);
+    p.pose[0] += trans_hat * cs + strafe_hat * sn;
+    p.pose[1] += trans_hat * sn - strafe_hat * cs;
+    p.pose[2] += rot_hat;
+  }
+}
+
 // Table 5.3 of Probabilistic Robotics in the same per-particle style (AMCL has no velocity
 // model; this is the loop a C++ port of the book would run).
 template<class Gaussian>
@@ -160,8 +203,60 @@ void time_it(const char * name, std::vector<Particle> & particles, int repeats, 
 
 }  // namespace
 
+// The "sample" mode of the usage above (for the statistical parity tests).
+int sample(int argc, char ** argv)
+{
+  if (argc < 11) {
+    std::fprintf(stderr, "sample MODEL N SEED x0 y0 yaw0 x1 y1 yaw1 ALPHA...\n");
+    return 2;
+  }
+  const bool omni = std::strcmp(argv[2], "omni") == 0;
+  if (!omni && std::strcmp(argv[2], "odometry") != 0) {
+    std::fprintf(stderr, "unknown model %s\n", argv[2]);
+    return 2;
+  }
+  const int alphas = omni ? 5 : 4;
+  if (argc != 10 + alphas) {
+    std::fprintf(stderr, "%s needs %d alphas\n", argv[2], alphas);
+    return 2;
+  }
+  const std::size_t n = std::strtoul(argv[3], nullptr, 10);
+  srand48(std::strtol(argv[4], nullptr, 10));
+  double odom_prev[3], odom_now[3], alpha[5];
+  for (int k = 0; k < 3; ++k) {
+    odom_prev[k] = std::strtod(argv[5 + k], nullptr);
+    odom_now[k] = std::strtod(argv[8 + k], nullptr);
+  }
+  for (int k = 0; k < alphas; ++k) {
+    alpha[k] = std::strtod(argv[11 + k], nullptr);
+  }
+  std::vector<double> poses(3 * n);
+  if (std::fread(poses.data(), sizeof(double), poses.size(), stdin) != poses.size()) {
+    std::fprintf(stderr, "expected %zu start poses on stdin\n", n);
+    return 2;
+  }
+  std::vector<Particle> particles(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    particles[i] = Particle{{poses[3 * i], poses[3 * i + 1], poses[3 * i + 2]}, 1.0 / n};
+  }
+  PolarGaussian polar;
+  if (omni) {
+    omni_update(particles, odom_prev, odom_now, alpha, polar);
+  } else {
+    odometry_update(particles, odom_prev, odom_now, alpha, polar);
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    std::memcpy(&poses[3 * i], particles[i].pose, sizeof(particles[i].pose));
+  }
+  return std::fwrite(poses.data(), sizeof(double), poses.size(), stdout) == poses.size() ?
+         0 : 1;
+}
+
 int main(int argc, char ** argv)
 {
+  if (argc > 1 && std::strcmp(argv[1], "sample") == 0) {
+    return sample(argc, argv);
+  }
   const std::size_t n = argc > 1 ? std::strtoul(argv[1], nullptr, 10) : 100000;
   const int repeats = argc > 2 ? std::atoi(argv[2]) : 5;
   srand48(1);
@@ -181,6 +276,13 @@ int main(int argc, char ** argv)
     });
   time_it("odometry_std", particles, repeats, [&] {
       odometry_update(particles, odom_prev, odom_now, odometry_alpha, standard);
+    });
+  const double omni_alpha[5] = {0.2, 0.2, 0.2, 0.2, 0.2};
+  time_it("omni_polar", particles, repeats, [&] {
+      omni_update(particles, odom_prev, odom_now, omni_alpha, polar);
+    });
+  time_it("omni_std", particles, repeats, [&] {
+      omni_update(particles, odom_prev, odom_now, omni_alpha, standard);
     });
   time_it("velocity_polar", particles, repeats, [&] {
       velocity_update(particles, 0.5, 0.3, 0.1, velocity_alpha, polar);

@@ -2,10 +2,11 @@
 """
 The C++ baseline: compile ``amcl_like_loop.cpp`` with g++ into a temporary directory and run it.
 
-The loop is a re-creation of the per-particle odometry update of Nav2 AMCL's differential
-motion model (three Gaussian draws, ``angle_diff`` normalisations, ``cos``/``sin`` per
-particle), with the pf library's polar Box-Muller generator and with
+The loops re-create the per-particle odometry updates of Nav2 AMCL's differential and
+omnidirectional motion models (three Gaussian draws, ``angle_diff`` normalisations,
+``cos``/``sin`` per particle), with the pf library's polar Box-Muller generator and with
 ``std::normal_distribution``. Compiled ``-O2`` as a ROS ``RelWithDebInfo`` build would be.
+:func:`sample` runs one update of a loop on given particles (the statistical parity tests).
 
 Usage: ``python benchmarks/cpp_baseline.py [--sizes 1000 100000 1000000] [--repeats 5]``.
 """
@@ -27,24 +28,52 @@ def compiler() -> Optional[str]:
     return shutil.which(os.environ.get('CXX', 'g++'))
 
 
+def build(directory: str) -> Optional[str]:
+    """Compile the loops into ``directory``; return the binary's path (None: no compiler)."""
+    cxx = compiler()
+    if cxx is None:
+        return None
+    binary = os.path.join(directory, 'amcl_like_loop')
+    result = subprocess.run([cxx, *FLAGS, '-o', binary, SOURCE], capture_output=True, text=True)
+    if result.returncode != 0:
+        raise RuntimeError(f'C++ baseline did not compile:\n{result.stderr}')
+    return binary
+
+
+def sample(binary: str, model: str, start, odom_prev: Sequence[float],
+           odom_now: Sequence[float], alphas: Sequence[float], seed: int):
+    """
+    Apply one update of the C++ ``model`` loop (``'omni'`` or ``'odometry'``) to ``start``.
+
+    :param start: ``(N, 3)`` poses (x, y, yaw); they are not modified.
+    :return: the ``(N, 3)`` poses after the update (yaw as the loop leaves it, not wrapped).
+    """
+    import numpy as np  # only this helper needs numpy
+
+    start = np.ascontiguousarray(start, dtype=np.float64)
+    arguments = [binary, 'sample', model, str(start.shape[0]), str(int(seed)),
+                 *(repr(float(v)) for v in (*odom_prev, *odom_now, *alphas))]
+    result = subprocess.run(arguments, input=start.tobytes(), capture_output=True, check=True)
+    return np.frombuffer(result.stdout, dtype=np.float64).reshape(start.shape).copy()
+
+
 def run(sizes: Sequence[int], repeats: int = 5) -> Dict[str, Dict[int, float]]:
     """
     Compile and run the loop; return ``{variant: {N: best ns per particle}}``.
 
-    Variants: ``odometry_polar`` (the AMCL-like loop), ``odometry_std``, ``velocity_polar``,
+    Variants: ``odometry_polar`` (the AMCL-like loop), ``odometry_std``, ``omni_polar`` and
+    ``omni_std`` (the Nav2-like omnidirectional loop), ``velocity_polar``,
     ``noise_polar`` and ``noise_std`` (three Gaussian draws per particle only). Empty if no
     compiler is available or the build fails.
     """
-    cxx = compiler()
-    if cxx is None:
-        return {}
     results: Dict[str, Dict[int, float]] = {}
     with tempfile.TemporaryDirectory(prefix='amcl_like_loop_') as directory:
-        binary = os.path.join(directory, 'amcl_like_loop')
-        build = subprocess.run([cxx, *FLAGS, '-o', binary, SOURCE], capture_output=True,
-                               text=True)
-        if build.returncode != 0:
-            print(f'C++ baseline did not compile:\n{build.stderr}', file=sys.stderr)
+        try:
+            binary = build(directory)
+        except RuntimeError as error:
+            print(error, file=sys.stderr)
+            return {}
+        if binary is None:
             return {}
         for n in sizes:
             output = subprocess.run([binary, str(n), str(repeats)], capture_output=True,

@@ -1,0 +1,373 @@
+"""
+Omnidirectional (holonomic) odometry motion model: Nav2 AMCL's ``OmniMotionModel``, ROS-free.
+
+The control ``u_t = (odom_prev, odom_now)`` is two consecutive odometry poses, as for the
+odometry model; only their relative motion counts. It is decomposed into the step's length
+``t = hypot(dx, dy)`` (m), its bearing relative to the odometry heading
+``beta = wrap(atan2(dy, dx) - theta_prev)`` (rad) and the rotation
+``r = wrap(theta_now - theta_prev)`` (rad). A holonomic base can move in any direction, so
+unlike the odometry model there is no rotate-translate-rotate: each particle moves by
+``trans_hat`` along and ``strafe_hat`` across the bearing ``theta + beta`` of its own
+heading ``theta``, and turns by ``rot_hat``::
+
+    trans_hat  = t + sample(alpha3 t^2 + alpha4 r^2)
+    rot_hat    = r + sample(alpha1 r^2 + alpha2 t^2)
+    strafe_hat =     sample(alpha4 r^2 + alpha5 t^2)
+    x' = x + trans_hat cos(theta + beta) - strafe_hat sin(theta + beta)
+    y' = y + trans_hat sin(theta + beta) + strafe_hat cos(theta + beta)
+    theta' = wrap(theta + rot_hat)
+
+(Nav2 subtracts the strafe where this adds it; the noise is symmetric, the distribution the
+same.) The map from ``(trans_hat, strafe_hat, rot_hat)`` to the pose is a rotation, Jacobian
+1, so the density over those errors is the density over poses and integrates to 1.
+
+Where Nav2's form departs from a principled one (there is no omnidirectional data in
+``../shared/data`` to decide between them, so Nav2's form is the default):
+
+* **alpha4 is used twice.** The same ``alpha4 r^2`` widens the cloud along and across the
+  step, so the position noise that rotation causes is forced to be isotropic. Wheels that
+  slip differently when a base turns (mecanum rollers) would need a separate strafe alpha:
+  ``OmniAlphas(..., alpha6=...)`` gives ``strafe_hat`` the variance ``alpha6 r^2 + alpha5 t^2``.
+  Nav2's reuse has one merit: the noise axes follow the bearing, which is noise itself when
+  the robot barely moves (rotation in place); isotropic rotation noise makes that harmless.
+  With a separate ``alpha6`` it is not, so ``min_translation`` (m) then takes the noise axes
+  from each particle's heading at or below that step length (the mean step stays exact,
+  unlike Beluga's 1 cm threshold, which moves a small sideways step forward).
+* **The ROS 1 history.** ROS 1 amcl's ``omni`` passed the variance expressions to the
+  Gaussian as standard deviations (ros-planning/navigation issue 20, 2013), so its noise
+  grew with the square of the motion and had no consistent units; ``omni-corrected`` added
+  the square roots but kept ROS 1's omni numbering, in which ``alpha1`` and ``alpha4`` swap
+  roles relative to the differential model and the documentation (issue 499):
+  ``trans sqrt(a3 t^2 + a1 r^2)``, ``rot sqrt(a4 r^2 + a2 t^2)``,
+  ``strafe sqrt(a1 r^2 + a5 t^2)``. Nav2 kept only the corrected form and renumbered it as
+  above (navigation2 PR 226), so ROS 1 ``omni-corrected`` alphas map onto these with
+  ``alpha1`` and ``alpha4`` exchanged; ROS 1 ``omni`` alphas do not carry over at all.
+* **No reverse fold.** The rotation noise grows with ``|r|`` itself. Beluga's omni model
+  folds it to ``min(|r|, pi - |r|)`` as for a differential base driving backwards, which
+  would make a half turn nearly noise-free; for a holonomic base a turn is a turn.
+"""
+
+from dataclasses import astuple, dataclass, fields
+import math
+from typing import Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from ._particle_arrays import (block_noise, block_of, blocks, check_variances,
+                               combine_log_terms, half_angle_step, output_array, particle_array,
+                               scratch, wrap_into, _xy)
+from .angles import wrap_angle
+from .noise import check_distribution, log_prob
+
+
+@dataclass(frozen=True)
+class OmniAlphas:
+    """
+    Noise of the omnidirectional odometry model (Nav2's ``OmniMotionModel``), all >= 0.
+
+    Variances ``alpha1 r^2 + alpha2 t^2`` of the rotation (rad^2),
+    ``alpha3 t^2 + alpha4 r^2`` along the step and ``alpha6 r^2 + alpha5 t^2`` across it
+    (strafe, m^2), with ``t`` the step's length (m) and ``r`` its rotation (rad).
+    ``alpha1``: rad^2/rad^2, ``alpha2``: rad^2/m^2, ``alpha3``, ``alpha5``: m^2/m^2,
+    ``alpha4``, ``alpha6``: m^2/rad^2. ``alpha6=None`` (the default) is Nav2's form, which
+    reuses ``alpha4`` for the strafe.
+    """
+
+    alpha1: float = 0.0
+    alpha2: float = 0.0
+    alpha3: float = 0.0
+    alpha4: float = 0.0
+    alpha5: float = 0.0
+    alpha6: Optional[float] = None
+
+    def __post_init__(self) -> None:
+        for field in fields(self):
+            value = getattr(self, field.name)
+            if value is None and field.name == 'alpha6':
+                continue
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f'{field.name} must be a number, got {value!r}') from None
+            if not math.isfinite(value) or value < 0.0:
+                raise ValueError(f'{field.name} must be finite and >= 0, got {value!r}')
+            object.__setattr__(self, field.name, value)
+
+    @property
+    def strafe_from_rotation(self) -> float:
+        """``alpha6``, or ``alpha4`` where it is None (Nav2)."""
+        return self.alpha4 if self.alpha6 is None else self.alpha6
+
+    @classmethod
+    def coerce(cls, alphas: Union['OmniAlphas', Sequence[float]]) -> 'OmniAlphas':
+        """Return ``alphas`` as ``OmniAlphas``, from an instance or 5 (Nav2) or 6 numbers."""
+        if isinstance(alphas, cls):
+            return alphas
+        values = tuple(np.asarray(alphas, dtype=object).ravel())
+        if len(values) not in (5, 6):
+            raise ValueError('omni model needs 5 alphas (6 with a separate strafe alpha), '
+                             f'got {len(values)}')
+        return cls(*values)
+
+    @classmethod
+    def from_ros1(cls, odom_alphas: Sequence[float]) -> 'OmniAlphas':
+        """
+        Return the alphas of ROS 1 amcl's ``omni-corrected`` model in this (Nav2) numbering.
+
+        ROS 1's omni code uses its ``odom_alpha1`` for the translation and strafe noise from
+        rotation and ``odom_alpha4`` for the rotation noise from rotation: the two swap.
+        """
+        values = tuple(np.asarray(odom_alphas, dtype=object).ravel())
+        if len(values) != 5:
+            raise ValueError(f'ROS 1 omni model has 5 alphas, got {len(values)}')
+        alpha1, alpha2, alpha3, alpha4, alpha5 = values
+        return cls(alpha4, alpha2, alpha3, alpha1, alpha5)
+
+    def as_tuple(self) -> tuple:
+        """Return ``(alpha1, ..., alpha5)``, and ``alpha6`` after them where it is set."""
+        values = astuple(self)
+        return values if self.alpha6 is not None else values[:5]
+
+
+AlphasLike = Union[OmniAlphas, Sequence[float]]
+
+
+def omni_deltas(pose_prev, pose_now) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Decompose the motion ``pose_prev -> pose_now`` into ``(bearing, trans, rot)``.
+
+    ``bearing = wrap(atan2(dy, dx) - theta_prev)`` (rad; 0 for a step of length 0),
+    ``trans = hypot(dx, dy)`` (m), ``rot = wrap(theta_now - theta_prev)`` (rad). Poses are
+    ``(..., 3)`` arrays; the result broadcasts over their leading axes.
+    """
+    pose_prev = np.asarray(pose_prev, dtype=np.float64)
+    pose_now = np.asarray(pose_now, dtype=np.float64)
+    dx = pose_now[..., 0] - pose_prev[..., 0]
+    dy = pose_now[..., 1] - pose_prev[..., 1]
+    trans = np.hypot(dx, dy)
+    bearing = np.where(trans == 0.0, 0.0, wrap_angle(np.arctan2(dy, dx) - pose_prev[..., 2]))
+    rot = wrap_angle(pose_now[..., 2] - pose_prev[..., 2])
+    return np.asarray(bearing), trans, np.asarray(rot)
+
+
+def omni_variances(trans, rot, alphas: AlphasLike):
+    """
+    Variances of the three errors for a step of length ``trans`` (m) turning ``rot`` (rad).
+
+    :return: ``(var_trans, var_rot, var_strafe)`` = ``(alpha3 t^2 + alpha4 r^2,
+        alpha1 r^2 + alpha2 t^2, alpha6 r^2 + alpha5 t^2)`` in m^2, rad^2, m^2
+        (``alpha6 = alpha4`` in Nav2's form).
+    """
+    alphas = OmniAlphas.coerce(alphas)
+    with np.errstate(over='ignore'):  # an overflow is rejected by check_variances
+        trans2 = np.square(trans)
+        rot2 = np.square(rot)
+        return (alphas.alpha3 * trans2 + alphas.alpha4 * rot2,
+                alphas.alpha1 * rot2 + alphas.alpha2 * trans2,
+                alphas.strafe_from_rotation * rot2 + alphas.alpha5 * trans2)
+
+
+def _noise_frame(pose_prev, pose_now, alphas: OmniAlphas, min_translation: float):
+    """
+    The step in its noise frame: ``(axes, along, across, rot, variances)``.
+
+    ``axes`` is the angle of the noise axes relative to the odometry heading (the bearing,
+    or 0 for steps at or below ``min_translation`` when ``alpha6`` is set), ``along`` and
+    ``across`` the mean step on those axes (m): ``(trans, 0)`` when the axes are the bearing.
+    """
+    bearing, trans, rot = omni_deltas(pose_prev, pose_now)
+    variances = omni_variances(trans, rot, alphas)
+    if alphas.alpha6 is None or min_translation <= 0.0:
+        return bearing, trans, np.zeros_like(trans), rot, variances
+    short = trans <= min_translation
+    axes = np.where(short, 0.0, bearing)
+    along = np.where(short, trans * np.cos(bearing), trans)
+    across = np.where(short, trans * np.sin(bearing), 0.0)
+    return axes, along, across, rot, variances
+
+
+def _control(u_t) -> Tuple[np.ndarray, np.ndarray]:
+    u_t = np.asarray(u_t, dtype=np.float64)
+    if u_t.shape[-2:] != (2, 3):
+        raise ValueError(f'u_t must have shape (..., 2, 3) = (odom_prev, odom_now), '
+                         f'got {u_t.shape}')
+    if not np.all(np.isfinite(u_t)):
+        raise ValueError('u_t (odometry poses) must be finite')
+    return u_t[..., 0, :], u_t[..., 1, :]
+
+
+def _check_min_translation(min_translation: float) -> float:
+    min_translation = float(min_translation)
+    if not math.isfinite(min_translation) or min_translation < 0.0:
+        raise ValueError(f'min_translation must be finite and >= 0, got {min_translation}')
+    return min_translation
+
+
+def _rotate_step(previous: np.ndarray, target: np.ndarray, heading: np.ndarray,
+                 along: np.ndarray, across: np.ndarray, fast_trig: bool) -> None:
+    """
+    Set ``target[:, :2] = previous[:, :2] + R(heading) (along, across)``; ``heading`` is lost.
+
+    With ``t = tan(h / 2)`` and ``s = 2 / (1 + t^2)`` (one SIMD tangent,
+    :func:`half_angle_step`): ``cos h = s - 1``, ``sin h = t s``, so
+    ``along cos h - across sin h = s (along - t across) - along`` and
+    ``along sin h + across cos h = s (t along + across) - across``.
+    """
+    size = heading.shape[0]
+    tangent, scaled = half_angle_step(heading, 1.0, fast_trig)
+    xy_prev, xy_out = _xy(previous), _xy(target)
+    if xy_prev is not None and xy_out is not None:
+        step = scratch('step', size, np.complex128)
+        step_x, step_y = step.real, step.imag
+    else:
+        step = None
+        step_x, step_y = scratch('step_x', size), scratch('step_y', size)
+    product = np.multiply(tangent, across, out=heading)  # heading's buffer is free now
+    np.subtract(along, product, out=product)
+    product *= scaled
+    np.subtract(product, along, out=step_x)
+    np.multiply(tangent, along, out=product)
+    product += across
+    product *= scaled
+    np.subtract(product, across, out=step_y)
+    if step is not None:
+        np.add(xy_prev, step, out=xy_out)
+    else:
+        np.add(previous[:, 0], step_x, out=target[:, 0])
+        np.add(previous[:, 1], step_y, out=target[:, 1])
+
+
+def _constant(value: float, block: slice) -> float:
+    """The same control for every particle: a Python float, the cheapest operand."""
+    return value
+
+
+def sample_motion_model_omni(u_t, x_prev, alphas: AlphasLike, rng: np.random.Generator,
+                             distribution: str = 'normal', *,
+                             min_translation: float = 0.0,
+                             out: Optional[np.ndarray] = None,
+                             check_finite: bool = True,
+                             fast_trig: bool = False,
+                             prepared_noise: Optional[np.ndarray] = None) -> np.ndarray:
+    """
+    Sample ``x_t ~ p(x_t | u_t, x_prev)`` of the omnidirectional model for every particle.
+
+    ``trans_hat = t + sample(alpha3 t^2 + alpha4 r^2)``,
+    ``rot_hat = r + sample(alpha1 r^2 + alpha2 t^2)``,
+    ``strafe_hat = sample(alpha4 r^2 + alpha5 t^2)`` (``alpha6`` for ``alpha4`` where set),
+    then the particle moves by ``(trans_hat, strafe_hat)`` along and across the bearing
+    ``theta + beta`` and turns by ``rot_hat`` (see the module docstring).
+
+    :param u_t: ``(odom_prev, odom_now)``, shape ``(2, 3)`` (or ``(N, 2, 3)``, one control per
+        particle), metres and radians in the odometry frame. Must be finite.
+    :param x_prev: particles, shape ``(N, 3)``, metres and radians.
+    :param alphas: :class:`OmniAlphas` or 5 numbers (Nav2's ``alpha1``..``alpha5``), or 6.
+    :param rng: the random generator (seed it for reproducible runs).
+    :param distribution: ``'normal'``, ``'normal_12'`` or ``'triangular'``.
+    :param min_translation: with a separate ``alpha6`` only: at or below this step length (m)
+        the noise axes are each particle's heading instead of the (meaningless) bearing.
+    :param out: ``(N, 3)`` float64 array for the result; may be ``x_prev`` itself (in place).
+    :param check_finite: reject non-finite particles.
+    :param fast_trig: evaluate the heading's tangent in float32: step error below 1e-6 of
+        the step length.
+    :param prepared_noise: the standardised noise for this call from
+        :func:`motion_model_ros.draw_sampler_noise`; consumed, same result as drawing here.
+    :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.
+    """
+    check_distribution(distribution)
+    min_translation = _check_min_translation(min_translation)
+    alphas = OmniAlphas.coerce(alphas)
+    odom_prev, odom_now = _control(u_t)
+    x_prev = particle_array(x_prev, check_finite)
+    out = output_array(x_prev, out)
+
+    axes, along, across, rot, variances = _noise_frame(odom_prev, odom_now, alphas,
+                                                       min_translation)
+    check_variances(*variances)
+    scale_trans, scale_rot, scale_strafe = (np.sqrt(v) for v in variances)
+    values = (axes, along, across, rot, scale_trans, scale_rot, scale_strafe)
+    per_particle = any(np.ndim(value) for value in values)
+    if not per_particle:  # one control for all: Python floats are the cheapest operands
+        axes, along, across, rot, scale_trans, scale_rot, scale_strafe = (
+            float(value) for value in values)
+    sideways = per_particle or across != 0.0
+    take = block_of if per_particle else _constant
+    for block in blocks(x_prev.shape[0]):
+        noise = block_noise(rng, distribution, block, prepared_noise)
+        trans_hat, rot_hat, strafe_hat = noise  # views, filled in place below
+        trans_hat *= take(scale_trans, block)
+        trans_hat += take(along, block)
+        rot_hat *= take(scale_rot, block)
+        rot_hat += take(rot, block)
+        strafe_hat *= take(scale_strafe, block)
+        if sideways:
+            strafe_hat += take(across, block)
+        previous = x_prev[block]
+        target = out[block]
+        heading = np.add(previous[:, 2], take(axes, block),
+                         out=scratch('omni_heading', block.stop - block.start))
+        rot_hat += previous[:, 2]  # final heading before wrapping; read before target is
+        _rotate_step(previous, target, heading, trans_hat, strafe_hat, fast_trig)
+        wrap_into(rot_hat, target[:, 2])
+    return out
+
+
+def omni_errors(x_t, u_t, x_prev, alphas: AlphasLike, min_translation: float = 0.0):
+    """
+    Invert the motion ``x_prev -> x_t`` into the errors the sampler would have drawn.
+
+    :return: ``((trans_error, rot_error, strafe_error), (var_trans, var_rot, var_strafe))``:
+        the hypothesis' displacement along and across the noise axes minus the odometry's
+        mean step (m), the wrapped rotation minus the odometry's (rad), and their variances.
+    """
+    alphas = OmniAlphas.coerce(alphas)
+    u_t = np.asarray(u_t, dtype=np.float64)
+    if u_t.shape[-2:] != (2, 3):
+        raise ValueError(f'u_t must have shape (..., 2, 3), got {u_t.shape}')
+    axes, along, across, rot, variances = _noise_frame(
+        u_t[..., 0, :], u_t[..., 1, :], alphas, _check_min_translation(min_translation))
+    x_t = np.asarray(x_t, dtype=np.float64)
+    x_prev = np.asarray(x_prev, dtype=np.float64)
+    heading = x_prev[..., 2] + axes
+    cos_heading, sin_heading = np.cos(heading), np.sin(heading)
+    dx = x_t[..., 0] - x_prev[..., 0]
+    dy = x_t[..., 1] - x_prev[..., 1]
+    errors = (dx * cos_heading + dy * sin_heading - along,
+              wrap_angle(x_t[..., 2] - x_prev[..., 2] - rot),
+              dy * cos_heading - dx * sin_heading - across)
+    return errors, variances
+
+
+def log_motion_model_omni(x_t, u_t, x_prev, alphas: AlphasLike, distribution: str = 'normal',
+                          *, min_translation: float = 0.0, jacobian: bool = False):
+    """Natural log of :func:`motion_model_omni` (no underflow for unlikely poses)."""
+    check_distribution(distribution)
+    del jacobian  # 1: the same density either way (see motion_model_omni)
+    errors, variances = omni_errors(x_t, u_t, x_prev, alphas, min_translation)
+    total = combine_log_terms(tuple(log_prob(error, variance, distribution)
+                                    for error, variance in zip(errors, variances)))
+    return float(total) if np.ndim(total) == 0 else total
+
+
+def motion_model_omni(x_t, u_t, x_prev, alphas: AlphasLike, distribution: str = 'normal', *,
+                      min_translation: float = 0.0, jacobian: bool = False):
+    """
+    Density ``p(x_t | u_t, x_prev)`` of the omnidirectional model: the sampler's, exactly.
+
+    ``prob(trans_error, alpha3 t^2 + alpha4 r^2) prob(rot_error, alpha1 r^2 + alpha2 t^2)
+    prob(strafe_error, alpha4 r^2 + alpha5 t^2)`` with the errors of :func:`omni_errors`
+    and the variances from the odometry's step (as the sampler draws them).
+
+    :param x_t: hypothesised poses, ``(..., 3)``; broadcasts against ``x_prev``.
+    :param u_t: ``(odom_prev, odom_now)``, ``(..., 2, 3)``.
+    :param x_prev: previous poses, ``(..., 3)``.
+    :param distribution: ``'normal'`` (also used for ``'normal_12'``) or ``'triangular'``.
+    :param jacobian: accepted for symmetry with the other models: the map from the errors to
+        the pose is a rotation (Jacobian 1), so the result is always the density over poses,
+        1/(m^2 rad), which integrates to 1 (each heading counted once: the rotation error is
+        wrapped, exact while its spread is well below pi).
+    :return: one density per broadcast pose. NaN inputs give NaN.
+    """
+    log_density = log_motion_model_omni(x_t, u_t, x_prev, alphas, distribution,
+                                        min_translation=min_translation, jacobian=jacobian)
+    return float(np.exp(log_density)) if np.ndim(log_density) == 0 else np.exp(log_density)
