@@ -216,7 +216,7 @@ int sample(int argc, char ** argv)
     return 2;
   }
   const int alphas = omni ? 5 : 4;
-  if (argc != 10 + alphas) {
+  if (argc != 11 + alphas) {
     std::fprintf(stderr, "%s needs %d alphas\n", argv[2], alphas);
     return 2;
   }

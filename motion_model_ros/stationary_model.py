@@ -98,7 +98,8 @@ def stationary_variances(dt, diffusion: DiffusionLike):
     """Return the variances ``(q_x dt, q_y dt, q_theta dt)`` (m^2, m^2, rad^2) of ``dt`` s."""
     diffusion = StationaryDiffusion.coerce(diffusion)
     dt = np.asarray(dt, dtype=np.float64)
-    return diffusion.x * dt, diffusion.y * dt, diffusion.theta * dt
+    with np.errstate(over='ignore'):  # an overflow is rejected by check_variances
+        return diffusion.x * dt, diffusion.y * dt, diffusion.theta * dt
 
 
 def sample_motion_model_stationary(dt: float, x_prev, diffusion: DiffusionLike,
