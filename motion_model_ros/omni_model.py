@@ -54,8 +54,8 @@ from typing import Optional, Sequence, Tuple, Union
 import numpy as np
 
 from ._particle_arrays import (block_noise, block_of, blocks, check_variances,
-                               combine_log_terms, half_angle_step, output_array, particle_array,
-                               scratch, wrap_into, _xy)
+                               combine_log_terms, output_array, particle_array, scratch,
+                               wrap_into, _xy)
 from .angles import wrap_angle
 from .noise import check_distribution, log_prob
 
@@ -203,25 +203,58 @@ def _check_min_translation(min_translation: float) -> float:
     return min_translation
 
 
+def _half_angle(heading: np.ndarray, fast_trig: bool) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Return ``(t, s)`` with ``t = tan(h / 2)``, ``s = 2 / (1 + t^2)``; ``heading`` is lost.
+
+    Then ``cos h = s - 1`` and ``sin h = t s``: one SIMD tangent instead of libm's scalar
+    ``sin`` and ``cos`` (as ``half_angle_step`` of the kernels; ``fast_trig`` takes the tangent in
+    float32). Both are scratch (``'temporary_a'``, ``'temporary_b'``).
+    """
+    size = heading.shape[0]
+    tangent = scratch('temporary_a', size)
+    if fast_trig:
+        half32 = scratch('half32', size, np.float32)
+        np.multiply(heading, 0.5, out=half32, casting='same_kind')
+        np.tan(half32, out=half32)
+        np.copyto(tangent, half32)
+    else:
+        np.multiply(heading, 0.5, out=tangent)
+        np.tan(tangent, out=tangent)
+    scaled = np.square(tangent, out=scratch('temporary_b', size))
+    scaled += 1.0
+    np.divide(2.0, scaled, out=scaled)
+    return tangent, scaled
+
+
+def _step_buffers(previous: np.ndarray, target: np.ndarray, size: int):
+    """Return ``(step, step_x, step_y)``: one complex128 step where the poses allow it."""
+    if _xy(previous) is not None and _xy(target) is not None:
+        step = scratch('step', size, np.complex128)
+        return step, step.real, step.imag
+    return None, scratch('step_x', size), scratch('step_y', size)
+
+
+def _add_step(previous: np.ndarray, target: np.ndarray, step, step_x, step_y) -> None:
+    if step is not None:
+        np.add(_xy(previous), step, out=_xy(target))
+    else:
+        np.add(previous[:, 0], step_x, out=target[:, 0])
+        np.add(previous[:, 1], step_y, out=target[:, 1])
+
+
 def _rotate_step(previous: np.ndarray, target: np.ndarray, heading: np.ndarray,
                  along: np.ndarray, across: np.ndarray, fast_trig: bool) -> None:
     """
     Set ``target[:, :2] = previous[:, :2] + R(heading) (along, across)``; ``heading`` is lost.
 
-    With ``t = tan(h / 2)`` and ``s = 2 / (1 + t^2)`` (one SIMD tangent,
-    :func:`half_angle_step`): ``cos h = s - 1``, ``sin h = t s``, so
+    With ``(t, s)`` of :func:`_half_angle`:
     ``along cos h - across sin h = s (along - t across) - along`` and
     ``along sin h + across cos h = s (t along + across) - across``.
     """
     size = heading.shape[0]
-    tangent, scaled = half_angle_step(heading, 1.0, fast_trig)
-    xy_prev, xy_out = _xy(previous), _xy(target)
-    if xy_prev is not None and xy_out is not None:
-        step = scratch('step', size, np.complex128)
-        step_x, step_y = step.real, step.imag
-    else:
-        step = None
-        step_x, step_y = scratch('step_x', size), scratch('step_y', size)
+    tangent, scaled = _half_angle(heading, fast_trig)
+    step, step_x, step_y = _step_buffers(previous, target, size)
     product = np.multiply(tangent, across, out=heading)  # heading's buffer is free now
     np.subtract(along, product, out=product)
     product *= scaled
@@ -230,11 +263,7 @@ def _rotate_step(previous: np.ndarray, target: np.ndarray, heading: np.ndarray,
     product += across
     product *= scaled
     np.subtract(product, across, out=step_y)
-    if step is not None:
-        np.add(xy_prev, step, out=xy_out)
-    else:
-        np.add(previous[:, 0], step_x, out=target[:, 0])
-        np.add(previous[:, 1], step_y, out=target[:, 1])
+    _add_step(previous, target, step, step_x, step_y)
 
 
 def _constant(value: float, block: slice) -> float:
