@@ -2,8 +2,9 @@
 """
 Benchmark the vectorised samplers against the normal-draw floor, a Python loop and C++.
 
-Measures ns per particle of ``sample_motion_model_odometry`` (Table 5.6) and
-``sample_motion_model_velocity`` (Table 5.3), float64 and ``fast_trig`` (float32
+Measures ns per particle of ``sample_motion_model_odometry`` (Table 5.6),
+``sample_motion_model_velocity`` (Table 5.3) and ``sample_motion_model_omni`` (Nav2's
+omnidirectional model), float64 and ``fast_trig`` (float32
 trigonometry), with their noise drawn inline (one core does everything) and with the noise
 drawn ahead (``prepared_noise``: what the main thread still does when the engine's
 NoisePrefetcher draws on a second core). Baselines measured in the same run:
@@ -13,7 +14,8 @@ NoisePrefetcher draws on a second core). Baselines measured in the same run:
   interleaved rounds as the samplers;
 * a straightforward whole-array numpy version (``np.cos``/``np.sin``, fresh temporaries);
 * a per-particle Python loop of the same table (``random.gauss``, ``math``);
-* the AMCL-like per-particle C++ loop (``cpp_baseline.py``), if g++ is available.
+* the AMCL-like per-particle C++ loops (``cpp_baseline.py``; for omni the Nav2-like
+  ``OmniMotionModel`` loop), if g++ is available.
 
 Also checks that float32 trigonometry changes the cloud by far less than its statistical
 error. Single thread; best of interleaved rounds. Usage:
@@ -32,10 +34,12 @@ import numpy as np
 
 from motion_model_ros import (draw_sampler_noise, sample_motion_model_odometry,  # noqa: I100
                               sample_motion_model_velocity)
+from motion_model_ros.omni_model import sample_motion_model_omni
 
 SECTION = 'samplers'
 ODOMETRY_ALPHAS = (0.2, 0.2, 0.2, 0.2)
 VELOCITY_ALPHAS = (0.1, 0.05, 0.05, 0.1, 0.02, 0.02)
+OMNI_ALPHAS = (0.2, 0.2, 0.2, 0.2, 0.2)  # as the C++ loop's timing mode
 ODOMETRY_CONTROL = np.array([[0.0, 0.0, 0.0], [0.2, 0.05, 0.1]])
 VELOCITY_CONTROL = (0.5, 0.3)
 DT = 0.1
@@ -148,7 +152,14 @@ def measure_numpy(sizes: Sequence[int], quick: bool) -> Dict[str, Dict[int, floa
                     check_finite=False, fast_trig=fast,
                     prepared_noise=noise if prepared else None)
 
-            for model, function in (('odometry', odometry), ('velocity', velocity)):
+            def omni(fast=fast, prepared=False):
+                sample_motion_model_omni(
+                    ODOMETRY_CONTROL, particles, OMNI_ALPHAS, rng, out=particles,
+                    check_finite=False, fast_trig=fast,
+                    prepared_noise=noise if prepared else None)
+
+            for model, function in (('odometry', odometry), ('velocity', velocity),
+                                    ('omni', omni)):
                 functions[f'{model} {label}'] = function
                 setups[f'{model} {label}'] = restore
                 functions[f'{model} {label} noise drawn ahead'] = (
@@ -260,6 +271,23 @@ def run(quick: bool = False, sizes: Sequence[int] = (1_000, 10_000, 100_000, 1_0
                 'ns/particle', baseline='floor', baseline_value=floor,
                 ratio_label='x floor', ratio=value / floor,
                 note='the NoisePrefetcher draws on another core'))
+    for label in ('float64', 'float32'):
+        value = series[f'omni {label}'][n]
+        figures.append(Figure(
+            SECTION, f'omni {label}, {at}, one core', value, 'ns/particle', baseline='floor',
+            baseline_value=floor, ratio_label='x floor', ratio=value / floor))
+        if 'C++ omni_polar' in series and n in series['C++ omni_polar']:
+            base = series['C++ omni_polar'][n]
+            figures.append(Figure(
+                SECTION, f'omni {label} vs C++ loop, {at}', value, 'ns/particle',
+                baseline='C++ Nav2-like omni loop', baseline_value=base,
+                ratio_label='x faster', ratio=base / value, target='faster',
+                met=base > value))
+        value = series[f'omni {label} noise drawn ahead'][n]
+        figures.append(Figure(
+            SECTION, f'omni {label}, noise drawn ahead (main thread), {at}', value,
+            'ns/particle', baseline='floor', baseline_value=floor, ratio_label='x floor',
+            ratio=value / floor, note='the NoisePrefetcher draws on another core'))
     value = series['odometry straightforward numpy'][n]
     figures.append(Figure(
         SECTION, f'straightforward numpy odometry, {at}', value, 'ns/particle',
