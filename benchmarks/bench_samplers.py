@@ -34,7 +34,7 @@ import numpy as np
 
 from motion_model_ros import (draw_sampler_noise, sample_motion_model_odometry,  # noqa: I100
                               sample_motion_model_velocity)
-from motion_model_ros.omni_model import sample_motion_model_omni
+from motion_model_ros.core.omni_model import sample_motion_model_omni
 
 SECTION = 'samplers'
 ODOMETRY_ALPHAS = (0.2, 0.2, 0.2, 0.2)

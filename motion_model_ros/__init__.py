@@ -10,13 +10,17 @@ core's public API.
 """
 
 from .core import (DISTRIBUTIONS, draw_sampler_noise, log_motion_model_odometry,
+                   log_motion_model_omni, log_motion_model_stationary,
                    log_motion_model_velocity, log_prob_normal_distribution,
-                   log_prob_triangular_distribution, motion_model_odometry, motion_model_velocity,
-                   odometry_deltas, OdometryAlphas, ParticleSet, prob_normal_distribution,
+                   log_prob_triangular_distribution, motion_model_odometry, motion_model_omni,
+                   motion_model_stationary, motion_model_velocity, odometry_deltas,
+                   OdometryAlphas, OmniAlphas, ParticleSet, prob_normal_distribution,
                    prob_triangular_distribution, quaternion_from_yaw, sample_gaussian,
-                   sample_motion_model_odometry, sample_motion_model_velocity,
-                   sample_normal_distribution, sample_triangular_distribution, velocity_inverse,
-                   VelocityAlphas, wrap_angle, yaw_from_quaternion)
+                   sample_motion_model_odometry, sample_motion_model_omni,
+                   sample_motion_model_stationary, sample_motion_model_velocity,
+                   sample_normal_distribution, sample_triangular_distribution,
+                   StationaryDiffusion, velocity_inverse, VelocityAlphas, wrap_angle,
+                   yaw_from_quaternion)
 
 __all__ = [
     'DISTRIBUTIONS', 'OdometryAlphas', 'draw_sampler_noise', 'ParticleSet', 'VelocityAlphas',
@@ -26,5 +30,7 @@ __all__ = [
     'quaternion_from_yaw', 'sample_gaussian', 'sample_motion_model_odometry',
     'sample_motion_model_velocity', 'sample_normal_distribution',
     'sample_triangular_distribution', 'velocity_inverse', 'wrap_angle',
-    'yaw_from_quaternion',
+    'yaw_from_quaternion', 'OmniAlphas', 'StationaryDiffusion', 'log_motion_model_omni',
+    'log_motion_model_stationary', 'motion_model_omni', 'motion_model_stationary',
+    'sample_motion_model_omni', 'sample_motion_model_stationary',
 ]

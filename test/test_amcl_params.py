@@ -2,7 +2,7 @@
 
 import pytest
 
-from motion_model_ros.amcl_params import (IGNORED, ROBOT_MODEL_TYPES,
+from motion_model_ros.ros.amcl import (IGNORED, ROBOT_MODEL_TYPES,
                                           translate_amcl_parameters)
 
 OURS = frozenset(('model', 'odometry.alpha1', 'odometry.alpha2', 'odometry.alpha3',

@@ -6,11 +6,13 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from motion_model_ros import draw_sampler_noise, noise
-from motion_model_ros._particle_arrays import BLOCK_SIZE
-from motion_model_ros.odometry_model import sample_motion_model_odometry
-from motion_model_ros.omni_model import (log_motion_model_omni, motion_model_omni, omni_deltas,
-                                         omni_errors, OmniAlphas, sample_motion_model_omni)
+from motion_model_ros.core import draw_sampler_noise, noise, reference
+from motion_model_ros.core._kernels import BLOCK_SIZE
+from motion_model_ros.core.alphas import OmniAlphas
+from motion_model_ros.core.odometry_model import sample_motion_model_odometry
+from motion_model_ros.core.omni_model import (log_motion_model_omni, motion_model_omni,
+                                              omni_deltas, omni_errors,
+                                              sample_motion_model_omni)
 from test_core_agreement import (assert_agreement, bin_integrals, chi_square, N_PILOT, SUB)
 
 P_MIN = 1e-3
@@ -28,31 +30,8 @@ def wrap(angle):
 
 
 def reference_step(odom_prev, odom_now, pose, alphas, standard=(0.0, 0.0, 0.0)):
-    """
-    One particle, one update of Nav2's OmniMotionModel::odometryUpdate, literally (scalars).
-
-    ``standard`` are the three unit-variance draws (trans, rot, strafe) the sampler scales.
-    Two conventions of ours: the strafe is added to the left (Nav2 adds it to the right:
-    the same distribution), and a step of length 0 has bearing 0 (Nav2's
-    ``atan2(0, 0) - yaw_prev`` points anywhere; with its isotropic ``alpha4 r^2`` noise the
-    direction does not matter, which the C++ parity tests check).
-    """
-    a1, a2, a3, a4, a5 = alphas[:5]
-    a6 = alphas[5] if len(alphas) > 5 else a4
-    dx, dy = odom_now[0] - odom_prev[0], odom_now[1] - odom_prev[1]
-    trans = math.hypot(dx, dy)
-    rot = wrap(odom_now[2] - odom_prev[2])
-    bearing = wrap(math.atan2(dy, dx) - odom_prev[2]) if trans > 0.0 else 0.0
-    sd_trans = math.sqrt(a3 * trans ** 2 + a4 * rot ** 2)
-    sd_rot = math.sqrt(a1 * rot ** 2 + a2 * trans ** 2)
-    sd_strafe = math.sqrt(a6 * rot ** 2 + a5 * trans ** 2)
-    trans_hat = trans + sd_trans * standard[0]
-    rot_hat = rot + sd_rot * standard[1]
-    strafe_hat = sd_strafe * standard[2]
-    heading = pose[2] + bearing
-    return (pose[0] + trans_hat * math.cos(heading) - strafe_hat * math.sin(heading),
-            pose[1] + trans_hat * math.sin(heading) + strafe_hat * math.cos(heading),
-            wrap(pose[2] + rot_hat))
+    """Nav2's loop for one particle (the oracle in core.reference, conventions there)."""
+    return reference.omni_step(odom_prev, odom_now, pose, alphas, standard)
 
 
 def random_scene(rng):

@@ -31,8 +31,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from motion_model_ros.odometry_model import sample_motion_model_odometry
-from motion_model_ros.omni_model import OmniAlphas, sample_motion_model_omni
+from motion_model_ros.core.alphas import OmniAlphas
+from motion_model_ros.core.odometry_model import sample_motion_model_odometry
+from motion_model_ros.core.omni_model import sample_motion_model_omni
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 P_MIN = 1e-3

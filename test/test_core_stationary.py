@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from motion_model_ros import draw_sampler_noise, noise
-from motion_model_ros.stationary_model import (log_motion_model_stationary,
-                                               motion_model_stationary,
-                                               sample_motion_model_stationary,
-                                               StationaryDiffusion)
+from motion_model_ros.core import draw_sampler_noise, noise, reference
+from motion_model_ros.core.alphas import StationaryDiffusion
+from motion_model_ros.core.stationary_model import (log_motion_model_stationary,
+                                                    motion_model_stationary,
+                                                    sample_motion_model_stationary)
 from test_core_agreement import assert_agreement, chi_square, SUB
 from test_core_omni import assert_zero_mean_with_variance, integral_over_poses, KURTOSIS
 
@@ -62,6 +62,10 @@ def test_sampler_moves_by_the_standard_draws_in_the_particle_frame(diffusion):
     errors = body_errors(result, start)
     for got, want in zip(errors, expected):
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
+    oracle = np.array([reference.stationary_step(pose, dt, diffusion, draws)
+                       for pose, draws in zip(start, standard.T)])
+    np.testing.assert_allclose(result[:, :2], oracle[:, :2], rtol=0, atol=1e-14)
+    assert np.max(np.abs(wrap(result[:, 2] - oracle[:, 2]))) <= 1e-14
 
 
 @pytest.mark.parametrize('distribution', ['normal', 'normal_12', 'triangular'])

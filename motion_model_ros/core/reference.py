@@ -132,3 +132,47 @@ def motion_model_velocity(x_t: Pose, u_t: Sequence[float], x_prev: Pose, dt: flo
     return (prob_normal_distribution(v - v_hat, a[0] * v * v + a[1] * omega * omega)
             * prob_normal_distribution(omega - omega_hat, a[2] * v * v + a[3] * omega * omega)
             * prob_normal_distribution(gamma_hat, a[4] * v * v + a[5] * omega * omega))
+
+
+# --- Nav2's OmniMotionModel and Beluga's StationaryModel (no book table) --------------------
+
+def omni_step(odom_prev: Pose, odom_now: Pose, x_prev: Pose, alphas: Sequence[float],
+              standard: Sequence[float] = (0.0, 0.0, 0.0)) -> Tuple[float, float, float]:
+    """
+    One particle, one update of Nav2's ``OmniMotionModel::odometryUpdate``, literally.
+
+    ``standard`` are the three unit-variance draws ``(trans, rot, strafe)`` that the noise
+    standard deviations scale: ``sqrt(a3 t^2 + a4 r^2)``, ``sqrt(a1 r^2 + a2 t^2)``,
+    ``sqrt(a4 r^2 + a5 t^2)`` (a sixth alpha replaces ``a4`` in the strafe). The core's
+    conventions, where Nav2 has none to copy: the strafe is added to the left (Nav2 adds it
+    to the right, the same distribution), a step of length 0 has bearing 0 (Nav2's
+    ``atan2(0, 0) - yaw_prev`` points anywhere, harmless with its isotropic ``a4 r^2``
+    noise), and the heading is wrapped.
+    """
+    a1, a2, a3, a4, a5 = alphas[:5]
+    a6 = alphas[5] if len(alphas) > 5 else a4
+    dx, dy = odom_now[0] - odom_prev[0], odom_now[1] - odom_prev[1]
+    trans = math.hypot(dx, dy)
+    rot = wrap(odom_now[2] - odom_prev[2])
+    bearing = wrap(math.atan2(dy, dx) - odom_prev[2]) if trans > 0.0 else 0.0
+    trans_hat = trans + math.sqrt(a3 * trans ** 2 + a4 * rot ** 2) * standard[0]
+    rot_hat = rot + math.sqrt(a1 * rot ** 2 + a2 * trans ** 2) * standard[1]
+    strafe_hat = math.sqrt(a6 * rot ** 2 + a5 * trans ** 2) * standard[2]
+    heading = x_prev[2] + bearing
+    return (x_prev[0] + trans_hat * math.cos(heading) - strafe_hat * math.sin(heading),
+            x_prev[1] + trans_hat * math.sin(heading) + strafe_hat * math.cos(heading),
+            wrap(x_prev[2] + rot_hat))
+
+
+def stationary_step(x_prev: Pose, dt: float, diffusion: Sequence[float],
+                    standard: Sequence[float] = (0.0, 0.0, 0.0)) -> Tuple[float, float, float]:
+    """
+    One particle diffused for ``dt`` s: draws of variance ``q dt`` in its own frame.
+
+    ``diffusion`` is ``(q_x, q_y, q_theta)`` (m^2/s, m^2/s, rad^2/s) and ``standard`` the
+    three unit-variance draws.
+    """
+    e_x, e_y, e_theta = (math.sqrt(q * dt) * z for q, z in zip(diffusion, standard))
+    x, y, theta = x_prev
+    return (x + e_x * math.cos(theta) - e_y * math.sin(theta),
+            y + e_x * math.sin(theta) + e_y * math.cos(theta), wrap(theta + e_theta))

@@ -1,5 +1,5 @@
 """
-Omnidirectional (holonomic) odometry motion model: Nav2 AMCL's ``OmniMotionModel``, ROS-free.
+Omnidirectional (holonomic) odometry motion model: Nav2 AMCL's ``OmniMotionModel``, numpy only.
 
 The control ``u_t = (odom_prev, odom_now)`` is two consecutive odometry poses, as for the
 odometry model; only their relative motion counts. It is decomposed into the step's length
@@ -47,92 +47,27 @@ Where Nav2's form departs from a principled one (there is no omnidirectional dat
   would make a half turn nearly noise-free; for a holonomic base a turn is a turn.
 """
 
-from dataclasses import astuple, dataclass, fields
 import math
-from typing import Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Optional, Sequence, Tuple, Union
 
 import numpy as np
+import numpy.typing as npt
 
-from ._particle_arrays import (block_noise, block_of, blocks, check_variances,
-                               combine_log_terms, output_array, particle_array, scratch,
-                               wrap_into, _xy)
+from ._kernels import (block_noise, block_of, blocks, check_variances, combine_log_terms,
+                       output_array, particle_array, scratch, wrap_into, xy_view)
+from .alphas import OmniAlphas
 from .angles import wrap_angle
 from .noise import check_distribution, log_prob
 
 
-@dataclass(frozen=True)
-class OmniAlphas:
-    """
-    Noise of the omnidirectional odometry model (Nav2's ``OmniMotionModel``), all >= 0.
-
-    Variances ``alpha1 r^2 + alpha2 t^2`` of the rotation (rad^2),
-    ``alpha3 t^2 + alpha4 r^2`` along the step and ``alpha6 r^2 + alpha5 t^2`` across it
-    (strafe, m^2), with ``t`` the step's length (m) and ``r`` its rotation (rad).
-    ``alpha1``: rad^2/rad^2, ``alpha2``: rad^2/m^2, ``alpha3``, ``alpha5``: m^2/m^2,
-    ``alpha4``, ``alpha6``: m^2/rad^2. ``alpha6=None`` (the default) is Nav2's form, which
-    reuses ``alpha4`` for the strafe.
-    """
-
-    alpha1: float = 0.0
-    alpha2: float = 0.0
-    alpha3: float = 0.0
-    alpha4: float = 0.0
-    alpha5: float = 0.0
-    alpha6: Optional[float] = None
-
-    def __post_init__(self) -> None:
-        for field in fields(self):
-            value = getattr(self, field.name)
-            if value is None and field.name == 'alpha6':
-                continue
-            try:
-                value = float(value)
-            except (TypeError, ValueError):
-                raise ValueError(f'{field.name} must be a number, got {value!r}') from None
-            if not math.isfinite(value) or value < 0.0:
-                raise ValueError(f'{field.name} must be finite and >= 0, got {value!r}')
-            object.__setattr__(self, field.name, value)
-
-    @property
-    def strafe_from_rotation(self) -> float:
-        """``alpha6``, or ``alpha4`` where it is None (Nav2)."""
-        return self.alpha4 if self.alpha6 is None else self.alpha6
-
-    @classmethod
-    def coerce(cls, alphas: Union['OmniAlphas', Sequence[float]]) -> 'OmniAlphas':
-        """Return ``alphas`` as ``OmniAlphas``, from an instance or 5 (Nav2) or 6 numbers."""
-        if isinstance(alphas, cls):
-            return alphas
-        values = tuple(np.asarray(alphas, dtype=object).ravel())
-        if len(values) not in (5, 6):
-            raise ValueError('omni model needs 5 alphas (6 with a separate strafe alpha), '
-                             f'got {len(values)}')
-        return cls(*values)
-
-    @classmethod
-    def from_ros1(cls, odom_alphas: Sequence[float]) -> 'OmniAlphas':
-        """
-        Return the alphas of ROS 1 amcl's ``omni-corrected`` model in this (Nav2) numbering.
-
-        ROS 1's omni code uses its ``odom_alpha1`` for the translation and strafe noise from
-        rotation and ``odom_alpha4`` for the rotation noise from rotation: the two swap.
-        """
-        values = tuple(np.asarray(odom_alphas, dtype=object).ravel())
-        if len(values) != 5:
-            raise ValueError(f'ROS 1 omni model has 5 alphas, got {len(values)}')
-        alpha1, alpha2, alpha3, alpha4, alpha5 = values
-        return cls(alpha4, alpha2, alpha3, alpha1, alpha5)
-
-    def as_tuple(self) -> tuple:
-        """Return ``(alpha1, ..., alpha5)``, and ``alpha6`` after them where it is set."""
-        values = astuple(self)
-        return values if self.alpha6 is not None else values[:5]
-
-
 AlphasLike = Union[OmniAlphas, Sequence[float]]
+FloatArray = npt.NDArray[np.float64]
+Triple = Tuple[FloatArray, FloatArray, FloatArray]
+#: A density: a Python float for one pose, else one value per broadcast pose.
+Density = Union[float, FloatArray]
 
 
-def omni_deltas(pose_prev, pose_now) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+def omni_deltas(pose_prev: npt.ArrayLike, pose_now: npt.ArrayLike) -> Triple:
     """
     Decompose the motion ``pose_prev -> pose_now`` into ``(bearing, trans, rot)``.
 
@@ -140,17 +75,17 @@ def omni_deltas(pose_prev, pose_now) -> Tuple[np.ndarray, np.ndarray, np.ndarray
     ``trans = hypot(dx, dy)`` (m), ``rot = wrap(theta_now - theta_prev)`` (rad). Poses are
     ``(..., 3)`` arrays; the result broadcasts over their leading axes.
     """
-    pose_prev = np.asarray(pose_prev, dtype=np.float64)
-    pose_now = np.asarray(pose_now, dtype=np.float64)
-    dx = pose_now[..., 0] - pose_prev[..., 0]
-    dy = pose_now[..., 1] - pose_prev[..., 1]
+    before = np.asarray(pose_prev, dtype=np.float64)
+    after = np.asarray(pose_now, dtype=np.float64)
+    dx = after[..., 0] - before[..., 0]
+    dy = after[..., 1] - before[..., 1]
     trans = np.hypot(dx, dy)
-    bearing = np.where(trans == 0.0, 0.0, wrap_angle(np.arctan2(dy, dx) - pose_prev[..., 2]))
-    rot = wrap_angle(pose_now[..., 2] - pose_prev[..., 2])
-    return np.asarray(bearing), trans, np.asarray(rot)
+    bearing = np.where(trans == 0.0, 0.0, wrap_angle(np.arctan2(dy, dx) - before[..., 2]))
+    rot = wrap_angle(after[..., 2] - before[..., 2])
+    return np.asarray(bearing), np.asarray(trans), np.asarray(rot)
 
 
-def omni_variances(trans, rot, alphas: AlphasLike):
+def omni_variances(trans: npt.ArrayLike, rot: npt.ArrayLike, alphas: AlphasLike) -> Triple:
     """
     Variances of the three errors for a step of length ``trans`` (m) turning ``rot`` (rad).
 
@@ -160,16 +95,18 @@ def omni_variances(trans, rot, alphas: AlphasLike):
     """
     alphas = OmniAlphas.coerce(alphas)
     with np.errstate(over='ignore'):  # an overflow is rejected by check_variances
-        trans2 = np.square(trans)
-        rot2 = np.square(rot)
+        trans2 = np.square(np.asarray(trans, dtype=np.float64))
+        rot2 = np.square(np.asarray(rot, dtype=np.float64))
         return (alphas.alpha3 * trans2 + alphas.alpha4 * rot2,
                 alphas.alpha1 * rot2 + alphas.alpha2 * trans2,
                 alphas.strafe_from_rotation * rot2 + alphas.alpha5 * trans2)
 
 
-def _noise_frame(pose_prev, pose_now, alphas: OmniAlphas, min_translation: float):
+def _noise_frame(pose_prev: npt.ArrayLike, pose_now: npt.ArrayLike, alphas: OmniAlphas,
+                 min_translation: float) -> Tuple[FloatArray, FloatArray, FloatArray,
+                                                  FloatArray, Triple]:
     """
-    The step in its noise frame: ``(axes, along, across, rot, variances)``.
+    Return the step in its noise frame: ``(axes, along, across, rot, variances)``.
 
     ``axes`` is the angle of the noise axes relative to the odometry heading (the bearing,
     or 0 for steps at or below ``min_translation`` when ``alpha6`` is set), ``along`` and
@@ -180,30 +117,30 @@ def _noise_frame(pose_prev, pose_now, alphas: OmniAlphas, min_translation: float
     if alphas.alpha6 is None or min_translation <= 0.0:
         return bearing, trans, np.zeros_like(trans), rot, variances
     short = trans <= min_translation
-    axes = np.where(short, 0.0, bearing)
-    along = np.where(short, trans * np.cos(bearing), trans)
-    across = np.where(short, trans * np.sin(bearing), 0.0)
+    axes = np.asarray(np.where(short, 0.0, bearing))
+    along = np.asarray(np.where(short, trans * np.cos(bearing), trans))
+    across = np.asarray(np.where(short, trans * np.sin(bearing), 0.0))
     return axes, along, across, rot, variances
 
 
-def _control(u_t) -> Tuple[np.ndarray, np.ndarray]:
-    u_t = np.asarray(u_t, dtype=np.float64)
-    if u_t.shape[-2:] != (2, 3):
+def _control(u_t: npt.ArrayLike) -> Tuple[FloatArray, FloatArray]:
+    control = np.asarray(u_t, dtype=np.float64)
+    if control.shape[-2:] != (2, 3):
         raise ValueError(f'u_t must have shape (..., 2, 3) = (odom_prev, odom_now), '
-                         f'got {u_t.shape}')
-    if not np.all(np.isfinite(u_t)):
+                         f'got {control.shape}')
+    if not np.all(np.isfinite(control)):
         raise ValueError('u_t (odometry poses) must be finite')
-    return u_t[..., 0, :], u_t[..., 1, :]
+    return control[..., 0, :], control[..., 1, :]
 
 
 def _check_min_translation(min_translation: float) -> float:
-    min_translation = float(min_translation)
-    if not math.isfinite(min_translation) or min_translation < 0.0:
-        raise ValueError(f'min_translation must be finite and >= 0, got {min_translation}')
-    return min_translation
+    value = float(min_translation)
+    if not math.isfinite(value) or value < 0.0:
+        raise ValueError(f'min_translation must be finite and >= 0, got {value}')
+    return value
 
 
-def _half_angle(heading: np.ndarray, fast_trig: bool) -> Tuple[np.ndarray, np.ndarray]:
+def _half_angle(heading: FloatArray, fast_trig: bool) -> Tuple[FloatArray, FloatArray]:
     """
     Return ``(t, s)`` with ``t = tan(h / 2)``, ``s = 2 / (1 + t^2)``; ``heading`` is lost.
 
@@ -227,24 +164,29 @@ def _half_angle(heading: np.ndarray, fast_trig: bool) -> Tuple[np.ndarray, np.nd
     return tangent, scaled
 
 
-def _step_buffers(previous: np.ndarray, target: np.ndarray, size: int):
+StepBuffers = Tuple[Optional[npt.NDArray[np.complex128]], FloatArray, FloatArray]
+
+
+def _step_buffers(previous: FloatArray, target: FloatArray, size: int) -> StepBuffers:
     """Return ``(step, step_x, step_y)``: one complex128 step where the poses allow it."""
-    if _xy(previous) is not None and _xy(target) is not None:
+    if xy_view(previous) is not None and xy_view(target) is not None:
         step = scratch('step', size, np.complex128)
         return step, step.real, step.imag
     return None, scratch('step_x', size), scratch('step_y', size)
 
 
-def _add_step(previous: np.ndarray, target: np.ndarray, step, step_x, step_y) -> None:
-    if step is not None:
-        np.add(_xy(previous), step, out=_xy(target))
+def _add_step(previous: FloatArray, target: FloatArray, buffers: StepBuffers) -> None:
+    step, step_x, step_y = buffers
+    xy_previous, xy_target = xy_view(previous), xy_view(target)
+    if step is not None and xy_previous is not None and xy_target is not None:
+        np.add(xy_previous, step, out=xy_target)
     else:
         np.add(previous[:, 0], step_x, out=target[:, 0])
         np.add(previous[:, 1], step_y, out=target[:, 1])
 
 
-def _rotate_step(previous: np.ndarray, target: np.ndarray, heading: np.ndarray,
-                 along: np.ndarray, across: np.ndarray, fast_trig: bool) -> None:
+def _rotate_step(previous: FloatArray, target: FloatArray, heading: FloatArray,
+                 along: FloatArray, across: FloatArray, fast_trig: bool) -> None:
     """
     Set ``target[:, :2] = previous[:, :2] + R(heading) (along, across)``; ``heading`` is lost.
 
@@ -254,7 +196,8 @@ def _rotate_step(previous: np.ndarray, target: np.ndarray, heading: np.ndarray,
     """
     size = heading.shape[0]
     tangent, scaled = _half_angle(heading, fast_trig)
-    step, step_x, step_y = _step_buffers(previous, target, size)
+    buffers = _step_buffers(previous, target, size)
+    _, step_x, step_y = buffers
     product = np.multiply(tangent, across, out=heading)  # heading's buffer is free now
     np.subtract(along, product, out=product)
     product *= scaled
@@ -263,21 +206,21 @@ def _rotate_step(previous: np.ndarray, target: np.ndarray, heading: np.ndarray,
     product += across
     product *= scaled
     np.subtract(product, across, out=step_y)
-    _add_step(previous, target, step, step_x, step_y)
+    _add_step(previous, target, buffers)
 
 
-def _constant(value: float, block: slice) -> float:
-    """The same control for every particle: a Python float, the cheapest operand."""
+def _constant(value: Any, block: slice) -> Any:
+    """Return the one control of every particle as it is (a Python float: cheapest)."""
     return value
 
 
-def sample_motion_model_omni(u_t, x_prev, alphas: AlphasLike, rng: np.random.Generator,
-                             distribution: str = 'normal', *,
+def sample_motion_model_omni(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alphas: AlphasLike,
+                             rng: np.random.Generator, distribution: str = 'normal', *,
                              min_translation: float = 0.0,
-                             out: Optional[np.ndarray] = None,
+                             out: Optional[FloatArray] = None,
                              check_finite: bool = True,
                              fast_trig: bool = False,
-                             prepared_noise: Optional[np.ndarray] = None) -> np.ndarray:
+                             prepared_noise: Optional[FloatArray] = None) -> FloatArray:
     """
     Sample ``x_t ~ p(x_t | u_t, x_prev)`` of the omnidirectional model for every particle.
 
@@ -304,24 +247,22 @@ def sample_motion_model_omni(u_t, x_prev, alphas: AlphasLike, rng: np.random.Gen
     :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.
     """
     check_distribution(distribution)
-    min_translation = _check_min_translation(min_translation)
-    alphas = OmniAlphas.coerce(alphas)
+    axes_from = _check_min_translation(min_translation)
     odom_prev, odom_now = _control(u_t)
-    x_prev = particle_array(x_prev, check_finite)
-    out = output_array(x_prev, out)
+    poses = particle_array(x_prev, check_finite)
+    result = output_array(poses, out)
 
-    axes, along, across, rot, variances = _noise_frame(odom_prev, odom_now, alphas,
-                                                       min_translation)
+    frame = _noise_frame(odom_prev, odom_now, OmniAlphas.coerce(alphas), axes_from)
+    variances = frame[4]
     check_variances(*variances)
-    scale_trans, scale_rot, scale_strafe = (np.sqrt(v) for v in variances)
-    values = (axes, along, across, rot, scale_trans, scale_rot, scale_strafe)
+    values: Tuple[Any, ...] = (*frame[:4], *(np.sqrt(v) for v in variances))
     per_particle = any(np.ndim(value) for value in values)
     if not per_particle:  # one control for all: Python floats are the cheapest operands
-        axes, along, across, rot, scale_trans, scale_rot, scale_strafe = (
-            float(value) for value in values)
+        values = tuple(float(value) for value in values)
+    axes, along, across, rot, scale_trans, scale_rot, scale_strafe = values
     sideways = per_particle or across != 0.0
-    take = block_of if per_particle else _constant
-    for block in blocks(x_prev.shape[0]):
+    take: Callable[[Any, slice], Any] = block_of if per_particle else _constant
+    for block in blocks(poses.shape[0]):
         noise = block_noise(rng, distribution, block, prepared_noise)
         trans_hat, rot_hat, strafe_hat = noise  # views, filled in place below
         trans_hat *= take(scale_trans, block)
@@ -331,17 +272,18 @@ def sample_motion_model_omni(u_t, x_prev, alphas: AlphasLike, rng: np.random.Gen
         strafe_hat *= take(scale_strafe, block)
         if sideways:
             strafe_hat += take(across, block)
-        previous = x_prev[block]
-        target = out[block]
+        previous = poses[block]
+        target = result[block]
         heading = np.add(previous[:, 2], take(axes, block),
                          out=scratch('omni_heading', block.stop - block.start))
         rot_hat += previous[:, 2]  # final heading before wrapping; read before target is
         _rotate_step(previous, target, heading, trans_hat, strafe_hat, fast_trig)
         wrap_into(rot_hat, target[:, 2])
-    return out
+    return result
 
 
-def omni_errors(x_t, u_t, x_prev, alphas: AlphasLike, min_translation: float = 0.0):
+def omni_errors(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
+                alphas: AlphasLike, min_translation: float = 0.0) -> Tuple[Triple, Triple]:
     """
     Invert the motion ``x_prev -> x_t`` into the errors the sampler would have drawn.
 
@@ -349,26 +291,27 @@ def omni_errors(x_t, u_t, x_prev, alphas: AlphasLike, min_translation: float = 0
         the hypothesis' displacement along and across the noise axes minus the odometry's
         mean step (m), the wrapped rotation minus the odometry's (rad), and their variances.
     """
-    alphas = OmniAlphas.coerce(alphas)
-    u_t = np.asarray(u_t, dtype=np.float64)
-    if u_t.shape[-2:] != (2, 3):
-        raise ValueError(f'u_t must have shape (..., 2, 3), got {u_t.shape}')
+    control = np.asarray(u_t, dtype=np.float64)
+    if control.shape[-2:] != (2, 3):
+        raise ValueError(f'u_t must have shape (..., 2, 3), got {control.shape}')
     axes, along, across, rot, variances = _noise_frame(
-        u_t[..., 0, :], u_t[..., 1, :], alphas, _check_min_translation(min_translation))
-    x_t = np.asarray(x_t, dtype=np.float64)
-    x_prev = np.asarray(x_prev, dtype=np.float64)
-    heading = x_prev[..., 2] + axes
+        control[..., 0, :], control[..., 1, :], OmniAlphas.coerce(alphas),
+        _check_min_translation(min_translation))
+    after = np.asarray(x_t, dtype=np.float64)
+    before = np.asarray(x_prev, dtype=np.float64)
+    heading = before[..., 2] + axes
     cos_heading, sin_heading = np.cos(heading), np.sin(heading)
-    dx = x_t[..., 0] - x_prev[..., 0]
-    dy = x_t[..., 1] - x_prev[..., 1]
-    errors = (dx * cos_heading + dy * sin_heading - along,
-              wrap_angle(x_t[..., 2] - x_prev[..., 2] - rot),
-              dy * cos_heading - dx * sin_heading - across)
+    dx = after[..., 0] - before[..., 0]
+    dy = after[..., 1] - before[..., 1]
+    errors = (np.asarray(dx * cos_heading + dy * sin_heading - along),
+              np.asarray(wrap_angle(after[..., 2] - before[..., 2] - rot)),
+              np.asarray(dy * cos_heading - dx * sin_heading - across))
     return errors, variances
 
 
-def log_motion_model_omni(x_t, u_t, x_prev, alphas: AlphasLike, distribution: str = 'normal',
-                          *, min_translation: float = 0.0, jacobian: bool = False):
+def log_motion_model_omni(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
+                          alphas: AlphasLike, distribution: str = 'normal', *,
+                          min_translation: float = 0.0, jacobian: bool = False) -> Density:
     """Natural log of :func:`motion_model_omni` (no underflow for unlikely poses)."""
     check_distribution(distribution)
     del jacobian  # 1: the same density either way (see motion_model_omni)
@@ -378,8 +321,9 @@ def log_motion_model_omni(x_t, u_t, x_prev, alphas: AlphasLike, distribution: st
     return float(total) if np.ndim(total) == 0 else total
 
 
-def motion_model_omni(x_t, u_t, x_prev, alphas: AlphasLike, distribution: str = 'normal', *,
-                      min_translation: float = 0.0, jacobian: bool = False):
+def motion_model_omni(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
+                      alphas: AlphasLike, distribution: str = 'normal', *,
+                      min_translation: float = 0.0, jacobian: bool = False) -> Density:
     """
     Density ``p(x_t | u_t, x_prev)`` of the omnidirectional model: the sampler's, exactly.
 

@@ -120,8 +120,8 @@ class AmclTranslation:
             lines.append(('warn', 'AMCL parameters ignored (not motion-model parameters): '
                           + ', '.join(sorted(self.ignored))))
         if self.unknown:
-            lines.append(('warn', 'unknown parameters ignored (neither this node\'s nor '
-                          'AMCL\'s): ' + ', '.join(sorted(self.unknown))))
+            lines.append(('warn', "unknown parameters ignored (neither this node's nor "
+                          "AMCL's): " + ', '.join(sorted(self.unknown))))
         return lines
 
 
@@ -162,7 +162,7 @@ def translate_amcl_parameters(overrides: Mapping[str, Any],
         _set(result, overrides, AMCL_MODEL_PARAMETER, 'model', model[0])
         if model[2] == 'uncorrected':
             result.warnings.append(
-                f'{AMCL_MODEL_PARAMETER} {overrides[AMCL_MODEL_PARAMETER]!r} is ROS 1\'s '
+                f"{AMCL_MODEL_PARAMETER} {overrides[AMCL_MODEL_PARAMETER]!r} is ROS 1's "
                 'uncorrected model, which took the variance for the standard deviation '
                 '(ros-planning/navigation issue 20): its alphas mean something else here, '
                 'retune them (mapped to the corrected model)')

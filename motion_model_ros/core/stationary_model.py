@@ -1,5 +1,5 @@
 """
-Stationary motion model (Beluga's ``StationaryModel``), ROS-free.
+Stationary motion model (Beluga's ``StationaryModel``), numpy only.
 
 For a robot without odometry, or docked: the pose is not moved, but the belief diffuses
 with time as a random walk, so that a filter can still follow small unmodelled motion (a
@@ -22,92 +22,51 @@ The map from ``(e_x, e_y, e_theta)`` to the pose is a rotation (Jacobian 1), so 
 over those errors is the density over poses.
 """
 
-from dataclasses import astuple, dataclass, fields
 import math
-from typing import Optional, Sequence, Union
+from typing import Any, Optional, Sequence, Tuple, Union
 
 import numpy as np
+import numpy.typing as npt
 
-from ._particle_arrays import (block_noise, blocks, check_variances, combine_log_terms,
-                               output_array, particle_array, scratch, wrap_into)
+from ._kernels import (block_noise, blocks, check_variances, combine_log_terms, output_array,
+                       particle_array, scratch, wrap_into)
+from .alphas import StationaryDiffusion
 from .angles import wrap_angle
 from .noise import check_distribution, log_prob
 from .omni_model import _rotate_step
 
 
-@dataclass(frozen=True)
-class StationaryDiffusion:
-    """
-    Diffusion rates of the stationary model: variance added per second (all >= 0).
-
-    ``x`` and ``y`` (m^2/s) are along and across each particle's heading, ``theta``
-    (rad^2/s). After ``dt`` seconds the displacement has variance ``x dt`` etc.; ``sqrt(x)``
-    is the standard deviation after one second (m). This is the spectral density ``q`` of
-    continuous white noise (a Kalman filter's process noise), not the physicists' diffusion
-    coefficient ``D`` (variance ``2 D t``).
-    """
-
-    x: float = 0.0
-    y: float = 0.0
-    theta: float = 0.0
-
-    def __post_init__(self) -> None:
-        for field in fields(self):
-            value = getattr(self, field.name)
-            try:
-                value = float(value)
-            except (TypeError, ValueError):
-                raise ValueError(f'diffusion {field.name} must be a number, got {value!r}'
-                                 ) from None
-            if not math.isfinite(value) or value < 0.0:
-                raise ValueError(f'diffusion {field.name} must be finite and >= 0, '
-                                 f'got {value!r}')
-            object.__setattr__(self, field.name, value)
-
-    @classmethod
-    def coerce(cls, diffusion: Union['StationaryDiffusion', Sequence[float]]
-               ) -> 'StationaryDiffusion':
-        """Return ``diffusion`` as ``StationaryDiffusion``, from an instance or 3 numbers."""
-        if isinstance(diffusion, cls):
-            return diffusion
-        values = tuple(np.asarray(diffusion, dtype=object).ravel())
-        if len(values) != 3:
-            raise ValueError('stationary model needs 3 diffusion rates (x, y, theta), '
-                             f'got {len(values)}')
-        return cls(*values)
-
-    def as_tuple(self) -> tuple:
-        """Return ``(x, y, theta)`` in m^2/s, m^2/s, rad^2/s."""
-        return astuple(self)
-
-
 DiffusionLike = Union[StationaryDiffusion, Sequence[float]]
+FloatArray = npt.NDArray[np.float64]
+Triple = Tuple[FloatArray, FloatArray, FloatArray]
+Density = Union[float, FloatArray]
 
 
-def _check_dt(dt) -> float:
+def _check_dt(dt: Any) -> float:
     try:
-        dt = float(dt)
+        seconds = float(dt)
     except (TypeError, ValueError):
         raise ValueError(f'dt must be a number of seconds, got {dt!r}') from None
-    if not math.isfinite(dt) or dt < 0.0:
-        raise ValueError(f'dt must be finite and >= 0, got {dt}')
-    return dt
+    if not math.isfinite(seconds) or seconds < 0.0:
+        raise ValueError(f'dt must be finite and >= 0, got {seconds}')
+    return seconds
 
 
-def stationary_variances(dt, diffusion: DiffusionLike):
+def stationary_variances(dt: npt.ArrayLike, diffusion: DiffusionLike) -> Triple:
     """Return the variances ``(q_x dt, q_y dt, q_theta dt)`` (m^2, m^2, rad^2) of ``dt`` s."""
-    diffusion = StationaryDiffusion.coerce(diffusion)
-    dt = np.asarray(dt, dtype=np.float64)
+    rates = StationaryDiffusion.coerce(diffusion)
+    seconds = np.asarray(dt, dtype=np.float64)
     with np.errstate(over='ignore'):  # an overflow is rejected by check_variances
-        return diffusion.x * dt, diffusion.y * dt, diffusion.theta * dt
+        return (np.asarray(rates.x * seconds), np.asarray(rates.y * seconds),
+                np.asarray(rates.theta * seconds))
 
 
-def sample_motion_model_stationary(dt: float, x_prev, diffusion: DiffusionLike,
+def sample_motion_model_stationary(dt: float, x_prev: npt.ArrayLike, diffusion: DiffusionLike,
                                    rng: np.random.Generator, distribution: str = 'normal', *,
-                                   out: Optional[np.ndarray] = None,
+                                   out: Optional[FloatArray] = None,
                                    check_finite: bool = True,
                                    fast_trig: bool = False,
-                                   prepared_noise: Optional[np.ndarray] = None) -> np.ndarray:
+                                   prepared_noise: Optional[FloatArray] = None) -> FloatArray:
     """
     Diffuse every particle for ``dt`` seconds (see the module docstring), whole-array.
 
@@ -159,29 +118,31 @@ def sample_motion_model_stationary(dt: float, x_prev, diffusion: DiffusionLike,
     return out
 
 
-def log_motion_model_stationary(x_t, dt, x_prev, diffusion: DiffusionLike,
-                                distribution: str = 'normal', *, jacobian: bool = False):
+def log_motion_model_stationary(x_t: npt.ArrayLike, dt: npt.ArrayLike, x_prev: npt.ArrayLike,
+                                diffusion: DiffusionLike, distribution: str = 'normal', *,
+                                jacobian: bool = False) -> Density:
     """Natural log of :func:`motion_model_stationary` (no underflow for unlikely poses)."""
     check_distribution(distribution)
     del jacobian  # 1: the same density either way (see motion_model_stationary)
-    dt = np.asarray(dt, dtype=np.float64)
-    if not np.all(np.isfinite(dt) & (dt >= 0.0)):
+    seconds = np.asarray(dt, dtype=np.float64)
+    if not np.all(np.isfinite(seconds) & (seconds >= 0.0)):
         raise ValueError('dt must be finite and >= 0')
-    variances = stationary_variances(dt, diffusion)
-    x_t = np.asarray(x_t, dtype=np.float64)
-    x_prev = np.asarray(x_prev, dtype=np.float64)
-    cos_theta, sin_theta = np.cos(x_prev[..., 2]), np.sin(x_prev[..., 2])
-    dx = x_t[..., 0] - x_prev[..., 0]
-    dy = x_t[..., 1] - x_prev[..., 1]
+    variances = stationary_variances(seconds, diffusion)
+    after = np.asarray(x_t, dtype=np.float64)
+    before = np.asarray(x_prev, dtype=np.float64)
+    cos_theta, sin_theta = np.cos(before[..., 2]), np.sin(before[..., 2])
+    dx = after[..., 0] - before[..., 0]
+    dy = after[..., 1] - before[..., 1]
     errors = (dx * cos_theta + dy * sin_theta, dy * cos_theta - dx * sin_theta,
-              wrap_angle(x_t[..., 2] - x_prev[..., 2]))
+              wrap_angle(after[..., 2] - before[..., 2]))
     total = combine_log_terms(tuple(log_prob(error, variance, distribution)
                                     for error, variance in zip(errors, variances)))
     return float(total) if np.ndim(total) == 0 else total
 
 
-def motion_model_stationary(x_t, dt, x_prev, diffusion: DiffusionLike,
-                            distribution: str = 'normal', *, jacobian: bool = False):
+def motion_model_stationary(x_t: npt.ArrayLike, dt: npt.ArrayLike, x_prev: npt.ArrayLike,
+                            diffusion: DiffusionLike, distribution: str = 'normal', *,
+                            jacobian: bool = False) -> Density:
     """
     Density ``p(x_t | dt, x_prev)`` of the stationary model: the sampler's, exactly.
 
