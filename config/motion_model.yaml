@@ -4,8 +4,10 @@
 # Floats may be written as integers (1 for 1.0). "read-only" = fixed at start.
 /**:
   ros__parameters:
-    # Motion model: odometry (Table 5.6, from nav_msgs/Odometry poses) or velocity
-    # (Table 5.3, from velocity commands or the odometry twist). Switchable at run time.
+    # Motion model: odometry (Table 5.6, from nav_msgs/Odometry poses), velocity
+    # (Table 5.3, from velocity commands or the odometry twist), omni (Nav2's
+    # OmniMotionModel for holonomic bases, from odometry poses) or stationary (Beluga's:
+    # the cloud does not move but diffuses with time). Switchable at run time.
     model: odometry
 
     odometry:
@@ -32,21 +34,44 @@
       # odometry message).
       source: cmd_vel
 
+    omni:
+      # Noise of the omni model (Nav2's alpha1..alpha5), each in [0, 1000]; t is the
+      # step's length (m), r its rotation (rad):
+      alpha1: 0.2  # rad^2/rad^2: rotation noise from rotation
+      alpha2: 0.2  # rad^2/m^2: rotation noise from translation
+      alpha3: 0.2  # m^2/m^2: noise along the step from translation
+      alpha4: 0.2  # m^2/rad^2: noise along the step, and (Nav2) across it, from rotation
+      alpha5: 0.2  # m^2/m^2: noise across the step (strafe) from translation
+      # true: the strafe noise from rotation is alpha6 (m^2/rad^2), not alpha4 as in Nav2.
+      separate_strafe_alpha: false
+      alpha6: 0.2
+      # m, [0, 1], with separate_strafe_alpha only: a shorter step takes its noise axes
+      # from the particle's heading instead of the step's (meaningless) bearing.
+      min_translation: 0.01
+
+    stationary:
+      # Random walk of the stationary model: variance added per second along and across
+      # each particle's heading (m^2/s) and of the heading (rad^2/s), each in [0, 100];
+      # the standard deviation after T s is sqrt(value T).
+      diffusion_x: 0.0001
+      diffusion_y: 0.0001
+      diffusion_theta: 0.0001
+
     noise:
-      # Error distribution of both models: normal or triangular (Table 5.4).
+      # Error distribution of every model: normal or triangular (Table 5.4).
       distribution: normal
       # Sampler of the normal distribution: exact (numpy Gaussian) or book_12 (the
       # book's sum of 12 uniforms). Ignored for triangular.
       normal_sampler: exact
 
-    # Odometry model gates: update once the robot moved more than update_min_d (m,
+    # Odometry and omni model gates: update once the robot moved more than update_min_d (m,
     # [0, 100]; 0 = on every motion) or turned more than update_min_a (rad, [0, 2 pi];
     # >= pi = never by rotation alone) since the last update.
     update_min_d: 0.25
     update_min_a: 0.2
 
-    # Velocity model: updates on the time grid k / update_rate (Hz, [0.01, 1000]); a
-    # timer at this rate advances the grid when no message arrives.
+    # Velocity and stationary models: updates on the time grid k / update_rate (Hz,
+    # [0.01, 1000]); a timer at this rate advances the grid when no message arrives.
     update_rate: 10.0
     # Velocity model: a command older than this (s, [0, 60]) counts as a stop.
     cmd_vel_timeout: 0.5

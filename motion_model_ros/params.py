@@ -18,7 +18,7 @@ import re
 import sys
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
-from .core.alphas import OdometryAlphas, VelocityAlphas
+from .core.alphas import OdometryAlphas, OmniAlphas, StationaryDiffusion, VelocityAlphas
 from .core.particles import MAX_PARTICLES
 from .engine.config import MODELS, PredictorConfig, VELOCITY_SOURCES
 from .errors import one_line, ToolError
@@ -68,6 +68,11 @@ _VEL_ALPHA_UNITS = ('(m/s)^2 per (m/s)^2: noise of v from v',
                     '(rad/s)^2 per (rad/s)^2: noise of omega from omega',
                     '(rad/s)^2 per (m/s)^2: final-rotation noise gamma from v',
                     '(rad/s)^2 per (rad/s)^2: final-rotation noise gamma from omega')
+_OMNI_ALPHA_UNITS = ('rad^2/rad^2: rotation noise from rotation',
+                     'rad^2/m^2: rotation noise from translation',
+                     'm^2/m^2: noise along the step from translation',
+                     'm^2/rad^2: noise along the step, and (Nav2) across it, from rotation',
+                     'm^2/m^2: noise across the step (strafe) from translation')
 #: The book's name of the exact sampler and of the 12-uniform sum (Table 5.4).
 NORMAL_SAMPLERS = {'exact': 'normal', 'book_12': 'normal_12'}
 NOISE_DISTRIBUTIONS = ('normal', 'triangular')
@@ -78,8 +83,10 @@ _NOISE_DEFAULTS = _NOISE_PARAMETERS[_DEFAULT.distribution]
 
 PARAMETERS: Tuple[ParameterSpec, ...] = (
     ParameterSpec('model', _DEFAULT.model,
-                  'Motion model: odometry (Table 5.6, from nav_msgs/Odometry poses) or '
-                  'velocity (Table 5.3, from velocity commands or the odometry twist).',
+                  'Motion model: odometry (Table 5.6, from nav_msgs/Odometry poses), velocity '
+                  '(Table 5.3, from velocity commands or the odometry twist), omni (Nav2\'s '
+                  'OmniMotionModel for holonomic bases, from odometry poses) or stationary '
+                  "(Beluga's: the cloud does not move but diffuses with time).",
                   choices=tuple(MODELS)),
     *(ParameterSpec(f'odometry.alpha{i + 1}', value,
                     f'Odometry model alpha{i + 1} ({_ODOM_ALPHA_UNITS[i]}), >= 0.',
@@ -89,8 +96,31 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
                     f'Velocity model alpha{i + 1} ({_VEL_ALPHA_UNITS[i]}), >= 0.',
                     0.0, ALPHA_MAX)
       for i, value in enumerate(_DEFAULT.velocity_alphas.as_tuple())),
+    *(ParameterSpec(f'omni.alpha{i + 1}', value,
+                    f'Omni model alpha{i + 1} ({_OMNI_ALPHA_UNITS[i]}), >= 0.',
+                    0.0, ALPHA_MAX)
+      for i, value in enumerate(_DEFAULT.omni_alphas.as_tuple()[:5])),
+    ParameterSpec('omni.separate_strafe_alpha', _DEFAULT.omni_alphas.alpha6 is not None,
+                  'Omni model: take the strafe noise from rotation from omni.alpha6 instead of '
+                  "reusing alpha4 as Nav2 does (false: Nav2's form)."),
+    ParameterSpec('omni.alpha6', 0.2,
+                  'Omni model alpha6 (m^2/rad^2: noise across the step from rotation), >= 0; '
+                  'used only with omni.separate_strafe_alpha.', 0.0, ALPHA_MAX),
+    ParameterSpec('omni.min_translation', _DEFAULT.omni_min_translation,
+                  'Omni model with omni.separate_strafe_alpha: at or below this step (m) the '
+                  "noise axes are the particle's heading instead of the step's bearing.",
+                  0.0, 1.0),
+    ParameterSpec('stationary.diffusion_x', _DEFAULT.stationary_diffusion.x,
+                  'Stationary model: variance added per second along each particle\'s heading '
+                  '(m^2/s; the standard deviation after T s is sqrt(value T)).', 0.0, 100.0),
+    ParameterSpec('stationary.diffusion_y', _DEFAULT.stationary_diffusion.y,
+                  'Stationary model: variance added per second across each particle\'s '
+                  'heading (m^2/s).', 0.0, 100.0),
+    ParameterSpec('stationary.diffusion_theta', _DEFAULT.stationary_diffusion.theta,
+                  'Stationary model: variance of the heading added per second (rad^2/s).',
+                  0.0, 100.0),
     ParameterSpec('noise.distribution', _NOISE_DEFAULTS[0],
-                  'Error distribution of both models: normal or triangular (Table 5.4).',
+                  'Error distribution of every model: normal or triangular (Table 5.4).',
                   choices=NOISE_DISTRIBUTIONS),
     ParameterSpec('noise.normal_sampler', _NOISE_DEFAULTS[1],
                   'Sampler of the normal distribution: exact (numpy Gaussian) or book_12 '
@@ -103,17 +133,19 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
                   'Odometry model: take rotation noise from min(|rot|, pi - |rot|) so that '
                   'driving backwards is as noisy as forwards (AMCL).'),
     ParameterSpec('update_min_d', _DEFAULT.update_min_d,
-                  'Odometry model: update once the robot moved more than this (m) since the '
-                  'last update; 0 = on every motion.', 0.0, 100.0),
+                  'Odometry and omni models: update once the robot moved more than this (m) '
+                  'since the last update; 0 = on every motion.', 0.0, 100.0),
     ParameterSpec('update_min_a', _DEFAULT.update_min_a,
-                  'Odometry model: update once the robot turned more than this (rad) since '
-                  'the last update; >= pi means never by rotation alone.', 0.0, 2.0 * math.pi),
+                  'Odometry and omni models: update once the robot turned more than this (rad) '
+                  'since the last update; >= pi means never by rotation alone.',
+                  0.0, 2.0 * math.pi),
     ParameterSpec('velocity.source', _DEFAULT.velocity_source,
                   'Velocity model input: cmd_vel (commanded) or odom (measured twist of the '
                   'odometry message).', choices=VELOCITY_SOURCES),
     ParameterSpec('update_rate', _DEFAULT.update_rate,
-                  'Velocity model: updates on the time grid k / update_rate (Hz); also the '
-                  'rate of the timer that advances the grid when no message arrives.',
+                  'Velocity and stationary models: updates on the time grid k / update_rate '
+                  '(Hz); also the rate of the timer that advances the grid when no message '
+                  'arrives.',
                   0.01, 1000.0),
     ParameterSpec('cmd_vel_timeout', _DEFAULT.cmd_vel_timeout,
                   'Velocity model: a command older than this (s) counts as a stop.',
@@ -232,6 +264,12 @@ def config_from_parameters(values: Mapping[str, Any]) -> PredictorConfig:
         model=v['model'],
         odometry_alphas=OdometryAlphas(*_alphas(v, 'odometry', 4)),
         velocity_alphas=VelocityAlphas(*_alphas(v, 'velocity', 6)),
+        omni_alphas=OmniAlphas(*_alphas(v, 'omni', 5),
+                               v['omni.alpha6'] if v['omni.separate_strafe_alpha'] else None),
+        omni_min_translation=v['omni.min_translation'],
+        stationary_diffusion=StationaryDiffusion(v['stationary.diffusion_x'],
+                                                 v['stationary.diffusion_y'],
+                                                 v['stationary.diffusion_theta']),
         distribution=engine_distribution(v['noise.distribution'], v['noise.normal_sampler']),
         min_translation=v['odometry.min_translation'],
         fold_reverse=v['odometry.fold_reverse'],

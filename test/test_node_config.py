@@ -18,7 +18,8 @@ from motion_model_ros.particles import MAX_PARTICLES
 from motion_model_ros.prediction import PredictorConfig
 
 CONFIG = REPO / 'config'
-SHIPPED = ('motion_model.yaml', 'odometry.yaml', 'velocity.yaml')
+SHIPPED = ('motion_model.yaml', 'odometry.yaml', 'velocity.yaml', 'omni.yaml',
+           'stationary.yaml')
 
 
 def _flatten(tree, prefix=''):
@@ -73,7 +74,7 @@ def test_node_starts_with_every_shipped_file_and_refuses_bad_ones(tmp_path):
     client = RosClient('/cfg_int')
     try:
         for name in SHIPPED + ('integer',):
-            model = 'velocity' if name == 'velocity.yaml' else 'odometry'
+            model = name.split('.')[0] if name in SHIPPED[2:] else 'odometry'
             assert runs[name].wait_for_output(rf'{model} model, 2000 particles'), \
                 runs[name].output
         client.wait_for_node()

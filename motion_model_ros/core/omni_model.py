@@ -60,6 +60,9 @@ from .angles import wrap_angle
 from .noise import check_distribution, log_prob
 
 
+#: With a separate strafe alpha: steps at or below this (m) take their noise axes from the
+#: particle's heading (as the odometry model's rotation-in-place threshold).
+DEFAULT_MIN_TRANSLATION = 0.01
 AlphasLike = Union[OmniAlphas, Sequence[float]]
 FloatArray = npt.NDArray[np.float64]
 Triple = Tuple[FloatArray, FloatArray, FloatArray]
@@ -216,7 +219,7 @@ def _constant(value: Any, block: slice) -> Any:
 
 def sample_motion_model_omni(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alphas: AlphasLike,
                              rng: np.random.Generator, distribution: str = 'normal', *,
-                             min_translation: float = 0.0,
+                             min_translation: float = DEFAULT_MIN_TRANSLATION,
                              out: Optional[FloatArray] = None,
                              check_finite: bool = True,
                              fast_trig: bool = False,
@@ -236,8 +239,9 @@ def sample_motion_model_omni(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alphas: 
     :param alphas: :class:`OmniAlphas` or 5 numbers (Nav2's ``alpha1``..``alpha5``), or 6.
     :param rng: the random generator (seed it for reproducible runs).
     :param distribution: ``'normal'``, ``'normal_12'`` or ``'triangular'``.
-    :param min_translation: with a separate ``alpha6`` only: at or below this step length (m)
-        the noise axes are each particle's heading instead of the (meaningless) bearing.
+    :param min_translation: with a separate ``alpha6`` only: at or below this step length (m,
+        default 0.01) the noise axes are each particle's heading instead of the
+        (meaningless) bearing; Nav2's form has isotropic rotation noise and ignores it.
     :param out: ``(N, 3)`` float64 array for the result; may be ``x_prev`` itself (in place).
     :param check_finite: reject non-finite particles.
     :param fast_trig: evaluate the heading's tangent in float32: step error below 1e-6 of
@@ -283,7 +287,7 @@ def sample_motion_model_omni(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alphas: 
 
 
 def omni_errors(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
-                alphas: AlphasLike, min_translation: float = 0.0) -> Tuple[Triple, Triple]:
+                alphas: AlphasLike, min_translation: float = DEFAULT_MIN_TRANSLATION) -> Tuple[Triple, Triple]:
     """
     Invert the motion ``x_prev -> x_t`` into the errors the sampler would have drawn.
 
@@ -311,7 +315,7 @@ def omni_errors(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
 
 def log_motion_model_omni(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
                           alphas: AlphasLike, distribution: str = 'normal', *,
-                          min_translation: float = 0.0, jacobian: bool = False) -> Density:
+                          min_translation: float = DEFAULT_MIN_TRANSLATION, jacobian: bool = False) -> Density:
     """Natural log of :func:`motion_model_omni` (no underflow for unlikely poses)."""
     check_distribution(distribution)
     del jacobian  # 1: the same density either way (see motion_model_omni)
@@ -323,7 +327,7 @@ def log_motion_model_omni(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.Ar
 
 def motion_model_omni(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
                       alphas: AlphasLike, distribution: str = 'normal', *,
-                      min_translation: float = 0.0, jacobian: bool = False) -> Density:
+                      min_translation: float = DEFAULT_MIN_TRANSLATION, jacobian: bool = False) -> Density:
     """
     Density ``p(x_t | u_t, x_prev)`` of the omnidirectional model: the sampler's, exactly.
 

@@ -5,15 +5,15 @@ The prediction engine, numpy only: configuration, update gates, and the predicto
 when an update happens (shared with the calibration); ``predictor`` runs the updates.
 """
 
-from .config import (MAX_INPUT_MAGNITUDE, MODELS, MotionModel, motion_model, ODOMETRY,
-                     PredictorConfig, VELOCITY, VELOCITY_SOURCES)
+from .config import (MAX_INPUT_MAGNITUDE, MODELS, MotionModel, motion_model, ODOMETRY, OMNI,
+                     PredictorConfig, STATIONARY, VELOCITY, VELOCITY_SOURCES)
 from .gates import (command_pieces, first_grid_index, gate_passed, is_odometry_jump,
                     odometry_gate_intervals, velocity_grid_intervals, VelocityGrid)
 from .predictor import MotionPredictor, Outcome
 
 __all__ = [
-    'MAX_INPUT_MAGNITUDE', 'MODELS', 'MotionModel', 'MotionPredictor', 'ODOMETRY', 'Outcome',
-    'PredictorConfig', 'VELOCITY', 'VELOCITY_SOURCES', 'VelocityGrid', 'command_pieces',
-    'first_grid_index', 'gate_passed', 'is_odometry_jump', 'motion_model',
+    'MAX_INPUT_MAGNITUDE', 'MODELS', 'MotionModel', 'MotionPredictor', 'ODOMETRY', 'OMNI',
+    'Outcome', 'PredictorConfig', 'STATIONARY', 'VELOCITY', 'VELOCITY_SOURCES', 'VelocityGrid',
+    'command_pieces', 'first_grid_index', 'gate_passed', 'is_odometry_jump', 'motion_model',
     'odometry_gate_intervals', 'velocity_grid_intervals',
 ]

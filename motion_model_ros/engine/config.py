@@ -10,11 +10,12 @@ from dataclasses import dataclass, field
 import math
 from typing import Dict, Tuple, Type, Union
 
-from ..core.alphas import OdometryAlphas, VelocityAlphas
+from ..core.alphas import OdometryAlphas, OmniAlphas, StationaryDiffusion, VelocityAlphas
 from ..core.noise import check_distribution
+from ..core.omni_model import DEFAULT_MIN_TRANSLATION as OMNI_MIN_TRANSLATION
 from ..core.particles import MAX_PARTICLES
 
-Alphas = Union[OdometryAlphas, VelocityAlphas]
+Alphas = Union[OdometryAlphas, VelocityAlphas, OmniAlphas, StationaryDiffusion]
 
 
 @dataclass(frozen=True)
@@ -26,19 +27,34 @@ class MotionModel:
     :param alphas: the class of its noise parameters (its ``MODEL`` is ``name``).
     :param on_time_grid: updates fall on the grid ``k / update_rate`` and integrate velocity
         commands (Table 5.3); otherwise they are gated by the odometry's motion (Table 5.6).
-    :param table: the book's table of its sampler.
+    :param table: the book's table of its sampler (or the stack it comes from).
+    :param parameters: the :class:`PredictorConfig` field that holds its noise parameters.
+    :param time_only: on the time grid, but moved by time alone (no command, no odometry):
+        every grid interval applies, whatever the inputs.
     """
 
     name: str
     alphas: Type[Alphas]
     on_time_grid: bool
     table: str
+    parameters: str = ''
+    time_only: bool = False
 
 
-ODOMETRY = MotionModel('odometry', OdometryAlphas, on_time_grid=False, table='Table 5.6')
-VELOCITY = MotionModel('velocity', VelocityAlphas, on_time_grid=True, table='Table 5.3')
+ODOMETRY = MotionModel('odometry', OdometryAlphas, on_time_grid=False, table='Table 5.6',
+                       parameters='odometry_alphas')
+VELOCITY = MotionModel('velocity', VelocityAlphas, on_time_grid=True, table='Table 5.3',
+                       parameters='velocity_alphas')
+#: Nav2 AMCL's ``OmniMotionModel`` (holonomic bases), gated by the odometry like Table 5.6.
+OMNI = MotionModel('omni', OmniAlphas, on_time_grid=False, table="Nav2's OmniMotionModel",
+                   parameters='omni_alphas')
+#: Beluga's ``StationaryModel``: the cloud diffuses on the time grid, moved by nothing.
+STATIONARY = MotionModel('stationary', StationaryDiffusion, on_time_grid=True,
+                         table="Beluga's StationaryModel", parameters='stationary_diffusion',
+                         time_only=True)
 #: Every model by its parameter value (a new model joins here).
-MODELS: Dict[str, MotionModel] = {model.name: model for model in (ODOMETRY, VELOCITY)}
+MODELS: Dict[str, MotionModel] = {model.name: model
+                                  for model in (ODOMETRY, VELOCITY, OMNI, STATIONARY)}
 #: Where the velocity model takes its velocities from: commands, or the odometry's twist.
 VELOCITY_SOURCES = ('cmd_vel', 'odom')
 #: Inputs beyond this magnitude (m, m/s, rad/s) are nonsense for any robot (2.6 times the
@@ -68,6 +84,11 @@ class PredictorConfig:
         default_factory=lambda: OdometryAlphas(0.2, 0.2, 0.2, 0.2))
     velocity_alphas: VelocityAlphas = field(
         default_factory=lambda: VelocityAlphas(0.1, 0.05, 0.05, 0.1, 0.02, 0.02))
+    omni_alphas: OmniAlphas = field(
+        default_factory=lambda: OmniAlphas(0.2, 0.2, 0.2, 0.2, 0.2))
+    omni_min_translation: float = OMNI_MIN_TRANSLATION
+    stationary_diffusion: StationaryDiffusion = field(
+        default_factory=lambda: StationaryDiffusion(1e-4, 1e-4, 1e-4))
     distribution: str = 'normal'
     min_translation: float = 0.01
     fold_reverse: bool = True
@@ -95,7 +116,10 @@ class PredictorConfig:
         check_distribution(self.distribution)
         OdometryAlphas.coerce(self.odometry_alphas)
         VelocityAlphas.coerce(self.velocity_alphas)
-        nonnegative = ('min_translation', 'update_min_d', 'update_min_a', 'cmd_vel_timeout')
+        OmniAlphas.coerce(self.omni_alphas)
+        StationaryDiffusion.coerce(self.stationary_diffusion)
+        nonnegative = ('min_translation', 'update_min_d', 'update_min_a', 'cmd_vel_timeout',
+                       'omni_min_translation')
         for name in nonnegative:
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0.0:
@@ -121,15 +145,18 @@ class PredictorConfig:
 
     @property
     def sampler_alphas(self) -> Alphas:
-        """Alphas of the active model."""
-        return self.velocity_alphas if self.motion.on_time_grid else self.odometry_alphas
+        """Alphas (noise parameters) of the active model."""
+        alphas: Alphas = getattr(self, self.motion.parameters)
+        return alphas
 
     @property
     def uses_commands(self) -> bool:
         """Whether velocity commands (``cmd_vel``) move the cloud."""
-        return self.motion.on_time_grid and self.velocity_source == 'cmd_vel'
+        motion = self.motion
+        return motion.on_time_grid and not motion.time_only and self.velocity_source == 'cmd_vel'
 
     @property
     def uses_odometry_twist(self) -> bool:
         """Whether the odometry's twist is the velocity model's input."""
-        return self.motion.on_time_grid and self.velocity_source == 'odom'
+        motion = self.motion
+        return motion.on_time_grid and not motion.time_only and self.velocity_source == 'odom'

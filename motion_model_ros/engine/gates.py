@@ -114,6 +114,16 @@ def first_grid_index(start: float, update_rate: float) -> int:
     return math.floor(start * update_rate) + 1
 
 
+def last_grid_index(time: float, update_rate: float) -> int:
+    """Return the largest ``k`` with ``k / update_rate <= time`` (s), exact despite rounding."""
+    last = math.floor(time * update_rate)
+    while (last + 1) / update_rate <= time:
+        last += 1
+    while last / update_rate > time:
+        last -= 1
+    return last
+
+
 def command_pieces(commands: Sequence[Command], start: float, end: float,
                    timeout: float) -> List[Piece]:
     """

@@ -17,11 +17,14 @@ import numpy.typing as npt
 
 from ..core.angles import wrap_angle
 from ..core.odometry_model import sample_motion_model_odometry
+from ..core.omni_model import sample_motion_model_omni
 from ..core.particles import ParticleSet
 from ..core.prefetch import NoisePrefetcher
+from ..core.stationary_model import sample_motion_model_stationary
 from ..core.velocity_model import sample_motion_model_velocity, velocity_variances
-from .config import MAX_INPUT_MAGNITUDE, PredictorConfig
-from .gates import Command, command_pieces, first_grid_index, gate_passed, is_odometry_jump
+from .config import MAX_INPUT_MAGNITUDE, OMNI, PredictorConfig
+from .gates import (Command, command_pieces, first_grid_index, gate_passed, is_odometry_jump,
+                    last_grid_index)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -47,12 +50,18 @@ def _finite(*values: float) -> bool:
 
 class MotionPredictor:
     """
-    Particle prediction from odometry (Table 5.6) or velocity commands (Table 5.3).
+    Particle prediction from odometry (Table 5.6, Nav2's omni model), velocity commands
+    (Table 5.3), or time alone (Beluga's stationary model).
 
-    Odometry model: consecutive odometry poses are integrated until the robot moved more than
-    ``update_min_d`` or turned more than ``update_min_a`` since the last update (so the cloud's
-    spread does not depend on the odometry rate), then one update is applied with
+    Odometry and omni models: consecutive odometry poses are integrated until the robot moved
+    more than ``update_min_d`` or turned more than ``update_min_a`` since the last update (so
+    the cloud's spread does not depend on the odometry rate), then one update is applied with
     ``u_t = (pose at last update, pose now)``.
+
+    Stationary model: the grid below starts at the first event (or timer call) and every grid
+    time diffuses the cloud over the time since the previous one, whatever the inputs; grid
+    times passed at once (a late timer, a clock jump) are one diffusion over their whole span
+    (the same distribution for Gaussian noise with equal x and y rates).
 
     Velocity model: updates fall on a fixed grid of times ``k / update_rate``; each applies the
     piecewise-constant command history over its interval (a command older than
@@ -299,12 +308,20 @@ class MotionPredictor:
             return
         config = self.config
         count = len(self.particles)
-        sample_motion_model_odometry(
-            np.stack([reference, pose]), self.particles.poses, config.odometry_alphas,
-            self._noise.rng, config.distribution, min_translation=config.min_translation,
-            fold_reverse=config.fold_reverse, out=self.particles.poses, check_finite=False,
-            fast_trig=config.fast_trig,
-            prepared_noise=self._noise.take(count, config.distribution))
+        if config.motion is OMNI:
+            sample_motion_model_omni(
+                np.stack([reference, pose]), self.particles.poses, config.omni_alphas,
+                self._noise.rng, config.distribution,
+                min_translation=config.omni_min_translation, out=self.particles.poses,
+                check_finite=False, fast_trig=config.fast_trig,
+                prepared_noise=self._noise.take(count, config.distribution))
+        else:
+            sample_motion_model_odometry(
+                np.stack([reference, pose]), self.particles.poses, config.odometry_alphas,
+                self._noise.rng, config.distribution, min_translation=config.min_translation,
+                fold_reverse=config.fold_reverse, out=self.particles.poses,
+                check_finite=False, fast_trig=config.fast_trig,
+                prepared_noise=self._noise.take(count, config.distribution))
         self._prefetch_after_sampler(count, config.distribution)
         self._odom_reference = pose
         self._applied(stamp, outcome)
@@ -332,6 +349,9 @@ class MotionPredictor:
         self._commands.append((stamp, float(v), float(omega)))
 
     def _advance_velocity(self, now: float, outcome: Outcome) -> None:
+        if self.config.motion.time_only:
+            self._advance_diffusion(now, outcome)
+            return
         rate = self.config.update_rate
         if self._next_tick is None:
             if not self._commands:
@@ -368,11 +388,7 @@ class MotionPredictor:
             if start < stamp < upcoming:
                 upcoming = stamp
         rate = self.config.update_rate
-        last = math.floor(upcoming * rate)  # largest k with k / rate <= upcoming (rounding)
-        while (last + 1) / rate <= upcoming:
-            last += 1
-        while last / rate > upcoming:
-            last -= 1
+        last = last_grid_index(upcoming, rate)
         assert self._next_tick is not None  # the grid has started
         if last < self._next_tick:
             return False
@@ -414,3 +430,28 @@ class MotionPredictor:
             self._prefetch_after_sampler(count, config.distribution)
         if applied:
             self._applied(end, outcome)
+
+    # --- stationary model ------------------------------------------------------------------
+
+    def _advance_diffusion(self, now: float, outcome: Outcome) -> None:
+        """Diffuse the cloud up to the last grid time at or before ``now``, in one call."""
+        rate = self.config.update_rate
+        if self._next_tick is None:  # the grid starts here (or where a model switch left it)
+            start = now if self._grid_from is None else self._grid_from
+            self._next_tick = first_grid_index(start, rate)
+            self._interval_start = start
+        last = last_grid_index(now, rate)
+        if last < self._next_tick:
+            return
+        end = last / rate
+        config = self.config
+        count = len(self.particles)
+        sample_motion_model_stationary(
+            end - self._interval_start, self.particles.poses, config.stationary_diffusion,
+            self._noise.rng, config.distribution, out=self.particles.poses,
+            check_finite=False, fast_trig=config.fast_trig,
+            prepared_noise=self._noise.take(count, config.distribution))
+        self._prefetch_after_sampler(count, config.distribution)
+        self._interval_start = end
+        self._next_tick = last + 1
+        self._applied(end, outcome)
