@@ -84,7 +84,7 @@ _NOISE_DEFAULTS = _NOISE_PARAMETERS[_DEFAULT.distribution]
 PARAMETERS: Tuple[ParameterSpec, ...] = (
     ParameterSpec('model', _DEFAULT.model,
                   'Motion model: odometry (Table 5.6, from nav_msgs/Odometry poses), velocity '
-                  '(Table 5.3, from velocity commands or the odometry twist), omni (Nav2\'s '
+                  "(Table 5.3, from velocity commands or the odometry twist), omni (Nav2's "
                   'OmniMotionModel for holonomic bases, from odometry poses) or stationary '
                   "(Beluga's: the cloud does not move but diffuses with time).",
                   choices=tuple(MODELS)),
@@ -111,10 +111,10 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
                   "noise axes are the particle's heading instead of the step's bearing.",
                   0.0, 1.0),
     ParameterSpec('stationary.diffusion_x', _DEFAULT.stationary_diffusion.x,
-                  'Stationary model: variance added per second along each particle\'s heading '
+                  "Stationary model: variance added per second along each particle's heading "
                   '(m^2/s; the standard deviation after T s is sqrt(value T)).', 0.0, 100.0),
     ParameterSpec('stationary.diffusion_y', _DEFAULT.stationary_diffusion.y,
-                  'Stationary model: variance added per second across each particle\'s '
+                  "Stationary model: variance added per second across each particle's "
                   'heading (m^2/s).', 0.0, 100.0),
     ParameterSpec('stationary.diffusion_theta', _DEFAULT.stationary_diffusion.theta,
                   'Stationary model: variance of the heading added per second (rad^2/s).',

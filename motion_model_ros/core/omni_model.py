@@ -287,7 +287,8 @@ def sample_motion_model_omni(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alphas: 
 
 
 def omni_errors(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
-                alphas: AlphasLike, min_translation: float = DEFAULT_MIN_TRANSLATION) -> Tuple[Triple, Triple]:
+                alphas: AlphasLike, min_translation: float = DEFAULT_MIN_TRANSLATION
+                ) -> Tuple[Triple, Triple]:
     """
     Invert the motion ``x_prev -> x_t`` into the errors the sampler would have drawn.
 
@@ -315,7 +316,8 @@ def omni_errors(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
 
 def log_motion_model_omni(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
                           alphas: AlphasLike, distribution: str = 'normal', *,
-                          min_translation: float = DEFAULT_MIN_TRANSLATION, jacobian: bool = False) -> Density:
+                          min_translation: float = DEFAULT_MIN_TRANSLATION,
+                          jacobian: bool = False) -> Density:
     """Natural log of :func:`motion_model_omni` (no underflow for unlikely poses)."""
     check_distribution(distribution)
     del jacobian  # 1: the same density either way (see motion_model_omni)
@@ -327,7 +329,8 @@ def log_motion_model_omni(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.Ar
 
 def motion_model_omni(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
                       alphas: AlphasLike, distribution: str = 'normal', *,
-                      min_translation: float = DEFAULT_MIN_TRANSLATION, jacobian: bool = False) -> Density:
+                      min_translation: float = DEFAULT_MIN_TRANSLATION,
+                      jacobian: bool = False) -> Density:
     """
     Density ``p(x_t | u_t, x_prev)`` of the omnidirectional model: the sampler's, exactly.
 

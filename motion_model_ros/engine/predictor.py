@@ -50,8 +50,10 @@ def _finite(*values: float) -> bool:
 
 class MotionPredictor:
     """
-    Particle prediction from odometry (Table 5.6, Nav2's omni model), velocity commands
-    (Table 5.3), or time alone (Beluga's stationary model).
+    Particle prediction from odometry, velocity commands, or time alone.
+
+    Models: odometry (Table 5.6) and Nav2's omni model from odometry poses, velocity
+    (Table 5.3) from commands, Beluga's stationary model from time alone.
 
     Odometry and omni models: consecutive odometry poses are integrated until the robot moved
     more than ``update_min_d`` or turned more than ``update_min_a`` since the last update (so
