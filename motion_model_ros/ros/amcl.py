@@ -42,7 +42,7 @@ alphas mean something else: they map to the corrected models with a warning.
 """
 
 from dataclasses import dataclass, field
-from typing import Any, Collection, Dict, List, Mapping, Optional, Tuple
+from typing import Any, Callable, Collection, Dict, List, Mapping, MutableMapping, Optional, Tuple
 
 #: robot_model_type values: (our model, numbering of the omni alphas, what to warn about)
 ROBOT_MODEL_TYPES: Dict[str, Tuple[str, str, str]] = {
@@ -210,3 +210,24 @@ def _number(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f'AMCL {name} must be a number, got {value!r}')
     return float(value)
+
+
+def map_overrides(overrides: MutableMapping[str, Any], ours: Collection[str],
+                  value_of: Callable[[Any], Any], make: Callable[[str, Any], Any],
+                  log: Callable[[str, str], None]) -> AmclTranslation:
+    """
+    Translate a node's parameter overrides in place: set ours from the AMCL names, report.
+
+    :param overrides: name -> override as the node holds them (rclpy ``Parameter`` objects).
+    :param ours: the node's own parameter names.
+    :param value_of: the value of one override; ``make(name, value)`` a new override.
+    :param log: called once per report line as ``log(level, text)``, level info or warn.
+    :raises ValueError: see :func:`translate_amcl_parameters`.
+    """
+    translation = translate_amcl_parameters(
+        {name: value_of(override) for name, override in overrides.items()}, ours)
+    for name, value in translation.values.items():
+        overrides[name] = make(name, value)
+    for level, text in translation.messages():
+        log(level, text)
+    return translation

@@ -51,6 +51,7 @@ from std_srvs.srv import Trigger
 from .. import params
 from ..engine.config import PredictorConfig
 from ..engine.predictor import MotionPredictor
+from . import amcl
 from .handling import encode_cloud, encode_estimate, MessageHandler
 from .interface import (CLOUD, CMD_VEL, CMD_VEL_STAMPED, INITIALPOSE, NODE_NAME, ODOM,
                         POSE_ESTIMATE, qos_profile, RESET_SERVICE)
@@ -187,12 +188,22 @@ class MotionModelNode(Node):
         # A YAML ``1`` for a float parameter is an int; rclpy would refuse it at declaration
         # (the pre-set callback below does the same conversion for changes at run time).
         overrides = getattr(self, '_parameter_overrides', {})
+        # a Nav2 AMCL parameter file: its motion-model names onto ours, the rest reported
+        amcl.map_overrides(overrides, params.PARAMETER_SPECS, lambda p: p.value,
+                           lambda name, value: Parameter(name, value=value), self._log_once)
         for spec in params.PARAMETERS:
             override = overrides.get(spec.name)
             if (spec.kind is float and override is not None
                     and override.type_ == Parameter.Type.INTEGER):
                 overrides[spec.name] = Parameter(spec.name, value=float(override.value))
             self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+
+    def _log_once(self, level: str, text: str) -> None:
+        # one call site per severity: rclpy refuses a second severity at the same line
+        if level == 'warn':
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
 
     def _guard_parameter_services(self) -> None:
         # rclpy's parameter services convert requests with Parameter.from_parameter_msg, which
