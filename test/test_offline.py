@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
+from scipy import stats as stats_module
 
 from motion_model_ros import conversions, offline
 from motion_model_ros.angles import wrap_angle
@@ -330,7 +331,7 @@ def test_unknown_parameter_rejected(tmp_path):
 
 @pytest.mark.parametrize('rule, expected', [
     ('num_particles:=1.5', 'num_particles must be of type int'),
-    ('model:=banana', "model must be one of ('odometry', 'velocity')"),
+    ('model:=banana', "model must be one of ('odometry', 'velocity', 'omni', 'stationary')"),
     ('odometry.alpha1:=-1.0', 'odometry.alpha1 must be in [0.0, 1000.0]'),
     ('update_rate', 'is not of the form name:=value'),
     ('update_rate:={a: 1}', 'must be a scalar or a list'),
@@ -585,8 +586,9 @@ def test_cli_params_file_overrides_and_output(bags, tmp_path):
     assert bag_messages(again) == messages
 
 
-@pytest.mark.parametrize('parameters', [{}, VELOCITY_ODOM, {'model': 'velocity'}],
-                         ids=['odometry', 'velocity_odom', 'velocity_cmd_vel'])
+@pytest.mark.parametrize('parameters', [{}, VELOCITY_ODOM, {'model': 'velocity'},
+                                        {'model': 'omni'}],
+                         ids=['odometry', 'velocity_odom', 'velocity_cmd_vel', 'omni'])
 def test_counts_and_final_cloud_equal_the_engine(bags, tmp_path, parameters):
     values = {**SEEDED, **parameters}
     stats = run_offline(bags['mcap'], tmp_path / 'out', values, storage='mcap')
@@ -847,3 +849,33 @@ def test_ctrl_c_leaves_no_output(bags, tmp_path):
     assert 'Traceback' not in stderr and 'interrupted' in stderr
     time.sleep(0.1)
     assert_no_output(out)
+
+
+def test_stationary_model_offline_diffuses_in_place(bags, tmp_path):
+    """
+    Model stationary over a driving bag: the clouds stay where they started and spread.
+
+    One update per grid time (10 Hz) from the first odometry message to the end of the
+    emulated clock; the last cloud's variance along x is q T (T its age), within Z standard
+    errors of a Gaussian sample variance (sqrt(2 / N) q T), although the odometry drove metres.
+    """
+    q = 0.01
+    values = {**SEEDED, 'num_particles': 4000, 'model': 'stationary',
+              'stationary.diffusion_x': q, 'stationary.diffusion_y': q,
+              'stationary.diffusion_theta': 0.0, 'initial_pose_from_odom': False,
+              'initial_cov.xx': 0.0, 'initial_cov.yy': 0.0, 'initial_cov.aa': 0.0}
+    stats = run_offline(bags['sqlite3'], tmp_path / 'out', values)
+    clouds = bag_messages(tmp_path / 'out')['/particlecloud']
+    first_update, last_update = clouds[1][0] / 1e9, clouds[-1][0] / 1e9
+    assert stats.updates == len(clouds) - 1  # and the initial cloud
+    assert stats.updates == round((last_update - first_update) * 10.0) + 1 >= 70
+    _, _, _, poses = decode_pose_array(clouds[-1][1])
+    np.testing.assert_array_equal(poses[:, 2], 0.0)  # no heading diffusion, no turning
+    age = last_update - (first_update - 0.1)  # the grid started within the first period
+    z = stats_module.norm.isf(5e-4)
+    for column in (poses[:, 0], poses[:, 1]):
+        assert abs(np.mean(column)) <= z * math.sqrt(q * age / poses.shape[0])
+    spread = np.var(poses[:, 0])
+    # the grid's start lies within one period before the first update: T in [age - 0.1, age]
+    assert q * (age - 0.1) * (1 - z * math.sqrt(2.0 / poses.shape[0])) <= spread <= \
+        q * age * (1 + z * math.sqrt(2.0 / poses.shape[0]))
