@@ -1,7 +1,7 @@
 """
 The demo: a sample bag replayed through the node over DDS, the cloud recorded and summarised.
 
-``motion_model_demo [--out DIR] [--model odometry|velocity|both] [--storage sqlite3|mcap]``
+``motion_model_demo [--out DIR] [--model MODEL|both|all] [--storage sqlite3|mcap]``
 generates the package's sample bag (a robot driving a loop of straight legs and turns, the
 book's Figure 5.10), starts ``motion_model_node`` with ``use_sim_time``, replays the bag with
 ``/clock`` through it, records ``particlecloud`` and ``pose_estimate`` into a new bag and
@@ -156,7 +156,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.strip().splitlines()[0])
     parser.add_argument('--out', type=Path, default=Path('demo_output'),
                         help='output folder (default ./demo_output, replaced each run)')
-    parser.add_argument('--model', choices=(*MODELS, 'both'), default='both')
+    parser.add_argument('--model', choices=(*MODELS, 'both', 'all'), default='both',
+                        help='one model, both of the book (odometry, velocity) or all')
     parser.add_argument('--storage', choices=STORAGES, default='sqlite3')
     parser.add_argument('--rate', type=float, default=4.0,
                         help='replay rate factor (default 4: the 53 s bag in about 14 s)')
@@ -178,7 +179,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f'[{PROG}] sample bag: {bag} ({info.duration:.1f} s, '
               f'path {info.path_length:.2f} m, ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
               f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]})')
-        models = tuple(MODELS) if args.model == 'both' else (args.model,)
+        models = {'both': ('odometry', 'velocity'), 'all': tuple(MODELS)}.get(
+            args.model, (args.model,))
         code = 0
         for model in models:
             code = run_model(model, bag, out, env, args.rate, args.particles, info) or code
