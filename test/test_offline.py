@@ -879,3 +879,32 @@ def test_stationary_model_offline_diffuses_in_place(bags, tmp_path):
     # the grid's start lies within one period before the first update: T in [age - 0.1, age]
     assert q * (age - 0.1) * (1 - z * math.sqrt(2.0 / poses.shape[0])) <= spread <= \
         q * age * (1 + z * math.sqrt(2.0 / poses.shape[0]))
+
+
+def test_a_nav2_amcl_file_runs_offline_as_the_node_runs_it(bags, tmp_path):
+    """``--node-name amcl`` with a Nav2 file: the omni model, its alphas, the same clouds."""
+    nav2 = tmp_path / 'nav2_params.yaml'
+    nav2.write_text('amcl:\n  ros__parameters:\n'
+                    '    robot_model_type: "nav2_amcl::OmniMotionModel"\n'
+                    '    alpha1: 0.1\n    alpha2: 0.1\n    alpha3: 0.1\n    alpha4: 0.1\n'
+                    '    alpha5: 0.3\n    max_particles: 300\n    laser_max_range: 12.0\n'
+                    '    z_hit: 0.5\n    random_seed: 4\n'
+                    'bt_navigator:\n  ros__parameters:\n    global_frame: map\n')
+    out = tmp_path / 'nav2_out'
+    result = run_cli(bags['sqlite3'], out, '--params-file', nav2, '--node-name', 'amcl')
+    assert result.returncode == 0, result.stderr
+    assert 'AMCL parameters mapped: robot_model_type -> model' in result.stderr
+    assert 'AMCL parameters ignored (not motion-model parameters): laser_max_range, z_hit' \
+        in result.stderr
+    ours = tmp_path / 'ours.yaml'
+    ours.write_text('/**:\n  ros__parameters:\n    model: omni\n    num_particles: 300\n'
+                    '    random_seed: 4\n    omni:\n      alpha1: 0.1\n      alpha2: 0.1\n'
+                    '      alpha3: 0.1\n      alpha4: 0.1\n      alpha5: 0.3\n')
+    same = tmp_path / 'ours_out'
+    assert run_cli(bags['sqlite3'], same, '--params-file', ours).returncode == 0
+    assert bag_messages(out) == bag_messages(same)
+    # an unknown name stays an error offline, AMCL section or not
+    nav2.write_text(nav2.read_text().replace('z_hit', 'num_partcles'))
+    result = run_cli(bags['sqlite3'], tmp_path / 'bad', '--params-file', nav2,
+                     '--node-name', 'amcl')
+    assert result.returncode == 2 and "unknown parameter 'num_partcles'" in result.stderr

@@ -70,6 +70,7 @@ from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Seque
 from .. import cli, params
 from ..engine.predictor import MotionPredictor
 from ..errors import one_line
+from ..ros import amcl
 from ..ros.handling import clock_reading, encode_cloud, encode_estimate, MessageHandler
 from ..ros.interface import (absolute_topic, CLOUD, CMD_VEL, CMD_VEL_STAMPED, INITIALPOSE, ODOM,
                              POSE_ESTIMATE)
@@ -543,13 +544,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def amcl_values(values: Mapping[str, Any], stream: Optional[TextIO]) -> Dict[str, Any]:
+    """
+    Return ``values`` with a Nav2 AMCL section's names mapped onto ours (``--node-name amcl``).
+
+    As the node does (:mod:`~motion_model_ros.ros.amcl`), reported once on ``stream``; AMCL's
+    other parameters are dropped, unknown names kept (:func:`params.resolve_parameters`
+    refuses them).
+    """
+    translation = amcl.translate_amcl_parameters(values, params.PARAMETER_SPECS)
+    handled = {name for name, _, _ in translation.mapped} | {
+        name for name, _ in translation.overridden} | set(translation.ignored)
+    result = {name: value for name, value in values.items() if name not in handled}
+    result.update(translation.values)
+    if stream is not None:
+        for _, text in translation.messages():
+            if not text.startswith('unknown parameters'):  # an error below, with hints
+                print(f'{PROG}: {text}', file=stream, flush=True)
+    return result
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Console entry point; returns the exit code (0, 2 on errors, 130 on Ctrl-C)."""
     args = build_parser().parse_args(argv)
 
     def body() -> int:
         stream = None if args.quiet else sys.stderr
-        values = params.parameters_from_sources(args.sources or [], args.node_name)
+        values = amcl_values(params.parameters_from_sources(args.sources or [],
+                                                             args.node_name), stream)
         resolved = params.resolve_parameters(values)
         stats = run_offline(args.bag, args.out_bag, values, odom_topic=args.odom_topic,
                             cmd_vel_topic=args.cmd_vel_topic,
