@@ -2,8 +2,7 @@
 
 import pytest
 
-from motion_model_ros.ros.amcl import (IGNORED, ROBOT_MODEL_TYPES,
-                                          translate_amcl_parameters)
+from motion_model_ros.ros.amcl import IGNORED, ROBOT_MODEL_TYPES, translate_amcl_parameters
 
 OURS = frozenset(('model', 'odometry.alpha1', 'odometry.alpha2', 'odometry.alpha3',
                   'odometry.alpha4', 'omni.alpha1', 'omni.alpha2', 'omni.alpha3', 'omni.alpha4',

@@ -124,8 +124,8 @@ def test_switching_models_at_run_time(model):
     engine.handle_odometry(0.2, 0.5, 0.5, 0.0)  # a 0.5 m strafe of the odometry
     engine.advance(1.0)
     if model == 'omni':
-        along, across = body_frame(engine.particles.poses - [0.5 * math.cos(0.5),
-                                                            0.5 * math.sin(0.5), 0.0])
+        step = [0.5 * math.cos(0.5), 0.5 * math.sin(0.5), 0.0]  # the odometry update's
+        along, across = body_frame(engine.particles.poses - step)
         np.testing.assert_allclose(across, 0.5, atol=1e-12)
     else:  # zero diffusion: nothing moves however much time passes
         assert engine.update_count >= 2

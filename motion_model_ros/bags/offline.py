@@ -570,8 +570,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     def body() -> int:
         stream = None if args.quiet else sys.stderr
-        values = amcl_values(params.parameters_from_sources(args.sources or [],
-                                                             args.node_name), stream)
+        given = params.parameters_from_sources(args.sources or [], args.node_name)
+        values = amcl_values(given, stream)
         resolved = params.resolve_parameters(values)
         stats = run_offline(args.bag, args.out_bag, values, odom_topic=args.odom_topic,
                             cmd_vel_topic=args.cmd_vel_topic,
