@@ -373,3 +373,18 @@ def test_bad_input_is_rejected(bad, message):
         sample_motion_model_omni(arguments['u_t'], arguments['x_prev'], arguments['alphas'],
                                  np.random.default_rng(0), arguments['distribution'],
                                  **options)
+
+
+@pytest.mark.parametrize('distribution', ['normal', 'normal_12', 'triangular'])
+def test_prepared_noise_is_bit_identical(distribution):
+    """Noise drawn ahead (the engine's prefetch) gives the same cloud; 40000 spans 3 blocks."""
+    rng = np.random.default_rng(58)
+    u_t, _ = random_scene(rng)
+    x_prev = rng.standard_normal((40_000, 3))
+    inline = sample_motion_model_omni(u_t, x_prev, ALPHAS, np.random.default_rng(3),
+                                      distribution)
+    generator = np.random.default_rng(3)
+    prepared = draw_sampler_noise(generator, distribution, x_prev.shape[0])
+    ahead = sample_motion_model_omni(u_t, x_prev, ALPHAS, generator, distribution,
+                                     prepared_noise=prepared)
+    np.testing.assert_array_equal(ahead, inline)

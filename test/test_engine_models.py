@@ -133,3 +133,20 @@ def test_switching_models_at_run_time(model):
     engine.reconfigure(dataclasses.replace(config, model='odometry'))
     assert engine.config.model == 'odometry'
     engine.close()
+
+
+@pytest.mark.parametrize('model', ['omni', 'stationary'])
+def test_noise_prefetch_changes_nothing(model):
+    """The prefetch thread draws the same numbers: bit-identical clouds with it on and off."""
+    clouds = []
+    for prefetch in (False, True):
+        config = PredictorConfig(model=model, **{**START, 'prefetch_noise': prefetch})
+        engine = MotionPredictor(config)
+        for k in range(30):
+            t = 0.05 * k
+            engine.handle_odometry(t, 0.1 * k, 0.05 * k, 0.04 * k)
+            engine.advance(t)
+        clouds.append(engine.particles.poses.copy())
+        assert engine.update_count >= 5
+        engine.close()
+    np.testing.assert_array_equal(clouds[0], clouds[1])
