@@ -35,7 +35,7 @@ from motion_model_ros.core.alphas import OmniAlphas
 from motion_model_ros.core.odometry_model import sample_motion_model_odometry
 from motion_model_ros.core.omni_model import sample_motion_model_omni
 
-HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 P_MIN = 1e-3
 KS_CHECKS = 5
 MOMENT_CHECKS = 3 + 6  # means of (forward, left, turn) and the covariance's upper triangle
@@ -54,7 +54,7 @@ MOTIONS = {  # (odom_prev, odom_now)
 
 
 def _load_cpp_baseline():
-    path = os.path.join(HERE, '..', 'benchmarks', 'cpp_baseline.py')
+    path = os.path.join(REPO, 'benchmarks', 'cpp_baseline.py')
     spec = importlib.util.spec_from_file_location('cpp_baseline', path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

@@ -11,8 +11,8 @@ from motion_model_ros.core.alphas import StationaryDiffusion
 from motion_model_ros.core.stationary_model import (log_motion_model_stationary,
                                                     motion_model_stationary,
                                                     sample_motion_model_stationary)
-from test_core_agreement import assert_agreement, chi_square, SUB
-from test_core_omni import assert_zero_mean_with_variance, integral_over_poses, KURTOSIS
+from test_agreement import assert_agreement, chi_square, SUB
+from test_omni_model import assert_zero_mean_with_variance, integral_over_poses, KURTOSIS
 
 P_MIN = 1e-3
 Z = stats.norm.isf(P_MIN / 2.0)
@@ -151,7 +151,7 @@ def test_density_over_poses_integrates_to_one(diffusion, distribution):
 
 @pytest.mark.parametrize('distribution', ['normal', 'triangular'])
 def test_sampler_matches_density(distribution):
-    """Chi-square (test_core_agreement's method); the anisotropic case needs the rotation."""
+    """Chi-square (test_agreement's method); the anisotropic case needs the rotation."""
     sampler, density = stationary_case(2.0, ANISOTROPIC, distribution)
     assert_agreement(chi_square(sampler, density, 20 if distribution == 'triangular'
                                 else SUB[distribution]))

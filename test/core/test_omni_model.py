@@ -13,7 +13,7 @@ from motion_model_ros.core.odometry_model import sample_motion_model_odometry
 from motion_model_ros.core.omni_model import (log_motion_model_omni, motion_model_omni,
                                               omni_deltas, omni_errors,
                                               sample_motion_model_omni)
-from test_core_agreement import (assert_agreement, bin_integrals, chi_square, N_PILOT, SUB)
+from test_agreement import (assert_agreement, bin_integrals, chi_square, N_PILOT, SUB)
 
 P_MIN = 1e-3
 Z = stats.norm.isf(P_MIN / 2.0)  # two-sided, 3.29 standard errors
@@ -21,7 +21,7 @@ ALPHAS = (0.02, 0.01, 0.01, 0.005, 0.02)
 KURTOSIS = {'normal': 3.0, 'normal_12': 2.9, 'triangular': 2.4}  # mu4 / b2^2, see noise tests
 # Sub-cells per bin axis for the chi-square quadrature: the omni triangular density's kinks
 # lie across the grid's axes (a rotated box), so it needs 20, not 16, for the non-centrality
-# bound of test_core_agreement (lambda_k falls as k^-4: 6.5 at 16 gives 2.7 at 20).
+# bound of test_agreement (lambda_k falls as k^-4: 6.5 at 16 gives 2.7 at 20).
 OMNI_SUB = {**SUB, 'triangular': 20}
 
 
@@ -300,7 +300,7 @@ OMNI_MOTIONS = {
 @pytest.mark.parametrize('distribution', ['normal', 'triangular'])
 @pytest.mark.parametrize('motion', sorted(OMNI_MOTIONS))
 def test_sampler_matches_density(motion, distribution):
-    """Chi-square of a 6^3 histogram of 2e5 samples (method: test_core_agreement)."""
+    """Chi-square of a 6^3 histogram of 2e5 samples (method: test_agreement)."""
     sampler, density = omni_case(OMNI_MOTIONS[motion], ALPHAS, distribution)
     assert_agreement(chi_square(sampler, density, OMNI_SUB[distribution]))
 
@@ -328,7 +328,7 @@ def integral_over_poses(density, sampler, distribution):
     """
     Integral of a pose density over +-7 pilot standard deviations, with an error bound.
 
-    Midpoint rule with M and 2M cells per axis (see test_core_agreement): for the Gaussian the
+    Midpoint rule with M and 2M cells per axis (see test_agreement): for the Gaussian the
     two agree to rounding; for the triangular (kinks) the finer one is within their difference.
     """
     pilot = sampler(N_PILOT, 987)
