@@ -6,6 +6,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from density_checks import (assert_agreement, assert_zero_mean_with_variance, chi_square,
+                            integral_over_poses, KURTOSIS, SUB)
+
 from motion_model_ros.core import draw_sampler_noise, noise, reference
 from motion_model_ros.core._kernels import BLOCK_SIZE
 from motion_model_ros.core.alphas import OmniAlphas
@@ -13,12 +16,10 @@ from motion_model_ros.core.odometry_model import sample_motion_model_odometry
 from motion_model_ros.core.omni_model import (log_motion_model_omni, motion_model_omni,
                                               omni_deltas, omni_errors,
                                               sample_motion_model_omni)
-from test_agreement import (assert_agreement, bin_integrals, chi_square, N_PILOT, SUB)
 
 P_MIN = 1e-3
 Z = stats.norm.isf(P_MIN / 2.0)  # two-sided, 3.29 standard errors
 ALPHAS = (0.02, 0.01, 0.01, 0.005, 0.02)
-KURTOSIS = {'normal': 3.0, 'normal_12': 2.9, 'triangular': 2.4}  # mu4 / b2^2, see noise tests
 # Sub-cells per bin axis for the chi-square quadrature: the omni triangular density's kinks
 # lie across the grid's axes (a rotated box), so it needs 20, not 16, for the non-centrality
 # bound of test_agreement (lambda_k falls as k^-4: 6.5 at 16 gives 2.7 at 20).
@@ -138,21 +139,6 @@ def test_no_motion_leaves_particles_where_they_are():
     density = motion_model_omni(result, u_t, x_prev, (1.0,) * 5)
     assert np.all(density == np.inf)  # a Dirac, evaluated on its support
     assert motion_model_omni((1.0, 2.0001, 3.0), u_t, x_prev[0], (1.0,) * 5) == 0.0
-
-
-def assert_zero_mean_with_variance(errors, variances, kurtosis):
-    """Mean within Z sqrt(b2 / n), mean square within Z b2 sqrt((kurtosis - 1) / n)."""
-    n = errors[0].shape[-1]
-    random = []
-    for error, b2 in zip(errors, variances):
-        if b2 == 0.0:  # no noise: the error is rounding only
-            assert np.max(np.abs(error)) <= 1e-12
-            continue
-        assert abs(np.mean(error)) <= Z * math.sqrt(b2 / n)
-        assert abs(np.mean(error * error) - b2) <= Z * b2 * math.sqrt((kurtosis - 1.0) / n)
-        random.append(error)
-    correlation = np.corrcoef(np.stack(random))  # independent: standard error 1 / sqrt(n)
-    assert np.all(np.abs(correlation[np.triu_indices(len(random), 1)]) <= Z / math.sqrt(n))
 
 
 @pytest.mark.parametrize('distribution', ['normal', 'normal_12', 'triangular'])
@@ -322,23 +308,6 @@ def test_the_chi_square_test_has_power():
     sampler, _ = omni_case(u_t, ALPHAS, 'normal')
     _, swapped = omni_case(u_t, OmniAlphas.from_ros1(ALPHAS), 'normal')
     assert chi_square(sampler, swapped, SUB['normal'])[0] < P_MIN
-
-
-def integral_over_poses(density, sampler, distribution):
-    """
-    Integral of a pose density over +-7 pilot standard deviations, with an error bound.
-
-    Midpoint rule with M and 2M cells per axis (see test_agreement): for the Gaussian the
-    two agree to rounding; for the triangular (kinks) the finer one is within their difference.
-    """
-    pilot = sampler(N_PILOT, 987)
-    centre, spread = pilot.mean(axis=0), pilot.std(axis=0)
-    lo, hi = centre - 7 * spread, centre + 7 * spread
-    assert -math.pi < lo[2] and hi[2] < math.pi  # each heading counted once
-    sub = 8 if distribution == 'normal' else 12
-    coarse = bin_integrals(density, lo, hi, sub).sum()
-    fine = bin_integrals(density, lo, hi, 2 * sub).sum()
-    return fine, abs(fine - coarse)
 
 
 @pytest.mark.parametrize('distribution', ['normal', 'triangular'])

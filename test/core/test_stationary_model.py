@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from density_checks import (assert_agreement, assert_zero_mean_with_variance, chi_square,
+                            integral_over_poses, KURTOSIS, SUB)
+
 from motion_model_ros.core import draw_sampler_noise, noise, reference
 from motion_model_ros.core.alphas import StationaryDiffusion
 from motion_model_ros.core.stationary_model import (log_motion_model_stationary,
                                                     motion_model_stationary,
                                                     sample_motion_model_stationary)
-from test_agreement import assert_agreement, chi_square, SUB
-from test_omni_model import assert_zero_mean_with_variance, integral_over_poses, KURTOSIS
 
 P_MIN = 1e-3
 Z = stats.norm.isf(P_MIN / 2.0)
