@@ -30,8 +30,9 @@ Where Nav2's form departs from a principled one (there is no omnidirectional dat
   ``OmniAlphas(..., alpha6=...)`` gives ``strafe_hat`` the variance ``alpha6 r^2 + alpha5 t^2``.
   Nav2's reuse has one merit: the noise axes follow the bearing, which is noise itself when
   the robot barely moves (rotation in place); isotropic rotation noise makes that harmless.
-  With a separate ``alpha6`` it is not, so ``min_translation`` (m) then takes the noise axes
-  from each particle's heading at or below that step length (the mean step stays exact,
+  With a separate ``alpha6`` it is not, so ``min_translation`` (m, default 0.01) then takes
+  the noise axes from each particle's heading at or below that step length (the mean step
+  stays exact,
   unlike Beluga's 1 cm threshold, which moves a small sideways step forward).
 * **The ROS 1 history.** ROS 1 amcl's ``omni`` passed the variance expressions to the
   Gaussian as standard deviations (ros-planning/navigation issue 20, 2013), so its noise
@@ -39,9 +40,10 @@ Where Nav2's form departs from a principled one (there is no omnidirectional dat
   the square roots but kept ROS 1's omni numbering, in which ``alpha1`` and ``alpha4`` swap
   roles relative to the differential model and the documentation (issue 499):
   ``trans sqrt(a3 t^2 + a1 r^2)``, ``rot sqrt(a4 r^2 + a2 t^2)``,
-  ``strafe sqrt(a1 r^2 + a5 t^2)``. Nav2 kept only the corrected form and renumbered it as
-  above (navigation2 PR 226), so ROS 1 ``omni-corrected`` alphas map onto these with
-  ``alpha1`` and ``alpha4`` exchanged; ROS 1 ``omni`` alphas do not carry over at all.
+  ``strafe sqrt(a1 r^2 + a5 t^2)``. Nav2 kept only the corrected form (navigation2 PR 226)
+  and numbers its alphas as above, as its differential model does, so ROS 1
+  ``omni-corrected`` alphas map onto these with ``alpha1`` and ``alpha4`` exchanged
+  (:meth:`OmniAlphas.from_ros1`); ROS 1 ``omni`` alphas do not carry over at all.
 * **No reverse fold.** The rotation noise grows with ``|r|`` itself. Beluga's omni model
   folds it to ``min(|r|, pi - |r|)`` as for a differential base driving backwards, which
   would make a half turn nearly noise-free; for a holonomic base a turn is a turn.
