@@ -32,8 +32,7 @@ Where Nav2's form departs from a principled one (there is no omnidirectional dat
   the robot barely moves (rotation in place); isotropic rotation noise makes that harmless.
   With a separate ``alpha6`` it is not, so ``min_translation`` (m, default 0.01) then takes
   the noise axes from each particle's heading at or below that step length (the mean step
-  stays exact,
-  unlike Beluga's 1 cm threshold, which moves a small sideways step forward).
+  stays exact, unlike Beluga's 1 cm threshold, which moves a small sideways step forward).
 * **The ROS 1 history.** ROS 1 amcl's ``omni`` passed the variance expressions to the
   Gaussian as standard deviations (ros-planning/navigation issue 20, 2013), so its noise
   grew with the square of the motion and had no consistent units; ``omni-corrected`` added
