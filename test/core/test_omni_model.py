@@ -357,3 +357,20 @@ def test_prepared_noise_is_bit_identical(distribution):
     ahead = sample_motion_model_omni(u_t, x_prev, ALPHAS, generator, distribution,
                                      prepared_noise=prepared)
     np.testing.assert_array_equal(ahead, inline)
+
+
+def test_alphas_value_object():
+    nav2 = OmniAlphas(0.1, 0.2, 0.3, 0.4, 0.5)
+    assert nav2.alpha6 is None and nav2.strafe_from_rotation == 0.4
+    assert nav2.as_tuple() == (0.1, 0.2, 0.3, 0.4, 0.5)
+    assert OmniAlphas.coerce((0.1, 0.2, 0.3, 0.4, 0.5)) == nav2
+    separate = OmniAlphas.coerce([1, 2, 3, 4, 5, 6])
+    assert separate.alpha6 == 6.0 and separate.strafe_from_rotation == 6.0
+    assert separate.as_tuple() == (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
+    assert all(type(value) is float for value in separate.as_tuple())
+    with pytest.raises(ValueError, match='alpha6 must be finite and >= 0'):
+        OmniAlphas(0, 0, 0, 0, 0, -1.0)
+    with pytest.raises(ValueError, match='alpha2 must be a number'):
+        OmniAlphas(0, 'x', 0, 0, 0)
+    with pytest.raises(ValueError, match='ROS 1 omni model has 5 alphas'):
+        OmniAlphas.from_ros1((0.1,) * 6)
