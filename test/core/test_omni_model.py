@@ -374,3 +374,27 @@ def test_alphas_value_object():
         OmniAlphas(0, 'x', 0, 0, 0)
     with pytest.raises(ValueError, match='ROS 1 omni model has 5 alphas'):
         OmniAlphas.from_ros1((0.1,) * 6)
+
+
+def test_no_nan_or_warning_for_ordinary_random_inputs():
+    """Random scales from 1e-6 to 1e6, some alphas zero, every distribution (both models)."""
+    import warnings
+
+    from motion_model_ros.core.stationary_model import sample_motion_model_stationary
+
+    rng = np.random.default_rng(59)
+    for trial in range(200):
+        scale = 10.0 ** rng.uniform(-6, 6)
+        x_prev = rng.normal(0, scale, (50, 3))
+        alphas = tuple(rng.uniform(0, 1, 6) * (rng.uniform(size=6) < 0.7))
+        alphas = alphas if trial % 2 else alphas[:5]
+        distribution = ('normal', 'normal_12', 'triangular')[trial % 3]
+        with warnings.catch_warnings(), np.errstate(all='raise'):
+            warnings.simplefilter('error')
+            omni = sample_motion_model_omni(rng.normal(0, scale, (2, 3)), x_prev, alphas, rng,
+                                            distribution, min_translation=rng.choice([0, 0.01]))
+            stationary = sample_motion_model_stationary(rng.uniform(0, 10) * scale, x_prev,
+                                                        alphas[:3], rng, distribution)
+        for cloud in (omni, stationary):
+            assert np.all(np.isfinite(cloud))
+            assert np.all((cloud[:, 2] >= -math.pi) & (cloud[:, 2] < math.pi))
