@@ -16,12 +16,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import optimize, special, stats
 
-from ..core.alphas import OdometryAlphas, VelocityAlphas
+from ..core.alphas import OdometryAlphas, OmniAlphas, VelocityAlphas
 from ..core.noise import check_distribution
 from ..core.odometry_model import DEFAULT_MIN_TRANSLATION
+from ..core.omni_model import DEFAULT_MIN_TRANSLATION as OMNI_MIN_TRANSLATION
 from ..params import ALPHA_MAX  # the fit's bound is the node's limit: every fit loads
 from .errors import CalibrationError
-from .problem import interval_log_likelihood, NoiseProblem, odometry_problem, velocity_problem
+from .problem import (interval_log_likelihood, NoiseProblem, odometry_problem, omni_problem,
+                      velocity_problem)
 
 #: Nav2 AMCL's default for every alpha: the baseline the fit is compared against.
 NAV2_DEFAULT_ALPHA = 0.2
@@ -205,9 +207,11 @@ class AlphaFit:
         high = np.where(self.at_bound, self.upper_limits, high)
         return low, high
 
-    def alphas_object(self) -> Union[OdometryAlphas, VelocityAlphas]:
-        """Return the alphas as :class:`OdometryAlphas` or :class:`VelocityAlphas`."""
+    def alphas_object(self) -> Union[OdometryAlphas, VelocityAlphas, OmniAlphas]:
+        """Return the alphas as the model's value object (omni: Nav2's five, or six)."""
         values = [0.0 if bound else float(a) for a, bound in zip(self.alphas, self.at_bound)]
+        if self.model == 'omni':
+            return OmniAlphas.coerce(values)
         return OdometryAlphas(*values) if self.model == 'odometry' else VelocityAlphas(*values)
 
 
@@ -406,6 +410,20 @@ def fit_odometry_alphas(u: ArrayLike, x_prev: ArrayLike, x_t: ArrayLike,
     problem = odometry_problem(u, x_prev, x_t, min_translation=min_translation,
                                fold_reverse=fold_reverse,
                                reference_min_translation=reference_min_translation)
+    return fit_alphas(problem, distribution, robust=robust, uncertainty=uncertainty)
+
+
+def fit_omni_alphas(u: ArrayLike, x_prev: ArrayLike, x_t: ArrayLike,
+                    distribution: str = 'normal', *, separate_strafe_alpha: bool = False,
+                    min_translation: float = OMNI_MIN_TRANSLATION, robust: bool = True,
+                    uncertainty: bool = True) -> AlphaFit:
+    """
+    Fit the omni model's alpha1..alpha5 (or ..alpha6) to intervals (see :func:`omni_problem`).
+
+    ``u`` ``(n, 2, 3)``: odometry pose pairs; ``x_prev``, ``x_t`` ``(n, 3)``: reference poses.
+    """
+    problem = omni_problem(u, x_prev, x_t, separate_strafe_alpha=separate_strafe_alpha,
+                           min_translation=min_translation)
     return fit_alphas(problem, distribution, robust=robust, uncertainty=uncertainty)
 
 

@@ -15,7 +15,10 @@ from scipy import stats
 
 from ..core.angles import wrap_angle
 from ..core.noise import check_distribution, log_prob, standard_noise
+from ..core.alphas import OmniAlphas
 from ..core.odometry_model import DEFAULT_MIN_TRANSLATION, odometry_deltas, odometry_variances
+from ..core.omni_model import DEFAULT_MIN_TRANSLATION as OMNI_MIN_TRANSLATION
+from ..core.omni_model import omni_deltas, omni_errors, omni_variances
 from ..core.velocity_model import velocity_inverse, velocity_variances
 from .errors import CalibrationError
 
@@ -23,11 +26,13 @@ from .errors import CalibrationError
 ERROR_NAMES = {
     'odometry': ('rot1 (rad)', 'trans (m)', 'rot2 (rad)'),
     'velocity': ('v (m/s)', 'omega (rad/s)', 'gamma (rad/s)'),
+    'omni': ('along (m)', 'rot (rad)', 'strafe (m)'),
 }
 ALPHA_UNITS = {
     'odometry': ('rad^2/rad^2', 'rad^2/m^2', 'm^2/m^2', 'm^2/rad^2'),
     'velocity': ('m^2/s^2 per (m/s)^2', 'm^2/s^2 per (rad/s)^2', 'rad^2/s^2 per (m/s)^2',
                  'rad^2/s^2 per (rad/s)^2', 'rad^2/s^2 per (m/s)^2', 'rad^2/s^2 per (rad/s)^2'),
+    'omni': ('rad^2/rad^2', 'rad^2/m^2', 'm^2/m^2', 'm^2/rad^2', 'm^2/m^2', 'm^2/rad^2'),
 }
 
 
@@ -37,8 +42,9 @@ class NoiseProblem:
     Errors and variance features of intervals, the sufficient data of the alpha fit.
 
     ``errors``: ``(n, 3)`` the model's three error variables per interval (odometry: rot1 rad,
-    trans m, rot2 rad; velocity: v m/s, omega rad/s, gamma rad/s), control minus the value the
-    reference implies. ``features``: ``(n, 3, p)`` with ``variance = features @ alphas``.
+    trans m, rot2 rad; velocity: v m/s, omega rad/s, gamma rad/s; omni: along m, rot rad,
+    strafe m), control minus the value the reference implies. ``features``: ``(n, 3, p)`` with
+    ``variance = features @ alphas``.
     ``outlier_box``: half-widths of the uniform outlier density over the errors (3,).
     ``dt``: the velocity model's interval (s). ``alternative``: ``(n, 3)`` errors of a second
     preimage of the same motion (odometry: the sampler maps ``(rot1, trans, rot2)`` and
@@ -58,7 +64,7 @@ class NoiseProblem:
 
     @property
     def n_alphas(self) -> int:
-        """Return 4 (odometry) or 6 (velocity)."""
+        """Return 4 (odometry), 6 (velocity), 5 or 6 (omni)."""
         return int(self.features.shape[2])
 
     @property
@@ -154,6 +160,40 @@ def odometry_problem(u: ArrayLike, x_prev: ArrayLike, x_t: ArrayLike, *,
                                      axis=1)
     return NoiseProblem('odometry', errors, features,
                         _outlier_box(errors, (math.pi, 1.0, math.pi)), None, alternative)
+
+
+def omni_problem(u: ArrayLike, x_prev: ArrayLike, x_t: ArrayLike, *,
+                 separate_strafe_alpha: bool = False,
+                 min_translation: float = OMNI_MIN_TRANSLATION) -> NoiseProblem:
+    """
+    Build the omni model's problem (Nav2's ``OmniMotionModel``) from odometry and reference.
+
+    ``u`` ``(n, 2, 3)``: odometry pose pairs; ``x_prev``, ``x_t`` ``(n, 3)``: reference poses
+    (m, rad). Errors are the sampler's own (:func:`~motion_model_ros.core.omni_model.omni_errors`,
+    sign as the other models: control minus what the reference implies): along the step (m),
+    rotation (rad), across it (m). The map from them to the pose is a rotation, so this is
+    the sampler's exact density and one preimage is all there is. Features: 5 alphas (Nav2's,
+    ``alpha4`` in both position variances) or 6 with ``separate_strafe_alpha``.
+    """
+    u = np.asarray(u, dtype=np.float64)
+    x_prev = np.asarray(x_prev, dtype=np.float64)
+    x_t = np.asarray(x_t, dtype=np.float64)
+    if u.ndim != 3 or u.shape[1:] != (2, 3) or x_prev.shape != (u.shape[0], 3) or \
+            x_t.shape != x_prev.shape:
+        raise CalibrationError(f'omni intervals need u (n, 2, 3), x_prev and x_t (n, 3); '
+                               f'got {u.shape}, {x_prev.shape}, {x_t.shape}')
+    p = 6 if separate_strafe_alpha else 5
+    shape = OmniAlphas(*([0.0] * 5), 0.0 if separate_strafe_alpha else None)
+    errors_hat, _ = omni_errors(x_t, u, x_prev, shape, min_translation)
+    errors = -np.stack(errors_hat, axis=1)
+    _, trans, rot = omni_deltas(u[:, 0], u[:, 1])
+    features = np.empty((u.shape[0], 3, p))
+    for j in range(p):
+        unit = [0.0] * p
+        unit[j] = 1.0
+        alphas = OmniAlphas(*unit[:5], unit[5] if separate_strafe_alpha else None)
+        features[:, :, j] = np.stack(omni_variances(trans, rot, alphas), axis=1)
+    return NoiseProblem('omni', errors, features, _outlier_box(errors, (1.0, math.pi, 1.0)))
 
 
 def velocity_problem(u: ArrayLike, dt: float, x_prev: ArrayLike, x_t: ArrayLike, *,
