@@ -11,6 +11,8 @@ Every picture is computed by the package itself, so it doubles as a visual test 
   angular / small translational error.
 * ``odometry_model.png``: Figures 5.8 and 5.9, the same for the odometry model (the density
   of Table 5.5 with the variances of the sampler, ``variance_from='control'``).
+* ``omni_model.png``: the same for Nav2's omnidirectional model (no book figure): a step
+  forward and to the left while turning, the density of ``motion_model_omni``.
 * ``noise_distributions.png``: Figure 5.6, the normal and triangular densities with
   histograms of the three noise samplers.
 * ``path_belief.png``: Figure 5.10, the belief of a non-sensing robot along a path of straight
@@ -43,13 +45,14 @@ from .errors import BagError, FiguresError, MissingMatplotlib
 from .grids import (cell_centres, density_grid_xy, grid_mass, heading_grid, heading_std,
                     mass_extent)
 from .render import model_panels, ModelPanels, render_figures
-from .scenes import (compose, default_config_dir, FIGURE_FILES, FigureNoise, FIGURES,
-                     load_figure_noise, model_control, model_extent,
-                     ODOMETRY_MOTION, odometry_control, path_belief, path_odometry,
-                     sample_model, SETTINGS, snapshot_indices)
+from .scenes import (ALPHA_COUNTS, compose, default_config_dir, FIGURE_FILES, FigureNoise,
+                     FIGURES, load_figure_noise, MODEL_FIGURES, model_control, model_extent,
+                     ODOMETRY_MOTION, odometry_control, omni_control, path_belief,
+                     path_odometry, sample_model, SETTINGS, snapshot_indices)
 
 __all__ = [
-    'BagError', 'FIGURES', 'FIGURE_FILES', 'FigureNoise', 'FiguresError', 'MissingMatplotlib',
+    'ALPHA_COUNTS', 'BagError', 'FIGURES', 'FIGURE_FILES', 'FigureNoise', 'FiguresError',
+    'MODEL_FIGURES', 'MissingMatplotlib', 'omni_control',
     'ModelPanels', 'ODOMETRY_MOTION', 'OdometryTrack', 'RecordedClouds', 'SETTINGS',
     'bag_belief', 'build_parser', 'cell_centres', 'compose', 'default_config_dir',
     'density_grid_xy', 'grid_mass', 'heading_grid', 'heading_std', 'load_figure_noise',

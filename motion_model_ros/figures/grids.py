@@ -6,8 +6,9 @@ from typing import Optional, Sequence, Tuple, Union
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..core.alphas import OdometryAlphas, VelocityAlphas
+from ..core.alphas import OdometryAlphas, OmniAlphas, VelocityAlphas
 from ..core.odometry_model import motion_model_odometry, odometry_deltas, odometry_variances
+from ..core.omni_model import motion_model_omni, omni_deltas, omni_variances
 from ..core.velocity_model import motion_model_velocity, velocity_variances
 
 #: Slices of the heading grid: at least (so that the density is smooth in theta for any
@@ -15,7 +16,7 @@ from ..core.velocity_model import motion_model_velocity, velocity_variances
 MIN_HEADINGS = 64
 MAX_HEADINGS = 4096
 
-AlphasLike = Union[VelocityAlphas, OdometryAlphas, Sequence[float]]
+AlphasLike = Union[VelocityAlphas, OdometryAlphas, OmniAlphas, Sequence[float]]
 Extent = Tuple[float, float, float, float]
 
 
@@ -31,7 +32,8 @@ def heading_std(model: str, alphas: AlphasLike, u_t: ArrayLike, dt: Optional[flo
     variances come from the control). With the book's variances from the hypothesis
     (``variance_from='hypothesis'``) they vary with the hypothesised ``rot2_hat, trans_hat``;
     half the control's value is returned, which bounds them where ``|rot2_hat| >= |rot2|/2``
-    and ``trans_hat >= trans/2``, i.e. wherever the mass is for errors below ~50 %.
+    and ``trans_hat >= trans/2``, i.e. wherever the mass is for errors below ~50 %. Omni: the
+    rotation error (``sqrt(alpha1 r^2 + alpha2 t^2)``, the same for every position).
     """
     if model == 'velocity':
         if dt is None:
@@ -40,6 +42,9 @@ def heading_std(model: str, alphas: AlphasLike, u_t: ArrayLike, dt: Optional[flo
         var_gamma = velocity_variances(u_t[0], u_t[1], alphas)[2]
         return float(np.sqrt(var_gamma)) * float(dt)
     u_t = np.asarray(u_t, dtype=np.float64)
+    if model == 'omni':
+        _, step, rot = omni_deltas(u_t[0], u_t[1])
+        return float(np.sqrt(omni_variances(step, rot, alphas)[1]))  # type: ignore[arg-type]
     rot1, trans, rot2 = odometry_deltas(u_t[0], u_t[1])
     var_rot2 = odometry_variances(rot1, trans, rot2, alphas)[2]
     scale = 1.0 if variance_from == 'control' else 0.5
@@ -110,8 +115,8 @@ def density_grid_xy(model: str, alphas: AlphasLike, u_t: ArrayLike, x_prev: Arra
     :func:`heading_grid` and summed over the headings times their spacing: the marginal over
     ``theta``, as the book's Figures 5.3 and 5.8 project the density into x-y space.
 
-    :param model: ``'velocity'`` or ``'odometry'``.
-    :param alphas: that model's noise (6 or 4 numbers, or the alphas object).
+    :param model: ``'velocity'``, ``'odometry'`` or ``'omni'``.
+    :param alphas: that model's noise (6, 4 or 5 numbers, or the alphas object).
     :param u_t: the control: ``(v, omega)`` (m/s, rad/s) or ``(odom_prev, odom_now)`` (2, 3).
     :param x_prev: start pose ``(x, y, theta)`` (m, m, rad).
     :param extent: ``(xmin, xmax, ymin, ymax)`` in metres.
@@ -149,8 +154,11 @@ def density_grid_xy(model: str, alphas: AlphasLike, u_t: ArrayLike, x_prev: Arra
         elif model == 'odometry':
             density = motion_model_odometry(poses, u_t, x_prev, alphas, distribution,
                                             variance_from=variance_from, jacobian=True)
+        elif model == 'omni':
+            density = motion_model_omni(poses, u_t, x_prev, alphas, distribution,
+                                        jacobian=True)
         else:
-            raise ValueError(f"model must be 'velocity' or 'odometry', got {model!r}")
+            raise ValueError(f"model must be 'velocity', 'odometry' or 'omni', got {model!r}")
         total += np.sum(density, axis=0)
     return xs, ys, total * (2.0 * math.pi / thetas.size)
 

@@ -9,16 +9,17 @@ from typing import Any, List, Optional, Sequence, Tuple, Union
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..core.alphas import OdometryAlphas, VelocityAlphas
+from ..core.alphas import OdometryAlphas, OmniAlphas, VelocityAlphas
 from ..core.noise import (prob_normal_distribution, prob_triangular_distribution,
                           sample_gaussian, sample_normal_distribution,
                           sample_triangular_distribution)
 from .bag import bag_belief, OdometryTrack, read_bag_figure, RecordedClouds
 from .errors import FiguresError, MissingMatplotlib
 from .grids import density_grid_xy, Extent
-from .scenes import (FIGURE_FILES, FIGURES, FigureNoise, load_figure_noise, model_control,
-                     model_extent, NOISE_SAMPLES, NOISE_VARIANCE, ODOMETRY_MOTION, path_belief,
-                     sample_model, SETTING_LABELS, SETTINGS, VELOCITY_CONTROL, VELOCITY_DT)
+from .scenes import (FIGURE_FILES, FIGURES, FigureNoise, load_figure_noise, MODEL_FIGURES,
+                     model_control, model_extent, NOISE_SAMPLES, NOISE_VARIANCE,
+                     ODOMETRY_MOTION, OMNI_STEP, path_belief, sample_model, SETTING_LABELS,
+                     SETTINGS, VELOCITY_CONTROL, VELOCITY_DT)
 
 PROG = 'motion_model_figures'
 INSTALL_HINT = 'pip install motion_model_ros[figures]'
@@ -40,7 +41,7 @@ def _save(figure: Any, path: Path, dpi: int = 100) -> Path:
     return path
 
 
-def _alpha_text(alphas: Union[OdometryAlphas, VelocityAlphas]) -> str:
+def _alpha_text(alphas: Union[OdometryAlphas, VelocityAlphas, OmniAlphas]) -> str:
     return ', '.join(f'{value:g}' for value in alphas.as_tuple())
 
 
@@ -112,6 +113,9 @@ def _control_text(model: str) -> str:
     if model == 'velocity':
         v, omega = VELOCITY_CONTROL
         return f'u = (v, \u03c9) = ({v:g} m/s, {omega:g} rad/s) for {VELOCITY_DT:g} s'
+    if model == 'omni':
+        forward, left, rotation = OMNI_STEP
+        return f'a step {forward:g} m forward, {left:g} m left, turning {rotation:g} rad'
     rot1, trans, rot2 = ODOMETRY_MOTION
     return (f'odometry: rot1 = {rot1:g} rad, trans = {trans:g} m, rot2 = {rot2:g} rad')
 
@@ -125,9 +129,11 @@ def render_model(panels: ModelPanels, path: Path) -> Path:
     _, x_prev, _ = model_control(panels.model)
     # the odometry density uses the variances the sampler uses (variance_from='control')
     if panels.model == 'velocity':
-        table = ('5.1', '5.3')
+        table = ('Table 5.1', 'Table 5.3')
+    elif panels.model == 'omni':
+        table = ('Nav2 omni', 'Nav2 omni')
     else:
-        table = ('5.5, variances of 5.6', '5.6')
+        table = ('Table 5.5, variances of 5.6', 'Table 5.6')
     for column, noise in enumerate(panels.noises):
         xs, ys, density = panels.densities[column]
         draw_density(axes[0, column], xs, ys, density, panels.extent, x_prev)
@@ -135,9 +141,10 @@ def render_model(panels: ModelPanels, path: Path) -> Path:
         setting = noise.name.rsplit('_', 1)[-1]
         axes[0, column].set_title(f'{SETTING_LABELS.get(setting, noise.name)}\n'
                                   f'\u03b1 = {_alpha_text(noise.alphas)}', fontsize=8.5)
-    axes[0, 0].set_ylabel(f'density (Table {table[0]})')
-    axes[1, 0].set_ylabel(f'{len(panels.samples[0])} samples (Table {table[1]})')
-    figures = 'Figures 5.3 and 5.4' if panels.model == 'velocity' else 'Figures 5.8 and 5.9'
+    axes[0, 0].set_ylabel(f'density ({table[0]})')
+    axes[1, 0].set_ylabel(f'{len(panels.samples[0])} samples ({table[1]})')
+    figures = {'velocity': 'Figures 5.3 and 5.4', 'odometry': 'Figures 5.8 and 5.9',
+               'omni': "Nav2's OmniMotionModel"}[panels.model]
     width = panels.extent[1] - panels.extent[0]
     figure.suptitle(f'{panels.model.capitalize()} motion model ({figures}): '
                     f'{_control_text(panels.model)}; panels {width:.2g} m wide', fontsize=10)
@@ -309,7 +316,7 @@ def render_figures(out_dir: Union[str, os.PathLike[str]], only: Optional[Sequenc
     track = read_bag_figure(bag) if 'bag' in names else None  # a bad bag fails early too
     out = Path(out_dir)
     written = []
-    for model in ('velocity', 'odometry'):
+    for model in MODEL_FIGURES:
         if model in names:
             panels = model_panels(model, samples, grid, seed, config_dir)
             written.append(render_model(panels, out / FIGURE_FILES[model]))

@@ -16,9 +16,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .. import params
-from ..core.alphas import OdometryAlphas, VelocityAlphas
+from ..core.alphas import OdometryAlphas, OmniAlphas, VelocityAlphas
 from ..core.angles import wrap_angle
 from ..core.odometry_model import sample_motion_model_odometry
+from ..core.omni_model import sample_motion_model_omni
 from ..core.velocity_model import sample_motion_model_velocity
 from .errors import FiguresError
 from .grids import AlphasLike, Extent, mass_extent
@@ -27,12 +28,18 @@ from .grids import AlphasLike, Extent, mass_extent
 FIGURE_FILES = {
     'velocity': 'velocity_model.png',
     'odometry': 'odometry_model.png',
+    'omni': 'omni_model.png',
     'noise': 'noise_distributions.png',
     'path': 'path_belief.png',
     'bag': 'bag_cloud.png',
     'hero': 'hero.png',
 }
 FIGURES = tuple(FIGURE_FILES)
+
+#: The models with one-step figures (the omni model's in the style of Figures 5.8/5.9).
+MODEL_FIGURES = ('velocity', 'odometry', 'omni')
+#: Alphas of each model's figure files.
+ALPHA_COUNTS = {'velocity': 6, 'odometry': 4, 'omni': 5}
 
 #: The three noise settings of Figures 5.3/5.4 and 5.8/5.9 (``config/figure_<model>_<s>.yaml``).
 SETTINGS = ('a', 'b', 'c')
@@ -57,6 +64,12 @@ ODOMETRY_START = (0.0, 0.0, 0.0)
 ODOMETRY_MOTION = (0.4, 1.5, 0.4)  # (delta_rot1 rad, delta_trans m, delta_rot2 rad)
 ODOMETRY_FRAME = (3.0, -2.0, 2.0)  # odom_prev in the odometry frame (m, m, rad)
 
+#: The omni model (Nav2's OmniMotionModel), in the style of Figures 5.8/5.9: a holonomic step
+#: in the odometry frame of Figures 5.8/5.9, 1 m forward and 0.8 m to the left while turning
+#: 0.8 rad, from the same start pose.
+OMNI_START = ODOMETRY_START
+OMNI_STEP = (1.0, 0.8, 0.8)  # (forward m, left m, rotation rad) in the odometry's start frame
+
 #: Figure 5.10: legs of the path (length m, then turn rad; positive turns left), driven from
 #: the start pose, with odometry readings every PATH_STEP metres along the legs and turns
 #: as arcs of radius PATH_TURN_RADIUS sampled every PATH_TURN_STEP radians.
@@ -80,8 +93,8 @@ class FigureNoise:
     """The noise of one figure, read from a ROS 2 parameter file."""
 
     name: str
-    model: str  # 'velocity' or 'odometry'
-    alphas: Union[VelocityAlphas, OdometryAlphas]
+    model: str  # 'velocity', 'odometry' or 'omni'
+    alphas: Union[VelocityAlphas, OdometryAlphas, OmniAlphas]
     path: Path
 
 
@@ -113,8 +126,8 @@ def load_figure_noise(name: str, config_dir: Optional[Union[str, os.PathLike[str
     Load ``config/figure_<name>.yaml`` (e.g. ``name='velocity_a'``) as a :class:`FigureNoise`.
 
     The file must set ``model`` and that model's ``<model>.alpha1 ..`` (6 for velocity, 4 for
-    odometry): the node's parameter names, read with rcl's precedence and checked like the
-    node's (:mod:`~motion_model_ros.params`).
+    odometry, 5 for omni): the node's parameter names, read with rcl's precedence and checked
+    like the node's (:mod:`~motion_model_ros.params`).
     """
     directory = Path(config_dir) if config_dir is not None else default_config_dir()
     path = directory / f'figure_{name}.yaml'
@@ -124,17 +137,19 @@ def load_figure_noise(name: str, config_dir: Optional[Union[str, os.PathLike[str
     except params.ParameterError as error:
         raise FiguresError(str(error)) from None
     model = values['model']
-    if model not in ('velocity', 'odometry') or 'model' not in given:
-        raise FiguresError(f"{path}: parameter 'model' must be 'velocity' or 'odometry', "
+    if model not in ALPHA_COUNTS or 'model' not in given:
+        raise FiguresError(f"{path}: parameter 'model' must be one of {MODEL_FIGURES}, "
                            f'got {given.get("model")!r}')
-    count = 6 if model == 'velocity' else 4
+    count = ALPHA_COUNTS[model]
     names = [f'{model}.alpha{i}' for i in range(1, count + 1)]
     missing = [n for n in names if n not in given]
     if missing:
         raise FiguresError(f'{path}: missing parameters {missing}')
-    alphas: Union[VelocityAlphas, OdometryAlphas]
+    alphas: Union[VelocityAlphas, OdometryAlphas, OmniAlphas]
     if model == 'velocity':
         alphas = VelocityAlphas(*(float(values[n]) for n in names))
+    elif model == 'omni':
+        alphas = OmniAlphas(*(float(values[n]) for n in names))
     else:
         alphas = OdometryAlphas(*(float(values[n]) for n in names))
     return FigureNoise(name, model, alphas, path)
@@ -158,13 +173,26 @@ def odometry_control(motion: Sequence[float] = ODOMETRY_MOTION,
     return np.stack([odom_prev, compose(odom_prev, motion)])
 
 
+def omni_control(step: Sequence[float] = OMNI_STEP,
+                 frame: Sequence[float] = ODOMETRY_FRAME) -> np.ndarray:
+    """Return the omni figure's odometry ``(odom_prev, odom_now)``: ``step`` in ``frame``."""
+    odom_prev = np.asarray(frame, dtype=np.float64)
+    forward, left, rotation = (float(value) for value in step)
+    c, s = math.cos(odom_prev[2]), math.sin(odom_prev[2])
+    odom_now = odom_prev + [forward * c - left * s, forward * s + left * c, rotation]
+    odom_now[2] = float(wrap_angle(odom_now[2]))
+    return np.stack([odom_prev, odom_now])
+
+
 def model_control(model: str) -> Tuple[np.ndarray, np.ndarray, Optional[float]]:
     """Return ``(u_t, x_prev, dt)`` of the one-step figures of ``model`` (dt None: odometry)."""
     if model == 'velocity':
         return np.array(VELOCITY_CONTROL), np.array(VELOCITY_START), VELOCITY_DT
     if model == 'odometry':
         return odometry_control(), np.array(ODOMETRY_START), None
-    raise ValueError(f"model must be 'velocity' or 'odometry', got {model!r}")
+    if model == 'omni':
+        return omni_control(), np.array(OMNI_START), None
+    raise ValueError(f'model must be one of {MODEL_FIGURES}, got {model!r}')
 
 
 def sample_model(model: str, alphas: AlphasLike, count: int, rng: np.random.Generator,
@@ -174,6 +202,8 @@ def sample_model(model: str, alphas: AlphasLike, count: int, rng: np.random.Gene
     start = np.tile(x_prev, (int(count), 1))
     if model == 'velocity':
         return sample_motion_model_velocity(u_t, start, dt, alphas, rng, distribution)
+    if model == 'omni':
+        return sample_motion_model_omni(u_t, start, alphas, rng, distribution)
     return sample_motion_model_odometry(u_t, start, alphas, rng, distribution)
 
 

@@ -20,7 +20,7 @@ CONFIG = REPO / 'config'
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 
 
-MODEL_SETTINGS = [(model, setting) for model in ('velocity', 'odometry')
+MODEL_SETTINGS = [(model, setting) for model in figures.MODEL_FIGURES
                   for setting in figures.SETTINGS]
 
 

@@ -15,8 +15,8 @@ def test_parameter_files_are_node_parameter_files(path):
     assert list(document) == ['/**']
     parameters = document['/**']['ros__parameters']
     model = parameters['model']
-    assert model in ('velocity', 'odometry')
-    count = 6 if model == 'velocity' else 4
+    assert model in figures.MODEL_FIGURES
+    count = figures.ALPHA_COUNTS[model]
     alphas = parameters[model]
     assert sorted(alphas) == [f'alpha{i}' for i in range(1, count + 1)]
     # a double parameter rejects an integer literal: every alpha must be written as a float
@@ -45,6 +45,10 @@ def test_settings_follow_the_book():
     a, b, c = (alphas(f'odometry_{s}') for s in 'abc')
     assert b.alpha3 > a.alpha3 and b.alpha1 < a.alpha1  # translation noise up, rotation down
     assert c.alpha1 > a.alpha1 and c.alpha2 > a.alpha2 and c.alpha3 < a.alpha3
+    a, b, c = (alphas(f'omni_{s}') for s in 'abc')  # as the odometry model's, strafe too
+    assert b.alpha3 > a.alpha3 and b.alpha5 > a.alpha5 and b.alpha1 < a.alpha1
+    assert c.alpha1 > a.alpha1 and c.alpha2 > a.alpha2 and c.alpha3 < a.alpha3
+    assert c.alpha5 < a.alpha5
 
 
 def test_the_node_reads_the_same_noise():
