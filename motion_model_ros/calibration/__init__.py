@@ -49,7 +49,7 @@ from .fit import (ALPHA_MIN, AlphaFit, fit_alphas, fit_odometry_alphas, fit_omni
                   fit_velocity_alphas, moment_alphas, NAV2_DEFAULT_ALPHA)
 from .heldout import cross_validate, HeldOut
 from .intervals import classify_motion, KINDS, odometry_gate_intervals, velocity_grid_intervals
-from .pipeline import calibrate_odometry, calibrate_velocity, CalibrationResult
+from .pipeline import calibrate_odometry, calibrate_omni, calibrate_velocity, CalibrationResult
 from .problem import (interval_log_likelihood, noise_statistic, NoiseProblem, odometry_problem,
                       omni_problem, region_threshold, velocity_problem)
 from .report import format_report, parameter_values, parameter_yaml
@@ -69,6 +69,6 @@ __all__ = [
     'fit_velocity_alphas', 'format_report', 'interpolate_poses', 'interval_log_likelihood',
     'moment_alphas', 'noise_statistic', 'odometry_gate_intervals', 'odometry_problem',
     'parameter_values', 'parameter_yaml', 'region_threshold', 'se2_compose', 'se2_interpolate',
-    'se2_relative', 'velocity_grid_intervals', 'velocity_problem', 'fit_omni_alphas',
-    'omni_problem',
+    'se2_relative', 'velocity_grid_intervals', 'velocity_problem', 'calibrate_omni',
+    'fit_omni_alphas', 'omni_problem',
 ]

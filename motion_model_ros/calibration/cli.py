@@ -49,8 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help='reference poses: PoseStamped, PoseWithCovarianceStamped, '
                              'Odometry or TransformStamped (default: %(default)s)')
     parser.add_argument('--cmd-topic', default='/cmd_vel', help='Twist or TwistStamped topic')
-    parser.add_argument('--model', choices=('odometry', 'velocity', 'both'), default='both',
-                        help='which model to fit (default: %(default)s)')
+    parser.add_argument('--model', choices=('odometry', 'velocity', 'omni', 'both'),
+                        default='both',
+                        help='which model to fit; both: odometry and velocity '
+                             '(default: %(default)s)')
     parser.add_argument('--velocity-source', choices=('cmd_vel', 'odom'), default='cmd_vel',
                         help='velocity model input: commands or the odometry twist, as the '
                              "node's velocity_source (default: %(default)s)")
@@ -121,7 +123,8 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
     if args.bag:
         streams = read_bag(args.bag, args.odom_topic, args.reference_topic,
                            args.cmd_topic if need_cmd else None,
-                           need_odom='odometry' in models or args.velocity_source == 'odom',
+                           need_odom=bool({'odometry', 'omni'} & set(models))
+                           or args.velocity_source == 'odom',
                            need_cmd=need_cmd)
         source = (f'bag {args.bag}: odometry {args.odom_topic}, reference '
                   f'{args.reference_topic}'
@@ -134,9 +137,9 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
         velocities = streams.get('cmd')  # the CSV's v, omega are whatever was measured
     available = []
     for model in models:
-        if model == 'odometry' and 'odom' not in streams:
+        if model in ('odometry', 'omni') and 'odom' not in streams:
             if args.model != 'both':
-                raise InputError('the odometry model needs odometry poses '
+                raise InputError(f'the {model} model needs odometry poses '
                                  '(--odom-topic / odom_x, odom_y, odom_yaw columns)')
             print('odometry model skipped: no odometry poses', file=out)
             continue
@@ -156,8 +159,9 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
     for model in available:
         for distribution in distributions:
             settings = _settings(args, distribution)
-            if model == 'odometry':
-                result = calibrate_odometry(streams['odom'], streams['reference'], settings)
+            if model in ('odometry', 'omni'):
+                result = calibrate_odometry(streams['odom'], streams['reference'], settings,
+                                            model=model)
             else:
                 result = calibrate_velocity(velocities, streams['reference'], settings)
             results.append(result)

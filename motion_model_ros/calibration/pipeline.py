@@ -18,7 +18,8 @@ from .fit import AlphaFit, fit_alphas, NAV2_DEFAULT_ALPHA
 from .heldout import cross_validate, HeldOut
 from .intervals import (classify_motion, KINDS, odometry_gate_intervals,
                         velocity_grid_intervals)
-from .problem import interval_log_likelihood, NoiseProblem, odometry_problem, velocity_problem
+from .problem import (interval_log_likelihood, NoiseProblem, odometry_problem, omni_problem,
+                      velocity_problem)
 from .report import format_report
 from .se2 import se2_compose, se2_relative, sin_over
 from .settings import CalibrationSettings
@@ -152,7 +153,8 @@ def _time_offset_warning(result: CalibrationResult, period: float) -> None:
 
 
 def calibrate_odometry(odom: PoseStream, reference: PoseStream,
-                       settings: Optional[CalibrationSettings] = None) -> CalibrationResult:
+                       settings: Optional[CalibrationSettings] = None,
+                       model: str = 'odometry') -> CalibrationResult:
     """
     Calibrate the odometry model's alpha1..alpha4 from an odometry and a reference stream.
 
@@ -160,7 +162,12 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
     odometry stream; the reference is interpolated (SE(2)) at the intervals' end stamps plus the
     time offset. The alphas thus describe the node's updates as configured; other gates need
     another calibration (the noise is not rate-invariant).
+
+    :param model: ``'odometry'``, or ``'omni'`` for Nav2's omni model's alpha1..alpha5 on the
+        same intervals (:func:`calibrate_omni`).
     """
+    if model not in ('odometry', 'omni'):
+        raise CalibrationError(f"model must be 'odometry' or 'omni', got {model!r}")
     settings = (settings or CalibrationSettings()).validate()
     timing: Dict[str, float] = {}
     began = time.perf_counter()
@@ -236,15 +243,18 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
     rest = rest_offsets(control_delta, reference_delta, duration,
                         _still(control_delta, duration, settings, 0.0),
                         _still(reference_delta, duration, settings, jitter))
-    problem = odometry_problem(u, x_prev, x_t, min_translation=settings.min_translation,
-                               fold_reverse=settings.fold_reverse,
-                               reference_min_translation=settings.reference_min_translation)
+    if model == 'omni':  # the step's bearing is the odometry's: no ill-conditioned reference
+        problem = omni_problem(u, x_prev, x_t)
+    else:
+        problem = odometry_problem(u, x_prev, x_t, min_translation=settings.min_translation,
+                                   fold_reverse=settings.fold_reverse,
+                                   reference_min_translation=settings.reference_min_translation)
     reference_trans = np.hypot(reference_delta[:, 0], reference_delta[:, 1])
     control_trans = np.hypot(control_delta[:, 0], control_delta[:, 1])
     # the reference's direction of motion (rot1_hat) is noise when it moved little more than
     # its jitter: sqrt(2) jitter / trans > 0.1 rad
     ill = (reference_trans >= settings.reference_min_translation) & (reference_trans > 0.0) & \
-        (reference_trans < 10.0 * math.sqrt(2.0) * jitter)
+        (reference_trans < 10.0 * math.sqrt(2.0) * jitter) & (model == 'odometry')
     straddle = (control_trans < settings.min_translation) & \
         (reference_trans >= settings.min_translation)
     if np.any(straddle):
@@ -257,12 +267,23 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
             drops['ill_conditioned'] = int(np.count_nonzero(ill))
             problem, kinds = problem.subset(~ill), kinds[~ill]
     timing['prepare'] = time.perf_counter() - began
-    result = _finish('odometry', problem, kinds, settings, drops, intervals_cut=int(first.size),
+    result = _finish(model, problem, kinds, settings, drops, intervals_cut=int(first.size),
                      notes=notes, systematic=systematic, systematic_after=systematic_after,
                      corrections=corrections, time_offset_estimate=tau_estimate,
                      reference_jitter=float(jitter), rest=rest, timing=timing)
     _time_offset_warning(result, float(np.median(odom_dt)))
     return result
+
+
+def calibrate_omni(odom: PoseStream, reference: PoseStream,
+                   settings: Optional[CalibrationSettings] = None) -> CalibrationResult:
+    """
+    Calibrate Nav2's omni model's alpha1..alpha5 from an odometry and a reference stream.
+
+    The intervals, corrections and checks of :func:`calibrate_odometry`; the problem is
+    :func:`~.problem.omni_problem` (errors along the step, in rotation, across the step).
+    """
+    return calibrate_odometry(odom, reference, settings, model='omni')
 
 
 def calibrate_velocity(commands: VelocityStream, reference: PoseStream,

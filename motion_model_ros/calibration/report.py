@@ -46,6 +46,10 @@ def format_report(result: CalibrationResult) -> str:
                      f'update_min_a={s.update_min_a} rad, min_translation={s.min_translation}'
                      f' m, fold_reverse={s.fold_reverse}; these alphas suit the node only '
                      'with these settings')
+    elif result.model == 'omni':
+        lines.append(f'intervals cut like the node: update_min_d={s.update_min_d} m, '
+                     f'update_min_a={s.update_min_a} rad; these alphas suit the node only '
+                     'with these settings')
     else:
         lines.append(f'intervals cut like the node: update_rate={s.update_rate} Hz '
                      f'(dt={1.0 / s.update_rate:.3f} s), cmd_vel_timeout={s.cmd_vel_timeout} s;'
@@ -172,7 +176,8 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
     """
     Return the node parameters a calibration sets, and the comments that go with them.
 
-    ``model``, ``odometry.alpha1..4``, ``velocity.alpha1..6`` for the models in ``results``;
+    ``model``, ``odometry.alpha1..4``, ``velocity.alpha1..6``, ``omni.alpha1..5`` for the
+    models in ``results``;
     ``model`` defaults to the first result's. The interval settings the alphas belong to are
     in the comments, or with ``write_settings`` also parameters (``update_min_d``,
     ``update_min_a``, ``update_rate``, ``cmd_vel_timeout``, ``odometry.min_translation``,
@@ -185,10 +190,16 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
     if source:
         comments.append(f'Data: {source}')
     settings: Dict[str, Any] = {}
-    extra: Dict[str, Dict[str, Any]] = {'odometry': {}, 'velocity': {}}
+    extra: Dict[str, Dict[str, Any]] = {'odometry': {}, 'velocity': {}, 'omni': {}}
     for result in results:
         s = result.settings
-        if result.model == 'odometry':
+        if result.model == 'omni':
+            comments.append(f'omni: {result.fit.distribution} noise, intervals cut with '
+                            f'update_min_d={s.update_min_d}, update_min_a={s.update_min_a}; '
+                            f'{result.intervals_used} intervals.')
+            settings.update({'update_min_d': float(s.update_min_d),
+                             'update_min_a': float(s.update_min_a)})
+        elif result.model == 'odometry':
             comments.append(f'odometry: {result.fit.distribution} noise, intervals cut with '
                             f'update_min_d={s.update_min_d}, update_min_a={s.update_min_a}, '
                             f'min_translation={s.min_translation}, '

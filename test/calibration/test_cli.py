@@ -47,7 +47,7 @@ def check_parameter_file(path, models):
         settings = {'min_translation', 'fold_reverse'} if model == 'odometry' else {'source'}
         for name in settings & set(values):
             values.pop(name)
-        count = 4 if model == 'odometry' else 6
+        count = {'odometry': 4, 'omni': 5}.get(model, 6)
         assert sorted(values) == [f'alpha{j}' for j in range(1, count + 1)]
         assert all(isinstance(v, float) and math.isfinite(v) and v >= 0 for v in values.values())
         alphas = (OdometryAlphas if model == 'odometry' else VelocityAlphas)(**values)
@@ -114,6 +114,29 @@ def test_cli_odometry_only_from_csv_without_velocities(tmp_path, capsys):
                                  '--distribution', 'normal', '--folds', '2']) == 0
     assert check_parameter_file(out, ('odometry',))['model'] == 'odometry'
     capsys.readouterr()
+
+
+def test_cli_omni_model_from_csv(tmp_path, capsys):
+    """--model omni: Nav2's five omni alphas from the same odometry, a file the node loads."""
+    trajectory = sample_bag.simulate(seed=6, duration=60.0)
+    lines = ['t,odom_x,odom_y,odom_yaw,ref_x,ref_y,ref_yaw']
+    lines += [','.join(map(str, [t, *trajectory.odom[k], *trajectory.truth[k]]))
+              for k, t in enumerate(trajectory.t)]
+    path = tmp_path / 'odometry.csv'
+    path.write_text('\n'.join(lines) + '\n')
+    out = tmp_path / 'omni.yaml'
+    assert calibration_cli.main(['--csv', str(path), '-o', str(out), '--model', 'omni',
+                                 '--distribution', 'normal', '--folds', '2']) == 0
+    printed = capsys.readouterr().out
+    assert '== omni model, normal noise ==' in printed
+    parameters = check_parameter_file(out, ('omni',))
+    assert parameters['model'] == 'omni'
+    from motion_model_ros import params
+    values = params.parameters_for_node(params.read_parameter_file(out))
+    config = params.config_from_parameters(values)
+    assert config.model == 'omni'
+    assert config.omni_alphas.as_tuple() == tuple(parameters['omni'][f'alpha{j}']
+                                                  for j in range(1, 6))
 
 
 @pytest.mark.parametrize('arguments,message', [
