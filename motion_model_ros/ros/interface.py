@@ -33,7 +33,7 @@ class Endpoint:
     @property
     def absolute(self) -> str:
         """Return the name in the root namespace (what a bag records)."""
-        return '/' + self.name
+        return self.name if self.name.startswith('/') else '/' + self.name
 
 
 # Inputs, best effort. Odometry may come at 100 Hz and one update of a large cloud takes
@@ -44,10 +44,15 @@ CMD_VEL_STAMPED = Endpoint('cmd_vel', 'geometry_msgs/msg/TwistStamped', 10, reli
 INITIALPOSE = Endpoint('initialpose', 'geometry_msgs/msg/PoseWithCovarianceStamped', 5,
                        reliable=False)
 # Outputs, reliable. A cloud of 10^5 particles is 5.6 MB; a short history bounds what DDS
-# keeps for resends. The estimate is transient local: late joiners get the latest.
+# keeps for resends. It is volatile: a new subscriber gets the current cloud from the node
+# (the publisher's matched event), never an old one from the history. The estimate is
+# published on every update and transient local: late joiners get the current one.
 CLOUD = Endpoint('particlecloud', 'geometry_msgs/msg/PoseArray', 5, reliable=True)
 POSE_ESTIMATE = Endpoint('pose_estimate', 'geometry_msgs/msg/PoseWithCovarianceStamped', 1,
                          reliable=True, transient_local=True)
+#: The node's health at 1 Hz, in every lifecycle state; absolute, as diagnostic aggregators
+#: expect, and with diagnostic_updater's depth.
+DIAGNOSTICS = Endpoint('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 10, reliable=True)
 #: The node's service (std_srvs/Trigger): re-draw the cloud.
 RESET_SERVICE = '~/reset'
 

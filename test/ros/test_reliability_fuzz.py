@@ -3,14 +3,14 @@ Fast in-process fuzzing of the node's input path: conversions and the engine, no
 
 A :class:`Pipeline` runs the node's own input handling without rclpy (its raw-bytes
 deserialisation step, then :class:`~motion_model_ros.ros.handling.MessageHandler`: conversions,
-:class:`MotionPredictor`, the node's :class:`ThrottledWarnings`), fed by the seeded
+:class:`MotionPredictor`, the node's :class:`WarningLog`), fed by the seeded
 :class:`fuzz_messages.MessageFuzzer`: good and spoiled odometry, commands and initial poses,
 timer ticks, resets, clock jumps and malformed CDR bytes. After every event the particles
 must be finite and as many as configured, every cloud the node would publish must encode, no
-event may take long (a hang is a failure), and the warnings must be exactly one line per kind
-per throttle period. A good trajectory after the abuse must still move the cloud. Parameter
-sets are fuzzed the same way: an invalid set is refused whole, a valid one is taken exactly
-and works at the next update.
+event may take long (a hang is a failure), and the warnings must be exactly one line when a
+kind starts and one when a repeating kind stops. A good trajectory after the abuse must still
+move the cloud. Parameter sets are fuzzed the same way: an invalid set is refused whole, a
+valid one is taken exactly and works at the next update.
 """
 
 import math
@@ -26,10 +26,10 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
 from motion_model_ros import params
-from motion_model_ros.ros import messages
-from motion_model_ros.ros.handling import encode_cloud, encode_estimate, MessageHandler
-from motion_model_ros.ros.node import _WARNINGS, ThrottledWarnings, WARNING_PERIOD
 from motion_model_ros.engine import MotionPredictor, PredictorConfig
+from motion_model_ros.ros import messages
+from motion_model_ros.ros.diagnostics import QUIET_PERIOD, WARNING_TEXTS, WarningLog
+from motion_model_ros.ros.handling import encode_cloud, encode_estimate, MessageHandler
 
 EVENTS_PER_CONFIG = 2000
 MAX_EVENT_SECONDS = 0.5
@@ -59,14 +59,17 @@ class ListLogger:
     def warning(self, text: str) -> None:
         self.lines.append(text)
 
+    def info(self, text: str) -> None:
+        self.lines.append(text)
+
 
 class Pipeline:
     """
     The node's input path without rclpy: its raw-bytes step, then its own MessageHandler.
 
     ``now`` is the node clock (s; it may jump back like a looped /clock); ``wall`` is the
-    monotonic clock of the warning throttle. Every cloud the node would publish is encoded as
-    the node encodes it.
+    monotonic clock of the warning log, checked once a second of it (as the node's diagnostics
+    timer does). Every cloud the node would publish is encoded as the node encodes it.
     """
 
     def __init__(self, config: PredictorConfig, now: float) -> None:
@@ -74,7 +77,8 @@ class Pipeline:
         self.now = now
         self.wall = 0.0
         self.logger = ListLogger()
-        self.warnings = ThrottledWarnings(self.logger, clock=lambda: self.wall)
+        self.warnings = WarningLog(self.logger, clock=lambda: self.wall)
+        self.checks: List[float] = []  # wall times of the warning log's checks
         self.occurrences: Dict[str, List[float]] = {}  # kind -> wall times
         self.published = 0
         self.estimates_failed = 0
@@ -88,9 +92,13 @@ class Pipeline:
         return self.handler.updates
 
     def warn(self, kind: str, detail: str = '') -> None:
-        assert kind in _WARNINGS, f'the node has no message for kind {kind!r}'
+        assert kind in WARNING_TEXTS, f'the node has no message for kind {kind!r}'
         self.occurrences.setdefault(kind, []).append(self.wall)
         self.warnings.warn(kind, detail)
+
+    def check(self) -> None:
+        self.checks.append(self.wall)
+        self.warnings.check()
 
     def odometry(self, msg: Odometry) -> None:
         self.handler.odometry(msg)
@@ -129,8 +137,9 @@ class Pipeline:
             self.estimates_failed += 1  # the node warns 'cloud_not_published' and skips it
 
 
-def _config(name: str, seed: int) -> PredictorConfig:
-    return PredictorConfig(num_particles=64, random_seed=seed, **CONFIGS[name]).validate()
+def _config(name: str, seed: int, **overrides: Any) -> PredictorConfig:
+    return PredictorConfig(num_particles=64, random_seed=seed,
+                           **{**CONFIGS[name], **overrides}).validate()
 
 
 class _Deadline:
@@ -152,20 +161,32 @@ class _Deadline:
         signal.signal(signal.SIGALRM, self._previous)
 
 
-def _check_throttle(pipeline: Pipeline) -> None:
-    """Exactly the lines the throttle promises: first one, then at most one per period."""
+def _episodes(times: List[float], checks: List[float]) -> List[int]:
+    """Occurrences per episode: one ends at the first check QUIET_PERIOD after its last one."""
+    counts: List[int] = []
+    last = None
+    for t in times:
+        ended = last is not None and any(last + QUIET_PERIOD <= c <= t for c in checks)
+        if last is None or ended:
+            counts.append(0)
+        counts[-1] += 1
+        last = t
+    return counts
+
+
+def _check_warning_log(pipeline: Pipeline) -> None:
+    """Exactly the lines the log promises: one per start, one per stop of a repeating kind."""
     for kind, times in pipeline.occurrences.items():
-        lines = [line for line in pipeline.logger.lines if f'[{kind};' in line]
-        expected, last = [], None
-        for t in times:
-            if last is None or t - last >= WARNING_PERIOD:
-                expected.append(t)
-                last = t
-        assert len(lines) == len(expected), (kind, lines)
-        assert 'further ones at most every' in lines[0]
-        suppressed = sum(int(line.split('; ')[-1].split()[0]) for line in lines[1:])
-        last_reported = max(i for i, t in enumerate(times) if t == expected[-1])
-        assert suppressed == last_reported + 1 - len(expected), (kind, lines)
+        starts = [line for line in pipeline.logger.lines if f'[{kind};' in line]
+        stops = [line for line in pipeline.logger.lines if f'[{kind}] stopped' in line]
+        episodes = _episodes(times, pipeline.checks)
+        assert len(starts) == len(episodes), (kind, starts)
+        assert all('further ones counted in /diagnostics' in line for line in starts)
+        # every episode ended by a check is over; the last one may still run
+        ended = episodes if any(c >= times[-1] + QUIET_PERIOD for c in pipeline.checks) \
+            else episodes[:-1]
+        assert [int(line.split('stopped: ')[1].split()[0]) for line in stops] == \
+            [count for count in ended if count > 1], (kind, stops)
         assert pipeline.warnings.counts[kind] == len(times)
 
 
@@ -178,6 +199,8 @@ def _run(name: str, seed: int) -> Tuple[Pipeline, MessageFuzzer]:
         fuzzer.advance()
         pipeline.now = fuzzer.now
         pipeline.wall += 0.02
+        if index % 50 == 0:
+            pipeline.check()
         roll = rng.random()
         started = time.perf_counter()
         try:
@@ -218,7 +241,7 @@ def _run(name: str, seed: int) -> Tuple[Pipeline, MessageFuzzer]:
 def test_fuzzed_input_never_breaks_the_engine(name):
     with _Deadline(60.0):
         pipeline, fuzzer = _run(name, seed=sum(map(ord, name)))
-    _check_throttle(pipeline)
+    _check_warning_log(pipeline)
     assert pipeline.published > 10, 'the fuzz never moved the cloud: it tests nothing'
     assert pipeline.estimates_failed == 0  # no input makes a cloud whose estimate overflows
     assert 'non_finite_cloud' not in pipeline.warnings.counts  # the last resort stayed unused
@@ -252,7 +275,8 @@ def test_fuzzed_input_never_breaks_the_engine(name):
 
 def test_far_future_stamp_does_not_hang_the_velocity_grid():
     """A command stamped decades ahead used to cost one loop pass per grid time (a hang)."""
-    engine = MotionPredictor(_config('velocity_stamped_fast', 3))
+    # commands only: the cloud starts at initial_pose (it would wait for odometry otherwise)
+    engine = MotionPredictor(_config('velocity_stamped_fast', 3, initial_pose_from_odom=False))
     engine.handle_command(1.7e9, 0.5, 0.1)
     with _Deadline(5.0):
         started = time.perf_counter()
@@ -264,7 +288,7 @@ def test_far_future_stamp_does_not_hang_the_velocity_grid():
 def test_skipping_idle_grid_times_changes_nothing():
     """Idle gaps skipped at once give the bit-identical cloud of stepping through them."""
     def run(gap_steps):
-        engine = MotionPredictor(_config('velocity_twist', 8))
+        engine = MotionPredictor(_config('velocity_twist', 8, initial_pose_from_odom=False))
         t = 100.0
         for k in range(40):
             t += 0.05 if k % 10 else 3.0  # a pause of 3 s every 10 commands
@@ -308,7 +332,7 @@ def test_a_non_finite_cloud_is_redrawn():
     outcome = engine.handle_odometry(1.1, 0.1, 0.0, 0.0)
     assert outcome.updated and outcome.reset == 'non_finite_cloud'
     assert np.isfinite(engine.particles.poses).all()
-    assert outcome.reset in _WARNINGS
+    assert outcome.reset in WARNING_TEXTS
 
 
 def test_fuzzed_parameter_sets_are_refused_whole_or_taken_exactly():
