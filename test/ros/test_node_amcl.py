@@ -10,6 +10,7 @@ where the differential model spreads it along the heading only.
 
 import math
 
+from lifecycle_msgs.msg import Transition
 import numpy as np
 import pytest
 from ros_harness import NodeProcess, RosClient
@@ -182,3 +183,20 @@ def test_the_differential_model_spreads_a_line_instead(tmp_path):
     variance = ALPHA4 * 0.3 ** 2  # alpha4 (rot1^2 + rot2^2), rot1 = 0 in place
     assert abs(np.var(along) - variance) <= Z * variance * math.sqrt(2.0 / N)
     assert np.max(np.abs(across)) <= 1e-9
+
+
+def test_reconfiguring_keeps_the_mapping_and_reports_it_once(node):
+    """Cleanup and configure again (lifecycle): the mapped values stay, no second report."""
+    ros = RosClient(node_name='amcl', lifecycle=True)
+    try:
+        for transition in (Transition.TRANSITION_DEACTIVATE, Transition.TRANSITION_CLEANUP,
+                           Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+            assert ros.change_state(transition), transition
+        assert ros.get_state() == 'active'
+        assert ros.get_parameters('model', 'num_particles', 'omni.alpha2') == ['omni', N, 0.0]
+    finally:
+        ros.close()
+    assert node.count('configured: omni model') == 2
+    assert node.count('AMCL parameters mapped: ') == 1
+    assert node.count('both AMCL alpha2 and omni.alpha2 are set') == 1
+    assert node.count(r'AMCL parameters ignored \(not motion-model parameters\)') == 1
