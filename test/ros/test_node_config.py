@@ -65,7 +65,8 @@ def test_node_starts_with_every_shipped_file_and_refuses_bad_ones(tmp_path):
     try:
         for name in SHIPPED + ('integer',):
             model = name.split('.')[0] if name in SHIPPED[2:] else 'odometry'
-            assert runs[name].wait_for_output(rf'{model} model, 2000 particles'), \
+            # seven nodes start at once: allow for a loaded machine
+            assert runs[name].wait_for_output(rf'{model} model, 2000 particles', 30.0), \
                 runs[name].output
         client.wait_for_node()
         assert client.get_parameters('update_min_d', 'update_rate') == [1.0, 20.0]
