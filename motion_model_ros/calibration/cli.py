@@ -6,15 +6,18 @@ velocities), velocity commands (``geometry_msgs/Twist`` or ``TwistStamped``) and
 (``geometry_msgs/PoseStamped`` or ``PoseWithCovarianceStamped`` from motion capture,
 ``nav_msgs/Odometry`` from SLAM or a simulator's ground truth, ``geometry_msgs/TransformStamped``)
 from a rosbag2 (sqlite3 or mcap, read with ``rosbags``, no ROS installation needed), or the
-same streams from a CSV file. Fits the odometry model's alpha1..alpha4 and the velocity
-model's alpha1..alpha6 (see :mod:`motion_model_ros.calibration`), prints a report, and writes
-a parameter file for the node, a JSON summary and a calibration plot.
+same streams from a CSV file, or a public log (:mod:`.logs`: a corrected CARMEN log, fitted on
+its keyframe intervals; an MRCLAM robot's commands against its Vicon ground truth). Fits the
+odometry model's alpha1..alpha4 and the velocity model's alpha1..alpha6 (see
+:mod:`motion_model_ros.calibration`), prints a report, and writes a parameter file for the
+node, a JSON summary and a calibration plot.
 Exit status: 0 on success, 2 on bad input (unreadable file, missing topic or column, too few
 usable intervals), with a one-line error on stderr.
 """
 
 import argparse
 import json
+import math
 from pathlib import Path
 import sys
 from typing import List, Optional, Sequence, TextIO
@@ -25,6 +28,8 @@ from ..cli import run_tool
 from ..errors import one_line, ToolError
 from ..params import write_parameter_file
 from .errors import InputError
+from .keyframes import calibrate_keyframes
+from .logs import LOG_FORMATS, read_log
 from .pipeline import calibrate_odometry, calibrate_velocity, CalibrationResult
 from .readers import read_bag, read_csv
 from .report import parameter_values, plot_calibration, result_to_dict
@@ -44,6 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument('--bag', help='rosbag2 directory (sqlite3 or mcap)')
     source.add_argument('--csv', help='CSV file (see the epilog for the columns)')
+    source.add_argument('--log', help='a public log: a corrected CARMEN log (*.log[.gz], '
+                        'odometry model on its keyframe intervals) or an MRCLAM robot '
+                        '(RobotN_Odometry.dat or RobotN_Groundtruth.dat, velocity model)')
+    parser.add_argument('--format', choices=('auto',) + LOG_FORMATS, default='auto',
+                        help='format of --log (default: from its name or first line)')
     parser.add_argument('--odom-topic', default='/odom', help='nav_msgs/Odometry topic')
     parser.add_argument('--reference-topic', default='/ground_truth',
                         help='reference poses: PoseStamped, PoseWithCovarianceStamped, '
@@ -69,16 +79,31 @@ def build_parser() -> argparse.ArgumentParser:
     gates.add_argument('--update-rate', type=float, default=10.0, help='Hz (velocity model)')
     gates.add_argument('--cmd-vel-timeout', type=float, default=0.5, help='s')
     data = parser.add_argument_group('alignment and robustness')
-    data.add_argument('--max-reference-gap', type=float, default=0.5,
-                      help='longest reference gap to interpolate across, s')
-    data.add_argument('--time-offset', default='0',
+    data.add_argument('--max-reference-gap', type=float, default=None,
+                      help='longest reference gap to interpolate across, s (default: 3 median '
+                           'sample periods of the reference, at least 0.5 s)')
+    data.add_argument('--max-odom-jump-distance', type=float, default=1.0,
+                      help="an odometry step longer than this (m) is a reset, as the node's "
+                           'odom_jump.max_distance (default: %(default)s)')
+    data.add_argument('--max-odom-jump-angle', type=float, default=math.pi / 2,
+                      help='an odometry turn larger than this (rad) in one step is a reset, as '
+                           "the node's odom_jump.max_angle (default: pi/2)")
+    data.add_argument('--time-offset', default='auto',
                       help='s added to the control stamps to query the reference, or "auto" '
-                           '(estimate and apply); default 0 (estimate is reported)')
+                           '(estimate; applied under --reference-correction); default auto')
     data.add_argument('--reference-correction', choices=('auto', 'on', 'off'), default='auto',
-                      help="correct the reference's heading offset and lever arm "
-                           '(auto: when significant)')
+                      help="remove the reference's time offset, heading offset and lever arm "
+                           '(auto: each when significant; both models)')
+    data.add_argument('--robot-correction', choices=('auto', 'on', 'off'), default='auto',
+                      help='remove the robot-side errors (odometry translation/rotation scale, '
+                           'velocity scales and offsets) from the control and write them for '
+                           'the node (auto: each when significant)')
     data.add_argument('--correct-scale', action='store_true',
-                      help='also rescale the control by the estimated scale errors')
+                      help='the same as --robot-correction on')
+    data.add_argument('--fit-space', choices=('pose', 'noise'), default='pose',
+                      help='pose: refit the alphas with the reference noise on every interval '
+                           '(normal noise; these alphas are written); noise: the noise-space '
+                           'fit only')
     data.add_argument('--no-robust', action='store_true', help='no outlier component')
     data.add_argument('--max-outlier-fraction', type=float, default=0.05)
     data.add_argument('--ill-conditioned', choices=('drop', 'floor'), default='drop')
@@ -109,8 +134,11 @@ def _settings(args: argparse.Namespace, distribution: str) -> CalibrationSetting
         update_min_a=args.update_min_a, min_translation=args.min_translation,
         fold_reverse=not args.no_fold_reverse, update_rate=args.update_rate,
         cmd_vel_timeout=args.cmd_vel_timeout, max_reference_gap=args.max_reference_gap,
+        max_odom_jump_distance=args.max_odom_jump_distance,
+        max_odom_jump_angle=args.max_odom_jump_angle,
         time_offset=time_offset, reference_correction=args.reference_correction,
-        correct_scale=args.correct_scale, robust=not args.no_robust,
+        correct_scale=args.correct_scale, robot_correction=args.robot_correction,
+        fit_space=args.fit_space, robust=not args.no_robust,
         max_outlier_fraction=args.max_outlier_fraction, ill_conditioned=args.ill_conditioned,
         reference_jitter=args.reference_jitter, folds=args.folds, seed=args.seed).validate()
 
@@ -129,15 +157,18 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
         source = (f'bag {args.bag}: odometry {args.odom_topic}, reference '
                   f'{args.reference_topic}'
                   + (f', commands {args.cmd_topic}' if need_cmd else ''))
+    elif args.log:
+        streams, source = read_log(args.log, args.format, args.model)
     else:
         streams = read_csv(args.csv)
         source = f'CSV {args.csv}'
     velocities = streams.get('twist') if args.velocity_source == 'odom' else streams.get('cmd')
-    if args.csv and args.velocity_source == 'odom':
+    if (args.csv or args.log) and args.velocity_source == 'odom':
         velocities = streams.get('cmd')  # the CSV's v, omega are whatever was measured
     available = []
     for model in models:
-        if model in ('odometry', 'omni') and 'odom' not in streams:
+        if model == 'omni' and 'odom' not in streams or \
+                model == 'odometry' and 'odom' not in streams and 'keyframes' not in streams:
             if args.model != 'both':
                 raise InputError(f'the {model} model needs odometry poses '
                                  '(--odom-topic / odom_x, odom_y, odom_yaw columns)')
@@ -159,7 +190,9 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
     for model in available:
         for distribution in distributions:
             settings = _settings(args, distribution)
-            if model in ('odometry', 'omni'):
+            if model == 'odometry' and 'keyframes' in streams:
+                result = calibrate_keyframes(streams['keyframes'], settings)
+            elif model in ('odometry', 'omni'):
                 result = calibrate_odometry(streams['odom'], streams['reference'], settings,
                                             model=model)
             else:

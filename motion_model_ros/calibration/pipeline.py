@@ -25,8 +25,8 @@ from .se2 import se2_compose, se2_relative, sin_over
 from .settings import CalibrationSettings
 from .streams import (estimate_reference_jitter, interpolate_poses, INTERPOLATION_REASONS,
                       PoseStream, VelocityStream)
-from .systematic import (correct_reference, estimate_systematic_errors, estimate_time_offset,
-                         rest_offsets, RestOffsets, SystematicErrors)
+from .systematic import (correct_reference, Estimate, estimate_systematic_errors,
+                         estimate_time_offset, rest_offsets, RestOffsets, SystematicErrors)
 
 
 @dataclass
@@ -52,6 +52,23 @@ class CalibrationResult:
     timing: Dict[str, float]
     dt: Optional[float] = None
     warnings: List[str] = field(default_factory=list)
+    #: the pose-space fit on every interval (:class:`~.pose.PoseStage`), if run
+    pose: Optional[object] = None
+    #: robot-side corrections applied to the control and written for the node (factors for
+    #: scales), and their estimates (scales as deviations from 1)
+    robot_corrections: Dict[str, float] = field(default_factory=dict)
+    robot_estimates: Dict[str, Estimate] = field(default_factory=dict)
+    #: settings derived from the data, and how (printed in the report)
+    derived: Dict[str, str] = field(default_factory=dict)
+    #: the intervals were a keyframe log's (:func:`.keyframes.calibrate_keyframes`)
+    keyframes: bool = False
+
+    @property
+    def alphas(self) -> np.ndarray:
+        """Return the alphas to use: the pose-space fit's if run, else the noise-space fit's."""
+        if self.pose is not None:
+            return np.asarray(self.pose.fit.alphas)
+        return np.asarray(self.fit.alphas_object().as_tuple())
 
     def summary(self) -> str:
         """Return a human-readable report (see :func:`format_report`)."""
@@ -97,6 +114,7 @@ def _apply_corrections(reference: PoseStream, corrections: Dict[str, float]) -> 
 def _finish(model: str, problem: NoiseProblem, kinds: np.ndarray, settings: CalibrationSettings,
             drops: 'Counter[str]', **fields_: Any) -> CalibrationResult:
     timing = fields_.pop('timing')
+    hints: Dict[str, str] = fields_.pop('hints', {})
     began = time.perf_counter()
     impossible = problem.impossible()
     if np.any(impossible):
@@ -104,9 +122,12 @@ def _finish(model: str, problem: NoiseProblem, kinds: np.ndarray, settings: Cali
         problem = problem.subset(~impossible)
         kinds = kinds[~impossible]
     if len(problem) < 3 * problem.n_alphas:
+        causes = [f'{reason} ({count}): {hints[reason]}'
+                  for reason, count in drops.most_common() if reason in hints]
         raise CalibrationError(f'only {len(problem)} usable intervals for the {model} model '
                                f'(dropped: {dict(drops)}); need at least '
-                               f'{3 * problem.n_alphas}')
+                               f'{3 * problem.n_alphas}'
+                               + ('. ' + '; '.join(causes) if causes else ''))
     fit = fit_alphas(problem, settings.distribution, robust=settings.robust,
                      max_outlier_fraction=settings.max_outlier_fraction)
     timing['fit'] = time.perf_counter() - began
@@ -140,6 +161,81 @@ def _finish(model: str, problem: NoiseProblem, kinds: np.ndarray, settings: Cali
         dt=problem.dt, **fields_)
 
 
+def _drop_hints(settings: CalibrationSettings, reference: PoseStream, control_stamps: np.ndarray,
+                jitter: float, odom: Optional[PoseStream] = None) -> Dict[str, str]:
+    """Say, for each reason an interval can be dropped, which flag or data property caused it."""
+    steps = np.diff(reference.stamps)
+    period = float(np.median(steps)) if steps.size else math.nan
+    longest = float(np.max(steps)) if steps.size else math.nan
+    hints = {
+        'reference_gap': f'raise --max-reference-gap (now {settings.max_reference_gap:g} s; the '
+                         f"reference's median sample period is {period:.3g} s, its longest gap "
+                         f'{longest:.3g} s)',
+        'outside_reference': f'the reference covers {reference.stamps[0]:.3f} to '
+                             f'{reference.stamps[-1]:.3f} s, the control {control_stamps[0]:.3f} '
+                             f'to {control_stamps[-1]:.3f} s: another clock? (--time-offset)',
+        'ill_conditioned': f'the reference moved less than 10 sqrt(2) times its jitter '
+                           f'({jitter * 1000:.3g} mm, estimated): --ill-conditioned floor or '
+                           '--reference-jitter',
+        'standing_still': 'no command in force over the interval (the node does not update)',
+        'impossible_under_model': 'an error whose variance is 0 for every alpha',
+    }
+    if odom is not None and len(odom) > 1:
+        step = se2_relative(odom.poses[:-1], odom.poses[1:])
+        hints['odometry_jump'] = (
+            f'raise --max-odom-jump-distance / --max-odom-jump-angle (now '
+            f'{settings.max_odom_jump_distance:g} m / {settings.max_odom_jump_angle:.3g} rad; the '
+            f'largest step is {float(np.max(np.hypot(step[:, 0], step[:, 1]))):.3g} m, '
+            f'{float(np.max(np.abs(step[:, 2]))):.3g} rad); an odometry that restarts at '
+            'every keyframe (a corrected CARMEN log) is read with --log')
+    return hints
+
+
+def _robot_mode(settings: CalibrationSettings) -> str:
+    return 'on' if settings.correct_scale else settings.robot_correction
+
+
+def _odometry_robot_corrections(systematic: SystematicErrors, settings: CalibrationSettings
+                                ) -> Tuple[Dict[str, Estimate], Dict[str, float]]:
+    """Return the odometry's scale estimates and the factors to apply (``robot_correction``)."""
+    from .robot import decide
+    estimates = {'translation_scale': systematic.translation_scale,
+                 'rotation_scale': systematic.rotation_scale}
+    return estimates, decide(estimates, _robot_mode(settings))
+
+
+#: An estimated time offset is applied (``time_offset=None``) when the correlation peak is at
+#: least this high and the offset exceeds two control periods and 20 ms.
+TIME_OFFSET_MIN_CORRELATION = 0.3
+
+
+def _auto_time_offset(estimate: Tuple[float, float], period: float,
+                      settings: CalibrationSettings) -> float:
+    """Return the estimated time offset if significant and corrections are allowed, else 0."""
+    tau, correlation = estimate
+    if settings.reference_correction == 'off' or not np.isfinite(tau):
+        return 0.0
+    if settings.reference_correction == 'on':
+        return float(tau)
+    significant = correlation >= TIME_OFFSET_MIN_CORRELATION and \
+        abs(tau) > max(2.0 * period, 0.02)
+    return float(tau) if significant else 0.0
+
+
+def _pose_stage(result: CalibrationResult, problem, kinds: np.ndarray, subset: np.ndarray,
+                drops: Dict[str, int], settings: CalibrationSettings) -> None:
+    """Run the pose-space fit on every interval with a reference (see ``fit_space``)."""
+    from .pose import pose_stage
+    began = time.perf_counter()
+    excluded = {k: v for k, v in drops.items() if k in INTERPOLATION_REASONS.values()}
+    result.pose = pose_stage(problem, kinds, subset, excluded, starts=[result.fit.alphas],
+                             robust=settings.robust,
+                             max_outlier_fraction=settings.max_outlier_fraction,
+                             folds=settings.folds, block_length=settings.block_length,
+                             seed=settings.seed, levels=settings.levels)
+    result.timing['pose_space'] = time.perf_counter() - began
+
+
 def _time_offset_warning(result: CalibrationResult, period: float) -> None:
     tau, correlation = result.time_offset_estimate
     applied = result.corrections.get('time_offset', 0.0)
@@ -169,6 +265,7 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
     if model not in ('odometry', 'omni'):
         raise CalibrationError(f"model must be 'odometry' or 'omni', got {model!r}")
     settings = (settings or CalibrationSettings()).validate()
+    settings, gap_text = settings.with_reference_gap(reference.stamps)
     timing: Dict[str, float] = {}
     began = time.perf_counter()
     notes = {f'odometry_{k}': v for k, v in odom.notes.items()}
@@ -182,7 +279,7 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
                                         odom_velocity, reference)
     tau = settings.time_offset
     if tau is None:
-        tau = tau_estimate[0] if np.isfinite(tau_estimate[0]) else 0.0
+        tau = _auto_time_offset(tau_estimate, float(np.median(np.diff(odom.stamps))), settings)
     jitter = settings.reference_jitter
     if jitter is None:
         still = np.flatnonzero(np.all(odom_delta == 0.0, axis=1))
@@ -200,9 +297,13 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
     if jumps:
         drops['odometry_jump'] = jumps
     if first.size == 0:
+        jumped = '' if not jumps else (
+            f'; {jumps} steps were odometry jumps, each a restart of the gates: '
+            + _drop_hints(settings, reference, odom.stamps, 0.0, odom)['odometry_jump'])
         raise CalibrationError('the odometry never passed the update gates '
-                               f'(update_min_d={settings.update_min_d} m, '
-                               f'update_min_a={settings.update_min_a} rad): no intervals')
+                               f'(--update-min-d {settings.update_min_d} m, '
+                               f'--update-min-a {settings.update_min_a} rad): no intervals'
+                               + jumped)
     t0, t1 = odom.stamps[first], odom.stamps[last]
 
     def intervals(ref: PoseStream) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -230,15 +331,11 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
     else:
         x_prev, x_t = x_prev[ok], x_t[ok]
     corrections['time_offset'] = float(tau)
-    if settings.correct_scale:
-        k_t = 1.0 + systematic.translation_scale.value
-        k_r = 1.0 + (systematic.rotation_scale.value
-                     if np.isfinite(systematic.rotation_scale.value) else 0.0)
-        scaled = control_delta * np.array([k_t, k_t, k_r])
-        u = np.stack([u[:, 0], se2_compose(u[:, 0], scaled)], axis=1)
-        corrections['translation_scale'] = k_t
-        corrections['rotation_scale'] = k_r
-        control_delta = scaled
+    robot_estimates, robot = _odometry_robot_corrections(systematic, settings)
+    if robot:
+        from .robot import apply_odometry_corrections
+        control_delta = apply_odometry_corrections(control_delta, robot)
+        u = np.stack([u[:, 0], se2_compose(u[:, 0], control_delta)], axis=1)
     reference_delta = se2_relative(x_prev, x_t)
     rest = rest_offsets(control_delta, reference_delta, duration,
                         _still(control_delta, duration, settings, 0.0),
@@ -270,8 +367,23 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
     result = _finish(model, problem, kinds, settings, drops, intervals_cut=int(first.size),
                      notes=notes, systematic=systematic, systematic_after=systematic_after,
                      corrections=corrections, time_offset_estimate=tau_estimate,
-                     reference_jitter=float(jitter), rest=rest, timing=timing)
+                     reference_jitter=float(jitter), rest=rest, timing=timing,
+                     hints=_drop_hints(settings, reference, odom.stamps, jitter, odom))
+    result.derived['max_reference_gap'] = gap_text
     _time_offset_warning(result, float(np.median(odom_dt)))
+    result.robot_corrections, result.robot_estimates = robot, robot_estimates
+    # the omni model's density is over poses already (a rotation from its errors): its fit
+    # is the pose-space fit, no second stage
+    if settings.fit_space == 'pose' and result.fit.distribution == 'normal' and \
+            model == 'odometry':
+        from .judge import odometry_kinds
+        from .pose import odometry_pose_problem
+        judge_kinds = odometry_kinds(u, duration, settings.still_speed, settings.still_turn_rate,
+                                     settings.turn_radius)
+        subset = ~ill if settings.ill_conditioned == 'drop' else np.ones(ill.shape, bool)
+        _pose_stage(result, odometry_pose_problem(u, x_prev, x_t, settings.min_translation,
+                                                  settings.fold_reverse),
+                    judge_kinds, subset, drops, settings)
     return result
 
 
@@ -298,6 +410,7 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
     not fitted; they measure the reference's motion at rest.
     """
     settings = (settings or CalibrationSettings()).validate()
+    settings, gap_text = settings.with_reference_gap(reference.stamps)
     timing: Dict[str, float] = {}
     began = time.perf_counter()
     notes = {f'velocity_{k}': v for k, v in commands.notes.items()}
@@ -308,7 +421,8 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
                                         hold=True)
     tau = settings.time_offset
     if tau is None:
-        tau = tau_estimate[0] if np.isfinite(tau_estimate[0]) else 0.0
+        period = float(np.median(np.diff(commands.stamps))) if len(commands) > 1 else 0.0
+        tau = _auto_time_offset(tau_estimate, period, settings)
     grid = velocity_grid_intervals(commands, settings.update_rate, settings.cmd_vel_timeout,
                                    until=min(reference.stamps[-1] - tau,
                                              commands.stamps[-1] + settings.cmd_vel_timeout))
@@ -347,9 +461,9 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
     control_delta = np.stack([chord * np.cos(half), chord * np.sin(half), w * dt], axis=1)
     systematic = estimate_systematic_errors(control_delta[moving],
                                             se2_relative(x_prev[moving], x_t[moving]))
-    # commands predict the motion poorly (latency, scale): their lever arm and heading offset
-    # estimates are confounded, so 'auto' only reports them
-    corrections = _decide_corrections(systematic, settings, measured_control=False)
+    # estimated after the time alignment and with the scale errors in the model, so that
+    # latency and scale do not pass for a lever arm or a heading offset
+    corrections = _decide_corrections(systematic, settings)
     systematic_after = None
     if corrections:
         reference = _apply_corrections(reference, corrections)
@@ -365,14 +479,12 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
     pieces = grid.piece_controls[moving]
     weights = np.square(grid.piece_durations[moving] / dt)
     mean = grid.mean_control[moving]
-    if settings.correct_scale:
-        k_t = 1.0 + systematic.translation_scale.value
-        k_r = 1.0 + (systematic.rotation_scale.value
-                     if np.isfinite(systematic.rotation_scale.value) else 0.0)
-        factor = np.array([k_t, k_r])
-        pieces, mean = pieces * factor, mean * factor
-        corrections['translation_scale'] = k_t
-        corrections['rotation_scale'] = k_r
+    from .robot import apply_velocity_corrections, decide, estimate_velocity_corrections
+    robot_estimates = estimate_velocity_corrections(mean, reference_delta[moving], dt)
+    robot = decide(robot_estimates, _robot_mode(settings))
+    if robot:
+        pieces = apply_velocity_corrections(pieces, robot)
+        mean = np.sum(pieces * grid.piece_durations[moving][..., None], axis=1) / dt
     notes['multi_piece_intervals'] = int(np.count_nonzero(
         np.count_nonzero(grid.piece_durations[moving], axis=1) > 1))
     problem = velocity_problem(mean, dt, x_prev[moving], x_t[moving], piece_controls=pieces,
@@ -392,6 +504,25 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
                      intervals_cut=int(np.count_nonzero(grid.moving)), notes=notes,
                      systematic=systematic, systematic_after=systematic_after,
                      corrections=corrections, time_offset_estimate=tau_estimate,
-                     reference_jitter=float(jitter), rest=rest, timing=timing)
+                     reference_jitter=float(jitter), rest=rest, timing=timing,
+                     hints=_drop_hints(settings, reference, commands.stamps, jitter))
+    result.derived['max_reference_gap'] = gap_text
     _time_offset_warning(result, dt)
+    result.robot_corrections, result.robot_estimates = robot, robot_estimates
+    if settings.fit_space == 'pose' and result.fit.distribution == 'normal':
+        from .judge import velocity_kinds
+        from .pose import velocity_pose_problem
+        all_pieces = grid.piece_controls[ok]
+        if robot:
+            all_pieces = np.where(grid.piece_durations[ok][..., None] > 0.0,
+                                  apply_velocity_corrections(all_pieces, robot), 0.0)
+        judge_kinds = velocity_kinds(all_pieces, grid.piece_durations[ok], dt,
+                                     settings.still_speed, settings.still_turn_rate,
+                                     settings.turn_radius)
+        subset = grid.moving[ok].copy()
+        if settings.ill_conditioned == 'drop':
+            subset[np.flatnonzero(subset)[ill]] = False
+        _pose_stage(result, velocity_pose_problem(all_pieces, grid.piece_durations[ok], dt,
+                                                  x_prev[ok], x_t[ok]),
+                    judge_kinds, subset, drops, settings)
     return result

@@ -41,7 +41,12 @@ def format_report(result: CalibrationResult) -> str:
     s = result.settings
     fit = result.fit
     lines = [f'== {result.model} model, {fit.distribution} noise ==']
-    if result.model == 'odometry':
+    if result.keyframes:
+        lines.append(f"intervals: the log's keyframe intervals (every one), "
+                     f'min_translation={s.min_translation} m, fold_reverse={s.fold_reverse}; '
+                     "these alphas suit updates of the keyframes' size (the noise is not "
+                     'rate-invariant)')
+    elif result.model == 'odometry':
         lines.append(f'intervals cut like the node: update_min_d={s.update_min_d} m, '
                      f'update_min_a={s.update_min_a} rad, min_translation={s.min_translation}'
                      f' m, fold_reverse={s.fold_reverse}; these alphas suit the node only '
@@ -105,6 +110,11 @@ def format_report(result: CalibrationResult) -> str:
             lines.append(f'  {kind:9s} {count:6d}  ' + '  '.join(cells))
     lines += _systematic_text(result)
     lines.append(f'  reference jitter: {result.reference_jitter * 1000:.3f} mm')
+    for name, how in result.derived.items():
+        lines.append(f'  {name}: {how}')
+    if result.pose is not None:
+        from .pose import format_pose_stage
+        lines.extend(format_pose_stage(result.pose, ALPHA_UNITS[result.model]))
     for warning in result.warnings:
         lines.append(f'warning: {warning}')
     return '\n'.join(lines)
@@ -143,6 +153,17 @@ def _systematic_text(result: CalibrationResult) -> List[str]:
             if found.lever_arm_x.estimated else 'none'
         lines.append(f'  lever arm (m):         {lever}'
                      + ('  SIGNIFICANT' if found.lever_arm_significant else ''))
+    if result.model == 'velocity':  # the odometry's are the scales above
+        for name, estimate in result.robot_estimates.items():
+            label = f'{name} - 1' if name.endswith('scale') else name
+            none = 'not identified (the commands spread too little to tell it from the scale)' \
+                if name.endswith('offset') else 'none'
+            lines.append(f'  robot side, {label}: '
+                         + _flagged(estimate, estimate.significant, none))
+    if result.robot_corrections:
+        lines.append('  robot side, removed from the control and written for the node: '
+                     + ', '.join(f'{result.model}.{name} {value:.5g}'
+                                 for name, value in sorted(result.robot_corrections.items())))
     applied = {k: v for k, v in result.corrections.items() if k != 'time_offset'}
     if applied:
         lines.append('  corrected before the fit: ' + ', '.join(
@@ -177,7 +198,10 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
     Return the node parameters a calibration sets, and the comments that go with them.
 
     ``model``, ``odometry.alpha1..4``, ``velocity.alpha1..6``, ``omni.alpha1..5`` for the
-    models in ``results``;
+    models in ``results`` (the pose-space fit's alphas if it ran), and the robot-side
+    corrections that were applied
+    (``odometry.translation_scale``, ``odometry.rotation_scale``, ``velocity.v_scale``,
+    ``velocity.v_offset``, ``velocity.omega_scale``, ``velocity.omega_offset``);
     ``model`` defaults to the first result's. The interval settings the alphas belong to are
     in the comments, or with ``write_settings`` also parameters (``update_min_d``,
     ``update_min_a``, ``update_rate``, ``cmd_vel_timeout``, ``odometry.min_translation``,
@@ -199,6 +223,12 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
                             f'{result.intervals_used} intervals.')
             settings.update({'update_min_d': float(s.update_min_d),
                              'update_min_a': float(s.update_min_a)})
+        elif result.model == 'odometry' and result.keyframes:
+            comments.append(f'odometry: {result.fit.distribution} noise, on the keyframe '
+                            f'intervals of a SLAM log ({result.intervals_used}); choose '
+                            "update_min_d / update_min_a near the keyframes' spacing.")
+            extra['odometry'] = {'odometry.min_translation': float(s.min_translation),
+                                 'odometry.fold_reverse': bool(s.fold_reverse)}
         elif result.model == 'odometry':
             comments.append(f'odometry: {result.fit.distribution} noise, intervals cut with '
                             f'update_min_d={s.update_min_d}, update_min_a={s.update_min_a}, '
@@ -223,8 +253,13 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
         chosen = next((r for r in results if r.model == model), results[0])
         values['noise.distribution'] = chosen.fit.distribution
     for result in results:
-        for j, value in enumerate(result.fit.alphas_object().as_tuple()):
+        for j, value in enumerate(result.alphas):
             values[f'{result.model}.alpha{j + 1}'] = float(value)
+        # robot-side corrections the node applies to its input (:mod:`.robot`); the omni
+        # model reads the same odometry, whose corrections are odometry.*
+        prefix = 'velocity' if result.model == 'velocity' else 'odometry'
+        for name, value in sorted(result.robot_corrections.items()):
+            values[f'{prefix}.{name}'] = float(value)
         if write_settings:
             values.update(extra[result.model])
     return values, comments
@@ -242,6 +277,16 @@ def parameter_yaml(results: Sequence[CalibrationResult], model: Optional[str] = 
     values, comments = parameter_values(results, model, write_settings, source,
                                         velocity_source)
     return parameter_file_text(values, comments=comments)
+
+
+def _judgement_dict(judged: Any, finite: Any) -> Dict[str, Any]:
+    """Return a pose-space judgement's coverage and mean log density as plain values."""
+    coverage = {kind: {str(level): {'fraction': finite(value[0]), 'intervals': value[1]}
+                       for level, value in levels.items()}
+                for kind, levels in judged.coverage.items()}
+    return {'coverage': coverage,
+            'mean_log_density': {kind: finite(value)
+                                 for kind, value in judged.mean_log_density.items()}}
 
 
 def result_to_dict(result: CalibrationResult) -> Dict[str, Any]:
@@ -283,7 +328,30 @@ def result_to_dict(result: CalibrationResult) -> Dict[str, Any]:
                                     'lever_arm_x', 'lever_arm_y')},
         'warnings': result.warnings,
         'settings': dict(vars(result.settings)),
+        'written_alphas': [float(a) for a in result.alphas],
+        'robot_corrections': result.robot_corrections,
+        'robot_estimates': {name: {'value': finite(e.value), 'stderr': finite(e.stderr)}
+                            for name, e in result.robot_estimates.items()},
     }
+    stage = result.pose
+    if stage is not None:
+        summary['pose_space'] = {
+            'alphas': [float(a) for a in stage.fit.alphas],
+            'se_log': [finite(x) for x in stage.fit.se_log],
+            'reference_noise': {'position': stage.fit.noise.position,
+                                'heading': stage.fit.noise.heading,
+                                'method': stage.fit.noise.method},
+            'outlier_fraction': stage.fit.outlier_fraction,
+            'intervals': stage.fit.n_intervals,
+            'excluded': stage.excluded,
+            'heldout': {name: _judgement_dict(judged, finite)
+                        for name, judged in (('fitted', stage.heldout), ('nav2', stage.nav2),
+                                             ('subset', stage.subset))},
+        }
+        if stage.heavy_tails is not None:
+            summary['pose_space']['heavy_tails'] = {
+                'dof': finite(stage.heavy_tails.dof), 'scale': finite(stage.heavy_tails.scale),
+                **_judgement_dict(stage.heavy_tails, finite)}
     if held is not None:
         summary['heldout'] = {
             'folds': held.folds,

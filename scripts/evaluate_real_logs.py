@@ -1,0 +1,242 @@
+#!/usr/bin/env python3
+"""
+Evaluate the calibration on the shared real logs with a temporal split; print Markdown tables.
+
+For each dataset (three corrected CARMEN logs: odometry model on the keyframe intervals; MRCLAM
+dataset 6, robots 1 and 2: velocity model on the commanded velocities against Vicon) the
+calibration runs with ``motion_model_calibrate``'s defaults (normal noise) on the first half of
+the recording, and the fitted alphas are judged on **every** interval of the second half
+(standing still and turning in place included; only intervals without a reference are left
+out, counted) in pose space, against Nav2's defaults (every alpha 0.2), with the model convolved
+with the reference noise (estimated on the first half, see
+:mod:`motion_model_ros.calibration_evaluation`) and, for comparison, with the model alone.
+
+Usage (from the repository; the data is read from ``../shared/data`` or ``--data``)::
+
+    PYTHONPATH=$PWD python3 scripts/evaluate_real_logs.py [--data DIR] [--only NAME]
+"""
+
+import argparse
+import math
+import os
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+
+from motion_model_ros import calibration as cal
+from motion_model_ros.calibration import judge as ev
+from motion_model_ros.calibration import robot
+from motion_model_ros.calibration.keyframes import calibrate_keyframes, correct_poses
+from motion_model_ros.calibration.logs import read_carmen, read_mrclam
+from motion_model_ros.calibration.pose import odometry_pose_problem, velocity_pose_problem
+from motion_model_ros.calibration.streams import INTERPOLATION_REASONS
+
+DATASETS = (
+    ('ACES', 'carmen', 'carmen_corrected/aces-corrected.log.gz'),
+    ('CSAIL', 'carmen', 'carmen_corrected/csail-corrected.log.gz'),
+    ('Freiburg 079', 'carmen', 'carmen_corrected/freiburg-079-corrected.log.gz'),
+    ('MRCLAM robot 1', 'mrclam', 'utias_mrclam_dataset6/Robot1_Odometry.dat'),
+    ('MRCLAM robot 2', 'mrclam', 'utias_mrclam_dataset6/Robot2_Odometry.dat'),
+)
+NAV2 = cal.NAV2_DEFAULT_ALPHA
+
+
+def _corrected(poses, corrections):
+    lever = (corrections.get('lever_arm_x', 0.0), corrections.get('lever_arm_y', 0.0))
+    return correct_poses(poses, corrections.get('heading_offset', 0.0), lever)
+
+
+def _outcome(result, problem, kinds, subset, excluded, fit_total, total) -> dict:
+    """Judge a held-out pose-space problem with the fit's alphas and reference noise."""
+    alphas = result.alphas
+    nav2 = np.full(alphas.shape, NAV2)
+    if result.pose is not None:
+        noise = result.pose.fit.noise
+    else:  # a noise-space fit: estimate the noise with its alphas fixed
+        noise = ev.ReferenceNoise(0.0, 0.0, 'none')
+    judged = {}
+    for name, values in (('fitted', alphas), ('nav2', nav2)):
+        judged[name] = {
+            'alone': ev.judge(problem.observed, problem.mean, problem.covariance(values, None),
+                              kinds, None),
+            'convolved': ev.judge(problem.observed, problem.mean,
+                                  problem.covariance(values, noise), kinds, None)}
+    return dict(result=result, noise=noise, excluded=excluded, judged=len(problem), total=total,
+                fit_total=fit_total, fitted=judged['fitted'], nav2=judged['nav2'],
+                subset=ev.judge(problem.observed, problem.mean,
+                                problem.covariance(alphas, noise), kinds, None, mask=subset))
+
+
+def evaluate_carmen(path: Path, settings: cal.CalibrationSettings) -> dict:
+    """Fit on the first half of the keyframe intervals, judge the second half."""
+    log = read_carmen(path)
+    half = len(log) // 2
+    fit_part, judge_part = log.subset(np.arange(half)), log.subset(np.arange(half, len(log)))
+    result = calibrate_keyframes(fit_part, settings)
+    u = np.stack([judge_part.odom_start, judge_part.odom_end], axis=1)
+    if result.robot_corrections:  # the node scales its odometry input as the fit did
+        delta = robot.apply_odometry_corrections(cal.se2_relative(u[:, 0], u[:, 1]),
+                                                 result.robot_corrections)
+        u = np.stack([u[:, 0], cal.se2_compose(u[:, 0], delta)], axis=1)
+    problem = odometry_pose_problem(u, _corrected(judge_part.reference_start, result.corrections),
+                                    _corrected(judge_part.reference_end, result.corrections),
+                                    settings.min_translation, settings.fold_reverse)
+    durations = np.where(judge_part.durations > 0, judge_part.durations, 1.0)
+    kinds = ev.odometry_kinds(u, durations, settings.still_speed, settings.still_turn_rate,
+                              settings.turn_radius)
+    subset = np.ones(len(judge_part), bool)  # a keyframe log uses every interval
+    return _outcome(result, problem, kinds, subset, {}, len(fit_part), len(judge_part))
+
+
+def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings) -> dict:
+    """Fit on the first half of the overlap of commands and Vicon, judge the second half."""
+    commands, reference, _ = read_mrclam(path)
+    begin = max(commands.stamps[0], reference.stamps[0])
+    end = min(commands.stamps[-1], reference.stamps[-1])
+    middle = 0.5 * (begin + end)
+    first = commands.stamps < middle
+    early = reference.stamps < middle + 1.0
+    result = cal.calibrate_velocity(
+        cal.VelocityStream(commands.stamps[first], commands.velocities[first]),
+        cal.PoseStream(reference.stamps[early], reference.poses[early]), settings)
+    dt = 1.0 / settings.update_rate
+    keep = commands.stamps >= middle
+    part = cal.VelocityStream(commands.stamps[keep], commands.velocities[keep])
+    corrections = result.corrections
+    tau = corrections.get('time_offset', 0.0)
+    grid = cal.velocity_grid_intervals(part, settings.update_rate, settings.cmd_vel_timeout,
+                                       until=min(end + 1.0, reference.stamps[-1] - tau))
+    corrected = cal.PoseStream(reference.stamps, _corrected(reference.poses, corrections))
+    gap = result.settings.max_reference_gap  # as the fit derived it
+    x_prev, code0 = cal.interpolate_poses(corrected, grid.start + tau, gap)
+    x_t, code1 = cal.interpolate_poses(corrected, grid.end + tau, gap)
+    code = np.maximum(code0, code1)
+    ok = code == 0
+    excluded = {INTERPOLATION_REASONS[c]: int(np.count_nonzero(code == c))
+                for c in INTERPOLATION_REASONS if np.any(code == c)}
+    pieces, durations = grid.piece_controls[ok], grid.piece_durations[ok]
+    if result.robot_corrections:  # the node corrects its commands as the fit did
+        pieces = np.where(durations[..., None] > 0.0,
+                          robot.apply_velocity_corrections(pieces, result.robot_corrections),
+                          0.0)
+    problem = velocity_pose_problem(pieces, durations, dt, x_prev[ok], x_t[ok])
+    kinds = ev.velocity_kinds(pieces, durations, dt, settings.still_speed,
+                              settings.still_turn_rate, settings.turn_radius)
+    # the noise-space fit's own filter on the held-out half: moving, well-conditioned
+    observed = problem.observed
+    chord = np.hypot(observed[:, 0], observed[:, 1])
+    subset = grid.moving[ok] & ~((chord > 0) &
+                                 (chord < 10.0 * math.sqrt(2.0) * result.reference_jitter))
+    return _outcome(result, problem, kinds, subset, excluded, result.intervals_cut +
+                    result.dropped.get('standing_still', 0), code.size)
+
+
+def _percent(value: float) -> str:
+    return 'n/a' if not math.isfinite(value) else f'{100 * value:.0f}'
+
+
+def _cells(judgement: ev.Judgement, kind: str) -> str:
+    return '/'.join(_percent(judgement.coverage[kind][level][0]) for level in ev.JUDGE_LEVELS)
+
+
+def print_tables(name: str, model: str, outcome: dict, out) -> None:
+    """Print one dataset's Markdown rows (one per kind)."""
+    result = outcome['result']
+    dropped = ', '.join(f'{k} {v}' for k, v in sorted(result.dropped.items())) or 'none'
+    print(f'\n### {name} ({model} model)\n', file=out)
+    print(f'- fit (first half): {result.intervals_used} of {outcome["fit_total"]} intervals '
+          f'used by the noise-space fit ({result.intervals_cut} with motion; dropped: '
+          f'{dropped}); written alphas ' + ', '.join(f'{a:.3g}' for a in result.alphas)
+          + (f' (pose-space fit on {result.pose.fit.n_intervals} intervals)'
+             if result.pose is not None else ''), file=out)
+    applied = {k: v for k, v in result.corrections.items() if v}
+    print('- reference corrections applied: '
+          + (', '.join(f'{k} {v:.4g}' for k, v in applied.items()) or 'none')
+          + '; robot-side (written for the node): '
+          + (', '.join(f'{k} {v:.4g}' for k, v in result.robot_corrections.items()) or 'none'),
+          file=out)
+    print(f'- reference noise: {outcome["noise"]}; judged {outcome["judged"]} of '
+          f'{outcome["total"]} held-out intervals (excluded: '
+          + (', '.join(f'{k} {v}' for k, v in outcome['excluded'].items()) or 'none') + ')',
+          file=out)
+    print('\n| kind | n | coverage 50/90/99 % fitted (model alone) | Nav2 (alone) | '
+          'fit\'s subset: n, fitted | log-lik. fitted vs Nav2 (alone) |', file=out)
+    print('|---|---|---|---|---|---|', file=out)
+    fitted, nav2, subset = outcome['fitted'], outcome['nav2'], outcome['subset']
+    for kind in ev.JUDGE_KINDS + ('all',):
+        count = fitted['convolved'].coverage[kind][0.5][1]
+        if count == 0:
+            continue
+        sub_n = subset.coverage[kind][0.5][1]
+        print(f'| {kind} | {count} | {_cells(fitted["convolved"], kind)} '
+              f'({_cells(fitted["alone"], kind)}) | {_cells(nav2["convolved"], kind)} '
+              f'({_cells(nav2["alone"], kind)}) | {sub_n}: '
+              f'{_cells(subset, kind) if sub_n else "n/a"} | '
+              f'{fitted["convolved"].mean_log_density[kind]:.2f} vs '
+              f'{nav2["convolved"].mean_log_density[kind]:.2f} '
+              f'({fitted["alone"].mean_log_density[kind]:.3g} vs '
+              f'{nav2["alone"].mean_log_density[kind]:.3g}) |', file=out)
+
+
+def summary_rows(name: str, model: str, outcome: dict) -> list:
+    """Return the README table's rows of one dataset (kinds with intervals)."""
+    result, noise = outcome['result'], outcome['noise']
+    fitted, nav2 = outcome['fitted']['convolved'], outcome['nav2']['convolved']
+    used = result.pose.fit.n_intervals if result.pose is not None else result.intervals_used
+    head = [f'{name} ({model})', f'{used}/{outcome["fit_total"]}',
+            f'{noise.position * 1000:.3g} mm, {noise.heading * 1000:.2g} mrad']
+    rows = []
+    for kind in ev.JUDGE_KINDS:
+        count = fitted.coverage[kind][0.5][1]
+        if count < 5:  # a kind with a handful of intervals has no coverage worth a row
+            continue
+        cells = head if not rows else ['', '', '']
+        rows.append('| ' + ' | '.join(cells + [
+            f'{kind} ({count})', _cells(fitted, kind), _cells(nav2, kind),
+            f'{fitted.mean_log_density[kind]:.2f} / {nav2.mean_log_density[kind]:.2f}']) + ' |')
+    return rows
+
+
+def main(argv=None) -> int:
+    """Run the evaluation; return the exit status."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    default = Path(os.environ.get('MOTION_MODEL_SHARED_DATA',
+                                  Path(__file__).resolve().parents[1].parent / 'shared' / 'data'))
+    parser.add_argument('--data', type=Path, default=default, help='the shared data folder')
+    parser.add_argument('--only', help='evaluate the datasets whose name contains this')
+    parser.add_argument('--summary', action='store_true',
+                        help="also print the README's table (one row per dataset and kind)")
+    args = parser.parse_args(argv)
+    settings = cal.CalibrationSettings()  # motion_model_calibrate's defaults, normal noise
+    print('Temporal split: fit on the first half, judge every interval of the second half. '
+          'Coverage in % of the 50/90/99 % regions, convolved with the reference noise '
+          '(model alone in brackets); log-likelihood: mean log density of the relative '
+          'motion, log 1/(m^2 rad).')
+    summary = ['| dataset (model) | used | reference noise | kind (n) | fitted 50/90/99 | '
+               'Nav2 50/90/99 | log-lik. fitted / Nav2 |', '|---|---|---|---|---|---|---|']
+    for name, kind, relative in DATASETS:
+        if args.only and args.only.lower() not in name.lower():
+            continue
+        path = args.data / relative
+        if not path.is_file():
+            print(f'\n### {name}: {path} not found', file=sys.stdout)
+            continue
+        began = time.perf_counter()
+        try:
+            outcome = (evaluate_carmen if kind == 'carmen' else evaluate_mrclam)(path, settings)
+        except cal.CalibrationError as exc:
+            print(f'\n### {name}\n\ncalibration failed: {exc}')
+            continue
+        model = 'odometry' if kind == 'carmen' else 'velocity'
+        print_tables(name, model, outcome, sys.stdout)
+        summary += summary_rows(name, model, outcome)
+        print(f'\n({time.perf_counter() - began:.1f} s)')
+    if args.summary:
+        print('\n' + '\n'.join(summary))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
