@@ -167,8 +167,8 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
         velocities = streams.get('cmd')  # the CSV's v, omega are whatever was measured
     available = []
     for model in models:
-        if model == 'omni' and 'odom' not in streams or \
-                model == 'odometry' and 'odom' not in streams and 'keyframes' not in streams:
+        if 'odom' not in streams and (model == 'omni' or (model == 'odometry'
+                                                          and 'keyframes' not in streams)):
             if args.model != 'both':
                 raise InputError(f'the {model} model needs odometry poses '
                                  '(--odom-topic / odom_x, odom_y, odom_yaw columns)')
