@@ -9,7 +9,7 @@ import pytest
 from motion_model_ros import params
 from motion_model_ros.calibration import cli as calibration_cli
 from motion_model_ros.calibration.readers import CSV_COLUMNS
-from motion_model_ros.core.alphas import OdometryAlphas, VelocityAlphas
+from motion_model_ros.core.alphas import OdometryAlphas, OmniAlphas, VelocityAlphas
 from motion_model_ros.engine import PredictorConfig
 
 yaml = pytest.importorskip('yaml')
@@ -26,7 +26,8 @@ def bag(tmp_path_factory):
 
 
 ROBOT_CORRECTIONS = {'odometry': {'translation_scale', 'rotation_scale'},
-                     'velocity': {'v_scale', 'v_offset', 'omega_scale', 'omega_offset'}}
+                     'velocity': {'v_scale', 'v_offset', 'omega_scale', 'omega_offset'},
+                     'omni': set()}  # the omni model's odometry corrections are odometry.*
 
 
 def check_parameter_file(path, models):
@@ -50,8 +51,9 @@ def check_parameter_file(path, models):
         count = {'odometry': 4, 'omni': 5}.get(model, 6)
         assert sorted(values) == [f'alpha{j}' for j in range(1, count + 1)]
         assert all(isinstance(v, float) and math.isfinite(v) and v >= 0 for v in values.values())
-        alphas = (OdometryAlphas if model == 'odometry' else VelocityAlphas)(**values)
-        key = 'odometry_alphas' if model == 'odometry' else 'velocity_alphas'
+        kind = {'odometry': OdometryAlphas, 'omni': OmniAlphas}.get(model, VelocityAlphas)
+        alphas = kind(**values)
+        key = f'{model}_alphas'
         PredictorConfig(model=parameters['model'], **{key: alphas}).validate()
     return parameters
 
