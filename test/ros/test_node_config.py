@@ -17,7 +17,8 @@ from motion_model_ros.core.particles import MAX_PARTICLES
 from motion_model_ros.engine import PredictorConfig
 
 CONFIG = REPO / 'config'
-SHIPPED = ('motion_model.yaml', 'odometry.yaml', 'velocity.yaml')
+SHIPPED = ('motion_model.yaml', 'odometry.yaml', 'velocity.yaml', 'omni.yaml',
+           'stationary.yaml')
 
 
 def _parameters(name):
@@ -63,8 +64,9 @@ def test_node_starts_with_every_shipped_file_and_refuses_bad_ones(tmp_path):
     client = RosClient('/cfg_int')
     try:
         for name in SHIPPED + ('integer',):
-            model = 'velocity' if name == 'velocity.yaml' else 'odometry'
-            assert runs[name].wait_for_output(rf'{model} model, 2000 particles'), \
+            model = name.split('.')[0] if name in SHIPPED[2:] else 'odometry'
+            # seven nodes start at once: allow for a loaded machine
+            assert runs[name].wait_for_output(rf'{model} model, 2000 particles', 30.0), \
                 runs[name].output
         client.wait_for_node()
         assert client.get_parameters('update_min_d', 'update_rate') == [1.0, 20.0]
