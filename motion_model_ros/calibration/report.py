@@ -51,6 +51,10 @@ def format_report(result: CalibrationResult) -> str:
                      f'update_min_a={s.update_min_a} rad, min_translation={s.min_translation}'
                      f' m, fold_reverse={s.fold_reverse}; these alphas suit the node only '
                      'with these settings')
+    elif result.model == 'omni':
+        lines.append(f'intervals cut like the node: update_min_d={s.update_min_d} m, '
+                     f'update_min_a={s.update_min_a} rad; these alphas suit the node only '
+                     'with these settings')
     else:
         lines.append(f'intervals cut like the node: update_rate={s.update_rate} Hz '
                      f'(dt={1.0 / s.update_rate:.3f} s), cmd_vel_timeout={s.cmd_vel_timeout} s;'
@@ -193,8 +197,9 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
     """
     Return the node parameters a calibration sets, and the comments that go with them.
 
-    ``model``, ``odometry.alpha1..4``, ``velocity.alpha1..6`` for the models in ``results``
-    (the pose-space fit's alphas if it ran), and the robot-side corrections that were applied
+    ``model``, ``odometry.alpha1..4``, ``velocity.alpha1..6``, ``omni.alpha1..5`` for the
+    models in ``results`` (the pose-space fit's alphas if it ran), and the robot-side
+    corrections that were applied
     (``odometry.translation_scale``, ``odometry.rotation_scale``, ``velocity.v_scale``,
     ``velocity.v_offset``, ``velocity.omega_scale``, ``velocity.omega_offset``);
     ``model`` defaults to the first result's. The interval settings the alphas belong to are
@@ -209,10 +214,16 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
     if source:
         comments.append(f'Data: {source}')
     settings: Dict[str, Any] = {}
-    extra: Dict[str, Dict[str, Any]] = {'odometry': {}, 'velocity': {}}
+    extra: Dict[str, Dict[str, Any]] = {'odometry': {}, 'velocity': {}, 'omni': {}}
     for result in results:
         s = result.settings
-        if result.model == 'odometry' and result.keyframes:
+        if result.model == 'omni':
+            comments.append(f'omni: {result.fit.distribution} noise, intervals cut with '
+                            f'update_min_d={s.update_min_d}, update_min_a={s.update_min_a}; '
+                            f'{result.intervals_used} intervals.')
+            settings.update({'update_min_d': float(s.update_min_d),
+                             'update_min_a': float(s.update_min_a)})
+        elif result.model == 'odometry' and result.keyframes:
             comments.append(f'odometry: {result.fit.distribution} noise, on the keyframe '
                             f'intervals of a SLAM log ({result.intervals_used}); choose '
                             "update_min_d / update_min_a near the keyframes' spacing.")
@@ -244,9 +255,11 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
     for result in results:
         for j, value in enumerate(result.alphas):
             values[f'{result.model}.alpha{j + 1}'] = float(value)
-        # robot-side corrections the node applies to its input (:mod:`.robot`)
+        # robot-side corrections the node applies to its input (:mod:`.robot`); the omni
+        # model reads the same odometry, whose corrections are odometry.*
+        prefix = 'velocity' if result.model == 'velocity' else 'odometry'
         for name, value in sorted(result.robot_corrections.items()):
-            values[f'{result.model}.{name}'] = float(value)
+            values[f'{prefix}.{name}'] = float(value)
         if write_settings:
             values.update(extra[result.model])
     return values, comments

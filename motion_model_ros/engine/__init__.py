@@ -6,18 +6,17 @@ when an update happens (shared with the calibration); ``predictor`` runs the upd
 ``history`` keeps the motions applied, for particle sets that come back late.
 """
 
-from .config import (MAX_INPUT_MAGNITUDE, MODELS, MotionModel, motion_model, ODOMETRY,
-                     PredictorConfig, VELOCITY, VELOCITY_SOURCES)
+from .config import (MAX_INPUT_MAGNITUDE, MODELS, MotionModel, motion_model, ODOMETRY, OMNI,
+                     PredictorConfig, STATIONARY, VELOCITY, VELOCITY_SOURCES)
 from .gates import (command_pieces, first_grid_index, gate_passed, is_odometry_jump,
                     odometry_gate_intervals, velocity_grid_intervals, VelocityGrid)
 from .history import AppliedMotion, HistoryExceeded, MotionHistory
 from .predictor import MotionPredictor, Outcome, PARTICLES_FUTURE_TOLERANCE
 
 __all__ = [
-    'AppliedMotion', 'HistoryExceeded', 'MAX_INPUT_MAGNITUDE', 'MotionHistory',
-    'PARTICLES_FUTURE_TOLERANCE', 'MODELS', 'MotionModel', 'MotionPredictor', 'ODOMETRY',
-    'Outcome',
-    'PredictorConfig', 'VELOCITY', 'VELOCITY_SOURCES', 'VelocityGrid', 'command_pieces',
-    'first_grid_index', 'gate_passed', 'is_odometry_jump', 'motion_model',
+    'AppliedMotion', 'HistoryExceeded', 'MotionHistory', 'PARTICLES_FUTURE_TOLERANCE',
+    'MAX_INPUT_MAGNITUDE', 'MODELS', 'MotionModel', 'MotionPredictor', 'ODOMETRY', 'OMNI',
+    'Outcome', 'PredictorConfig', 'STATIONARY', 'VELOCITY', 'VELOCITY_SOURCES', 'VelocityGrid',
+    'command_pieces', 'first_grid_index', 'gate_passed', 'is_odometry_jump', 'motion_model',
     'odometry_gate_intervals', 'velocity_grid_intervals',
 ]

@@ -43,11 +43,13 @@ class AppliedMotion:
         (m, m, rad) of Table 5.6; None for the velocity model.
     :param pieces: velocity model: ``((v, omega), dt)`` pieces (m/s, rad/s, s) of Table 5.3
         applied in this order.
+    :param diffusion: stationary model: the seconds of diffusion applied.
     """
 
     stamp: float
     odometry: Optional[np.ndarray] = None
     pieces: Tuple[Tuple[Control, float], ...] = ()
+    diffusion: float = 0.0
 
 
 class HistoryExceeded(ValueError):

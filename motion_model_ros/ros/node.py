@@ -67,6 +67,7 @@ from .. import params
 from ..cli import StopSignals
 from ..engine.config import PredictorConfig
 from ..engine.predictor import MotionPredictor
+from . import amcl
 from .handling import encode_cloud, encode_estimate, MessageHandler
 from .interface import (CLOUD, CMD_VEL, CMD_VEL_STAMPED, DIAGNOSTICS, INITIALPOSE, NODE_NAME,
                         ODOM, PARTICLES_IN, POSE_ESTIMATE, qos_profile, RESET_SERVICE)
@@ -113,6 +114,7 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         self.startup_error: Optional[str] = None
         self.autostart = self._declare_autostart()
         self._configure_error: Optional[str] = None
+        self._amcl_mapped = False  # a Nav2 AMCL file's names mapped onto ours (at configure)
         # configured state (see _allocate / _release)
         self._values: Dict[str, Any] = {}  # as applied, to tell what a parameter change changed
         self._engine: Optional[MotionPredictor] = None
@@ -303,6 +305,12 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         # A YAML ``1`` for a float parameter is an int; rclpy would refuse it at declaration
         # (the pre-set callback below does the same conversion for changes at run time).
         overrides = getattr(self, '_parameter_overrides', {})
+        if not self._amcl_mapped:  # once: the overrides keep the mapped values
+            # a Nav2 AMCL parameter file: its motion-model names onto ours, the rest reported
+            amcl.map_overrides(overrides, params.PARAMETER_SPECS, lambda p: p.value,
+                               lambda name, value: Parameter(name, value=value),
+                               self._log_once)
+            self._amcl_mapped = True
         errors = []
         for spec in params.PARAMETERS:
             if self.has_parameter(spec.name):
@@ -317,6 +325,13 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
                 errors.append(f'{spec.name}: {error}')
         if errors:
             raise ValueError('; '.join(errors))
+
+    def _log_once(self, level: str, text: str) -> None:
+        # one call site per severity: rclpy refuses a second severity at the same line
+        if level == 'warn':
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
 
     def _configuration(self) -> Tuple[Dict[str, Any], PredictorConfig]:
         self._declare_parameters()
