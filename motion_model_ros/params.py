@@ -29,6 +29,9 @@ PathLike = Union[str, 'os.PathLike[str]']
 DEFAULT_NODE_NAME = 'motion_model'
 #: Parameters every rclpy node declares; accepted in parameter files and ignored offline.
 RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+#: Parameters of the lifecycle node itself, not of the prediction (``autostart``, see
+#: :mod:`motion_model_ros.ros.node`); accepted in parameter files and ignored offline.
+NODE_PARAMETERS = ('autostart',)
 #: The largest alpha the node accepts and the calibration fits (its fit bound): any calibrated
 #: file loads. Larger noise than this (a standard deviation 30 times the motion) is no model.
 ALPHA_MAX = 1.0e3
@@ -558,8 +561,8 @@ def resolve_parameters(values: Mapping[str, Any]) -> Dict[str, Any]:
 
     :raises ParameterError: an unknown name, or an illegal value (type, range, combination).
     """
-    unknown = [name for name in values
-               if name not in PARAMETER_SPECS and name not in RCLPY_PARAMETERS]
+    unknown = [name for name in values if name not in PARAMETER_SPECS
+               and name not in RCLPY_PARAMETERS and name not in NODE_PARAMETERS]
     if unknown:
         hints = []
         guessed = True

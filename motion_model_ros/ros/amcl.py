@@ -44,6 +44,8 @@ alphas mean something else: they map to the corrected models with a warning.
 from dataclasses import dataclass, field
 from typing import Any, Callable, Collection, Dict, List, Mapping, MutableMapping, Optional, Tuple
 
+from ..params import NODE_PARAMETERS, RCLPY_PARAMETERS
+
 #: robot_model_type values: (our model, numbering of the omni alphas, what to warn about)
 ROBOT_MODEL_TYPES: Dict[str, Tuple[str, str, str]] = {
     'nav2_amcl::DifferentialMotionModel': ('odometry', 'nav2', ''),
@@ -85,8 +87,8 @@ IGNORED = frozenset((
     'service_introspection_mode',
 ))
 
-#: Parameters that rclpy itself handles.
-ROS_PARAMETERS = frozenset(('use_sim_time', 'start_type_description_service'))
+#: Parameters that rclpy itself or the lifecycle node handle (never reported as unknown).
+ROS_PARAMETERS = frozenset(RCLPY_PARAMETERS + NODE_PARAMETERS)
 ROS_PREFIXES = ('qos_overrides.',)
 
 

@@ -88,7 +88,7 @@ def test_set_initial_pose_false_keeps_our_default_and_says_so():
 
 def test_unknown_names_are_reported_ros_names_are_not():
     result = translate_amcl_parameters({'modle': 'omni', 'odometry.alpha7': 1.0,
-                                        'use_sim_time': False,
+                                        'use_sim_time': False, 'autostart': False,
                                         'qos_overrides./odom.subscription.depth': 5}, OURS)
     assert sorted(result.unknown) == ['modle', 'odometry.alpha7']
     assert result.ignored == []

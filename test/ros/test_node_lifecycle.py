@@ -162,6 +162,8 @@ def test_every_transition_over_the_lifecycle_services():
     output = node.output
     assert code == 0 and 'Traceback' not in output, output
     assert output.count('configured: odometry model, 300 particles') == 2, output
+    # autostart is the node's own: never reported as an unknown parameter
+    assert 'unknown parameters' not in output, output
 
 
 def test_a_bad_configuration_fails_configure_and_the_process_stays_up():
