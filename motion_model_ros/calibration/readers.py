@@ -20,7 +20,7 @@ import numpy as np
 
 from ..bags.open import open_bag
 from ..core.angles import yaw_from_quaternion
-from ..ros.messages import stamp_to_seconds
+from ..ros.messages import recorded_stamp_seconds
 from .errors import InputError
 from .streams import PoseStream, VelocityStream
 
@@ -31,10 +31,8 @@ CSV_COLUMNS = ('t', 'odom_x', 'odom_y', 'odom_yaw', 'v', 'omega', 'ref_x', 'ref_
 
 
 def _stamp(header: Any, bag_time_ns: int) -> float:
-    """Return a header stamp in seconds as the node reads it, or the recording time if unset."""
-    if int(header.stamp.sec) == 0 and int(header.stamp.nanosec) == 0:
-        return bag_time_ns / 1e9
-    return stamp_to_seconds(header.stamp)
+    """Return a header's stamp in seconds (:func:`~..ros.messages.recorded_stamp_seconds`)."""
+    return recorded_stamp_seconds(header.stamp.sec, header.stamp.nanosec, bag_time_ns)
 
 
 def _yaw(q: Any) -> float:

@@ -12,7 +12,7 @@ from ..bags.open import open_bag
 from ..core.angles import yaw_from_quaternion
 from ..errors import one_line
 from ..ros.cdr import decode_pose_array
-from ..ros.messages import NS
+from ..ros.messages import recorded_stamp_seconds
 from .errors import BagError, FiguresError
 from .scenes import FigureNoise, snapshot_indices
 
@@ -51,18 +51,6 @@ class OdometryTrack(NamedTuple):
     twists: np.ndarray
 
 
-def _stamp_s(sec: int, nanosec: int, receive_ns: int) -> float:
-    """
-    Return a header stamp in seconds as the node reads it, or the receive time if it is zero.
-
-    The float nearest to the exact nanosecond count (:func:`~..ros.messages.stamp_to_seconds`),
-    so that the clouds predicted here are the node's, stamp for stamp.
-    """
-    if sec == 0 and nanosec == 0:
-        return receive_ns / 1e9
-    return (int(sec) * NS + int(nanosec)) / 1e9
-
-
 def _open(bag: Union[str, os.PathLike[str]]) -> Any:
     """Open a rosbag2 for reading (the bag tools' one opener); a bad bag is a :class:`BagError`."""
     try:
@@ -94,7 +82,7 @@ def _odometry_of(reader: Any, connections: List[Any], topic: str) -> OdometryTra
             yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
         except ValueError:
             yaw = math.nan  # the predictor rejects it as non-finite
-        stamps.append(_stamp_s(header.sec, header.nanosec, receive_ns))
+        stamps.append(recorded_stamp_seconds(header.sec, header.nanosec, receive_ns))
         poses.append((pose.position.x, pose.position.y, yaw))
         twist = message.twist.twist
         twists.append((twist.linear.x, twist.angular.z))
@@ -134,7 +122,7 @@ def _recorded_clouds(reader: Any, connections: List[Any],
                            f'{error}') from None
         if poses.shape[0] == 0:
             continue  # an empty cloud has no mean and nothing to draw
-        stamp = _stamp_s(sec, nanosec, receive_ns)
+        stamp = recorded_stamp_seconds(sec, nanosec, receive_ns)
         stamps.append(stamp)
         heading = math.atan2(float(np.mean(np.sin(poses[:, 2]))),
                              float(np.mean(np.cos(poses[:, 2]))))

@@ -46,6 +46,18 @@ def stamp_to_seconds(stamp: Any) -> float:
     return (int(stamp.sec) * NS + int(stamp.nanosec)) / 1e9
 
 
+def recorded_stamp_seconds(sec: int, nanosec: int, receive_ns: int) -> float:
+    """
+    Return a recorded header stamp in seconds as the node reads it (:func:`stamp_to_seconds`).
+
+    A zero stamp means unset (``ros2 topic pub`` sends one): the receive time ``receive_ns``
+    (ns, e.g. a bag's recording time) stands in for it, as the node uses the time of receipt.
+    """
+    if int(sec) == 0 and int(nanosec) == 0:
+        return receive_ns / 1e9
+    return (int(sec) * NS + int(nanosec)) / 1e9
+
+
 def seconds_to_stamp(seconds: float) -> Stamp:
     """
     Return float ``seconds`` as ``(sec, nanosec)``, rounded to the nearest nanosecond.
