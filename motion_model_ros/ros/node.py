@@ -89,6 +89,9 @@ def _transition(method: Callable[..., TransitionCallbackReturn]) -> Callable[...
         try:
             return method(self, state)
         except Exception as error:  # becomes the error-processing transition
+            if not self.context.ok():  # Ctrl-C or SIGTERM during the transition: no fault
+                self.get_logger().info(f'{method.__name__} interrupted: shutting down')
+                return ERROR
             self.get_logger().error(f'{method.__name__} failed: {error!r}\n'
                                     + traceback.format_exc())
             return ERROR
@@ -628,10 +631,25 @@ def main(args: Optional[Sequence[str]] = None) -> int:
             raise
     finally:
         stop.ignore_further()
+        if stop.requested:
+            sys.unraisablehook = _quiet_rclpy_finalizers
         if node is not None:
             node.close()
         rclpy.try_shutdown()
     return code
+
+
+def _quiet_rclpy_finalizers(unraisable: Any) -> None:
+    """
+    Drop errors of rclpy's own finalizers once a signal stopped the node; report any other.
+
+    A signal that shuts the context down while rclpy builds its executor leaves a half-made
+    guard condition whose ``__del__`` raises at exit (printed as "Exception ignored ...
+    Traceback"): nothing is wrong then, and a clean Ctrl-C must print no traceback.
+    """
+    if getattr(unraisable.object, '__module__', '').startswith('rclpy'):
+        return
+    sys.__unraisablehook__(unraisable)
 
 
 if __name__ == '__main__':
