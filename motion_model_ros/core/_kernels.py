@@ -122,6 +122,25 @@ def xy_view(poses: FloatArray) -> Optional[npt.NDArray[np.complex128]]:
     return poses[:, :2].view(np.complex128)[:, 0]
 
 
+def half_angle_tangent(heading: FloatArray, fast_trig: bool = False) -> FloatArray:
+    """
+    Return ``tan(heading / 2)`` in the scratch array ``'temporary_a'``.
+
+    Accuracy, and ``fast_trig`` (the tangent taken in float32): :func:`half_angle_step`.
+    """
+    size = heading.shape[0]
+    tangent = scratch('temporary_a', size)
+    if fast_trig:
+        half32 = scratch('half32', size, np.float32)
+        np.multiply(heading, 0.5, out=half32, casting='same_kind')
+        np.tan(half32, out=half32)
+        np.copyto(tangent, half32)
+    else:
+        np.multiply(heading, 0.5, out=tangent)
+        np.tan(tangent, out=tangent)
+    return tangent
+
+
 def half_angle_step(heading: FloatArray, length: Union[float, FloatArray],
                     fast_trig: bool = False) -> Tuple[FloatArray, FloatArray]:
     """
@@ -145,15 +164,7 @@ def half_angle_step(heading: FloatArray, length: Union[float, FloatArray],
         until the next call that uses those names on this thread.
     """
     size = heading.shape[0]
-    tangent = scratch('temporary_a', size)
-    if fast_trig:  # the tangent in float32, the rest as below
-        half32 = scratch('half32', size, np.float32)
-        np.multiply(heading, 0.5, out=half32, casting='same_kind')
-        np.tan(half32, out=half32)
-        np.copyto(tangent, half32)
-    else:
-        np.multiply(heading, 0.5, out=tangent)
-        np.tan(tangent, out=tangent)
+    tangent = half_angle_tangent(heading, fast_trig)
     scaled = np.square(tangent, out=scratch('temporary_b', size))
     scaled *= 0.5
     scaled += 0.5

@@ -55,7 +55,8 @@ import numpy as np
 import numpy.typing as npt
 
 from ._kernels import (block_noise, block_of, blocks, check_variances, combine_log_terms,
-                       output_array, particle_array, scratch, wrap_into, xy_view)
+                       half_angle_tangent, output_array, particle_array, scratch, wrap_into,
+                       xy_view)
 from .alphas import OmniAlphas
 from .angles import wrap_angle
 from .noise import check_distribution, log_prob
@@ -153,15 +154,7 @@ def _half_angle(heading: FloatArray, fast_trig: bool) -> Tuple[FloatArray, Float
     float32). Both are scratch (``'temporary_a'``, ``'temporary_b'``).
     """
     size = heading.shape[0]
-    tangent = scratch('temporary_a', size)
-    if fast_trig:
-        half32 = scratch('half32', size, np.float32)
-        np.multiply(heading, 0.5, out=half32, casting='same_kind')
-        np.tan(half32, out=half32)
-        np.copyto(tangent, half32)
-    else:
-        np.multiply(heading, 0.5, out=tangent)
-        np.tan(tangent, out=tangent)
+    tangent = half_angle_tangent(heading, fast_trig)
     scaled = np.square(tangent, out=scratch('temporary_b', size))
     scaled += 1.0
     np.divide(2.0, scaled, out=scaled)
