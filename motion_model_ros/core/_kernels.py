@@ -11,7 +11,7 @@ from typing import Any, Iterator, Optional, Sequence, Tuple, Union
 import numpy as np
 import numpy.typing as npt
 
-from .angles import wrap_turns
+from .angles import wrap_angle, wrap_turns
 from .noise import standard_noise
 
 FloatArray = npt.NDArray[np.float64]
@@ -245,3 +245,22 @@ def check_variances(*variances: npt.ArrayLike) -> None:
     for variance in variances:
         if not np.all(np.isfinite(variance)):
             raise ValueError('control too large: its noise variance overflows float64')
+
+
+def odometry_control(u_t: npt.ArrayLike) -> Tuple[FloatArray, FloatArray]:
+    """Return ``(odom_prev, odom_now)`` of an odometry control ``(..., 2, 3)``, checked finite."""
+    control = np.asarray(u_t, dtype=np.float64)
+    if control.shape[-2:] != (2, 3):
+        raise ValueError(f'u_t must have shape (..., 2, 3) = (odom_prev, odom_now), '
+                         f'got {control.shape}')
+    if not np.all(np.isfinite(control)):
+        raise ValueError('u_t (odometry poses) must be finite')
+    return control[..., 0, :], control[..., 1, :]
+
+
+def unmoved(x_prev: FloatArray, out: FloatArray) -> FloatArray:
+    """Return ``out`` holding ``x_prev`` with headings wrapped: the sample of a zero step."""
+    if out is not x_prev:
+        out[...] = x_prev
+    wrap_angle(out[:, 2], out=out[:, 2])
+    return out

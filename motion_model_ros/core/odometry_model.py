@@ -24,9 +24,9 @@ from typing import Any, Optional, Sequence, Tuple, Union
 import numpy as np
 import numpy.typing as npt
 
-from ._kernels import (advance_positions, block_noise, block_of, blocks,
-                       check_variances, combine_log_terms, divide_by_jacobian,
-                       output_array, particle_array, wrap_into)
+from ._kernels import (advance_positions, block_noise, block_of, blocks, check_variances,
+                       combine_log_terms, divide_by_jacobian, odometry_control, output_array,
+                       particle_array, wrap_into)
 from .alphas import OdometryAlphas
 from .angles import wrap_angle
 from .noise import check_distribution, log_prob
@@ -97,16 +97,6 @@ def odometry_variances(delta_rot1: npt.ArrayLike, delta_trans: npt.ArrayLike,
             a1 * rot2_2 + a2 * trans2)
 
 
-def _control(u_t: npt.ArrayLike) -> Tuple[FloatArray, FloatArray]:
-    control = np.asarray(u_t, dtype=np.float64)
-    if control.shape[-2:] != (2, 3):
-        raise ValueError(f'u_t must have shape (..., 2, 3) = (odom_prev, odom_now), '
-                         f'got {control.shape}')
-    if not np.all(np.isfinite(control)):
-        raise ValueError('u_t (odometry poses) must be finite')
-    return control[..., 0, :], control[..., 1, :]
-
-
 def sample_motion_model_odometry(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alphas: AlphasLike,
                                  rng: np.random.Generator, distribution: str = 'normal', *,
                                  min_translation: float = DEFAULT_MIN_TRANSLATION,
@@ -138,7 +128,7 @@ def sample_motion_model_odometry(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alph
     :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.
     """
     check_distribution(distribution)
-    odom_prev, odom_now = _control(u_t)
+    odom_prev, odom_now = odometry_control(u_t)
     x_prev = particle_array(x_prev, check_finite)
     n = x_prev.shape[0]
     out = output_array(x_prev, out)

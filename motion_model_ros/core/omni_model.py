@@ -55,8 +55,8 @@ import numpy as np
 import numpy.typing as npt
 
 from ._kernels import (block_noise, block_of, blocks, check_variances, combine_log_terms,
-                       half_angle_tangent, output_array, particle_array, scratch, wrap_into,
-                       xy_view)
+                       half_angle_tangent, odometry_control, output_array, particle_array, scratch,
+                       wrap_into, xy_view)
 from .alphas import OmniAlphas
 from .angles import wrap_angle
 from .noise import check_distribution, log_prob
@@ -126,16 +126,6 @@ def _noise_frame(pose_prev: npt.ArrayLike, pose_now: npt.ArrayLike, alphas: Omni
     along = np.asarray(np.where(short, trans * np.cos(bearing), trans))
     across = np.asarray(np.where(short, trans * np.sin(bearing), 0.0))
     return axes, along, across, rot, variances
-
-
-def _control(u_t: npt.ArrayLike) -> Tuple[FloatArray, FloatArray]:
-    control = np.asarray(u_t, dtype=np.float64)
-    if control.shape[-2:] != (2, 3):
-        raise ValueError(f'u_t must have shape (..., 2, 3) = (odom_prev, odom_now), '
-                         f'got {control.shape}')
-    if not np.all(np.isfinite(control)):
-        raise ValueError('u_t (odometry poses) must be finite')
-    return control[..., 0, :], control[..., 1, :]
 
 
 def _check_min_translation(min_translation: float) -> float:
@@ -246,7 +236,7 @@ def sample_motion_model_omni(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alphas: 
     """
     check_distribution(distribution)
     axes_from = _check_min_translation(min_translation)
-    odom_prev, odom_now = _control(u_t)
+    odom_prev, odom_now = odometry_control(u_t)
     poses = particle_array(x_prev, check_finite)
     result = output_array(poses, out)
 

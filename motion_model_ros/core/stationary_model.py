@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ._kernels import (block_noise, blocks, check_variances, combine_log_terms, output_array,
-                       particle_array, scratch, wrap_into)
+                       particle_array, scratch, unmoved, wrap_into)
 from .alphas import StationaryDiffusion
 from .angles import wrap_angle
 from .noise import check_distribution, log_prob
@@ -91,10 +91,7 @@ def sample_motion_model_stationary(dt: float, x_prev: npt.ArrayLike, diffusion: 
     x_prev = particle_array(x_prev, check_finite)
     out = output_array(x_prev, out)
     if dt == 0.0:
-        if out is not x_prev:
-            out[...] = x_prev
-        wrap_angle(out[:, 2], out=out[:, 2])
-        return out
+        return unmoved(x_prev, out)
     scale_x, scale_y, scale_theta = (math.sqrt(float(v)) for v in variances)
     # A circular Gaussian is the same in every frame: no rotation needed (not so for the
     # triangular and 12-uniform noises, whose 2-D shape is a square's).

@@ -22,9 +22,9 @@ from typing import Any, List, Optional, Sequence, Tuple, Union
 import numpy as np
 import numpy.typing as npt
 
-from ._kernels import (advance_positions, block_noise, block_of, blocks,
-                       check_variances, combine_log_terms, divide_by_jacobian,
-                       output_array, particle_array, scratch, wrap_into)
+from ._kernels import (advance_positions, block_noise, block_of, blocks, check_variances,
+                       combine_log_terms, divide_by_jacobian, output_array, particle_array,
+                       scratch, unmoved, wrap_into)
 from .alphas import VelocityAlphas
 from .angles import wrap_angle
 from .noise import check_distribution, log_prob
@@ -182,10 +182,7 @@ def sample_motion_model_velocity(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, dt: 
     x_prev = particle_array(x_prev, check_finite)
     out = output_array(x_prev, out)
     if dt == 0.0:
-        if out is not x_prev:
-            out[...] = x_prev
-        wrap_angle(out[:, 2], out=out[:, 2])
-        return out
+        return unmoved(x_prev, out)
 
     v: Any
     omega: Any
