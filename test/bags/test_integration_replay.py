@@ -18,6 +18,7 @@ import pytest
 from ros_harness import NodeProcess, REPO, replay_bag, ReplayError
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
+import shared_data
 from bag_checks import (bag_messages, broken_mcap_record_copy, engine_reference, garbage_copy,
                         gate_count, header_ns, offline_env, rewrite_bag, truncated_copy,
                         unknown_type_bag)
@@ -28,7 +29,7 @@ from motion_model_ros.bags.sample_bag import write_sample_bag
 
 pytestmark = pytest.mark.ros
 
-REAL_BAG = REPO.parent / 'shared' / 'data' / 'neato_mac_first_floor'
+REAL_BAG = shared_data.NEATO_BAG
 STORE = get_typestore(Stores.ROS2_JAZZY)
 PARTICLES = 1000
 SEED = 11
@@ -244,8 +245,7 @@ def test_real_recording_through_node(tmp_path, model):
     The velocity model's grid runs at 1 Hz here: the recording's odometry arrives up to
     0.32 s after its stamp, and the node's timer waits one period for late messages.
     """
-    if not REAL_BAG.is_dir():
-        pytest.skip(f'real recording not present at {REAL_BAG}')
+    shared_data.require(REAL_BAG)
     parameters = {'random_seed': SEED, 'num_particles': 2000,
                   **({**VELOCITY_ODOM, 'update_rate': 1.0} if model != 'odometry' else {})}
     # rate 4 (not faster): best-effort /odom, so a message dropped under a busy machine's
@@ -296,8 +296,7 @@ def test_real_recording_through_node(tmp_path, model):
 @pytest.mark.shared_data
 def test_real_recording_offline_from_commands(tmp_path):
     """Offline only: the velocity model from the recording's cmd_vel (stamped on receipt)."""
-    if not REAL_BAG.is_dir():
-        pytest.skip(f'real recording not present at {REAL_BAG}')
+    shared_data.require(REAL_BAG)
     stats = run_offline(REAL_BAG, tmp_path / 'out', {'random_seed': SEED, 'model': 'velocity'})
     clouds = clouds_of(bag_messages(tmp_path / 'out'))
     assert len(clouds) == stats.clouds > 100

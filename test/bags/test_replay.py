@@ -27,6 +27,7 @@ from rosbags.interfaces import QosReliability
 from rosbags.rosbag2 import Reader, Writer
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 from rosgraph_msgs.msg import Clock
+import shared_data
 
 from motion_model_ros.bags.errors import BagError
 from motion_model_ros.bags.open import open_bag
@@ -39,7 +40,7 @@ from motion_model_ros.bags.sample_bag import write_sample_bag
 pytestmark = pytest.mark.ros
 
 REPO = Path(__file__).resolve().parents[2]
-REAL_BAG = REPO.parent / 'shared' / 'data' / 'neato_mac_first_floor'
+REAL_BAG = shared_data.NEATO_BAG
 BEST_EFFORT = ReliabilityPolicy.BEST_EFFORT
 RELIABLE = ReliabilityPolicy.RELIABLE
 
@@ -215,8 +216,7 @@ def test_plan_of_version_8_bag(tmp_path, storage):
 
 @pytest.mark.shared_data
 def test_plan_of_real_humble_bag():
-    if not REAL_BAG.is_dir():
-        pytest.skip(f'real recording not present at {REAL_BAG}')
+    shared_data.require(REAL_BAG)
     reader = open_bag(REAL_BAG)
     try:
         with pytest.raises(BagError, match='tf2_msgs'):  # not in the wheels
@@ -321,8 +321,7 @@ def test_rate_timing_clock_and_remap(bags, listener):
 
 @pytest.mark.shared_data
 def test_real_humble_recording_odom_best_effort(listener):
-    if not REAL_BAG.is_dir():
-        pytest.skip(f'real recording not present at {REAL_BAG}')
+    shared_data.require(REAL_BAG)
     best_effort = listener.subscribe(Odometry, '/odom', BEST_EFFORT)
     reliable = listener.subscribe(Odometry, '/odom', RELIABLE)
     result = run_replay(REAL_BAG, '--topics', '/odom', '--rate', '10', '--quiet',

@@ -1,19 +1,16 @@
 """Readers of corrected CARMEN logs and UTIAS MRCLAM files: exact values on small files."""
 
 import gzip
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
+import shared_data
 
 from motion_model_ros.calibration import CalibrationError
 from motion_model_ros.calibration.logs import (detect_format, mrclam_paths, read_carmen,
                                                read_mrclam)
 
-# ../shared/data beside the repository; a worktree elsewhere names it in the environment
-SHARED = Path(os.environ.get('MOTION_MODEL_SHARED_DATA',
-                             Path(__file__).resolve().parents[2].parent / 'shared' / 'data'))
+SHARED = shared_data.SHARED
 
 
 def flaser(x, y, theta, stamp, readings=3):
@@ -155,8 +152,7 @@ def test_format_detection(tmp_path):
 ])
 def test_real_carmen_logs_match_the_data_readme(name, keyframes, odom_lines):
     path = SHARED / 'carmen_corrected' / name
-    if not path.is_file():
-        pytest.skip(f'real recording not present at {path}')
+    shared_data.require(path)
     log = read_carmen(path)
     assert log.keyframes == keyframes and len(log) == keyframes - 1
     # every keyframe is followed by its reset line, and every ODOM line is accounted for:
@@ -176,8 +172,7 @@ def test_real_carmen_logs_match_the_data_readme(name, keyframes, odom_lines):
 @pytest.mark.parametrize('robot,commands,poses', [(1, 61785, 49241), (2, 65005, 59705)])
 def test_real_mrclam_robots_match_the_data_readme(robot, commands, poses):
     path = SHARED / 'utias_mrclam_dataset6' / f'Robot{robot}_Odometry.dat'
-    if not path.is_file():
-        pytest.skip(f'real recording not present at {path}')
+    shared_data.require(path)
     velocity, reference, _ = read_mrclam(path)
     duplicates = velocity.notes.get('duplicate_stamp', 0)
     assert len(velocity) + duplicates == commands and len(reference) == poses
