@@ -12,7 +12,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .angles import wrap_angle, wrap_turns
-from .noise import standard_noise
+from .noise import log_prob, log_prob_student_t_joint, standard_noise, student_t_dof
 
 FloatArray = npt.NDArray[np.float64]
 Shape = Union[int, Tuple[int, ...]]
@@ -226,6 +226,22 @@ def combine_log_terms(terms: Sequence[npt.ArrayLike]) -> FloatArray:
             impossible |= np.asarray(term) == -np.inf
             undefined |= np.isnan(term)
     return np.where(undefined, np.nan, np.where(impossible, -np.inf, total))
+
+
+def joint_log_density(errors: Sequence[npt.ArrayLike], variances: Sequence[npt.ArrayLike],
+                      distribution: str) -> FloatArray:
+    """
+    Log-density of a model's error variables under ``distribution``, as its sampler draws them.
+
+    Independent for the book's distributions (:func:`combine_log_terms` of the three
+    ``log_prob``); a Student-t shares one mixing variable
+    (:func:`~.noise.log_prob_student_t_joint`).
+    """
+    dof = student_t_dof(distribution)
+    if dof is not None:
+        return np.asarray(log_prob_student_t_joint(errors, variances, dof))
+    return combine_log_terms(tuple(log_prob(error, variance, distribution)
+                                   for error, variance in zip(errors, variances)))
 
 
 def divide_by_jacobian(log_density: npt.ArrayLike, jacobian: npt.ArrayLike) -> FloatArray:

@@ -25,11 +25,11 @@ import numpy as np
 import numpy.typing as npt
 
 from ._kernels import (advance_positions, block_noise, block_of, blocks, check_variances,
-                       combine_log_terms, divide_by_jacobian, odometry_control, output_array,
+                       divide_by_jacobian, joint_log_density, odometry_control, output_array,
                        particle_array, wrap_into)
 from .alphas import OdometryAlphas
 from .angles import wrap_angle
-from .noise import check_distribution, log_prob
+from .noise import check_distribution
 
 DEFAULT_MIN_TRANSLATION = 0.01
 AlphasLike = Union[OdometryAlphas, Sequence[float]]
@@ -181,10 +181,8 @@ def _preimage_log_density(control: Sequence[Number], hypothesis: Sequence[Number
     """Log-density of the three errors ``control - hypothesis`` (Table 5.5, lines 8 to 11)."""
     rot1, trans, rot2 = control
     rot1_hat, trans_hat, rot2_hat = hypothesis
-    return combine_log_terms((
-        log_prob(wrap_angle(rot1 - rot1_hat), variances[0], distribution),
-        log_prob(trans - trans_hat, variances[1], distribution),
-        log_prob(wrap_angle(rot2 - rot2_hat), variances[2], distribution)))
+    return joint_log_density((wrap_angle(rot1 - rot1_hat), trans - trans_hat,
+                              wrap_angle(rot2 - rot2_hat)), variances, distribution)
 
 
 def _log_density(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,

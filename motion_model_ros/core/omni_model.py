@@ -54,12 +54,12 @@ from typing import Any, Callable, Optional, Sequence, Tuple, Union
 import numpy as np
 import numpy.typing as npt
 
-from ._kernels import (block_noise, block_of, blocks, check_variances, combine_log_terms,
-                       half_angle_tangent, odometry_control, output_array, particle_array, scratch,
-                       wrap_into, xy_view)
+from ._kernels import (block_noise, block_of, blocks, check_variances, half_angle_tangent,
+                       joint_log_density, odometry_control, output_array, particle_array,
+                       scratch, wrap_into, xy_view)
 from .alphas import OmniAlphas
 from .angles import wrap_angle
-from .noise import check_distribution, log_prob
+from .noise import check_distribution
 
 
 #: With a separate strafe alpha: steps at or below this (m) take their noise axes from the
@@ -306,8 +306,7 @@ def log_motion_model_omni(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.Ar
     check_distribution(distribution)
     del jacobian  # 1: the same density either way (see motion_model_omni)
     errors, variances = omni_errors(x_t, u_t, x_prev, alphas, min_translation)
-    total = combine_log_terms(tuple(log_prob(error, variance, distribution)
-                                    for error, variance in zip(errors, variances)))
+    total = joint_log_density(errors, variances, distribution)
     return float(total) if np.ndim(total) == 0 else total
 
 

@@ -28,11 +28,11 @@ from typing import Any, Optional, Sequence, Tuple, Union
 import numpy as np
 import numpy.typing as npt
 
-from ._kernels import (block_noise, blocks, check_variances, combine_log_terms, output_array,
+from ._kernels import (block_noise, blocks, check_variances, joint_log_density, output_array,
                        particle_array, scratch, unmoved, wrap_into)
 from .alphas import StationaryDiffusion
 from .angles import wrap_angle
-from .noise import check_distribution, log_prob
+from .noise import check_distribution
 from .omni_model import _rotate_step
 
 
@@ -132,8 +132,7 @@ def log_motion_model_stationary(x_t: npt.ArrayLike, dt: npt.ArrayLike, x_prev: n
     dy = after[..., 1] - before[..., 1]
     errors = (dx * cos_theta + dy * sin_theta, dy * cos_theta - dx * sin_theta,
               wrap_angle(after[..., 2] - before[..., 2]))
-    total = combine_log_terms(tuple(log_prob(error, variance, distribution)
-                                    for error, variance in zip(errors, variances)))
+    total = joint_log_density(errors, variances, distribution)
     return float(total) if np.ndim(total) == 0 else total
 
 

@@ -23,11 +23,11 @@ import numpy as np
 import numpy.typing as npt
 
 from ._kernels import (advance_positions, block_noise, block_of, blocks, check_variances,
-                       combine_log_terms, divide_by_jacobian, output_array, particle_array,
+                       divide_by_jacobian, joint_log_density, output_array, particle_array,
                        scratch, unmoved, wrap_into)
 from .alphas import VelocityAlphas
 from .angles import wrap_angle
-from .noise import check_distribution, log_prob
+from .noise import check_distribution
 
 AlphasLike = Union[VelocityAlphas, Sequence[float]]
 FloatArray = npt.NDArray[np.float64]
@@ -297,9 +297,8 @@ def _log_density(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
     v, omega = u_t[..., 0], u_t[..., 1]
     v_hat, omega_hat, gamma_hat = velocity_inverse(x_t, x_prev, dt)
     var_v, var_omega, var_gamma = velocity_variances(v, omega, alphas)
-    total = combine_log_terms((log_prob(v - v_hat, var_v, distribution),
-                               log_prob(omega - omega_hat, var_omega, distribution),
-                               log_prob(gamma_hat, var_gamma, distribution)))
+    total = joint_log_density((v - v_hat, omega - omega_hat, gamma_hat),
+                              (var_v, var_omega, var_gamma), distribution)
     if jacobian:
         total = divide_by_jacobian(total, velocity_jacobian(v_hat, omega_hat, dt))
     return float(total) if np.ndim(total) == 0 else total

@@ -117,7 +117,7 @@ def test_sampler_vectorised_over_b2(sampler, kurtosis, half_width):
     assert draws.shape == (7, 2) and np.all(draws[:, 1] == 0.0) and np.all(draws[:, 0] != 0.0)
 
 
-@pytest.mark.parametrize('name', noise.DISTRIBUTIONS)
+@pytest.mark.parametrize('name', noise.DISTRIBUTIONS + ('student_t:5.0',))
 def test_zero_variance_no_nan_no_warning(name):
     with warnings.catch_warnings(), np.errstate(all='raise'):
         warnings.simplefilter('error')
@@ -221,7 +221,7 @@ def test_log_densities_agree_and_do_not_underflow():
     assert log_prob_triangular_distribution(near_edge, b2) == pytest.approx(
         math.log(d / (SQRT6 * sigma)), rel=1e-6)
     assert log_prob_triangular_distribution(far, b2) == -math.inf
-    for name in noise.DISTRIBUTIONS:
+    for name in noise.DISTRIBUTIONS + ('student_t:5.0',):
         assert noise.log_prob(0.1, b2, name) == pytest.approx(
             math.log(noise.prob(0.1, b2, name)), rel=1e-13)
 
