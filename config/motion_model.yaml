@@ -70,11 +70,15 @@
       diffusion_theta: 0.0001
 
     noise:
-      # Error distribution of every model: normal or triangular (Table 5.4).
+      # Error distribution of every model: normal or triangular (Table 5.4), or student_t
+      # (heavy-tailed, of the variance the alphas give, student_t_dof degrees of freedom).
       distribution: normal
       # Sampler of the normal distribution: exact (numpy Gaussian) or book_12 (the
       # book's sum of 12 uniforms). Ignored for triangular.
       normal_sampler: exact
+      # Degrees of freedom of the student_t distribution ([2.1, 1000]; smaller is
+      # heavier-tailed). Ignored for normal and triangular.
+      student_t_dof: 5.0
 
     # Odometry and omni model gates: update once the robot moved more than update_min_d (m,
     # [0, 100]; 0 = on every motion) or turned more than update_min_a (rad, [0, 2 pi];

@@ -19,6 +19,7 @@ import sys
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 from .core.alphas import OdometryAlphas, OmniAlphas, StationaryDiffusion, VelocityAlphas
+from .core.noise import STUDENT_T, student_t
 from .core.particles import MAX_PARTICLES
 from .engine.config import MODELS, PredictorConfig, VELOCITY_SOURCES
 from .engine.corrections import InputCorrections, OFFSET_MAX, SCALE_RANGE
@@ -79,11 +80,14 @@ _OMNI_ALPHA_UNITS = ('rad^2/rad^2: rotation noise from rotation',
                      'm^2/m^2: noise across the step (strafe) from translation')
 #: The book's name of the exact sampler and of the 12-uniform sum (Table 5.4).
 NORMAL_SAMPLERS = {'exact': 'normal', 'book_12': 'normal_12'}
-NOISE_DISTRIBUTIONS = ('normal', 'triangular')
+NOISE_DISTRIBUTIONS = ('normal', 'triangular', STUDENT_T)
 #: (noise.distribution, noise.normal_sampler) of each engine distribution
 _NOISE_PARAMETERS = {'normal': ('normal', 'exact'), 'normal_12': ('normal', 'book_12'),
                      'triangular': ('triangular', 'exact')}
 _NOISE_DEFAULTS = _NOISE_PARAMETERS[_DEFAULT.distribution]
+#: Legal degrees of freedom of the Student-t (its variance is infinite at 2 and below; above
+#: 1000 it is the normal to within 0.1 %). The calibration clips its fit into this range.
+STUDENT_T_DOF_RANGE = (2.1, 1000.0)
 
 PARAMETERS: Tuple[ParameterSpec, ...] = (
     ParameterSpec('model', _DEFAULT.model,
@@ -124,8 +128,14 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
                   'Stationary model: variance of the heading added per second (rad^2/s).',
                   0.0, 100.0),
     ParameterSpec('noise.distribution', _NOISE_DEFAULTS[0],
-                  'Error distribution of every model: normal or triangular (Table 5.4).',
+                  'Error distribution of every model: normal or triangular (Table 5.4), or '
+                  'student_t (heavy-tailed, of the variance the alphas give, with '
+                  'noise.student_t_dof degrees of freedom).',
                   choices=NOISE_DISTRIBUTIONS),
+    ParameterSpec('noise.student_t_dof', 5.0,
+                  'Degrees of freedom of the student_t distribution (> 2; smaller is '
+                  'heavier-tailed). Ignored for normal and triangular.',
+                  *STUDENT_T_DOF_RANGE),
     ParameterSpec('noise.normal_sampler', _NOISE_DEFAULTS[1],
                   'Sampler of the normal distribution: exact (numpy Gaussian) or book_12 '
                   "(the book's sum of 12 uniforms). Ignored for triangular.",
@@ -260,10 +270,20 @@ def check_parameters(values: Mapping[str, Any]) -> Dict[str, Any]:
     return checked
 
 
-def engine_distribution(distribution: str, normal_sampler: str) -> str:
-    """Map ``noise.distribution`` and ``noise.normal_sampler`` to the engine's distribution."""
+def engine_distribution(distribution: str, normal_sampler: str,
+                        student_t_dof: float = 5.0) -> str:
+    """
+    Map ``noise.distribution``, ``noise.normal_sampler`` and ``noise.student_t_dof`` to the
+    engine's distribution name (``'student_t:<nu>'`` for the Student-t).
+    """
     if distribution == 'triangular':
         return 'triangular'
+    if distribution == STUDENT_T:
+        low, high = STUDENT_T_DOF_RANGE
+        if not low <= student_t_dof <= high:
+            raise ValueError(f'noise.student_t_dof must be in [{low}, {high}], '
+                             f'got {student_t_dof}')
+        return student_t(student_t_dof)
     if distribution != 'normal' or normal_sampler not in NORMAL_SAMPLERS:
         raise ValueError(f'unknown noise setting {distribution!r} / {normal_sampler!r}')
     return NORMAL_SAMPLERS[normal_sampler]
@@ -294,7 +314,8 @@ def config_from_parameters(values: Mapping[str, Any]) -> PredictorConfig:
         stationary_diffusion=StationaryDiffusion(v['stationary.diffusion_x'],
                                                  v['stationary.diffusion_y'],
                                                  v['stationary.diffusion_theta']),
-        distribution=engine_distribution(v['noise.distribution'], v['noise.normal_sampler']),
+        distribution=engine_distribution(v['noise.distribution'], v['noise.normal_sampler'],
+                                         v['noise.student_t_dof']),
         min_translation=v['odometry.min_translation'],
         fold_reverse=v['odometry.fold_reverse'],
         update_min_d=v['update_min_d'],

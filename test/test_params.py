@@ -54,3 +54,19 @@ def test_node_section_overrides_wildcard_whatever_the_order():
     assert params.parameters_for_node(sections) == {'num_particles': 7, 'model': 'velocity'}
     assert params.parameters_for_node(sections, '/ns/motion_model') == {
         'num_particles': 9, 'model': 'velocity'}
+
+
+def test_student_t_parameters_read_back_and_validate(tmp_path):
+    values = {'model': 'odometry', 'noise.distribution': 'student_t',
+              'noise.student_t_dof': 3.5, 'odometry.alpha1': 0.1}
+    path = params.write_parameter_file(tmp_path / 't.yaml', values)
+    read = params.parameters_for_node(params.read_parameter_file(path))
+    assert read == values
+    assert params.config_from_parameters(read).distribution == 'student_t:3.5'
+    assert params.config_from_parameters({'noise.student_t_dof': 3.5}).distribution == 'normal'
+    low, high = params.STUDENT_T_DOF_RANGE
+    for bad in (2.0, low - 1e-9, high * 2, math.inf):
+        with pytest.raises(params.ParameterError, match='noise.student_t_dof must be'):
+            params.parameter_file_text({'noise.student_t_dof': bad})
+    with pytest.raises(params.ParameterError, match='noise.distribution must be one of'):
+        params.parameter_file_text({'noise.distribution': 'student_t:4'})
