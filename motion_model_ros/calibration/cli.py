@@ -214,7 +214,7 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
                                             write_settings=args.write_settings, source=source,
                                             velocity_source=args.velocity_source)
         write_parameter_file(args.output, values, comments=comments, overwrite=True)
-        picked = ', '.join(f'{r.model}/{r.fit.distribution}' for r in chosen)
+        picked = ', '.join(f'{r.model}/{r.distribution}' for r in chosen)
         print(f'wrote {args.output} ({picked}'
               '; the alphas suit the node with the interval settings above)', file=out)
     if args.json:

@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 from scipy import optimize, special, stats
 
 from ..core.alphas import OdometryAlphas, OmniAlphas, VelocityAlphas
-from ..core.noise import check_distribution
+from ..core.noise import check_distribution, student_t_dof
 from ..core.odometry_model import DEFAULT_MIN_TRANSLATION
 from ..core.omni_model import DEFAULT_MIN_TRANSLATION as OMNI_MIN_TRANSLATION
 from ..params import ALPHA_MAX  # the fit's bound is the node's limit: every fit loads
@@ -267,6 +267,10 @@ def fit_alphas(problem: NoiseProblem, distribution: str = 'normal', *, robust: b
     :param uncertainty: compute the Hessian, sandwich and profile limits (skip for speed).
     """
     check_distribution(distribution)
+    if student_t_dof(distribution) is not None:
+        raise CalibrationError('the Student-t is fitted in pose space, beside the normal '
+                               "(fit_space 'pose'); the noise-space fit takes normal or "
+                               'triangular')
     distribution = 'normal' if distribution == 'normal_12' else distribution
     if len(problem) < problem.n_alphas:
         raise CalibrationError(f'{len(problem)} intervals cannot determine '

@@ -161,6 +161,33 @@ def gaussian_judge(observed, mean, covariance) -> Tuple[np.ndarray, np.ndarray]:
     return d2, -0.5 * (d2 + logdet) - 1.5 * math.log(2.0 * math.pi)
 
 
+def student_judge(observed, mean, covariance, dof: float) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Return ``(d^2, log density)`` under the multivariate Student-t of covariance ``covariance``.
+
+    The node's variance-matched t (:mod:`motion_model_ros.core.noise`): scale matrix
+    ``S = C (nu - 2) / nu``; ``d^2`` is the Mahalanobis distance in ``C`` (as
+    :func:`gaussian_judge`), so ``d^2 / (3 (nu - 2) / nu)`` is ``F(3, nu)`` and the log density
+    is ``lgamma((nu + 3) / 2) - lgamma(nu / 2) - 3/2 log(pi (nu - 2)) - 1/2 log det C
+    - (nu + 3) / 2 log(1 + d^2 / (nu - 2))``. The reference noise inside ``C`` is taken as
+    t-distributed with the model's noise (one mixing variable), as the pose-space t fit does.
+    """
+    d2, log_gauss = gaussian_judge(observed, mean, covariance)
+    logdet = -2.0 * (log_gauss + 0.5 * d2 + 1.5 * math.log(2.0 * math.pi))
+    spread = dof - 2.0
+    log_p = (math.lgamma(0.5 * (dof + 3.0)) - math.lgamma(0.5 * dof)
+             - 1.5 * math.log(math.pi * spread) - 0.5 * logdet
+             - 0.5 * (dof + 3.0) * np.log1p(d2 / spread))
+    return d2, log_p
+
+
+def region_limit(level: float, dof: Optional[float] = None) -> float:
+    """The ``level``-quantile of ``d^2``: chi-square(3), or ``3 (nu - 2) / nu F(3, nu)``."""
+    if dof is None:
+        return float(stats.chi2.ppf(level, 3))
+    return float(3.0 * (dof - 2.0) / dof * stats.f.ppf(level, 3, dof))
+
+
 def estimate_reference_noise(observed, mean, covariance, *, floor: float = 1e-6
                              ) -> ReferenceNoise:
     """
@@ -239,25 +266,28 @@ class Judgement:
 
 
 def judge(observed, mean, covariance, kinds, noise: Optional[ReferenceNoise],
-          levels: Sequence[float] = JUDGE_LEVELS, mask=None) -> Judgement:
+          levels: Sequence[float] = JUDGE_LEVELS, mask=None,
+          dof: Optional[float] = None) -> Judgement:
     """
     Judge a prediction on intervals (``mask`` selects a subset), convolved with ``noise``.
 
-    ``noise=None`` judges the model alone (the reference taken as exact).
+    ``noise=None`` judges the model alone (the reference taken as exact). ``dof``: judge the
+    node's Student-t of that many degrees of freedom (:func:`student_judge`), else the normal.
     """
     observed = np.asarray(observed, dtype=np.float64)
     if mask is not None:
         observed, mean, covariance, kinds = observed[mask], mean[mask], covariance[mask], \
             np.asarray(kinds)[mask]
     total = covariance if noise is None else covariance + reference_covariance(observed, noise)
-    d2, log_p = gaussian_judge(observed, mean, total)
+    d2, log_p = gaussian_judge(observed, mean, total) if dof is None else \
+        student_judge(observed, mean, total, dof)
     kinds = np.asarray(kinds)
     coverage: Dict[str, Dict[float, Tuple[float, int]]] = {}
     means: Dict[str, float] = {}
     for index, kind in enumerate(JUDGE_KINDS + ('all',)):
         selected = np.ones(kinds.shape, bool) if kind == 'all' else kinds == index
         count = int(np.count_nonzero(selected))
-        coverage[kind] = {level: (float(np.mean(d2[selected] <= stats.chi2.ppf(level, 3)))
+        coverage[kind] = {level: (float(np.mean(d2[selected] <= region_limit(level, dof)))
                                   if count else math.nan, count) for level in levels}
         means[kind] = float(np.mean(log_p[selected])) if count else math.nan
     return Judgement(d2, log_p, kinds, coverage, means)
@@ -265,5 +295,6 @@ def judge(observed, mean, covariance, kinds, noise: Optional[ReferenceNoise],
 
 __all__ = ['JUDGE_KINDS', 'JUDGE_LEVELS', 'Judgement', 'RIDGE', 'ReferenceNoise',
            'estimate_reference_noise', 'gaussian_judge', 'judge', 'odometry_kinds',
-           'odometry_prediction', 'reference_covariance', 'velocity_kinds',
+           'odometry_prediction', 'reference_covariance', 'region_limit', 'student_judge',
+           'velocity_kinds',
            'velocity_prediction']

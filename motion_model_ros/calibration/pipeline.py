@@ -65,10 +65,20 @@ class CalibrationResult:
 
     @property
     def alphas(self) -> np.ndarray:
-        """Return the alphas to use: the pose-space fit's if run, else the noise-space fit's."""
+        """
+        Return the alphas to use: the pose-space fit's if run (for its chosen distribution,
+        :attr:`distribution`), else the noise-space fit's.
+        """
         if self.pose is not None:
-            return np.asarray(self.pose.fit.alphas)
+            return np.asarray(self.pose.alphas)
         return np.asarray(self.fit.alphas_object().as_tuple())
+
+    @property
+    def distribution(self) -> str:
+        """Return the node's distribution for :attr:`alphas` (``'student_t:<nu>'`` or a name)."""
+        if self.pose is not None:
+            return str(self.pose.distribution)
+        return self.fit.distribution
 
     def summary(self) -> str:
         """Return a human-readable report (see :func:`format_report`)."""

@@ -32,7 +32,8 @@ import numpy as np
 from scipy import optimize, special, stats
 
 from ..core.angles import wrap_angle
-from ..params import ALPHA_MAX
+from ..core.noise import student_t, student_t_dof
+from ..params import ALPHA_MAX, STUDENT_T_DOF_RANGE
 from .errors import CalibrationError
 from .fit import ALPHA_MIN, NAV2_DEFAULT_ALPHA
 from .heldout import _assign_folds
@@ -296,6 +297,33 @@ class PoseStage:
     folds: int
     block_length: int
     heavy_tails: Optional['HeavyTails'] = None
+    #: the node distribution chosen by held-out likelihood: ``'normal'`` or ``'student_t:<nu>'``
+    distribution: str = 'normal'
+    #: the written alphas are ``fit.alphas * alpha_factor`` (the t's variance, see
+    #: :func:`choose_distribution`); 1 for the normal
+    alpha_factor: float = 1.0
+    #: which distribution was chosen and why (one line of the report)
+    choice: str = ''
+
+    @property
+    def dof(self) -> Optional[float]:
+        """Return the chosen Student-t's degrees of freedom, None for the normal."""
+        return student_t_dof(self.distribution)
+
+    @property
+    def alphas(self) -> np.ndarray:
+        """Return the alphas for the node with :attr:`distribution` (clipped to its limit)."""
+        return np.minimum(np.asarray(self.fit.alphas) * self.alpha_factor, ALPHA_MAX)
+
+    @property
+    def noise(self) -> ReferenceNoise:
+        """Return the reference noise to judge :attr:`alphas` with (scaled alike)."""
+        root = math.sqrt(self.alpha_factor)
+        noise = self.fit.noise
+        if self.alpha_factor == 1.0:
+            return noise
+        return ReferenceNoise(noise.position * root, noise.heading * root,
+                              noise.method + ', scaled with the t')
 
 
 @dataclass
@@ -368,6 +396,42 @@ def _heavy_tails(problem: PoseProblem, covariance: np.ndarray, train_covariance:
                       coverage)
 
 
+def choose_distribution(problem: PoseProblem, fit: PoseFit, heldout: Judgement,
+                        tails: HeavyTails) -> Tuple[str, float, str]:
+    """
+    Choose the node's distribution, normal or Student-t, by held-out log-likelihood.
+
+    The t's ``(nu, s)`` are fitted by maximum likelihood on every interval with the full fit's
+    covariance ``C`` fixed (scale matrix ``s C``, ``nu`` clipped into the node's
+    :data:`~motion_model_ros.params.STUDENT_T_DOF_RANGE`, ``s`` refitted if clipped). The node's
+    t is variance-matched (:mod:`motion_model_ros.core.noise`): its covariance
+    ``s nu / (nu - 2) C`` is linear in the alphas, so the alphas written are the Gaussian fit's
+    times ``k = s nu / (nu - 2)`` (and the reference noise is judged scaled alike). The t is
+    chosen iff its held-out log-likelihood (per fold, :class:`HeavyTails`) beats the normal's.
+
+    :return: ``(distribution, k, reason)``.
+    """
+    low, high = STUDENT_T_DOF_RANGE
+    gain = tails.mean_log_density['all'] - heldout.mean_log_density['all']
+    d2, logdet = _mahalanobis(problem.residual, problem.covariance(fit.alphas, fit.noise))
+    dof, scale = _fit_student(d2, logdet)
+    if not low <= dof <= high:
+        dof = min(max(dof, low), high)
+        found = optimize.minimize_scalar(
+            lambda log_s: -float(np.sum(_student_log_density(d2, logdet, dof,
+                                                               math.exp(log_s)))),
+            bounds=(-10.0, 10.0), method='bounded')
+        scale = math.exp(found.x)
+    factor = scale * dof / (dof - 2.0)
+    figures = (f'held-out log-likelihood {gain:+.3f} per interval against the normal; '
+               f'nu {dof:.3g} fitted on every interval')
+    if math.isfinite(gain) and gain > 0.0 and dof < high:
+        reason = (f'student_t chosen ({figures}; alphas x {factor:.3g}, the t of the same '
+                  'variance)')
+        return student_t(dof), factor, reason
+    return 'normal', 1.0, f'normal chosen ({figures})'
+
+
 def _mahalanobis(residual: np.ndarray,
                  covariance: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     cov = covariance + RIDGE * np.eye(3)
@@ -409,14 +473,16 @@ def pose_stage(problem: PoseProblem, kinds: np.ndarray, subset_mask: np.ndarray,
         train_covariance.append((fold, training.covariance(part.alphas, part.noise)))
     observed, mean = problem.observed, problem.mean
     heldout = judge(observed, mean, covariance, kinds, None, levels)
+    tails = _heavy_tails(problem, covariance, train_covariance, assignment, np.asarray(kinds),
+                         levels)
+    distribution, factor, choice = choose_distribution(problem, fit, heldout, tails)
     return PoseStage(fit=fit, heldout=heldout,
                      nav2=judge(observed, mean, nav2_covariance, kinds, None, levels),
                      subset=judge(observed, mean, covariance, kinds, None, levels,
                                   mask=subset_mask),
                      subset_mask=np.asarray(subset_mask, bool), excluded=dict(excluded),
-                     folds=folds, block_length=block_length,
-                     heavy_tails=_heavy_tails(problem, covariance, train_covariance, assignment,
-                                              np.asarray(kinds), levels))
+                     folds=folds, block_length=block_length, heavy_tails=tails,
+                     distribution=distribution, alpha_factor=factor, choice=choice)
 
 
 def format_pose_stage(stage: PoseStage, units: Sequence[str]) -> List[str]:
@@ -461,12 +527,13 @@ def format_pose_stage(stage: PoseStage, units: Sequence[str]) -> List[str]:
     tails = stage.heavy_tails
     if tails is not None:
         gain = tails.mean_log_density['all'] - stage.heldout.mean_log_density['all']
-        lines.append(f'heavy tails (diagnostic, not a node distribution yet): a Student-t in '
-                     f'pose space (dof {tails.dof:.3g}, covariance x {tails.scale:.3g}, fitted '
-                     f'per fold) changes the held-out log-likelihood by {gain:+.3f} per interval; '
-                     'coverage ' + ', '.join(
+        lines.append(f'heavy tails: a Student-t in pose space (dof {tails.dof:.3g}, covariance x '
+                     f'{tails.scale:.3g}, fitted per fold) changes the held-out log-likelihood '
+                     f'by {gain:+.3f} per interval; coverage ' + ', '.join(
                          f'{kind} {cells(tails, kind)}' for kind in JUDGE_KINDS + ('all',)
                          if tails.coverage[kind][levels[0]][1]))
+    if stage.choice:
+        lines.append(f'noise distribution for the node: {stage.choice}')
     return lines
 
 
@@ -476,6 +543,6 @@ def region_inside(d2: np.ndarray, level: float) -> np.ndarray:
 
 
 __all__ = ['HeavyTails', 'PoseFit', 'PoseProblem', 'PoseStage', 'REFERENCE_VARIANCE_MAX',
-           'VARIANCE_MIN',
+           'VARIANCE_MIN', 'choose_distribution',
            'fit_pose', 'format_pose_stage', 'pose_stage',
            'odometry_pose_problem', 'region_inside', 'velocity_pose_problem']

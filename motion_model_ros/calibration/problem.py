@@ -14,7 +14,8 @@ from numpy.typing import ArrayLike
 from scipy import stats
 
 from ..core.angles import wrap_angle
-from ..core.noise import check_distribution, log_prob, standard_noise
+from ..core.noise import (check_distribution, log_prob, log_prob_student_t_joint,
+                          standard_noise, student_t_dof)
 from ..core.alphas import OmniAlphas
 from ..core.odometry_model import DEFAULT_MIN_TRANSLATION, odometry_deltas, odometry_variances
 from ..core.omni_model import DEFAULT_MIN_TRANSLATION as OMNI_MIN_TRANSLATION
@@ -260,7 +261,12 @@ def interval_log_likelihood(problem: NoiseProblem, alphas: ArrayLike, distributi
     dead = ~np.any(problem.features != 0.0, axis=2)
     safe = np.where(dead, 1.0, variances)
     totals = []
+    dof = student_t_dof(distribution)
     for errors in problem.error_sets():
+        if dof is not None:  # one shared mixing variable: a dead component is a Dirac
+            joint = log_prob_student_t_joint(errors.T, np.where(dead, 0.0, variances).T, dof)
+            totals.append(np.asarray(joint))
+            continue
         terms = log_prob(errors, safe, distribution)
         terms = np.where(dead, np.where(errors == 0.0, 0.0, -np.inf), terms)
         with np.errstate(invalid='ignore'):
@@ -300,6 +306,9 @@ def region_threshold(distribution: str, level: float) -> float:
     coverage by less than 0.02 percentage points).
     """
     check_distribution(distribution)
+    dof = student_t_dof(distribution)
+    if dof is not None:  # shared mixing: the statistic is 3 (nu - 2) / nu F(3, nu)
+        return float(3.0 * (dof - 2.0) / dof * stats.f.ppf(level, 3, dof))
     if distribution != 'triangular':
         return float(stats.chi2.ppf(level, 3))
     key = (distribution, float(level))

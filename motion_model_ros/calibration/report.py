@@ -8,7 +8,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, TYPE_CHECKING
 
 import numpy as np
 
-from ..params import parameter_file_text
+from ..core.noise import STUDENT_T, student_t_dof
+from ..params import parameter_file_text, STUDENT_T_DOF_RANGE
 from .errors import CalibrationError, InputError
 from .fit import ALPHA_MIN, AlphaFit, NAV2_DEFAULT_ALPHA
 from .intervals import KINDS
@@ -218,19 +219,19 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
     for result in results:
         s = result.settings
         if result.model == 'omni':
-            comments.append(f'omni: {result.fit.distribution} noise, intervals cut with '
+            comments.append(f'omni: {result.distribution} noise, intervals cut with '
                             f'update_min_d={s.update_min_d}, update_min_a={s.update_min_a}; '
                             f'{result.intervals_used} intervals.')
             settings.update({'update_min_d': float(s.update_min_d),
                              'update_min_a': float(s.update_min_a)})
         elif result.model == 'odometry' and result.keyframes:
-            comments.append(f'odometry: {result.fit.distribution} noise, on the keyframe '
+            comments.append(f'odometry: {result.distribution} noise, on the keyframe '
                             f'intervals of a SLAM log ({result.intervals_used}); choose '
                             "update_min_d / update_min_a near the keyframes' spacing.")
             extra['odometry'] = {'odometry.min_translation': float(s.min_translation),
                                  'odometry.fold_reverse': bool(s.fold_reverse)}
         elif result.model == 'odometry':
-            comments.append(f'odometry: {result.fit.distribution} noise, intervals cut with '
+            comments.append(f'odometry: {result.distribution} noise, intervals cut with '
                             f'update_min_d={s.update_min_d}, update_min_a={s.update_min_a}, '
                             f'min_translation={s.min_translation}, '
                             f'fold_reverse={s.fold_reverse}; {result.intervals_used} intervals.')
@@ -239,7 +240,7 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
             extra['odometry'] = {'odometry.min_translation': float(s.min_translation),
                                  'odometry.fold_reverse': bool(s.fold_reverse)}
         else:
-            comments.append(f'velocity: {result.fit.distribution} noise, update_rate='
+            comments.append(f'velocity: {result.distribution} noise, update_rate='
                             f'{s.update_rate} Hz, cmd_vel_timeout={s.cmd_vel_timeout} s; '
                             f'{result.intervals_used} intervals.')
             settings.update({'update_rate': float(s.update_rate),
@@ -248,10 +249,17 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
                 extra['velocity'] = {'velocity.source': velocity_source}
     comments.append('The noise is not rate-invariant: use these alphas with these settings.')
     values: Dict[str, Any] = {'model': model}
+    chosen = next((r for r in results if r.model == model), results[0])
+    dof = student_t_dof(chosen.distribution)
     if write_settings:
         values.update(settings)
-        chosen = next((r for r in results if r.model == model), results[0])
-        values['noise.distribution'] = chosen.fit.distribution
+        values['noise.distribution'] = chosen.distribution if dof is None else STUDENT_T
+    if dof is not None:  # the alphas are the t's: the node must draw it (one per node)
+        low, high = STUDENT_T_DOF_RANGE
+        values['noise.distribution'] = STUDENT_T
+        values['noise.student_t_dof'] = float(min(max(dof, low), high))
+        comments.append(f'{model}: the alphas are for noise.distribution student_t with '
+                        f'{dof:.3g} degrees of freedom (chosen by held-out likelihood).')
     for result in results:
         for j, value in enumerate(result.alphas):
             values[f'{result.model}.alpha{j + 1}'] = float(value)
@@ -302,6 +310,7 @@ def result_to_dict(result: CalibrationResult) -> Dict[str, Any]:
     summary = {
         'model': result.model,
         'distribution': fit.distribution,
+        'node_distribution': result.distribution,
         'alphas': [0.0 if b else float(a) for a, b in zip(fit.alphas, fit.at_bound)],
         'ci95_low': [finite(x) for x in low],
         'ci95_high': [finite(x) for x in high],

@@ -234,3 +234,35 @@ def test_the_heavy_tail_diagnostic_finds_gaussian_data_gaussian_and_t_data_heavy
     for level in (0.5, 0.9, 0.99):
         fraction, count = tails.coverage['all'][level]
         assert abs(fraction - level) < Z4 * math.sqrt(level * (1 - level) / count)
+
+
+def test_student_t_data_choose_the_node_t_and_its_clouds_cover_held_out_intervals():
+    """Intervals drawn by the node's own Student-t sampler: the calibration picks it back."""
+    from motion_model_ros.core.noise import student_t, student_t_dof
+    alphas = (0.02, 0.005, 0.01, 0.002)
+    rng = np.random.default_rng(21)
+    n = 3000
+    u, x_prev, _ = odometry_data(3, n, alphas, ev.ReferenceNoise(0.0, 0.0))
+    x_t = sample_motion_model_odometry(u, x_prev, alphas, rng, student_t(4.0))
+    x_t = _noisy(rng, x_t, ev.ReferenceNoise(0.002, 0.001))
+    problem = cp.odometry_pose_problem(u, x_prev, x_t, 0.01, True)
+    kinds = ev.odometry_kinds(u, np.ones(n))
+    stage = cp.pose_stage(problem, kinds, np.ones(n, bool), {}, robust=False, folds=3)
+    dof = student_t_dof(stage.distribution)
+    assert dof is not None and 2.5 < dof < 8.0, stage.choice
+    assert 'student_t chosen' in stage.choice
+    # the written alphas with the node's t cover the intervals at the nominal rate
+    judged = ev.judge(problem.observed, problem.mean, problem.covariance(stage.alphas,
+                                                                         stage.noise),
+                      kinds, None, dof=dof)
+    for level in (0.5, 0.9):
+        fraction, count = judged.coverage['all'][level]
+        # binomial error, plus 2 points for the linearised cloud and the fitted nu
+        assert abs(fraction - level) < Z4 * math.sqrt(level * (1 - level) / count) + 0.02
+    normal = cp.pose_stage(cp.odometry_pose_problem(*odometry_data(3, n, alphas,
+                                                                   ev.ReferenceNoise(
+                                                                       0.002, 0.001)),
+                                                    0.01, True),
+                           kinds, np.ones(n, bool), {}, robust=False, folds=3)
+    # Gaussian intervals: the normal, or a t so light it is one
+    assert normal.distribution == 'normal' or student_t_dof(normal.distribution) > 30.0

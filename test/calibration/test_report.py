@@ -96,3 +96,29 @@ def test_the_parameter_file_is_checked_and_loads_up_to_the_fit_bound(tmp_path):
     result.fit.alphas[2] = math.nextafter(cal.ALPHA_MAX, math.inf)
     with pytest.raises(params.ParameterError, match=r'odometry\.alpha3 must be in'):
         cal.parameter_yaml([result])
+
+
+def test_a_chosen_student_t_is_written_and_the_node_loads_it(tmp_path):
+    """Every value the calibration writes with a t (distribution, dof, alphas) reads back."""
+    odom, reference = biased_recording(scale=1.0, rotation_scale=1.0, heading_offset=0.0,
+                                       lever_arm=(0.0, 0.0))
+    result = cal.calibrate_odometry(odom, reference, cal.CalibrationSettings(folds=2))
+    assert result.pose is not None
+    result.pose.distribution, result.pose.alpha_factor = 'student_t:3.7', 1.25
+    path = tmp_path / 'alphas.yaml'
+    path.write_text(cal.parameter_yaml([result]))
+    values = params.resolve_parameters(params.parameters_for_node(
+        params.read_parameter_file(path)))
+    assert values['noise.distribution'] == 'student_t'
+    assert values['noise.student_t_dof'] == 3.7
+    config = params.config_from_parameters(values)
+    assert config.distribution == 'student_t:3.7'
+    np.testing.assert_allclose(config.odometry_alphas.as_tuple(),
+                               np.minimum(result.pose.fit.alphas * 1.25, cal.ALPHA_MAX),
+                               rtol=1e-15)
+    # a fitted nu below the node's range is written at its lower limit, never refused
+    result.pose.distribution = 'student_t:2.01'
+    values = params.parameters_for_node(params.read_parameter_file(
+        params.write_parameter_file(tmp_path / 'low.yaml',
+                                    cal.parameter_values([result])[0])))
+    assert values['noise.student_t_dof'] == params.STUDENT_T_DOF_RANGE[0]
