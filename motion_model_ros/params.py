@@ -273,8 +273,10 @@ def check_parameters(values: Mapping[str, Any]) -> Dict[str, Any]:
 def engine_distribution(distribution: str, normal_sampler: str,
                         student_t_dof: float = 5.0) -> str:
     """
-    Map ``noise.distribution``, ``noise.normal_sampler`` and ``noise.student_t_dof`` to the
-    engine's distribution name (``'student_t:<nu>'`` for the Student-t).
+    Map the noise parameters to the engine's distribution name.
+
+    ``noise.distribution``, ``noise.normal_sampler`` and ``noise.student_t_dof`` give
+    ``'normal'``, ``'normal_12'``, ``'triangular'`` or ``'student_t:<nu>'``.
     """
     if distribution == 'triangular':
         return 'triangular'

@@ -4,8 +4,9 @@ Evaluate the calibration on the shared real logs with a temporal split; print Ma
 
 For each dataset (three corrected CARMEN logs: odometry model on the keyframe intervals; MRCLAM
 dataset 6, robots 1 and 2: velocity model on the commanded velocities against Vicon) the
-calibration runs with ``motion_model_calibrate``'s defaults (normal noise) on the first half of
-the recording, and the fitted alphas are judged on **every** interval of the second half
+calibration runs with ``motion_model_calibrate``'s defaults on the first half of the recording
+(the pose-space fit picks normal or Student-t noise by held-out likelihood on that half), and
+the written alphas, with that distribution, are judged on **every** interval of the second half
 (standing still and turning in place included; only intervals without a reference are left
 out, counted) in pose space, against Nav2's defaults (every alpha 0.2), with the model convolved
 with the reference noise (estimated on the first half, see
@@ -52,21 +53,28 @@ def _outcome(result, problem, kinds, subset, excluded, fit_total, total) -> dict
     """Judge a held-out pose-space problem with the fit's alphas and reference noise."""
     alphas = result.alphas
     nav2 = np.full(alphas.shape, NAV2)
-    if result.pose is not None:
-        noise = result.pose.fit.noise
+    dof = None
+    if result.pose is not None:  # the node's distribution, chosen by held-out likelihood
+        noise, dof = result.pose.noise, result.pose.dof
+        gaussian = (np.asarray(result.pose.fit.alphas), result.pose.fit.noise)
     else:  # a noise-space fit: estimate the noise with its alphas fixed
         noise = ev.ReferenceNoise(0.0, 0.0, 'none')
+        gaussian = (alphas, noise)
     judged = {}
-    for name, values in (('fitted', alphas), ('nav2', nav2)):
+    for name, values, base, tails in (('fitted', alphas, noise, dof),
+                                      ('nav2', nav2, gaussian[1], None),
+                                      ('normal', gaussian[0], gaussian[1], None)):
         judged[name] = {
             'alone': ev.judge(problem.observed, problem.mean, problem.covariance(values, None),
-                              kinds, None),
+                              kinds, None, dof=tails),
             'convolved': ev.judge(problem.observed, problem.mean,
-                                  problem.covariance(values, noise), kinds, None)}
+                                  problem.covariance(values, base), kinds, None, dof=tails)}
     return dict(result=result, noise=noise, excluded=excluded, judged=len(problem), total=total,
                 fit_total=fit_total, fitted=judged['fitted'], nav2=judged['nav2'],
+                normal=judged['normal'], dof=dof,
                 subset=ev.judge(problem.observed, problem.mean,
-                                problem.covariance(alphas, noise), kinds, None, mask=subset))
+                                problem.covariance(alphas, noise), kinds, None, mask=subset,
+                                dof=dof))
 
 
 def evaluate_carmen(path: Path, settings: cal.CalibrationSettings) -> dict:
@@ -157,14 +165,18 @@ def print_tables(name: str, model: str, outcome: dict, out) -> None:
           + '; robot-side (written for the node): '
           + (', '.join(f'{k} {v:.4g}' for k, v in result.robot_corrections.items()) or 'none'),
           file=out)
+    if result.pose is not None:
+        print(f'- {result.pose.choice}', file=out)
     print(f'- reference noise: {outcome["noise"]}; judged {outcome["judged"]} of '
           f'{outcome["total"]} held-out intervals (excluded: '
           + (', '.join(f'{k} {v}' for k, v in outcome['excluded'].items()) or 'none') + ')',
           file=out)
     print('\n| kind | n | coverage 50/90/99 % fitted (model alone) | Nav2 (alone) | '
-          'fit\'s subset: n, fitted | log-lik. fitted vs Nav2 (alone) |', file=out)
-    print('|---|---|---|---|---|---|', file=out)
+          "fit's subset: n, fitted | log-lik. fitted vs Nav2 (alone) | normal: coverage, "
+          'log-lik. |', file=out)
+    print('|---|---|---|---|---|---|---|', file=out)
     fitted, nav2, subset = outcome['fitted'], outcome['nav2'], outcome['subset']
+    normal = outcome['normal']['convolved']
     for kind in ev.JUDGE_KINDS + ('all',):
         count = fitted['convolved'].coverage[kind][0.5][1]
         if count == 0:
@@ -177,7 +189,8 @@ def print_tables(name: str, model: str, outcome: dict, out) -> None:
               f'{fitted["convolved"].mean_log_density[kind]:.2f} vs '
               f'{nav2["convolved"].mean_log_density[kind]:.2f} '
               f'({fitted["alone"].mean_log_density[kind]:.3g} vs '
-              f'{nav2["alone"].mean_log_density[kind]:.3g}) |', file=out)
+              f'{nav2["alone"].mean_log_density[kind]:.3g}) | {_cells(normal, kind)}, '
+              f'{normal.mean_log_density[kind]:.2f} |', file=out)
 
 
 def summary_rows(name: str, model: str, outcome: dict) -> list:
@@ -185,17 +198,21 @@ def summary_rows(name: str, model: str, outcome: dict) -> list:
     result, noise = outcome['result'], outcome['noise']
     fitted, nav2 = outcome['fitted']['convolved'], outcome['nav2']['convolved']
     used = result.pose.fit.n_intervals if result.pose is not None else result.intervals_used
+    dof = outcome['dof']
     head = [f'{name} ({model})', f'{used}/{outcome["fit_total"]}',
+            'normal' if dof is None else f't, nu {dof:.2g}',
             f'{noise.position * 1000:.3g} mm, {noise.heading * 1000:.2g} mrad']
+    normal = outcome['normal']['convolved']
     rows = []
     for kind in ev.JUDGE_KINDS:
         count = fitted.coverage[kind][0.5][1]
         if count < 5:  # a kind with a handful of intervals has no coverage worth a row
             continue
-        cells = head if not rows else ['', '', '']
+        cells = head if not rows else ['', '', '', '']
         rows.append('| ' + ' | '.join(cells + [
             f'{kind} ({count})', _cells(fitted, kind), _cells(nav2, kind),
-            f'{fitted.mean_log_density[kind]:.2f} / {nav2.mean_log_density[kind]:.2f}']) + ' |')
+            f'{fitted.mean_log_density[kind]:.2f} / {nav2.mean_log_density[kind]:.2f}',
+            f'{_cells(normal, kind)}, {normal.mean_log_density[kind]:.2f}']) + ' |')
     return rows
 
 
@@ -209,13 +226,14 @@ def main(argv=None) -> int:
     parser.add_argument('--summary', action='store_true',
                         help="also print the README's table (one row per dataset and kind)")
     args = parser.parse_args(argv)
-    settings = cal.CalibrationSettings()  # motion_model_calibrate's defaults, normal noise
+    settings = cal.CalibrationSettings()  # motion_model_calibrate's defaults
     print('Temporal split: fit on the first half, judge every interval of the second half. '
           'Coverage in % of the 50/90/99 % regions, convolved with the reference noise '
           '(model alone in brackets); log-likelihood: mean log density of the relative '
           'motion, log 1/(m^2 rad).')
-    summary = ['| dataset (model) | used | reference noise | kind (n) | fitted 50/90/99 | '
-               'Nav2 50/90/99 | log-lik. fitted / Nav2 |', '|---|---|---|---|---|---|---|']
+    summary = [('| dataset (model) | used | noise | reference noise | kind (n) | '
+                'fitted 50/90/99 | Nav2 50/90/99 | log-lik. fitted / Nav2 | '
+                'normal instead: 50/90/99, log-lik. |'), '|---|---|---|---|---|---|---|---|---|']
     for name, kind, relative in DATASETS:
         if args.only and args.only.lower() not in name.lower():
             continue

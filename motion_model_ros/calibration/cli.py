@@ -69,8 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--distribution', choices=('normal', 'triangular', 'both'),
                         default='both', help='noise distribution(s) to fit')
     parser.add_argument('--yaml-distribution', choices=('normal', 'triangular', 'best'),
-                        default='normal', help="whose alphas go into the YAML: the node's "
-                        'distribution, or the better by held-out likelihood')
+                        default='normal', help="whose alphas go into the YAML: the normal "
+                        "fit's (whose pose-space stage then writes normal or student_t noise, "
+                        'the better by held-out likelihood), the triangular, or the better')
     gates = parser.add_argument_group("the node's settings (intervals are cut like the node)")
     gates.add_argument('--update-min-d', type=float, default=0.25, help='m')
     gates.add_argument('--update-min-a', type=float, default=0.2, help='rad')

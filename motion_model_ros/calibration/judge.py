@@ -182,7 +182,7 @@ def student_judge(observed, mean, covariance, dof: float) -> Tuple[np.ndarray, n
 
 
 def region_limit(level: float, dof: Optional[float] = None) -> float:
-    """The ``level``-quantile of ``d^2``: chi-square(3), or ``3 (nu - 2) / nu F(3, nu)``."""
+    """Return the ``level``-quantile of ``d^2``: chi2(3), or ``3 (nu - 2) / nu F(3, nu)``."""
     if dof is None:
         return float(stats.chi2.ppf(level, 3))
     return float(3.0 * (dof - 2.0) / dof * stats.f.ppf(level, 3, dof))

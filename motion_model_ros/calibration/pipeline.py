@@ -66,8 +66,10 @@ class CalibrationResult:
     @property
     def alphas(self) -> np.ndarray:
         """
-        Return the alphas to use: the pose-space fit's if run (for its chosen distribution,
-        :attr:`distribution`), else the noise-space fit's.
+        Return the alphas to use.
+
+        The pose-space fit's if run (for its chosen distribution, :attr:`distribution`), else
+        the noise-space fit's.
         """
         if self.pose is not None:
             return np.asarray(self.pose.alphas)

@@ -417,10 +417,12 @@ def choose_distribution(problem: PoseProblem, fit: PoseFit, heldout: Judgement,
     dof, scale = _fit_student(d2, logdet)
     if not low <= dof <= high:
         dof = min(max(dof, low), high)
-        found = optimize.minimize_scalar(
-            lambda log_s: -float(np.sum(_student_log_density(d2, logdet, dof,
-                                                               math.exp(log_s)))),
-            bounds=(-10.0, 10.0), method='bounded')
+        clipped = dof
+
+        def negative(log_s: float) -> float:
+            return -float(np.sum(_student_log_density(d2, logdet, clipped, math.exp(log_s))))
+
+        found = optimize.minimize_scalar(negative, bounds=(-10.0, 10.0), method='bounded')
         scale = math.exp(found.x)
     factor = scale * dof / (dof - 2.0)
     figures = (f'held-out log-likelihood {gain:+.3f} per interval against the normal; '

@@ -266,3 +266,27 @@ def test_student_t_data_choose_the_node_t_and_its_clouds_cover_held_out_interval
                            kinds, np.ones(n, bool), {}, robust=False, folds=3)
     # Gaussian intervals: the normal, or a t so light it is one
     assert normal.distribution == 'normal' or student_t_dof(normal.distribution) > 30.0
+
+
+def test_a_fitted_nu_outside_the_node_range_is_clipped_and_the_scale_refitted(monkeypatch):
+    alphas = (0.02, 0.005, 0.01, 0.002)
+    n = 600
+    u, x_prev, x_t = odometry_data(5, n, alphas, ev.ReferenceNoise(0.002, 0.001))
+    problem = cp.odometry_pose_problem(u, x_prev, x_t, 0.01, True)
+    stage = cp.pose_stage(problem, ev.odometry_kinds(u, np.ones(n)), np.ones(n, bool), {},
+                          robust=False, folds=3)
+    monkeypatch.setattr(cp, '_fit_student', lambda d2, logdet: (1.5, 1.0))
+    stage.heavy_tails.mean_log_density['all'] = stage.heldout.mean_log_density['all'] + 1.0
+    distribution, factor, reason = cp.choose_distribution(problem, stage.fit, stage.heldout,
+                                                          stage.heavy_tails)
+    low = cp.STUDENT_T_DOF_RANGE[0]
+    assert distribution == f'student_t:{low!r}' and 'nu 2.1 ' in reason
+    # the refitted scale maximises the likelihood at the clipped nu
+    residual = problem.residual
+    d2, logdet = cp._mahalanobis(residual, problem.covariance(stage.fit.alphas, stage.fit.noise))
+    scale = factor * (low - 2.0) / low
+
+    def total(s):
+        return float(np.sum(cp._student_log_density(d2, logdet, low, s)))
+
+    assert total(scale) >= max(total(scale * 1.01), total(scale / 1.01))

@@ -19,7 +19,7 @@ N = 200_000
 
 
 def _closed_form(a: float, b2: float, dof: float) -> float:
-    """The module docstring's density, with math only."""
+    """Return the module docstring's density, computed with math only."""
     c = dof - 2.0
     return (math.gamma(0.5 * (dof + 1.0)) / (math.gamma(0.5 * dof) * math.sqrt(math.pi * c * b2))
             * (1.0 + a * a / (c * b2)) ** (-0.5 * (dof + 1.0)))

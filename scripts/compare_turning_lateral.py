@@ -1,0 +1,96 @@
+#!/usr/bin/env python3
+"""
+Measure a lateral noise term for turning in place (issue 16, item 5) on the shared CARMEN logs.
+
+The book's odometry model moves a particle by ``trans_hat`` along ``theta + rot1_hat``: turning
+in place (``trans ~ 0``, ``rot1 = 0``) spreads the cloud along the heading only. The candidate
+refinement adds a position error **across** the direction of travel, of variance
+``alpha5 (rot1^2 + rot2^2)`` (m^2/rad^2, the rotations folded as ``fold_reverse`` does): in
+pose space its covariance term is ``alpha5 (rot1^2 + rot2^2) n n^T`` with
+``n = (-sin rot1, cos rot1, 0)`` in the start frame. Both forms are fitted in pose space with the
+reference noise (:func:`motion_model_ros.calibration.pose.pose_stage`, blocked 5-fold, every
+keyframe interval, the keyframe calibration's corrections applied) and judged held out.
+
+Usage: ``PYTHONPATH=$PWD python3 scripts/compare_turning_lateral.py [--data DIR]``
+"""
+
+import argparse
+from pathlib import Path
+import sys
+
+import numpy as np
+
+from motion_model_ros import calibration as cal
+from motion_model_ros.calibration import judge as ev
+from motion_model_ros.calibration import robot
+from motion_model_ros.calibration.keyframes import calibrate_keyframes, correct_poses
+from motion_model_ros.calibration.logs import read_carmen
+from motion_model_ros.calibration.pose import odometry_pose_problem, pose_stage
+from motion_model_ros.calibration.pose import PoseProblem
+from motion_model_ros.core.odometry_model import (odometry_deltas,
+                                                  rotation_noise_magnitude)
+
+LOGS = (('ACES', 'carmen_corrected/aces-corrected.log.gz'),
+        ('CSAIL', 'carmen_corrected/csail-corrected.log.gz'),
+        ('Freiburg 079', 'carmen_corrected/freiburg-079-corrected.log.gz'))
+
+
+def lateral_problem(problem: PoseProblem, u: np.ndarray, settings) -> PoseProblem:
+    """Return ``problem`` with the lateral term as a fifth alpha (before the noise terms)."""
+    rot1, _, rot2 = odometry_deltas(u[:, 0], u[:, 1], settings.min_translation)
+    size = (np.square(rotation_noise_magnitude(rot1, settings.fold_reverse))
+            + np.square(rotation_noise_magnitude(rot2, settings.fold_reverse)))
+    normal = np.stack([-np.sin(rot1), np.cos(rot1), np.zeros_like(rot1)], axis=1)
+    term = size[:, None, None] * normal[:, :, None] * normal[:, None, :]
+    basis = np.concatenate([problem.basis[:, :4], term[:, None], problem.basis[:, 4:]], axis=1)
+    return PoseProblem('odometry', problem.observed, problem.mean, basis)
+
+
+def main() -> int:
+    """Print one Markdown row per log, form and kind."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    parser.add_argument('--data', type=Path, default=Path(__file__).resolve().parents[1].parent
+                        / 'shared' / 'data')
+    args = parser.parse_args()
+    settings = cal.CalibrationSettings()
+    print('| log | form | alpha5 | kind (n) | held-out 50/90/99 normal | log-lik. normal | '
+          '50/90/99 t | log-lik. t |')
+    print('|---|---|---|---|---|---|---|---|')
+    for name, relative in LOGS:
+        log = read_carmen(args.data / relative)
+        result = calibrate_keyframes(log, settings)
+        u = np.stack([log.odom_start, log.odom_end], axis=1)
+        if result.robot_corrections:
+            delta = robot.apply_odometry_corrections(cal.se2_relative(u[:, 0], u[:, 1]),
+                                                     result.robot_corrections)
+            u = np.stack([u[:, 0], cal.se2_compose(u[:, 0], delta)], axis=1)
+        lever = (result.corrections.get('lever_arm_x', 0.0),
+                 result.corrections.get('lever_arm_y', 0.0))
+        heading = result.corrections.get('heading_offset', 0.0)
+        book = odometry_pose_problem(u, correct_poses(log.reference_start, heading, lever),
+                                     correct_poses(log.reference_end, heading, lever),
+                                     settings.min_translation, settings.fold_reverse)
+        durations = np.where(log.durations > 0, log.durations, 1.0)
+        kinds = ev.odometry_kinds(u, durations, settings.still_speed, settings.still_turn_rate,
+                                  settings.turn_radius)
+        for form, problem in (('book', book), ('lateral', lateral_problem(book, u, settings))):
+            stage = pose_stage(problem, kinds, np.ones(len(problem), bool), {},
+                               robust=settings.robust, folds=settings.folds,
+                               block_length=settings.block_length, seed=settings.seed)
+            alpha5 = f'{stage.fit.alphas[4]:.3g}' if problem.n_alphas == 5 else '-'
+            for kind in ev.JUDGE_KINDS + ('all',):
+                count = stage.heldout.coverage[kind][0.5][1]
+                if count < 5:
+                    continue
+                cells = '/'.join(f'{100 * stage.heldout.coverage[kind][lv][0]:.0f}'
+                                 for lv in ev.JUDGE_LEVELS)
+                tails = '/'.join(f'{100 * stage.heavy_tails.coverage[kind][lv][0]:.0f}'
+                                 for lv in ev.JUDGE_LEVELS)
+                print(f'| {name} | {form} | {alpha5} | {kind} ({count}) | {cells} | '
+                      f'{stage.heldout.mean_log_density[kind]:.3f} | {tails} | '
+                      f'{stage.heavy_tails.mean_log_density[kind]:.3f} |', flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
