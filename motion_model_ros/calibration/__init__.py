@@ -30,7 +30,9 @@ scale, heading offset and lever arm of the reference, offsets at rest, time offs
 corrects the reference for them, fits with an outlier component (a mixture with a broad uniform
 density, so that slips and kidnappings do not drag the fit), and evaluates the fit on held-out
 blocks of intervals against the Nav2 defaults: log-likelihood and coverage of the predicted
-cloud's 50/90/99 % regions, split by kind of motion.
+cloud's 50/90/99 % regions, split by kind of motion. The pose-space stage also fits a Student-t
+and writes it (``noise.distribution: student_t``) when its held-out log-likelihood is the
+better (:func:`.pose.choose_distribution`).
 
 Units: metres, radians, seconds; alphas in the units of :mod:`motion_model_ros.core.alphas`.
 

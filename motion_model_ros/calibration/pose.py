@@ -334,8 +334,8 @@ class HeavyTails:
     Each fold fits the t's degrees of freedom ``dof`` and a covariance factor ``scale`` by
     maximum likelihood on its training intervals, the fold's Gaussian covariance fixed, and
     judges its test intervals: ``log_density`` and ``coverage`` by kind (as :class:`Judgement`);
-    ``dof`` and ``scale`` are the folds' medians. Not a node distribution (yet): it says how much
-    a heavy-tailed one would gain.
+    ``dof`` and ``scale`` are the folds' medians. Its held-out log-likelihood against the
+    normal's decides the node's distribution (:func:`choose_distribution`).
     """
 
     dof: float
