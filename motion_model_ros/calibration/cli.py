@@ -32,7 +32,7 @@ from .keyframes import calibrate_keyframes
 from .logs import LOG_FORMATS, read_log
 from .pipeline import calibrate_odometry, calibrate_velocity, CalibrationResult
 from .readers import read_bag, read_csv
-from .report import parameter_values, plot_calibration, result_to_dict
+from .report import distribution_label, parameter_values, plot_calibration, result_to_dict
 from .settings import CalibrationSettings
 
 PROG = 'motion_model_calibrate'
@@ -215,7 +215,7 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
                                             write_settings=args.write_settings, source=source,
                                             velocity_source=args.velocity_source)
         write_parameter_file(args.output, values, comments=comments, overwrite=True)
-        picked = ', '.join(f'{r.model}/{r.distribution}' for r in chosen)
+        picked = ', '.join(f'{r.model}/{distribution_label(r.distribution)}' for r in chosen)
         print(f'wrote {args.output} ({picked}'
               '; the alphas suit the node with the interval settings above)', file=out)
     if args.json:

@@ -218,20 +218,21 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
     extra: Dict[str, Dict[str, Any]] = {'odometry': {}, 'velocity': {}, 'omni': {}}
     for result in results:
         s = result.settings
+        noise = distribution_label(result.distribution)
         if result.model == 'omni':
-            comments.append(f'omni: {result.distribution} noise, intervals cut with '
+            comments.append(f'omni: {noise} noise, intervals cut with '
                             f'update_min_d={s.update_min_d}, update_min_a={s.update_min_a}; '
                             f'{result.intervals_used} intervals.')
             settings.update({'update_min_d': float(s.update_min_d),
                              'update_min_a': float(s.update_min_a)})
         elif result.model == 'odometry' and result.keyframes:
-            comments.append(f'odometry: {result.distribution} noise, on the keyframe '
+            comments.append(f'odometry: {noise} noise, on the keyframe '
                             f'intervals of a SLAM log ({result.intervals_used}); choose '
                             "update_min_d / update_min_a near the keyframes' spacing.")
             extra['odometry'] = {'odometry.min_translation': float(s.min_translation),
                                  'odometry.fold_reverse': bool(s.fold_reverse)}
         elif result.model == 'odometry':
-            comments.append(f'odometry: {result.distribution} noise, intervals cut with '
+            comments.append(f'odometry: {noise} noise, intervals cut with '
                             f'update_min_d={s.update_min_d}, update_min_a={s.update_min_a}, '
                             f'min_translation={s.min_translation}, '
                             f'fold_reverse={s.fold_reverse}; {result.intervals_used} intervals.')
@@ -240,7 +241,7 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
             extra['odometry'] = {'odometry.min_translation': float(s.min_translation),
                                  'odometry.fold_reverse': bool(s.fold_reverse)}
         else:
-            comments.append(f'velocity: {result.distribution} noise, update_rate='
+            comments.append(f'velocity: {noise} noise, update_rate='
                             f'{s.update_rate} Hz, cmd_vel_timeout={s.cmd_vel_timeout} s; '
                             f'{result.intervals_used} intervals.')
             settings.update({'update_rate': float(s.update_rate),
@@ -295,6 +296,12 @@ def _judgement_dict(judged: Any, finite: Any) -> Dict[str, Any]:
     return {'coverage': coverage,
             'mean_log_density': {kind: finite(value)
                                  for kind, value in judged.mean_log_density.items()}}
+
+
+def distribution_label(distribution: str) -> str:
+    """Return a short name of a noise distribution (``'student_t (nu 4.93)'`` for a t)."""
+    dof = student_t_dof(distribution)
+    return distribution if dof is None else f'{STUDENT_T} (nu {dof:.3g})'
 
 
 def result_to_dict(result: CalibrationResult) -> Dict[str, Any]:
