@@ -32,7 +32,7 @@ from .keyframes import calibrate_keyframes
 from .logs import LOG_FORMATS, read_log
 from .pipeline import calibrate_odometry, calibrate_velocity, CalibrationResult
 from .readers import read_bag, read_csv
-from .report import parameter_values, plot_calibration, result_to_dict
+from .report import distribution_label, parameter_values, plot_calibration, result_to_dict
 from .settings import CalibrationSettings
 
 PROG = 'motion_model_calibrate'
@@ -69,8 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--distribution', choices=('normal', 'triangular', 'both'),
                         default='both', help='noise distribution(s) to fit')
     parser.add_argument('--yaml-distribution', choices=('normal', 'triangular', 'best'),
-                        default='normal', help="whose alphas go into the YAML: the node's "
-                        'distribution, or the better by held-out likelihood')
+                        default='normal', help="whose alphas go into the YAML: the normal "
+                        "fit's (whose pose-space stage then writes normal or student_t noise, "
+                        'the better by held-out likelihood), the triangular, or the better')
     gates = parser.add_argument_group("the node's settings (intervals are cut like the node)")
     gates.add_argument('--update-min-d', type=float, default=0.25, help='m')
     gates.add_argument('--update-min-a', type=float, default=0.2, help='rad')
@@ -214,7 +215,7 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
                                             write_settings=args.write_settings, source=source,
                                             velocity_source=args.velocity_source)
         write_parameter_file(args.output, values, comments=comments, overwrite=True)
-        picked = ', '.join(f'{r.model}/{r.fit.distribution}' for r in chosen)
+        picked = ', '.join(f'{r.model}/{distribution_label(r.distribution)}' for r in chosen)
         print(f'wrote {args.output} ({picked}'
               '; the alphas suit the node with the interval settings above)', file=out)
     if args.json:
