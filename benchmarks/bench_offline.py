@@ -5,7 +5,9 @@ Benchmark offline bag processing: the node's prediction over the sample bag, wit
 Writes the package's sample bag (``motion_model_ros.bags.sample_bag``: the Figure 5.10 loop,
 odometry at 50 Hz) into a temporary directory and runs ``motion_model_ros.bags.offline`` over it,
 in a child process pinned to one CPU (``os.sched_setaffinity``: the noise prefetch thread
-then shares that core) and, for comparison, on all CPUs. Reports particle-updates per wall
+then shares that core) and, for comparison, on all CPUs; then with ``--threads`` 1 and 2
+(:mod:`motion_model_ros.engine.blocks`) at N = 1e5 and 1e6, the speed-up against the
+one-thread run and against the normal draws' own two-thread speed-up. Reports particle-updates per wall
 second (updates x particles / wall time), the bag-time speed-up (bag seconds per wall
 second) and where the time went (engine, cloud and estimate encoding, the rest: reading and
 writing bags). If ``motion_model_ros.bags.offline`` is missing, the engine is driven directly
@@ -29,6 +31,9 @@ from _common import best_seconds, Figure, print_table, REPO_ROOT  # noqa: I100
 
 SECTION = 'offline bag'
 TARGET = 1e8  # particle-updates per wall second on one core
+TARGET_SPEEDUP = 1.8  # two threads against one (issue 18), N >= 1e5
+#: seconds of the sample bag for the thread rows (N = 1e6 takes ~60 ms per update)
+THREAD_BAG = {100_000: (15.0, 60.0), 1_000_000: (3.0, 8.0)}  # (quick, full)
 
 
 @dataclass(frozen=True)
@@ -41,6 +46,7 @@ class Case:
     one_core: bool = True
     write: bool = True  # write the output bag (else only iterate the clouds)
     target: bool = False
+    threads: int = 1  # run_offline(threads=...), the CLI's --threads
 
 
 CASES = (
@@ -68,7 +74,8 @@ def child_main(args: argparse.Namespace) -> int:
         offline = None
     started = time.monotonic()
     if offline is not None and args.write:
-        stats = offline.run_offline(args.bag, args.out, parameters, overwrite=True)
+        stats = offline.run_offline(args.bag, args.out, parameters, overwrite=True,
+                                    threads=args.threads)
         result.update(_stats(stats), mode='motion_model_ros.bags.offline.run_offline')
     elif offline is not None:
         predictor = offline.OfflinePredictor(args.bag, parameters)
@@ -137,6 +144,7 @@ def run_case(case: Case, bag: str, directory: str) -> Dict[str, float]:
         arguments += ['--cpu', str(min(os.sched_getaffinity(0)))]
     if case.write:
         arguments.append('--write')
+    arguments += ['--threads', str(case.threads)]
     subprocess.run(arguments, cwd=REPO_ROOT, check=True)
     with open(out_json) as result:
         return json.load(result)
@@ -151,13 +159,82 @@ def write_bag(directory: str, duration: Optional[float]) -> Tuple[str, float]:
     return path, time.monotonic() - started
 
 
-def floor_rate(n: int = 100_000) -> float:
-    """Return the particle-updates per second that the normal draws alone allow on one core."""
+def floor_rate(n: int = 100_000, threads: int = 1, repeats: int = 15) -> float:
+    """
+    Return the particle-updates per second the normal draws alone allow on ``threads``.
+
+    The draws of one sampler call (3 float64 normals per particle, numpy PCG64), split into
+    contiguous blocks with a generator each, as the threaded offline mode draws them
+    (:class:`~motion_model_ros.engine.blocks.BlockSampler`).
+    """
     import numpy as np
     from motion_model_ros import draw_sampler_noise
-    rng = np.random.default_rng(0)
-    noise = np.empty(3 * n)
-    return n / best_seconds(lambda: draw_sampler_noise(rng, 'normal', n, out=noise), 15)
+    from motion_model_ros.engine.blocks import BlockSampler
+    sampler = BlockSampler(np.random.SeedSequence(0), threads)
+    noise = np.empty((n, 3))  # each block draws into its own (contiguous) rows
+
+    def draw(block, rng):
+        draw_sampler_noise(rng, 'normal', block.shape[0], out=block.reshape(-1))
+    try:
+        return n / best_seconds(lambda: sampler.run(draw, noise), repeats)
+    finally:
+        sampler.close()
+
+
+def _rate_figures(case: Case, r: Dict[str, float], bound: float) -> List[Figure]:
+    rate = r['updates'] * r['particles'] / r['wall']
+    engine_rate = r['updates'] * r['particles'] / r['engine'] if r['engine'] else 0.0
+    cores = 'one core' if case.one_core else f'{len(r["cpus"])} CPUs'
+    n = f'N={case.particles:.0e}'.replace('e+0', 'e')
+    note = (f'{r["updates"]} updates in {r["wall"]:.2f} s over {r["bag_time"]:.1f} s '
+            f'of bag: engine {r["engine"]:.2f} s, encoding clouds and estimates '
+            f'{r["encode"]:.2f} s; {r["mode"]}')
+    return [Figure(
+        SECTION, f'{case.label}, {n}, {cores}: particle-updates per wall s', rate,
+        'updates/s', baseline='normal-draw bound', baseline_value=bound,
+        ratio_label='of the bound', ratio=rate / bound, note=note,
+        target=f'>= {TARGET:.0e}/s' if case.target else '',
+        met=rate >= TARGET if case.target else None), Figure(
+        SECTION, f'{case.label}, {n}, {cores}: bag-time speed-up',
+        r['bag_time'] / r['wall'], 'x real time',
+        note=f'engine alone {engine_rate:.2e} particle-updates/s')]
+
+
+def thread_figures(quick: bool, directory: str) -> List[Figure]:
+    """
+    Rows of ``--threads``: 1 and 2 threads on all CPUs, at N = 1e5 and 1e6, same run.
+
+    The speed-up (one-thread wall time / two-thread wall time, the same bag and seed) is set
+    against its bound, the speed-up of the normal draws alone on two threads.
+    """
+    figures: List[Figure] = []
+    parameters = {'update_min_d': 0.0, 'update_min_a': 0.0, 'max_published_poses': 1000}
+    for n, durations in THREAD_BAG.items():
+        os.makedirs(os.path.join(directory, f'threads_{n}'))
+        bag, _ = write_bag(os.path.join(directory, f'threads_{n}'),
+                           durations[0] if quick else durations[1])
+        at = f'N={n:.0e}'.replace('e+0', 'e')
+        bounds = {k: floor_rate(n, k, 5 if n >= 1_000_000 else 15) for k in (1, 2)}
+        figures.append(Figure(
+            SECTION, f'bound: 3 normal draws / particle-update, {at}, 2 threads', bounds[2],
+            'updates/s', baseline='one thread', baseline_value=bounds[1],
+            ratio_label='x one thread', ratio=bounds[2] / bounds[1],
+            note='numpy PCG64, one generator per block (engine.blocks)'))
+        walls = {}
+        for threads in (1, 2):
+            case = Case(f'--threads {threads}, every odom message an update, 1000 poses per '
+                        'cloud', n, parameters, one_core=False, threads=threads)
+            r = run_case(case, bag, directory)
+            walls[threads] = r['wall']
+            figures.extend(_rate_figures(case, r, bounds[threads]))
+        speedup = walls[1] / walls[2]
+        figures.append(Figure(
+            SECTION, f'--threads 2 vs --threads 1, {at}: wall-time speed-up', speedup, 'x',
+            baseline='normal draws on 2 threads', baseline_value=bounds[2] / bounds[1],
+            ratio_label='of the bound', ratio=speedup / (bounds[2] / bounds[1]),
+            target=f'>= {TARGET_SPEEDUP}x', met=speedup >= TARGET_SPEEDUP,
+            note=f'wall {walls[1]:.2f} s -> {walls[2]:.2f} s'))
+    return figures
 
 
 def run(quick: bool = False) -> Tuple[List[Figure], Dict[str, Dict[str, float]]]:
@@ -172,23 +249,8 @@ def run(quick: bool = False) -> Tuple[List[Figure], Dict[str, Dict[str, float]]]
         for case in CASES:
             r = run_case(case, bag, directory)
             raw[case.label] = r
-            rate = r['updates'] * r['particles'] / r['wall']
-            engine_rate = r['updates'] * r['particles'] / r['engine'] if r['engine'] else 0.0
-            cores = 'one core' if case.one_core else f'{len(r["cpus"])} CPUs'
-            n = f'N={case.particles:.0e}'.replace('e+0', 'e')
-            note = (f'{r["updates"]} updates in {r["wall"]:.2f} s over {r["bag_time"]:.1f} s '
-                    f'of bag: engine {r["engine"]:.2f} s, encoding clouds and estimates '
-                    f'{r["encode"]:.2f} s; {r["mode"]}')
-            figures.append(Figure(
-                SECTION, f'{case.label}, {n}, {cores}: particle-updates per wall s', rate,
-                'updates/s', baseline='normal-draw bound', baseline_value=bound,
-                ratio_label='of the bound', ratio=rate / bound, note=note,
-                target=f'>= {TARGET:.0e}/s' if case.target else '',
-                met=rate >= TARGET if case.target else None))
-            figures.append(Figure(
-                SECTION, f'{case.label}, {n}, {cores}: bag-time speed-up',
-                r['bag_time'] / r['wall'], 'x real time',
-                note=f'engine alone {engine_rate:.2e} particle-updates/s'))
+            figures.extend(_rate_figures(case, r, bound))
+        figures.extend(thread_figures(quick, directory))
     return figures, raw
 
 
@@ -204,6 +266,7 @@ def main(argv=None) -> int:
     parser.add_argument('--parameters', default='{}', help=argparse.SUPPRESS)
     parser.add_argument('--cpu', type=int, help=argparse.SUPPRESS)
     parser.add_argument('--write', action='store_true', help=argparse.SUPPRESS)
+    parser.add_argument('--threads', type=int, default=1, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
         return child_main(args)

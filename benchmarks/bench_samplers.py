@@ -46,6 +46,27 @@ DT = 0.1
 TARGET_FLOOR = 1.5
 TARGET_CPP = 4.0
 TARGET_N = 1_000_000
+#: The control sweep (issue 18): each sampler under controls from standing still to large
+#: turns, N = 10^6 into a preallocated cloud, no finiteness check, dt = DT. Odometry controls
+#: are (odom_prev, odom_now) pairs; velocity controls (v m/s, omega rad/s).
+ODOMETRY_SWEEP = (
+    ('straight, 0.2 m', ((0.0, 0.0, 0.0), (0.2, 0.0, 0.0))),
+    ('small turn, 0.2 m and 0.1 rad', ((0.0, 0.0, 0.0), (0.2, 0.05, 0.1))),
+    ('large turn, 0.2 m and 1.5 rad', ((0.0, 0.0, 0.0), (0.2, 0.1, 1.5))),
+    ('turn in place, 0.5 rad', ((0.0, 0.0, 0.0), (0.0, 0.0, 0.5))),
+    ('standing still', ((1.0, 2.0, 0.3), (1.0, 2.0, 0.3))),
+)
+VELOCITY_SWEEP = (
+    ('straight, v=0.5 m/s, omega=0', (0.5, 0.0)),
+    ('small turn, v=0.5 m/s, omega=0.3 rad/s', (0.5, 0.3)),
+    ('large turn, v=0.5 m/s, omega=2 rad/s', (0.5, 2.0)),
+    ('turn in place, v=0, omega=1 rad/s', (0.0, 1.0)),
+    ('standing still, v=0, omega=0', (0.0, 0.0)),
+)
+#: The sweep's floor: one ``Generator.standard_normal`` call (PCG64, float64) for 3 N numbers
+#: into a preallocated array; float32 noise (the same call with ``dtype=np.float32``) is
+#: measured beside it.
+SWEEP_FLOOR = 'one standard_normal call, 3N float64 numbers, PCG64'
 
 
 def odometry_loop(poses: list, rng: random.Random) -> list:
@@ -222,6 +243,63 @@ def float32_agreement(n: int = 1_000_000, updates: int = 10) -> Dict[str, float]
     return result
 
 
+def measure_sweep(n: int, quick: bool) -> Dict[str, float]:
+    """
+    Return best s per call of each sweep control and of the floors, interleaved rounds.
+
+    Keys: ``'floor'`` (:data:`SWEEP_FLOOR`), ``'floor float32'`` (the same call drawing
+    float32), ``'odometry <control>'`` and ``'velocity <control>'``.
+    """
+    rng = np.random.default_rng(3)
+    start = np.column_stack([rng.uniform(-5.0, 5.0, (n, 2)), rng.uniform(-3.0, 3.0, n)])
+    particles = start.copy()
+    noise = np.empty(3 * n)
+    noise32 = np.empty(3 * n, dtype=np.float32)
+
+    def restore():
+        np.copyto(particles, start)
+
+    functions = {'floor': lambda: rng.standard_normal(out=noise),
+                 'floor float32': lambda: rng.standard_normal(dtype=np.float32, out=noise32)}
+    setups = {}
+    for label, control in ODOMETRY_SWEEP:
+        functions[f'odometry {label}'] = lambda control=np.array(control): (
+            sample_motion_model_odometry(control, particles, ODOMETRY_ALPHAS, rng,
+                                         out=particles, check_finite=False))
+        setups[f'odometry {label}'] = restore
+    for label, control in VELOCITY_SWEEP:
+        functions[f'velocity {label}'] = lambda control=control: (
+            sample_motion_model_velocity(control, particles, DT, VELOCITY_ALPHAS, rng,
+                                         out=particles, check_finite=False))
+        setups[f'velocity {label}'] = restore
+    return interleaved_best(functions, 5 if quick else 15, setups)
+
+
+def sweep_figures(n: int, quick: bool) -> List[Figure]:
+    """The control sweep's figures: each control against the one-call floor."""
+    best = measure_sweep(n, quick)
+    at = f'N={n:.0e}'.replace('e+0', 'e')
+    floor = best['floor'] * 1e9 / n
+    figures = [Figure(SECTION, f'sweep floor: 3 normal draws / particle, {at}', floor,
+                      'ns/particle', note=SWEEP_FLOOR),
+               Figure(SECTION, f'sweep floor drawn as float32, {at}',
+                      best['floor float32'] * 1e9 / n, 'ns/particle', baseline='floor',
+                      baseline_value=floor, ratio_label='x floor',
+                      ratio=best['floor float32'] / best['floor'],
+                      note='PCG64 standard_normal(dtype=float32); not used by the samplers')]
+    for model, sweep in (('odometry', ODOMETRY_SWEEP), ('velocity', VELOCITY_SWEEP)):
+        for label, control in sweep:
+            value = best[f'{model} {label}'] * 1e9 / n
+            figures.append(Figure(
+                SECTION, f'{model} sweep, {label}, {at}, float64', value, 'ns/particle',
+                baseline='sweep floor', baseline_value=floor, ratio_label='x floor',
+                ratio=value / floor, target=f'<= {TARGET_FLOOR} x floor',
+                met=value <= TARGET_FLOOR * floor,
+                note=f'u_t={np.asarray(control).tolist()}, dt={DT} s' if model == 'velocity'
+                else f'u_t={np.asarray(control).tolist()}'))
+    return figures
+
+
 def run(quick: bool = False, sizes: Sequence[int] = (1_000, 10_000, 100_000, 1_000_000)
         ) -> Tuple[List[Figure], Dict[str, Dict[int, float]]]:
     """Measure everything; return the table's figures and the series for the plot."""
@@ -300,6 +378,7 @@ def run(quick: bool = False, sizes: Sequence[int] = (1_000, 10_000, 100_000, 1_0
         figures.append(Figure(SECTION, f'float32 vs float64: {name}', value, '',
                               target='<< 1' if 'standard error' in name else '',
                               met=value < 0.1 if 'standard error' in name else None))
+    figures.extend(sweep_figures(n, quick))
     return figures, series
 
 

@@ -66,6 +66,7 @@ appears at ``OUT_BAG`` only when complete (:mod:`.write`).
 """
 
 import argparse
+import dataclasses
 from dataclasses import dataclass, field
 import math
 import os
@@ -75,6 +76,7 @@ import time
 from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Sequence, TextIO, Tuple
 
 from .. import cli, params
+from ..engine.blocks import available_cores
 from ..engine.predictor import MotionPredictor
 from ..errors import one_line
 from ..ros import amcl
@@ -100,6 +102,13 @@ TIMER_READING_DELAYNS = 1000
 PROGRESS_PERIOD = 1.0
 #: Clouds queued for the writer thread at most (a 10^5-particle cloud is 5.6 MB).
 QUEUE_DEPTH = 4
+#: ``--threads``: each motion update runs on this many threads (contiguous particle blocks,
+#: one generator each, :mod:`motion_model_ros.engine.blocks`); default every CPU of the
+#: process (``os.sched_getaffinity``), measured faster for N >= 10^4 (benchmarks/results.md).
+#: The clouds depend on the seed and the thread count, not on scheduling: ``--threads 1`` is
+#: the node's own sampling (bit-identity below); other counts give statistically equivalent
+#: clouds with other bits.
+THREADS = 'all CPUs of the process'
 
 
 class TimerEmulation:
@@ -218,6 +227,7 @@ class OfflinePredictor:
     :param initialpose_topic: ``PoseWithCovarianceStamped`` topic; used if in the bag.
     :param particles_in_topic: ``PoseArray`` topic of particle sets from a measurement step
         (the node's ``particles_in``); used if in the bag, each set at its record time.
+    :param threads: threads each motion update runs on (``--threads``; see :data:`THREADS`).
     :raises BagError: bad parameters, unreadable bag, missing or mistyped topics.
     """
 
@@ -225,9 +235,13 @@ class OfflinePredictor:
                  odom_topic: str = '/odom', cmd_vel_topic: str = '/cmd_vel',
                  initialpose_topic: str = '/initialpose',
                  particles_in_topic: str = '/particles_in',
-                 warn: Optional[Callable[[str, str], None]] = None) -> None:
+                 warn: Optional[Callable[[str, str], None]] = None, threads: int = 1) -> None:
         self.values = params.resolve_parameters(parameters or {})
-        self.config = params.config_from_parameters(self.values)
+        try:
+            self.config = dataclasses.replace(params.config_from_parameters(self.values),
+                                              sampler_threads=threads).validate()
+        except ValueError as error:
+            raise BagError(str(error)) from None
         self.frame_id: str = self.values['global_frame_id']
         self.max_poses: int = self.values['max_published_poses']
         self.path = Path(bag)
@@ -329,6 +343,14 @@ class OfflinePredictor:
         :raises BagError: the bag cannot be read on.
         """
         engine = MotionPredictor(self.config)
+        try:  # the engine's threads end with the iteration, however it ends
+            yield from self._clouds(engine, progress)
+        finally:
+            engine.close()
+
+    def _clouds(self, engine: MotionPredictor,
+                progress: Optional[Callable[['OfflineStats', int], None]]
+                ) -> Iterator[CloudOutput]:
         stats = self.stats
         pending: List[CloudOutput] = []
         clock = [0]
@@ -445,7 +467,8 @@ def run_offline(bag: os.PathLike, out: os.PathLike,
                 odom_topic: str = '/odom', cmd_vel_topic: str = '/cmd_vel',
                 initialpose_topic: str = '/initialpose',
                 particles_in_topic: str = '/particles_in', storage: str = 'sqlite3',
-                overwrite: bool = False, stream: Optional[TextIO] = None) -> OfflineStats:
+                overwrite: bool = False, stream: Optional[TextIO] = None,
+                threads: int = 1) -> OfflineStats:
     """
     Run the node's prediction over ``bag`` and write its clouds to the new bag ``out``.
 
@@ -461,6 +484,7 @@ def run_offline(bag: os.PathLike, out: os.PathLike,
     :param storage: ``'sqlite3'`` or ``'mcap'`` for ``out``.
     :param overwrite: replace an existing bag ``out``.
     :param stream: where progress and warning lines go (None: silent).
+    :param threads: threads per motion update (:data:`THREADS`; 1 is the node's sampling).
     :returns: the run's :class:`OfflineStats`.
     :raises BagError: bad parameters, bag or output path; nothing is left at ``out``.
     """
@@ -477,7 +501,8 @@ def run_offline(bag: os.PathLike, out: os.PathLike,
     predictor = OfflinePredictor(bag, parameters, odom_topic=odom_topic,
                                  cmd_vel_topic=cmd_vel_topic,
                                  initialpose_topic=initialpose_topic,
-                                 particles_in_topic=particles_in_topic, warn=warn)
+                                 particles_in_topic=particles_in_topic, warn=warn,
+                                 threads=threads)
     output = None
     try:
         output = ThreadedBagWriter(
@@ -567,9 +592,23 @@ def build_parser() -> argparse.ArgumentParser:
                         help='storage of the output bag (default: %(default)s)')
     parser.add_argument('--overwrite', action='store_true',
                         help='replace an existing output bag (once the new one is complete)')
+    parser.add_argument('--threads', type=_thread_count, default=None, metavar='N',
+                        help='threads per motion update (default: every CPU of the process; '
+                             "1: the node's sampling, bit for bit; the clouds depend on the "
+                             'seed and N, not on scheduling)')
     parser.add_argument('--quiet', action='store_true',
                         help='no progress, warning or summary lines')
     return parser
+
+
+def _thread_count(text: str) -> int:
+    try:
+        count = int(text)
+    except ValueError:
+        count = 0
+    if count < 1:
+        raise argparse.ArgumentTypeError(f'must be an integer >= 1, got {text!r}')
+    return count
 
 
 def amcl_values(values: Mapping[str, Any], stream: Optional[TextIO]) -> Dict[str, Any]:
@@ -605,7 +644,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                             cmd_vel_topic=args.cmd_vel_topic,
                             initialpose_topic=args.initialpose_topic,
                             particles_in_topic=args.particles_in_topic, storage=args.storage,
-                            overwrite=args.overwrite, stream=stream)
+                            overwrite=args.overwrite, stream=stream,
+                            threads=args.threads or available_cores())
         if stream is not None:
             for line in summary(stats, resolved):
                 print(line, file=stream, flush=True)

@@ -107,6 +107,9 @@ class PredictorConfig:
     max_odom_jump_angle: float = math.pi / 2
     fast_trig: bool = False
     prefetch_noise: bool = True
+    #: threads a sampler call runs on (:mod:`.blocks`); not a node parameter: the offline
+    #: mode's ``--threads``. More than 1 replaces the noise prefetch.
+    sampler_threads: int = 1
     #: robot-side corrections applied to the input before the model (:mod:`.corrections`)
     input_corrections: InputCorrections = field(default_factory=InputCorrections)
 
@@ -139,6 +142,10 @@ class PredictorConfig:
         if len(self.initial_cov) != 3 or not all(
                 math.isfinite(c) and c >= 0.0 for c in self.initial_cov):
             raise ValueError('initial_cov must be 3 finite numbers >= 0 (xx, yy, aa)')
+        if (isinstance(self.sampler_threads, bool) or not isinstance(self.sampler_threads, int)
+                or self.sampler_threads < 1):
+            raise ValueError(f'sampler_threads must be an integer >= 1, '
+                             f'got {self.sampler_threads!r}')
         self.input_corrections.validate()
         return self
 

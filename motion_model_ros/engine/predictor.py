@@ -10,7 +10,7 @@ stamps, or the node clock for unstamped commands).
 
 from dataclasses import dataclass, field
 import math
-from typing import Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 import numpy.typing as npt
@@ -22,6 +22,7 @@ from ..core.particles import ParticleSet
 from ..core.prefetch import NoisePrefetcher
 from ..core.stationary_model import sample_motion_model_stationary
 from ..core.velocity_model import sample_motion_model_velocity, velocity_variances
+from .blocks import BlockSampler
 from .config import MAX_INPUT_MAGNITUDE, OMNI, PredictorConfig
 from .gates import (Command, command_pieces, first_grid_index, gate_passed, is_odometry_jump,
                     last_grid_index)
@@ -87,6 +88,10 @@ class MotionPredictor:
 
     Noise prefetch (``prefetch_noise``, :mod:`motion_model_ros.core.prefetch`): started after
     each sampler call, or with :attr:`defer_prefetch` at :meth:`start_prefetch`.
+
+    ``sampler_threads > 1`` (:mod:`.blocks`): each sampler call runs on that many threads, on
+    contiguous blocks with generators spawned from the noise stream's seed, without the
+    prefetch; the clouds then depend on the thread count (and still not on scheduling).
     """
 
     def __init__(self, config: PredictorConfig) -> None:
@@ -96,8 +101,12 @@ class MotionPredictor:
         # (drawn ahead on a thread, so it must not share a generator with anything else)
         init_seed, noise_seed = np.random.SeedSequence(seed).spawn(2)
         self.rng = np.random.default_rng(init_seed)
+        self._noise_seed = noise_seed
         self._noise = NoisePrefetcher(np.random.default_rng(noise_seed),
-                                      enabled=config.prefetch_noise)
+                                      enabled=config.prefetch_noise and
+                                      config.sampler_threads == 1)
+        self._blocks: Optional[BlockSampler] = None
+        self._use_threads(config)
         self._defer_prefetch = False
         self.particles = self._initial_cloud(config.initial_pose)
         self.update_count = 0
@@ -134,7 +143,9 @@ class MotionPredictor:
         config.validate()
         old = self.config
         self.config = config
-        self._noise.enabled = config.prefetch_noise
+        self._noise.enabled = config.prefetch_noise and config.sampler_threads == 1
+        if config.sampler_threads != old.sampler_threads:
+            self._use_threads(config)
         # a received set brings its own count: only a changed parameter resamples
         if config.num_particles != old.num_particles:
             picks = self.rng.integers(0, len(self.particles), config.num_particles)
@@ -148,9 +159,40 @@ class MotionPredictor:
             self._commands = self._commands[-1:]
             self.history.restart(self._last_stamp)  # motions of the other model or grid
 
+    def _use_threads(self, config: PredictorConfig) -> None:
+        """Run the samplers on ``config.sampler_threads`` threads (new generators if > 1)."""
+        if self._blocks is not None:
+            self._blocks.close()
+            self._blocks = None
+        if config.sampler_threads > 1:
+            self._noise.close()
+            self._blocks = BlockSampler(self._noise_seed, config.sampler_threads)
+
     def close(self) -> None:
-        """Stop the noise prefetch thread (the predictor stays usable, drawing inline)."""
+        """Stop the noise prefetch and sampler threads (the predictor stays usable)."""
         self._noise.close()
+        if self._blocks is not None:
+            self._blocks.close()
+
+    def _sample(self, sampler: Callable[..., Any], control: Any, *arguments: Any,
+                **options: Any) -> None:
+        """
+        Move the cloud in place: ``sampler(control, poses, *arguments, rng, distribution)``.
+
+        On one thread with the noise stream (prefetched if on), else on :attr:`_blocks`.
+        """
+        config = self.config
+        poses = self.particles.poses
+        options.update(check_finite=False, fast_trig=config.fast_trig)
+        if self._blocks is not None:
+            self._blocks.run(lambda block, rng: sampler(
+                control, block, *arguments, rng, config.distribution, out=block, **options),
+                poses)
+            return
+        count = len(self.particles)
+        sampler(control, poses, *arguments, self._noise.rng, config.distribution, out=poses,
+                prepared_noise=self._noise.take(count, config.distribution), **options)
+        self._prefetch_after_sampler(count, config.distribution)
 
     # --- noise prefetch --------------------------------------------------------------------
 
@@ -347,22 +389,13 @@ class MotionPredictor:
     def _sample_odometry(self, odometry: FloatArray) -> None:
         """Move the cloud by the odometry pair ``(x_bar_{t-1}, x_bar_t)`` (Tables 5.6, omni)."""
         config = self.config
-        count = len(self.particles)
         if config.motion is OMNI:
-            sample_motion_model_omni(
-                odometry, self.particles.poses, config.omni_alphas,
-                self._noise.rng, config.distribution,
-                min_translation=config.omni_min_translation, out=self.particles.poses,
-                check_finite=False, fast_trig=config.fast_trig,
-                prepared_noise=self._noise.take(count, config.distribution))
+            self._sample(sample_motion_model_omni, odometry, config.omni_alphas,
+                         min_translation=config.omni_min_translation)
         else:
-            sample_motion_model_odometry(
-                odometry, self.particles.poses, config.odometry_alphas,
-                self._noise.rng, config.distribution, min_translation=config.min_translation,
-                fold_reverse=config.fold_reverse, out=self.particles.poses,
-                check_finite=False, fast_trig=config.fast_trig,
-                prepared_noise=self._noise.take(count, config.distribution))
-        self._prefetch_after_sampler(count, config.distribution)
+            self._sample(sample_motion_model_odometry, odometry, config.odometry_alphas,
+                         min_translation=config.min_translation,
+                         fold_reverse=config.fold_reverse)
 
     def _applied(self, stamp: float, outcome: Outcome, motion: AppliedMotion) -> None:
         self.history.append(motion)
@@ -469,14 +502,7 @@ class MotionPredictor:
 
     def _sample_velocity(self, control: Tuple[float, float], dt: float) -> None:
         """Move the cloud by ``control = (v, omega)`` for ``dt`` seconds (Table 5.3)."""
-        config = self.config
-        count = len(self.particles)
-        sample_motion_model_velocity(
-            control, self.particles.poses, dt, config.velocity_alphas, self._noise.rng,
-            config.distribution, out=self.particles.poses, check_finite=False,
-            fast_trig=config.fast_trig,
-            prepared_noise=self._noise.take(count, config.distribution))
-        self._prefetch_after_sampler(count, config.distribution)
+        self._sample(sample_motion_model_velocity, control, dt, self.config.velocity_alphas)
 
     # --- stationary model ------------------------------------------------------------------
 
@@ -499,14 +525,8 @@ class MotionPredictor:
 
     def _sample_stationary(self, duration: float) -> None:
         """Diffuse the cloud for ``duration`` seconds (the stationary model)."""
-        config = self.config
-        count = len(self.particles)
-        sample_motion_model_stationary(
-            duration, self.particles.poses, config.stationary_diffusion,
-            self._noise.rng, config.distribution, out=self.particles.poses,
-            check_finite=False, fast_trig=config.fast_trig,
-            prepared_noise=self._noise.take(count, config.distribution))
-        self._prefetch_after_sampler(count, config.distribution)
+        self._sample(sample_motion_model_stationary, duration,
+                     self.config.stationary_diffusion)
 
     # --- particle sets from a measurement step ----------------------------------------------
 
