@@ -175,7 +175,8 @@ class OfflineStats:
     ``clouds``: PoseArray messages written (as many estimates); ``particles``: cloud size;
     ``wall_time``: s from opening the bag to the renamed output; ``engine_time``: s of it in
     the engine's calls; ``encode_time``: s in computing the estimates and encoding the
-    messages; ``bag_time``: s of bag time covered; ``warnings``: kind -> count.
+    messages; ``bag_time``: s of bag time covered; ``warnings``: kind -> count; ``threads``:
+    per motion update.
     """
 
     messages: int = 0
@@ -191,6 +192,7 @@ class OfflineStats:
     last_stamp: Optional[Stamp] = None
     warnings: Dict[str, int] = field(default_factory=dict)
     out: Optional[Path] = None
+    threads: int = 1
 
     @property
     def particle_updates_per_second(self) -> float:
@@ -245,7 +247,8 @@ class OfflinePredictor:
         self.frame_id: str = self.values['global_frame_id']
         self.max_poses: int = self.values['max_published_poses']
         self.path = Path(bag)
-        self.stats = OfflineStats(particles=self.config.num_particles)
+        self.stats = OfflineStats(particles=self.config.num_particles,
+                                  threads=self.config.sampler_threads)
         self._warn_hook = warn
         self.reader = open_bag(self.path)
         try:
@@ -536,7 +539,8 @@ def summary(stats: OfflineStats, values: Mapping[str, Any]) -> List[str]:
          f'{stats.updates} updates of {stats.particles} particles, {stats.clouds} clouds '
          f'written to {stats.out}'),
         (f'[{PROG}] {stats.wall_time:.2f} s wall time, '
-         f'{stats.particle_updates_per_second:.4g} particle-updates/s ({stats.engine_time:.2f} s '
+         f'{stats.particle_updates_per_second:.4g} particle-updates/s on {stats.threads} '
+         f'thread{"s" if stats.threads > 1 else ""} ({stats.engine_time:.2f} s '
          f'in the engine, {stats.encode_time:.2f} s estimating and encoding; '
          f'{stats.bag_time / stats.wall_time if stats.wall_time > 0 else 0.0:.1f}x real time)'),
     ]

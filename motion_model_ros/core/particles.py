@@ -1,7 +1,7 @@
 """A particle set: ``N`` poses ``(x, y, theta)`` in one ``(N, 3)`` float64 array (numpy only)."""
 
 import math
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 import numpy.typing as npt
@@ -42,6 +42,20 @@ def pose_covariance_factor(covariance: npt.ArrayLike) -> FloatArray:
 def _block_count(count: int) -> int:
     """Return how many slices :func:`~._particle_arrays.blocks` yields for ``count``."""
     return -(-count // BLOCK_SIZE)
+
+
+#: ``each_block(body, count)`` calls ``body(index, block)`` once for every
+#: ``(index, block)`` of ``enumerate(blocks(count))``, in any order or concurrently (each body
+#: writes only its own index): how :meth:`ParticleSet.mean` and :meth:`ParticleSet.covariance`
+#: visit the cloud. Their sums are reduced afterwards in block order, so the result does not
+#: depend on it (``engine.blocks.BlockSampler.each_block`` spreads them over threads).
+BlockMap = Callable[[Callable[[int, slice], None], int], None]
+
+
+def each_block(body: Callable[[int, slice], None], count: int) -> None:
+    """The serial :data:`BlockMap`: the blocks in order on this thread."""
+    for index, block in enumerate(blocks(count)):
+        body(index, block)
 
 
 class ParticleSet:
@@ -90,7 +104,7 @@ class ParticleSet:
         """Return the number of particles."""
         return int(self.poses.shape[0])
 
-    def mean(self) -> FloatArray:
+    def mean(self, visit: BlockMap = each_block) -> FloatArray:
         """
         Return the mean pose ``(x, y, theta)`` (m, m, rad); theta is the circular mean.
 
@@ -101,7 +115,7 @@ class ParticleSet:
         float64 sums, pairwise within a block and across blocks). Sine and cosine come from one
         SIMD tangent of the half angle (``half_angle_step``, within ``6e-16`` of libm's);
         ``(x, y)`` are summed as offsets from the first particle, so a cloud far from the origin
-        keeps its digits.
+        keeps its digits. ``visit``: how the blocks are visited (:data:`BlockMap`; the same bits).
         """
         poses = np.ascontiguousarray(self.poses)  # a no-op for our own array; (x, y) as complex
         count = poses.shape[0]
@@ -112,8 +126,9 @@ class ParticleSet:
         xy_sums = np.empty(block_count, dtype=np.complex128)
         # per block: the sums of 1 + cos h and of sin h
         trig_sums = np.empty((2, block_count))
-        with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud gives inf/NaN
-            for index, block in enumerate(blocks(count)):
+
+        def body(index: int, block: slice) -> None:
+            with np.errstate(over='ignore', invalid='ignore'):  # per thread; overflow: inf/NaN
                 offsets = scratch('estimate_offsets', block.stop - block.start, np.complex128)
                 np.subtract(xy[block], origin, out=offsets)
                 xy_sums[index] = np.add.reduce(offsets)
@@ -121,6 +136,8 @@ class ParticleSet:
                 trig_sums[0, index] = np.add.reduce(one_plus_cos)
                 trig_sums[1, index] = np.add.reduce(np.multiply(tangent, one_plus_cos,
                                                                 out=tangent))  # sin h
+        visit(body, count)
+        with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud gives inf/NaN
             offset = complex(np.add.reduce(xy_sums)) / count
             one_plus_cos_sum, sin_sum = np.add.reduce(trig_sums, axis=1).tolist()
         sin_mean = sin_sum / count
@@ -128,7 +145,8 @@ class ParticleSet:
         theta = math.atan2(sin_mean, cos_mean) if (sin_mean or cos_mean) else 0.0
         return np.array([origin.real + offset.real, origin.imag + offset.imag, theta])
 
-    def covariance(self, mean: Optional[npt.ArrayLike] = None) -> FloatArray:
+    def covariance(self, mean: Optional[npt.ArrayLike] = None,
+                   visit: BlockMap = each_block) -> FloatArray:
         """
         Return the 3x3 covariance of ``(x, y, theta)`` about :meth:`mean` (or ``mean``).
 
@@ -142,17 +160,19 @@ class ParticleSet:
         Two-pass (the mean first, then the sums of products of the deviations from it), so a
         cloud far from the origin keeps an accurate covariance. This pass runs in blocks of
         ``BLOCK_SIZE`` particles on cache-sized scratch and sums each product in float64,
-        pairwise within a block and across blocks, with no full-size temporary.
+        pairwise within a block and across blocks, with no full-size temporary. ``visit``: as
+        for :meth:`mean`.
         """
         if mean is None:
-            mean = self.mean()
+            mean = self.mean(visit)
         center = np.asarray(mean, dtype=np.float64).reshape(3, 1)
         poses = self.poses
         count = poses.shape[0]
         # per block: the sums of dx dx, dx dy, dx dtheta, dy dy, dy dtheta, dtheta dtheta
         partial = np.empty((6, _block_count(count)))
-        with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud gives inf/NaN
-            for index, block in enumerate(blocks(count)):
+
+        def body(index: int, block: slice) -> None:
+            with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud: inf/NaN
                 size = block.stop - block.start
                 deviations = scratch('estimate_deviations', (3, size))
                 np.subtract(poses[block].T, center, out=deviations)  # contiguous rows
@@ -167,6 +187,8 @@ class ParticleSet:
                 partial[3, index] = np.add.reduce(np.square(dy, out=product))
                 partial[4, index] = np.add.reduce(np.multiply(dy, dtheta, out=product))
                 partial[5, index] = np.add.reduce(np.square(dtheta, out=product))
+        visit(body, count)
+        with np.errstate(over='ignore', invalid='ignore'):
             total = np.add.reduce(partial, axis=1)
             total /= count
         xx, xy, xt, yy, yt, tt = total.tolist()

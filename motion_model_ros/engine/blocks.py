@@ -8,8 +8,10 @@ particles into ``threads`` contiguous blocks (block ``i`` is rows
 ``i N // threads .. (i + 1) N // threads``), gives block ``i`` the generator
 ``default_rng(SeedSequence(seed).spawn(threads)[i])`` (of the sequence it is given) and runs
 the sampler on each block in place: the caller's thread takes block 0, a pool the others.
+A call on fewer than :data:`MIN_THREAD_PARTICLES` particles per thread uses only the first
+``max(1, N // MIN_THREAD_PARTICLES)`` blocks and generators.
 
-Determinism: a cloud depends on the seed, the thread count and the particle count, never on
+Determinism: a cloud depends on the seed, the thread count and the particle counts, never on
 scheduling (each block has its own generator and its own rows). One thread is the plain
 sampler with one generator (the node's default, bit-identical to it); different thread counts
 give different but statistically equivalent clouds (the same distribution per particle,
@@ -26,7 +28,15 @@ from typing import Callable, List, Optional
 import numpy as np
 import numpy.typing as npt
 
+from ..core._kernels import blocks
+
 FloatArray = npt.NDArray[np.float64]
+#: A call on fewer particles than this per thread runs on fewer threads (at least one): below
+#: it, handing blocks to threads costs more than it saves (measured: 2 threads are 0.5x as
+#: fast at N = 10^3, 1.1x at 10^4, 1.4x at 2 10^4, 1.6x at 10^5).
+MIN_THREAD_PARTICLES = 10_000
+#: The estimate's sums go to threads only with at least this many sampler blocks each.
+MIN_THREAD_BLOCKS = 3
 #: ``sample(block, rng)``: move the ``(n, 3)`` rows ``block`` in place with ``rng``.
 BlockCall = Callable[[FloatArray, np.random.Generator], object]
 
@@ -67,20 +77,44 @@ class BlockSampler:
         Every block finishes before an exception of one is re-raised (the first in block
         order), so no thread still writes into ``poses`` afterwards.
         """
-        bounds = block_bounds(poses.shape[0], self.threads)
-        if self.threads == 1:
+        used = max(1, min(self.threads, poses.shape[0] // MIN_THREAD_PARTICLES))
+        if used == 1:
             sample(poses, self.rngs[0])
             return
+        bounds = block_bounds(poses.shape[0], used)
+        self._parallel([lambda bound=bound, rng=rng: sample(poses[bound], rng)
+                        for bound, rng in zip(bounds, self.rngs)])
+
+    def each_block(self, body: Callable[[int, slice], None], count: int) -> None:
+        """
+        Visit the sampler blocks of ``count`` particles on the threads (a ``BlockMap``).
+
+        ``body(index, block)`` for every ``enumerate(blocks(count))``, the indices split into
+        contiguous runs of at least :data:`MIN_THREAD_BLOCKS`, at most :attr:`threads` runs (:meth:`~motion_model_ros.core.particles.ParticleSet.mean`
+        reduces the results in index order: the same bits for any thread count).
+        """
+        pieces = list(enumerate(blocks(count)))
+
+        def visit(run: slice) -> None:
+            for index, block in pieces[run]:
+                body(index, block)
+        used = max(1, min(self.threads, len(pieces) // MIN_THREAD_BLOCKS))
+        if used == 1:
+            visit(slice(0, len(pieces)))
+        else:
+            self._parallel([lambda run=run: visit(run)
+                            for run in block_bounds(len(pieces), used)])
+
+    def _parallel(self, tasks: List[Callable[[], object]]) -> None:
+        """Run ``tasks``, the first on this thread, the others on the pool; wait for all."""
         if self._executor is None:
             self._executor = ThreadPoolExecutor(max_workers=self.threads - 1,
                                                 thread_name_prefix='motion-block')
-        futures: List['Future[object]'] = [
-            self._executor.submit(sample, poses[bound], rng)
-            for bound, rng in zip(bounds[1:], self.rngs[1:])]
+        futures: List['Future[object]'] = [self._executor.submit(task) for task in tasks[1:]]
         error: Optional[BaseException] = None
         try:
-            sample(poses[bounds[0]], self.rngs[0])
-        except BaseException as exc:  # noqa: B902 - re-raised once the other blocks are done
+            tasks[0]()
+        except BaseException as exc:  # noqa: B902 - re-raised once the other tasks are done
             error = exc
         for future in futures:
             exception = future.exception()  # waits

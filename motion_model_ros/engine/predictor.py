@@ -18,7 +18,7 @@ import numpy.typing as npt
 from ..core.angles import wrap_angle
 from ..core.odometry_model import sample_motion_model_odometry
 from ..core.omni_model import sample_motion_model_omni
-from ..core.particles import ParticleSet
+from ..core.particles import each_block, ParticleSet
 from ..core.prefetch import NoisePrefetcher
 from ..core.stationary_model import sample_motion_model_stationary
 from ..core.velocity_model import sample_motion_model_velocity, velocity_variances
@@ -173,6 +173,17 @@ class MotionPredictor:
         self._noise.close()
         if self._blocks is not None:
             self._blocks.close()
+
+    def estimate(self) -> Tuple[FloatArray, FloatArray]:
+        """
+        Return the cloud's mean pose and 3x3 covariance (:class:`ParticleSet`), on its threads.
+
+        With ``sampler_threads > 1`` the blocks are summed on the sampler threads; the result
+        is bit-identical for every thread count (the sums are reduced in block order).
+        """
+        visit = each_block if self._blocks is None else self._blocks.each_block
+        mean = self.particles.mean(visit)
+        return mean, self.particles.covariance(mean, visit)
 
     def _sample(self, sampler: Callable[..., Any], control: Any, *arguments: Any,
                 **options: Any) -> None:

@@ -241,7 +241,6 @@ def encode_estimate(engine: MotionPredictor, frame_id: str, stamp: Stamp) -> byt
 
     :raises ValueError: the estimate cannot be encoded (e.g. an overflowed covariance).
     """
-    particles = engine.particles
-    mean = particles.mean()
-    covariance = messages.pose_covariance_6x6(particles.covariance(mean))
+    mean, covariance_3x3 = engine.estimate()  # on the engine's sampler threads, if any
+    covariance = messages.pose_covariance_6x6(covariance_3x3)
     return encode_pose_with_covariance_stamped(mean, covariance, frame_id, *stamp)
