@@ -259,8 +259,11 @@ def measure_sweep(n: int, quick: bool) -> Dict[str, float]:
     def restore():
         np.copyto(particles, start)
 
+    half_headings = start[:, 2] * 0.5  # the trigonometry's argument: tan(h / 2)
+    tangents = np.empty(n)
     functions = {'floor': lambda: rng.standard_normal(out=noise),
-                 'floor float32': lambda: rng.standard_normal(dtype=np.float32, out=noise32)}
+                 'floor float32': lambda: rng.standard_normal(dtype=np.float32, out=noise32),
+                 'tangent': lambda: np.tan(half_headings, out=tangents)}
     setups = {}
     for label, control in ODOMETRY_SWEEP:
         functions[f'odometry {label}'] = lambda control=np.array(control): (
@@ -287,6 +290,13 @@ def sweep_figures(n: int, quick: bool) -> List[Figure]:
                       baseline_value=floor, ratio_label='x floor',
                       ratio=best['floor float32'] / best['floor'],
                       note='PCG64 standard_normal(dtype=float32); not used by the samplers')]
+    tangent = best['tangent'] * 1e9 / n
+    bound = floor + tangent
+    figures.append(Figure(
+        SECTION, f'sweep bound: floor + one float64 tangent per particle, {at}', bound,
+        'ns/particle', baseline='sweep floor', baseline_value=floor, ratio_label='x floor',
+        ratio=bound / floor, note=f'np.tan of N half-headings in [-1.5, 1.5): {tangent:.1f} '
+        f'ns{_common._cpu_details()}; every sampler takes one per particle'))
     for model, sweep in (('odometry', ODOMETRY_SWEEP), ('velocity', VELOCITY_SWEEP)):
         for label, control in sweep:
             value = best[f'{model} {label}'] * 1e9 / n
@@ -295,8 +305,9 @@ def sweep_figures(n: int, quick: bool) -> List[Figure]:
                 baseline='sweep floor', baseline_value=floor, ratio_label='x floor',
                 ratio=value / floor, target=f'<= {TARGET_FLOOR} x floor',
                 met=value <= TARGET_FLOOR * floor,
-                note=f'u_t={np.asarray(control).tolist()}, dt={DT} s' if model == 'velocity'
-                else f'u_t={np.asarray(control).tolist()}'))
+                note=(f'u_t={np.asarray(control).tolist()}' +
+                      (f', dt={DT} s' if model == 'velocity' else '') +
+                      f'; {value / bound:.2f} x the floor + tangent bound')))
     return figures
 
 

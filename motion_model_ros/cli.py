@@ -20,6 +20,7 @@ however many arrive (:class:`StopSignals`), and 1 when its start-up parameters a
 under ``autostart`` (logged as a fatal error by its logger).
 """
 
+import argparse
 import os
 import signal
 import sys
@@ -51,6 +52,17 @@ def install_signal_handlers() -> Dict[int, Any]:
         raise KeyboardInterrupt
 
     return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def positive_integer(text: str) -> int:
+    """An argparse ``type``: an integer >= 1 (a usage error, exit 2, otherwise)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'must be an integer >= 1, got {text!r}')
+    return value
 
 
 def debug_variable(prog: str) -> str:

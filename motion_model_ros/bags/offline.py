@@ -2,8 +2,8 @@
 Offline mode: the node's prediction over a bag, without DDS, as fast as the machine allows.
 
 ``motion_model_offline BAG OUT_BAG [--params-file FILE.yaml ...] [-p name:=value ...]
-[--odom-topic /odom] [--cmd-vel-topic /cmd_vel] [--storage sqlite3|mcap] [--overwrite]
-[--quiet]`` reads the odometry and velocity commands of ``BAG`` (rosbag2, sqlite3 or MCAP),
+[--odom-topic /odom] [--cmd-vel-topic /cmd_vel] [--storage sqlite3|mcap] [--threads N]
+[--overwrite] [--quiet]`` reads the odometry and velocity commands of ``BAG`` (rosbag2, sqlite3 or MCAP),
 and the particle sets a measurement step sent on ``/particles_in`` if the bag has them (each
 handled at its record time, as the node handles it on receipt), feeds them to the same
 :class:`~motion_model_ros.engine.predictor.MotionPredictor` the node runs, with the same
@@ -28,9 +28,16 @@ being handled. Hence (:class:`~motion_model_ros.ros.handling.MessageHandler`):
   last message the clock runs on until no command can be in force any more
   (``cmd_vel_timeout`` + 3 periods), as it does online while the replay settles.
 
-Bit-identity with the node (same bag, seed and parameters, ``max_publish_rate: 0``, replayed
-with ``motion_model_replay --clock`` and a ``--settle S`` with ``S * rate`` above
-``cmd_vel_timeout + 3 / update_rate``), provided the node received every message (``/odom``
+Threads (``--threads N``, default every CPU of the process; ``run_offline``'s default 1): each
+motion update and each estimate run on ``N`` threads (:mod:`~motion_model_ros.engine.blocks`:
+contiguous particle blocks, one generator each spawned from the seed, fewer threads below
+10^4 particles per thread). A cloud depends on the seed and ``N``, never on scheduling:
+``--threads 1`` samples exactly as the node does; other counts give statistically equivalent
+clouds with other bits.
+
+Bit-identity with the node (``--threads 1``, same bag, seed and parameters,
+``max_publish_rate: 0``, replayed with ``motion_model_replay --clock`` and a ``--settle S`` with
+``S * rate`` above ``cmd_vel_timeout + 3 / update_rate``), provided the node received every message (``/odom``
 is often best effort):
 
 * odometry model: always the same clouds and estimates, byte for byte, one for one (neither
@@ -102,13 +109,6 @@ TIMER_READING_DELAYNS = 1000
 PROGRESS_PERIOD = 1.0
 #: Clouds queued for the writer thread at most (a 10^5-particle cloud is 5.6 MB).
 QUEUE_DEPTH = 4
-#: ``--threads``: each motion update runs on this many threads (contiguous particle blocks,
-#: one generator each, :mod:`motion_model_ros.engine.blocks`); default every CPU of the
-#: process (``os.sched_getaffinity``), measured faster for N >= 10^4 (benchmarks/results.md).
-#: The clouds depend on the seed and the thread count, not on scheduling: ``--threads 1`` is
-#: the node's own sampling (bit-identity below); other counts give statistically equivalent
-#: clouds with other bits.
-THREADS = 'all CPUs of the process'
 
 
 class TimerEmulation:
@@ -229,7 +229,7 @@ class OfflinePredictor:
     :param initialpose_topic: ``PoseWithCovarianceStamped`` topic; used if in the bag.
     :param particles_in_topic: ``PoseArray`` topic of particle sets from a measurement step
         (the node's ``particles_in``); used if in the bag, each set at its record time.
-    :param threads: threads each motion update runs on (``--threads``; see :data:`THREADS`).
+    :param threads: threads each motion update runs on (``--threads``, module docstring).
     :raises BagError: bad parameters, unreadable bag, missing or mistyped topics.
     """
 
@@ -487,7 +487,7 @@ def run_offline(bag: os.PathLike, out: os.PathLike,
     :param storage: ``'sqlite3'`` or ``'mcap'`` for ``out``.
     :param overwrite: replace an existing bag ``out``.
     :param stream: where progress and warning lines go (None: silent).
-    :param threads: threads per motion update (:data:`THREADS`; 1 is the node's sampling).
+    :param threads: threads per motion update (1: the node's sampling, bit for bit).
     :returns: the run's :class:`OfflineStats`.
     :raises BagError: bad parameters, bag or output path; nothing is left at ``out``.
     """
@@ -596,7 +596,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help='storage of the output bag (default: %(default)s)')
     parser.add_argument('--overwrite', action='store_true',
                         help='replace an existing output bag (once the new one is complete)')
-    parser.add_argument('--threads', type=_thread_count, default=None, metavar='N',
+    parser.add_argument('--threads', type=cli.positive_integer, default=None, metavar='N',
                         help='threads per motion update (default: every CPU of the process; '
                              "1: the node's sampling, bit for bit; the clouds depend on the "
                              'seed and N, not on scheduling)')
@@ -604,15 +604,6 @@ def build_parser() -> argparse.ArgumentParser:
                         help='no progress, warning or summary lines')
     return parser
 
-
-def _thread_count(text: str) -> int:
-    try:
-        count = int(text)
-    except ValueError:
-        count = 0
-    if count < 1:
-        raise argparse.ArgumentTypeError(f'must be an integer >= 1, got {text!r}')
-    return count
 
 
 def amcl_values(values: Mapping[str, Any], stream: Optional[TextIO]) -> Dict[str, Any]:
