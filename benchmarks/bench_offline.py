@@ -3,15 +3,15 @@
 Benchmark offline bag processing: the node's prediction over the sample bag, without DDS.
 
 Writes the package's sample bag (``motion_model_ros.bags.sample_bag``: the Figure 5.10 loop,
-odometry at 50 Hz) into a temporary directory and runs ``motion_model_ros.bags.offline`` over it,
-in a child process pinned to one CPU (``os.sched_setaffinity``: the noise prefetch thread
+odometry at 50 Hz) into a temporary directory and runs ``motion_model_ros.bags.offline`` over
+it, in a child process pinned to one CPU (``os.sched_setaffinity``: the noise prefetch thread
 then shares that core) and, for comparison, on all CPUs; then with ``--threads`` 1 and 2
-(:mod:`motion_model_ros.engine.blocks`) at N = 1e5 and 1e6, the speed-up against the
-one-thread run and against the normal draws' own two-thread speed-up. Reports particle-updates per wall
-second (updates x particles / wall time), the bag-time speed-up (bag seconds per wall
-second) and where the time went (engine, cloud and estimate encoding, the rest: reading and
-writing bags). If ``motion_model_ros.bags.offline`` is missing, the engine is driven directly
-with the bag's odometry (rosbags + ``ros.messages.odometry_event``).
+(:mod:`motion_model_ros.engine.blocks`) at N = 1e5 and 1e6, the speed-up against the one-thread
+run and against the normal draws' own two-thread speed-up. Reports particle-updates per wall
+second (updates x particles / wall time), the bag-time speed-up (bag seconds per wall second)
+and where the time went (engine, cloud and estimate encoding, the rest: reading and writing
+bags). If ``motion_model_ros.bags.offline`` is missing, the engine is driven directly with the
+bag's odometry (rosbags + ``ros.messages.odometry_event``).
 
 Usage: ``python benchmarks/bench_offline.py [--quick]``.
 """

@@ -279,7 +279,7 @@ def measure_sweep(n: int, quick: bool) -> Dict[str, float]:
 
 
 def sweep_figures(n: int, quick: bool) -> List[Figure]:
-    """The control sweep's figures: each control against the one-call floor."""
+    """Return the control sweep's figures: each control against the one-call floor."""
     best = measure_sweep(n, quick)
     at = f'N={n:.0e}'.replace('e+0', 'e')
     floor = best['floor'] * 1e9 / n

@@ -55,7 +55,7 @@ def install_signal_handlers() -> Dict[int, Any]:
 
 
 def positive_integer(text: str) -> int:
-    """An argparse ``type``: an integer >= 1 (a usage error, exit 2, otherwise)."""
+    """Return ``text`` as an integer >= 1 (an argparse ``type``: a usage error otherwise)."""
     try:
         value = int(text)
     except ValueError:

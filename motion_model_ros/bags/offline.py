@@ -3,9 +3,10 @@ Offline mode: the node's prediction over a bag, without DDS, as fast as the mach
 
 ``motion_model_offline BAG OUT_BAG [--params-file FILE.yaml ...] [-p name:=value ...]
 [--odom-topic /odom] [--cmd-vel-topic /cmd_vel] [--storage sqlite3|mcap] [--threads N]
-[--overwrite] [--quiet]`` reads the odometry and velocity commands of ``BAG`` (rosbag2, sqlite3 or MCAP),
-and the particle sets a measurement step sent on ``/particles_in`` if the bag has them (each
-handled at its record time, as the node handles it on receipt), feeds them to the same
+[--overwrite] [--quiet]`` reads the odometry and velocity commands of ``BAG`` (rosbag2,
+sqlite3 or MCAP), and the particle sets a measurement step sent on ``/particles_in`` if the
+bag has them (each handled at its record time, as the node handles it on receipt), feeds them
+to the same
 :class:`~motion_model_ros.engine.predictor.MotionPredictor` the node runs, with the same
 message handling (:class:`~motion_model_ros.ros.handling.MessageHandler`), and writes what
 the node would publish into the new bag ``OUT_BAG``: a ``geometry_msgs/PoseArray`` on
@@ -37,8 +38,8 @@ clouds with other bits.
 
 Bit-identity with the node (``--threads 1``, same bag, seed and parameters,
 ``max_publish_rate: 0``, replayed with ``motion_model_replay --clock`` and a ``--settle S`` with
-``S * rate`` above ``cmd_vel_timeout + 3 / update_rate``), provided the node received every message (``/odom``
-is often best effort):
+``S * rate`` above ``cmd_vel_timeout + 3 / update_rate``), provided the node received every
+message (``/odom`` is often best effort):
 
 * odometry model: always the same clouds and estimates, byte for byte, one for one (neither
   the timer nor the commands move its cloud);
@@ -603,7 +604,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--quiet', action='store_true',
                         help='no progress, warning or summary lines')
     return parser
-
 
 
 def amcl_values(values: Mapping[str, Any], stream: Optional[TextIO]) -> Dict[str, Any]:

@@ -53,7 +53,7 @@ BlockMap = Callable[[Callable[[int, slice], None], int], None]
 
 
 def each_block(body: Callable[[int, slice], None], count: int) -> None:
-    """The serial :data:`BlockMap`: the blocks in order on this thread."""
+    """Visit the blocks in order on this thread (the serial :data:`BlockMap`)."""
     for index, block in enumerate(blocks(count)):
         body(index, block)
 

@@ -22,6 +22,7 @@ and :meth:`BlockSampler.close` joins it (callers close before anything that fork
 """
 
 from concurrent.futures import Future, ThreadPoolExecutor
+import functools
 import os
 from typing import Callable, List, Optional
 
@@ -82,7 +83,7 @@ class BlockSampler:
             sample(poses, self.rngs[0])
             return
         bounds = block_bounds(poses.shape[0], used)
-        self._parallel([lambda bound=bound, rng=rng: sample(poses[bound], rng)
+        self._parallel([functools.partial(sample, poses[bound], rng)
                         for bound, rng in zip(bounds, self.rngs)])
 
     def each_block(self, body: Callable[[int, slice], None], count: int) -> None:
@@ -90,8 +91,8 @@ class BlockSampler:
         Visit the sampler blocks of ``count`` particles on the threads (a ``BlockMap``).
 
         ``body(index, block)`` for every ``enumerate(blocks(count))``, the indices split into
-        contiguous runs of at least :data:`MIN_THREAD_BLOCKS`, at most :attr:`threads` runs (:meth:`~motion_model_ros.core.particles.ParticleSet.mean`
-        reduces the results in index order: the same bits for any thread count).
+        at most :attr:`threads` contiguous runs of at least :data:`MIN_THREAD_BLOCKS` (the
+        estimate reduces the results in index order: the same bits for any thread count).
         """
         pieces = list(enumerate(blocks(count)))
 
@@ -102,7 +103,7 @@ class BlockSampler:
         if used == 1:
             visit(slice(0, len(pieces)))
         else:
-            self._parallel([lambda run=run: visit(run)
+            self._parallel([functools.partial(visit, run)
                             for run in block_bounds(len(pieces), used)])
 
     def _parallel(self, tasks: List[Callable[[], object]]) -> None:

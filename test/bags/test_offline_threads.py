@@ -1,6 +1,7 @@
 """
-``motion_model_offline --threads``: reproducible per thread count, one thread the node's, no
-thread left behind (engine.blocks; the statistics of the threaded sampler: test/engine).
+``motion_model_offline --threads``: reproducible per thread count, no thread left behind.
+
+One thread is the node's sampling; the statistics of the threaded sampler: test/engine.
 """
 
 import threading
@@ -32,7 +33,7 @@ def test_a_thread_count_gives_the_same_bag_and_one_thread_the_default(bag, tmp_p
     default = run_offline(bag, tmp_path / 'default', VALUES)
     one = run_offline(bag, tmp_path / 'one', VALUES, threads=1)
     two = run_offline(bag, tmp_path / 'two', VALUES, threads=2)
-    again = run_offline(bag, tmp_path / 'again', VALUES, threads=2)
+    run_offline(bag, tmp_path / 'again', VALUES, threads=2)
     assert default.updates == one.updates == two.updates > 50
     assert bag_messages(tmp_path / 'default') == bag_messages(tmp_path / 'one')
     assert bag_messages(tmp_path / 'two') == bag_messages(tmp_path / 'again')
