@@ -8,13 +8,18 @@ against its baseline in the same run:
 
 * ``samplers``: odometry and velocity samplers (float64 and ``fast_trig``) vs the normal-draw
   floor, a straightforward numpy version, a per-particle Python loop and the AMCL-like C++
-  loop (compiled with g++ into a temporary directory, if g++ exists);
+  loop (compiled with g++ into a temporary directory, if g++ exists); and a sweep of controls
+  (straight, small and large turns, turning in place, standing still) at N = 1e6 against one
+  ``standard_normal`` call for 3N float64 numbers (PCG64) and that floor plus one float64
+  tangent per particle;
 * ``cdr``: PoseArray CDR encoding vs Python message objects + ``serialize_message``;
 * ``prefetch``: the engine's update latency with and without the noise prefetch thread;
 * ``e2e``: over DDS on localhost, node + odometry driver + raw cloud subscriber processes,
   with Fast DDS's default transports and with ``config/fastdds_single_host.xml`` (large
   shared-memory segments);
-* ``offline``: ``motion_model_ros.bags.offline`` over the sample bag, on one core.
+* ``offline``: ``motion_model_ros.bags.offline`` over the sample bag, on one core; and with
+  ``--threads`` 1 and 2 at N = 1e5 and 1e6 (the speed-up against the one-thread run and against
+  the normal draws' own speed-up on two threads).
 
 Prints a table (figure, baseline, ratio, target, met or not, 1-minute load average when it
 was measured) and writes it as Markdown with the machine's description

@@ -4,18 +4,17 @@ One sampler call over the cloud on several threads: contiguous blocks, a generat
 numpy's generators and ufuncs release the GIL, so the samplers (whole-array numpy on blocks
 of :data:`~motion_model_ros.core._kernels.BLOCK_SIZE` particles, with per-thread scratch)
 run in parallel on disjoint parts of the cloud. :class:`BlockSampler` splits the ``N``
-particles into ``threads`` contiguous blocks (block ``i`` is rows
-``i N // threads .. (i + 1) N // threads``), gives block ``i`` the generator
-``default_rng(SeedSequence(seed).spawn(threads)[i])`` (of the sequence it is given) and runs
-the sampler on each block in place: the caller's thread takes block 0, a pool the others.
-A call on fewer than :data:`MIN_THREAD_PARTICLES` particles per thread uses only the first
-``max(1, N // MIN_THREAD_PARTICLES)`` blocks and generators.
+particles of a call into ``k = min(threads, max(1, N // MIN_THREAD_PARTICLES))`` contiguous
+blocks (block ``i`` is rows ``i N // k .. (i + 1) N // k``: fewer threads for small calls,
+where handing work to threads costs more than it saves), gives block ``i`` the generator
+``default_rng(seed.spawn(threads)[i])`` (``seed`` the ``SeedSequence`` it is given) and runs
+the sampler on each block in place: the caller's thread takes block 0, the pool the others.
 
 Determinism: a cloud depends on the seed, the thread count and the particle counts, never on
-scheduling (each block has its own generator and its own rows). One thread is the plain
-sampler with one generator (the node's default, bit-identical to it); different thread counts
-give different but statistically equivalent clouds (the same distribution per particle,
-independent streams).
+scheduling (each block has its own generator and its own rows). Different thread counts give
+different but statistically equivalent clouds (the same distribution per particle,
+independent streams). The engine uses no :class:`BlockSampler` for one thread: its one
+generator is then the node's, bit for bit (:class:`~.predictor.MotionPredictor`).
 
 Threads, not processes: nothing forks. The pool is created on the first multi-threaded call
 and :meth:`BlockSampler.close` joins it (callers close before anything that forks).
