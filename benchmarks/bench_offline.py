@@ -32,8 +32,9 @@ from _common import best_seconds, Figure, print_table, REPO_ROOT  # noqa: I100
 SECTION = 'offline bag'
 TARGET = 1e8  # particle-updates per wall second on one core
 TARGET_SPEEDUP = 1.8  # two threads against one (issue 18), N >= 1e5
-#: seconds of the sample bag for the thread rows (N = 1e6 takes ~60 ms per update)
-THREAD_BAG = {100_000: (15.0, 60.0), 1_000_000: (3.0, 8.0)}  # (quick, full)
+#: seconds of the sample bag for the thread rows, (quick, full): N = 1e6 takes ~0.1 s per
+#: update on one thread; the full run alternates 1 and 2 threads twice, best wall time each
+THREAD_BAG = {100_000: (10.0, 20.0), 1_000_000: (2.0, 3.0)}
 
 
 @dataclass(frozen=True)
@@ -202,7 +203,7 @@ def _rate_figures(case: Case, r: Dict[str, float], bound: float) -> List[Figure]
 
 def thread_figures(quick: bool, directory: str) -> List[Figure]:
     """
-    Rows of ``--threads``: 1 and 2 threads on all CPUs, at N = 1e5 and 1e6, same run.
+    Return the rows of ``--threads``: 1 and 2 threads on all CPUs, at N = 1e5 and 1e6.
 
     The speed-up (one-thread wall time / two-thread wall time, the same bag and seed) is set
     against its bound, the speed-up of the normal draws alone on two threads.
@@ -220,20 +221,26 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
             'updates/s', baseline='one thread', baseline_value=bounds[1],
             ratio_label='x one thread', ratio=bounds[2] / bounds[1],
             note='numpy PCG64, one generator per block (engine.blocks)'))
-        walls = {}
-        for threads in (1, 2):
+        best: Dict[int, Tuple[Case, Dict[str, float]]] = {}
+        for threads in (1, 2) * (1 if quick else 2):  # alternating: the same load for both
             case = Case(f'--threads {threads}, every odom message an update, 1000 poses per '
                         'cloud', n, parameters, one_core=False, threads=threads)
             r = run_case(case, bag, directory)
-            walls[threads] = r['wall']
+            if threads not in best or r['wall'] < best[threads][1]['wall']:
+                best[threads] = (case, r)
+        for threads, (case, r) in best.items():
             figures.extend(_rate_figures(case, r, bounds[threads]))
+        walls = {threads: r['wall'] for threads, (_, r) in best.items()}
+        engines = {threads: r['engine'] for threads, (_, r) in best.items()}
         speedup = walls[1] / walls[2]
         figures.append(Figure(
             SECTION, f'--threads 2 vs --threads 1, {at}: wall-time speed-up', speedup, 'x',
             baseline='normal draws on 2 threads', baseline_value=bounds[2] / bounds[1],
             ratio_label='of the bound', ratio=speedup / (bounds[2] / bounds[1]),
             target=f'>= {TARGET_SPEEDUP}x', met=speedup >= TARGET_SPEEDUP,
-            note=f'wall {walls[1]:.2f} s -> {walls[2]:.2f} s'))
+            note=f'wall {walls[1]:.2f} s -> {walls[2]:.2f} s, engine {engines[1]:.2f} s -> '
+            f'{engines[2]:.2f} s ({engines[1] / engines[2]:.2f} x); best of '
+            f'{1 if quick else 2} alternating runs each'))
     return figures
 
 
