@@ -2,10 +2,11 @@
 Offline mode: the node's prediction over a bag, without DDS, as fast as the machine allows.
 
 ``motion_model_offline BAG OUT_BAG [--params-file FILE.yaml ...] [-p name:=value ...]
-[--odom-topic /odom] [--cmd-vel-topic /cmd_vel] [--storage sqlite3|mcap] [--overwrite]
-[--quiet]`` reads the odometry and velocity commands of ``BAG`` (rosbag2, sqlite3 or MCAP),
-and the particle sets a measurement step sent on ``/particles_in`` if the bag has them (each
-handled at its record time, as the node handles it on receipt), feeds them to the same
+[--odom-topic /odom] [--cmd-vel-topic /cmd_vel] [--storage sqlite3|mcap] [--threads N]
+[--overwrite] [--quiet]`` reads the odometry and velocity commands of ``BAG`` (rosbag2,
+sqlite3 or MCAP), and the particle sets a measurement step sent on ``/particles_in`` if the
+bag has them (each handled at its record time, as the node handles it on receipt), feeds them
+to the same
 :class:`~motion_model_ros.engine.predictor.MotionPredictor` the node runs, with the same
 message handling (:class:`~motion_model_ros.ros.handling.MessageHandler`), and writes what
 the node would publish into the new bag ``OUT_BAG``: a ``geometry_msgs/PoseArray`` on
@@ -28,10 +29,17 @@ being handled. Hence (:class:`~motion_model_ros.ros.handling.MessageHandler`):
   last message the clock runs on until no command can be in force any more
   (``cmd_vel_timeout`` + 3 periods), as it does online while the replay settles.
 
-Bit-identity with the node (same bag, seed and parameters, ``max_publish_rate: 0``, replayed
-with ``motion_model_replay --clock`` and a ``--settle S`` with ``S * rate`` above
-``cmd_vel_timeout + 3 / update_rate``), provided the node received every message (``/odom``
-is often best effort):
+Threads (``--threads N``, default every CPU of the process; ``run_offline``'s default 1): each
+motion update and each estimate run on ``N`` threads (:mod:`~motion_model_ros.engine.blocks`:
+contiguous particle blocks, one generator each spawned from the seed, fewer threads below
+10^4 particles per thread). A cloud depends on the seed and ``N``, never on scheduling:
+``--threads 1`` samples exactly as the node does; other counts give statistically equivalent
+clouds with other bits.
+
+Bit-identity with the node (``--threads 1``, same bag, seed and parameters,
+``max_publish_rate: 0``, replayed with ``motion_model_replay --clock`` and a ``--settle S`` with
+``S * rate`` above ``cmd_vel_timeout + 3 / update_rate``), provided the node received every
+message (``/odom`` is often best effort):
 
 * odometry model: always the same clouds and estimates, byte for byte, one for one (neither
   the timer nor the commands move its cloud);
@@ -66,6 +74,7 @@ appears at ``OUT_BAG`` only when complete (:mod:`.write`).
 """
 
 import argparse
+import dataclasses
 from dataclasses import dataclass, field
 import math
 import os
@@ -75,6 +84,7 @@ import time
 from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Sequence, TextIO, Tuple
 
 from .. import cli, params
+from ..engine.blocks import available_cores
 from ..engine.predictor import MotionPredictor
 from ..errors import one_line
 from ..ros import amcl
@@ -166,7 +176,8 @@ class OfflineStats:
     ``clouds``: PoseArray messages written (as many estimates); ``particles``: cloud size;
     ``wall_time``: s from opening the bag to the renamed output; ``engine_time``: s of it in
     the engine's calls; ``encode_time``: s in computing the estimates and encoding the
-    messages; ``bag_time``: s of bag time covered; ``warnings``: kind -> count.
+    messages; ``bag_time``: s of bag time covered; ``warnings``: kind -> count; ``threads``:
+    per motion update.
     """
 
     messages: int = 0
@@ -182,6 +193,7 @@ class OfflineStats:
     last_stamp: Optional[Stamp] = None
     warnings: Dict[str, int] = field(default_factory=dict)
     out: Optional[Path] = None
+    threads: int = 1
 
     @property
     def particle_updates_per_second(self) -> float:
@@ -218,6 +230,7 @@ class OfflinePredictor:
     :param initialpose_topic: ``PoseWithCovarianceStamped`` topic; used if in the bag.
     :param particles_in_topic: ``PoseArray`` topic of particle sets from a measurement step
         (the node's ``particles_in``); used if in the bag, each set at its record time.
+    :param threads: threads each motion update runs on (``--threads``, module docstring).
     :raises BagError: bad parameters, unreadable bag, missing or mistyped topics.
     """
 
@@ -225,13 +238,18 @@ class OfflinePredictor:
                  odom_topic: str = '/odom', cmd_vel_topic: str = '/cmd_vel',
                  initialpose_topic: str = '/initialpose',
                  particles_in_topic: str = '/particles_in',
-                 warn: Optional[Callable[[str, str], None]] = None) -> None:
+                 warn: Optional[Callable[[str, str], None]] = None, threads: int = 1) -> None:
         self.values = params.resolve_parameters(parameters or {})
-        self.config = params.config_from_parameters(self.values)
+        try:
+            self.config = dataclasses.replace(params.config_from_parameters(self.values),
+                                              sampler_threads=threads).validate()
+        except ValueError as error:
+            raise BagError(str(error)) from None
         self.frame_id: str = self.values['global_frame_id']
         self.max_poses: int = self.values['max_published_poses']
         self.path = Path(bag)
-        self.stats = OfflineStats(particles=self.config.num_particles)
+        self.stats = OfflineStats(particles=self.config.num_particles,
+                                  threads=self.config.sampler_threads)
         self._warn_hook = warn
         self.reader = open_bag(self.path)
         try:
@@ -329,6 +347,14 @@ class OfflinePredictor:
         :raises BagError: the bag cannot be read on.
         """
         engine = MotionPredictor(self.config)
+        try:  # the engine's threads end with the iteration, however it ends
+            yield from self._clouds(engine, progress)
+        finally:
+            engine.close()
+
+    def _clouds(self, engine: MotionPredictor,
+                progress: Optional[Callable[['OfflineStats', int], None]]
+                ) -> Iterator[CloudOutput]:
         stats = self.stats
         pending: List[CloudOutput] = []
         clock = [0]
@@ -445,7 +471,8 @@ def run_offline(bag: os.PathLike, out: os.PathLike,
                 odom_topic: str = '/odom', cmd_vel_topic: str = '/cmd_vel',
                 initialpose_topic: str = '/initialpose',
                 particles_in_topic: str = '/particles_in', storage: str = 'sqlite3',
-                overwrite: bool = False, stream: Optional[TextIO] = None) -> OfflineStats:
+                overwrite: bool = False, stream: Optional[TextIO] = None,
+                threads: int = 1) -> OfflineStats:
     """
     Run the node's prediction over ``bag`` and write its clouds to the new bag ``out``.
 
@@ -461,6 +488,7 @@ def run_offline(bag: os.PathLike, out: os.PathLike,
     :param storage: ``'sqlite3'`` or ``'mcap'`` for ``out``.
     :param overwrite: replace an existing bag ``out``.
     :param stream: where progress and warning lines go (None: silent).
+    :param threads: threads per motion update (1: the node's sampling, bit for bit).
     :returns: the run's :class:`OfflineStats`.
     :raises BagError: bad parameters, bag or output path; nothing is left at ``out``.
     """
@@ -477,7 +505,8 @@ def run_offline(bag: os.PathLike, out: os.PathLike,
     predictor = OfflinePredictor(bag, parameters, odom_topic=odom_topic,
                                  cmd_vel_topic=cmd_vel_topic,
                                  initialpose_topic=initialpose_topic,
-                                 particles_in_topic=particles_in_topic, warn=warn)
+                                 particles_in_topic=particles_in_topic, warn=warn,
+                                 threads=threads)
     output = None
     try:
         output = ThreadedBagWriter(
@@ -511,7 +540,8 @@ def summary(stats: OfflineStats, values: Mapping[str, Any]) -> List[str]:
          f'{stats.updates} updates of {stats.particles} particles, {stats.clouds} clouds '
          f'written to {stats.out}'),
         (f'[{PROG}] {stats.wall_time:.2f} s wall time, '
-         f'{stats.particle_updates_per_second:.4g} particle-updates/s ({stats.engine_time:.2f} s '
+         f'{stats.particle_updates_per_second:.4g} particle-updates/s on {stats.threads} '
+         f'thread{"s" if stats.threads > 1 else ""} ({stats.engine_time:.2f} s '
          f'in the engine, {stats.encode_time:.2f} s estimating and encoding; '
          f'{stats.bag_time / stats.wall_time if stats.wall_time > 0 else 0.0:.1f}x real time)'),
     ]
@@ -567,6 +597,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help='storage of the output bag (default: %(default)s)')
     parser.add_argument('--overwrite', action='store_true',
                         help='replace an existing output bag (once the new one is complete)')
+    parser.add_argument('--threads', type=cli.positive_integer, default=None, metavar='N',
+                        help='threads per motion update (default: every CPU of the process; '
+                             "1: the node's sampling, bit for bit; the clouds depend on the "
+                             'seed and N, not on scheduling)')
     parser.add_argument('--quiet', action='store_true',
                         help='no progress, warning or summary lines')
     return parser
@@ -605,7 +639,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                             cmd_vel_topic=args.cmd_vel_topic,
                             initialpose_topic=args.initialpose_topic,
                             particles_in_topic=args.particles_in_topic, storage=args.storage,
-                            overwrite=args.overwrite, stream=stream)
+                            overwrite=args.overwrite, stream=stream,
+                            threads=args.threads or available_cores())
         if stream is not None:
             for line in summary(stats, resolved):
                 print(line, file=stream, flush=True)
