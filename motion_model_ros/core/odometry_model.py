@@ -16,6 +16,19 @@ function here, on by default:
   ``min(|delta_rot|, pi - |delta_rot|)`` instead (for ``delta_rot1`` and ``delta_rot2``).
 
 With ``min_translation=0.0, fold_reverse=False`` the functions are exactly the book's tables.
+
+A third option, off by default, is a refinement for turning in place (issue 16, item 5):
+
+* ``rotation_center_offset`` ``c`` (m, along the robot's x axis, default 0): the robot turns
+  about the point ``C = x (+) L``, ``L = (c, 0, 0)``, not about the odometry frame's origin. The
+  book's decomposition and noise apply to the motion of ``C`` (the odometry poses shifted
+  alike), and the pose moves rigidly with it:
+  ``x_t = x_prev (+) L (+) M(rot1_hat, trans_hat, rot2_hat) (+) L^-1``. The noise-free motion is
+  the odometry's, exactly; the rotation errors of ``rot1``/``rot2`` now also move the position
+  sideways by ``c`` times the error, so a turn in place spreads in 2-D. The density is the
+  book's on the shifted poses: the shift ``(x, y, theta) -> (x + c cos theta,
+  y + c sin theta, theta)`` has Jacobian determinant 1, so with ``jacobian=True`` the pose
+  density stays ``p(errors) / |trans_hat|``. ``c = 0`` takes the book's code path unchanged.
 """
 
 import math
@@ -63,6 +76,27 @@ def odometry_deltas(pose_prev: npt.ArrayLike, pose_now: npt.ArrayLike,
     return np.asarray(delta_rot1), np.asarray(delta_trans), np.asarray(delta_rot2)
 
 
+def shift_along_heading(poses: npt.ArrayLike, offset: float) -> FloatArray:
+    """
+    Return the poses of the point ``offset`` m ahead on each pose's x axis (``(..., 3)``).
+
+    ``(x + offset cos theta, y + offset sin theta, theta)``, a new array; ``-offset`` undoes it.
+    """
+    shifted = np.array(poses, dtype=np.float64)
+    heading = shifted[..., 2]
+    shifted[..., 0] += offset * np.cos(heading)
+    shifted[..., 1] += offset * np.sin(heading)
+    return shifted
+
+
+def check_rotation_center_offset(offset: float) -> float:
+    """Return ``offset`` (m) as a float if it is finite, else raise ``ValueError``."""
+    value = float(offset)
+    if not math.isfinite(value):
+        raise ValueError(f'rotation_center_offset must be finite, got {offset}')
+    return value
+
+
 def rotation_noise_magnitude(delta_rot: npt.ArrayLike, fold_reverse: bool = True
                              ) -> FloatArray:
     """
@@ -104,7 +138,8 @@ def sample_motion_model_odometry(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alph
                                  out: Optional[FloatArray] = None,
                                  check_finite: bool = True,
                                  fast_trig: bool = False,
-                                 prepared_noise: Optional[FloatArray] = None) -> FloatArray:
+                                 prepared_noise: Optional[FloatArray] = None,
+                                 rotation_center_offset: float = 0.0) -> FloatArray:
     """
     Sample ``x_t ~ p(x_t | u_t, x_prev)`` for every particle (Table 5.6), whole-array.
 
@@ -125,8 +160,14 @@ def sample_motion_model_odometry(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alph
     :param prepared_noise: this call's standardised noise, drawn ahead by
         :func:`~._kernels.draw_sampler_noise` (see :mod:`~.prefetch`); consumed.
     :param check_finite: reject non-finite particles (the node's particles are always finite).
+    :param rotation_center_offset: ``c`` (m): the robot turns about ``c`` ahead of the odometry
+        origin (module docstring); 0 is the book's form.
     :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.
     """
+    if rotation_center_offset != 0.0:
+        return _sample_about_center(u_t, x_prev, alphas, rng, distribution, min_translation,
+                                    fold_reverse, out, check_finite, fast_trig, prepared_noise,
+                                    check_rotation_center_offset(rotation_center_offset))
     check_distribution(distribution)
     odom_prev, odom_now = odometry_control(u_t)
     x_prev = particle_array(x_prev, check_finite)
@@ -176,6 +217,26 @@ def sample_motion_model_odometry(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alph
     return out
 
 
+def _sample_about_center(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alphas: AlphasLike,
+                         rng: np.random.Generator, distribution: str, min_translation: float,
+                         fold_reverse: bool, out: Optional[FloatArray], check_finite: bool,
+                         fast_trig: bool, prepared_noise: Optional[FloatArray],
+                         offset: float) -> FloatArray:
+    """Table 5.6 on the rotation centre's poses, then back to the odometry origin's."""
+    control = np.asarray(u_t, dtype=np.float64)
+    particles = particle_array(x_prev, check_finite)
+    out = output_array(particles, out)
+    sample_motion_model_odometry(shift_along_heading(control, offset),
+                                 shift_along_heading(particles, offset), alphas, rng,
+                                 distribution, min_translation=min_translation,
+                                 fold_reverse=fold_reverse, out=out, check_finite=check_finite,
+                                 fast_trig=fast_trig, prepared_noise=prepared_noise)
+    heading = out[:, 2]
+    out[:, 0] -= offset * np.cos(heading)
+    out[:, 1] -= offset * np.sin(heading)
+    return out
+
+
 def _preimage_log_density(control: Sequence[Number], hypothesis: Sequence[Number],
                           variances: Sequence[Number], distribution: str) -> FloatArray:
     """Log-density of the three errors ``control - hypothesis`` (Table 5.5, lines 8 to 11)."""
@@ -187,13 +248,19 @@ def _preimage_log_density(control: Sequence[Number], hypothesis: Sequence[Number
 
 def _log_density(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
                  alphas: AlphasLike, distribution: str, min_translation: float,
-                 fold_reverse: bool, variance_from: str, jacobian: bool) -> Density:
+                 fold_reverse: bool, variance_from: str, jacobian: bool,
+                 rotation_center_offset: float = 0.0) -> Density:
     check_distribution(distribution)
     if variance_from not in ('hypothesis', 'control'):
         raise ValueError("variance_from must be 'hypothesis' or 'control'")
     control = np.asarray(u_t, dtype=np.float64)
     if control.shape[-2:] != (2, 3):
         raise ValueError(f'u_t must have shape (..., 2, 3), got {control.shape}')
+    offset = check_rotation_center_offset(rotation_center_offset)
+    if offset != 0.0:  # the book's density of the centre's poses (the shift's Jacobian is 1)
+        control = shift_along_heading(control, offset)
+        x_prev = shift_along_heading(x_prev, offset)
+        x_t = shift_along_heading(x_t, offset)
     rot1, trans, rot2 = odometry_deltas(control[..., 0, :], control[..., 1, :],
                                         min_translation)
     if variance_from == 'hypothesis':  # the book's Table 5.5, refinements on both sides
@@ -226,17 +293,19 @@ def log_motion_model_odometry(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: np
                               min_translation: float = DEFAULT_MIN_TRANSLATION,
                               fold_reverse: bool = True,
                               variance_from: str = 'hypothesis',
-                              jacobian: bool = False) -> Density:
+                              jacobian: bool = False,
+                              rotation_center_offset: float = 0.0) -> Density:
     """Natural log of :func:`motion_model_odometry` (no underflow for unlikely poses)."""
     return _log_density(x_t, u_t, x_prev, alphas, distribution, min_translation, fold_reverse,
-                        variance_from, jacobian)
+                        variance_from, jacobian, rotation_center_offset)
 
 
 def motion_model_odometry(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
                           alphas: AlphasLike, distribution: str = 'normal', *,
                           min_translation: float = DEFAULT_MIN_TRANSLATION,
                           fold_reverse: bool = True, variance_from: str = 'hypothesis',
-                          jacobian: bool = False) -> Density:
+                          jacobian: bool = False,
+                          rotation_center_offset: float = 0.0) -> Density:
     """
     Density ``p(x_t | u_t, x_prev)`` of the odometry motion model (Table 5.5).
 
@@ -259,8 +328,10 @@ def motion_model_odometry(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.Ar
         ``'hypothesis'`` variances it does not quite (1.06 to 1.3 for the figures' settings):
         the variances then change with the hypothesis. The book's table returns the density
         over the three error variables (``jacobian=False``, units 1/(rad^2 m)).
+    :param rotation_center_offset: ``c`` (m): the density of the rotation centre's poses
+        (module docstring; the same value in both units, the shift's Jacobian is 1).
     :return: one density per broadcast pose. NaN inputs give NaN.
     """
     log_density = _log_density(x_t, u_t, x_prev, alphas, distribution, min_translation,
-                               fold_reverse, variance_from, jacobian)
+                               fold_reverse, variance_from, jacobian, rotation_center_offset)
     return float(np.exp(log_density)) if np.ndim(log_density) == 0 else np.exp(log_density)
