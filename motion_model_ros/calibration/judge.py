@@ -62,15 +62,20 @@ class ReferenceNoise:
                 f'({self.method})')
 
 
-def odometry_prediction(u, alphas, min_translation: float, fold_reverse: bool
+def odometry_prediction(u, alphas, min_translation: float, fold_reverse: bool,
+                        rotation_center_offset: float = 0.0
                         ) -> Tuple[np.ndarray, np.ndarray]:
     """
     Return the odometry model's predicted relative motion: mean (n, 3), covariance (n, 3, 3).
 
     ``u`` ``(n, 2, 3)`` odometry pose pairs; the sampler (Table 5.6) moves
-    ``(trans_hat cos rot1_hat, trans_hat sin rot1_hat, rot1_hat + rot2_hat)``.
+    ``(trans_hat cos rot1_hat, trans_hat sin rot1_hat, rot1_hat + rot2_hat)``. A rotation centre
+    offset ``c`` (m, :mod:`motion_model_ros.core.odometry_model`) keeps the mean and adds
+    ``c (cos phi - cos phi', sin phi - sin phi')`` to the position (``phi`` the turn): the
+    Jacobian gains the factor ``[[1, 0, c sin phi], [0, 1, -c cos phi], [0, 0, 1]]``.
     """
     u = np.asarray(u, dtype=np.float64)
+    offset = float(rotation_center_offset)
     rot1, trans, rot2 = odometry_deltas(u[:, 0], u[:, 1], min_translation)
     var = np.stack(odometry_variances(rot1, trans, rot2, alphas, fold_reverse), axis=1)
     c, s = np.cos(rot1), np.sin(rot1)
@@ -79,6 +84,13 @@ def odometry_prediction(u, alphas, min_translation: float, fold_reverse: bool
     jacobian[:, 0, 0], jacobian[:, 0, 1] = -trans * s, c
     jacobian[:, 1, 0], jacobian[:, 1, 1] = trans * c, s
     jacobian[:, 2, 0], jacobian[:, 2, 2] = 1.0, 1.0
+    if offset != 0.0:
+        turn = mean[:, 2]
+        lever = np.zeros_like(jacobian)
+        lever[:, 0, 0] = lever[:, 1, 1] = lever[:, 2, 2] = 1.0
+        lever[:, 0, 2] = offset * np.sin(turn)
+        lever[:, 1, 2] = -offset * np.cos(turn)
+        jacobian = np.einsum('nij,njk->nik', lever, jacobian)
     return mean, _propagate(jacobian, var)
 
 

@@ -97,13 +97,14 @@ def _reference_basis(observed: np.ndarray) -> np.ndarray:
 
 
 def odometry_pose_problem(u, x_prev, x_t, min_translation: float,
-                          fold_reverse: bool) -> PoseProblem:
+                          fold_reverse: bool, rotation_center_offset: float = 0.0) -> PoseProblem:
     """Build the pose-space problem of odometry intervals (``u`` ``(n, 2, 3)``)."""
     u = np.asarray(u, dtype=np.float64)
     observed = se2_relative(x_prev, x_t)
-    mean, _ = odometry_prediction(u, np.zeros(4), min_translation, fold_reverse)
-    basis = [odometry_prediction(u, np.eye(4)[j], min_translation, fold_reverse)[1]
-             for j in range(4)]
+    mean, _ = odometry_prediction(u, np.zeros(4), min_translation, fold_reverse,
+                                  rotation_center_offset)
+    basis = [odometry_prediction(u, np.eye(4)[j], min_translation, fold_reverse,
+                                 rotation_center_offset)[1] for j in range(4)]
     return PoseProblem('odometry', observed, mean,
                        np.concatenate([np.stack(basis, axis=1), _reference_basis(observed)],
                                       axis=1))

@@ -19,16 +19,17 @@ With ``min_translation=0.0, fold_reverse=False`` the functions are exactly the b
 
 A third option, off by default, is a refinement for turning in place (issue 16, item 5):
 
-* ``rotation_center_offset`` ``c`` (m, along the robot's x axis, default 0): the robot turns
-  about the point ``C = x (+) L``, ``L = (c, 0, 0)``, not about the odometry frame's origin. The
-  book's decomposition and noise apply to the motion of ``C`` (the odometry poses shifted
-  alike), and the pose moves rigidly with it:
-  ``x_t = x_prev (+) L (+) M(rot1_hat, trans_hat, rot2_hat) (+) L^-1``. The noise-free motion is
-  the odometry's, exactly; the rotation errors of ``rot1``/``rot2`` now also move the position
-  sideways by ``c`` times the error, so a turn in place spreads in 2-D. The density is the
-  book's on the shifted poses: the shift ``(x, y, theta) -> (x + c cos theta,
-  y + c sin theta, theta)`` has Jacobian determinant 1, so with ``jacobian=True`` the pose
-  density stays ``p(errors) / |trans_hat|``. ``c = 0`` takes the book's code path unchanged.
+* ``rotation_center_offset`` ``c`` (m, along the robot's x axis, default 0): the heading error
+  of a motion is a rotation about the point ``c`` ahead of the robot, not about the odometry
+  frame's origin. With ``theta_bar = theta + rot1 + rot2`` the noise-free heading and
+  ``theta'`` the sampled one, the book's sample moves by
+  ``c (cos theta_bar - cos theta', sin theta_bar - sin theta')`` (about ``c e`` sideways for a
+  heading error ``e``); the heading is the book's. The noise-free motion is the odometry's
+  exactly, and a turn in place now spreads in 2-D. The map adds to the position a function of
+  the heading only, so its Jacobian is triangular with determinant 1: the density is the book's
+  at the pose moved back, ``x* = x_t - c (cos theta_bar - cos theta_t, sin theta_bar -
+  sin theta_t, 0)``, and with ``jacobian=True`` still ``p(errors) / |trans_hat|``. ``c = 0``
+  takes the book's code path unchanged.
 """
 
 import math
@@ -74,19 +75,6 @@ def odometry_deltas(pose_prev: npt.ArrayLike, pose_now: npt.ArrayLike,
                           wrap_angle(np.arctan2(dy, dx) - before[..., 2]))
     delta_rot2 = wrap_angle(after[..., 2] - before[..., 2] - delta_rot1)
     return np.asarray(delta_rot1), np.asarray(delta_trans), np.asarray(delta_rot2)
-
-
-def shift_along_heading(poses: npt.ArrayLike, offset: float) -> FloatArray:
-    """
-    Return the poses of the point ``offset`` m ahead on each pose's x axis (``(..., 3)``).
-
-    ``(x + offset cos theta, y + offset sin theta, theta)``, a new array; ``-offset`` undoes it.
-    """
-    shifted = np.array(poses, dtype=np.float64)
-    heading = shifted[..., 2]
-    shifted[..., 0] += offset * np.cos(heading)
-    shifted[..., 1] += offset * np.sin(heading)
-    return shifted
 
 
 def check_rotation_center_offset(offset: float) -> float:
@@ -160,8 +148,8 @@ def sample_motion_model_odometry(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alph
     :param prepared_noise: this call's standardised noise, drawn ahead by
         :func:`~._kernels.draw_sampler_noise` (see :mod:`~.prefetch`); consumed.
     :param check_finite: reject non-finite particles (the node's particles are always finite).
-    :param rotation_center_offset: ``c`` (m): the robot turns about ``c`` ahead of the odometry
-        origin (module docstring); 0 is the book's form.
+    :param rotation_center_offset: ``c`` (m): the heading error turns about ``c`` ahead of the
+        odometry origin (module docstring); 0 is the book's form.
     :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.
     """
     if rotation_center_offset != 0.0:
@@ -222,19 +210,32 @@ def _sample_about_center(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alphas: Alph
                          fold_reverse: bool, out: Optional[FloatArray], check_finite: bool,
                          fast_trig: bool, prepared_noise: Optional[FloatArray],
                          offset: float) -> FloatArray:
-    """Table 5.6 on the rotation centre's poses, then back to the odometry origin's."""
-    control = np.asarray(u_t, dtype=np.float64)
+    """Table 5.6, then the heading error turned about the rotation centre (module docstring)."""
+    odom_prev, odom_now = odometry_control(u_t)
     particles = particle_array(x_prev, check_finite)
-    out = output_array(particles, out)
-    sample_motion_model_odometry(shift_along_heading(control, offset),
-                                 shift_along_heading(particles, offset), alphas, rng,
-                                 distribution, min_translation=min_translation,
-                                 fold_reverse=fold_reverse, out=out, check_finite=check_finite,
-                                 fast_trig=fast_trig, prepared_noise=prepared_noise)
-    heading = out[:, 2]
-    out[:, 0] -= offset * np.cos(heading)
-    out[:, 1] -= offset * np.sin(heading)
+    rot1, _, rot2 = odometry_deltas(odom_prev, odom_now, min_translation)
+    nominal = particles[:, 2] + rot1 + rot2  # before an in-place sampler overwrites it
+    out = sample_motion_model_odometry(u_t, particles, alphas, rng, distribution,
+                                       min_translation=min_translation,
+                                       fold_reverse=fold_reverse, out=out,
+                                       check_finite=check_finite, fast_trig=fast_trig,
+                                       prepared_noise=prepared_noise)
+    out[:, :2] += lever_shift(nominal, out[:, 2], offset)
     return out
+
+
+def lever_shift(nominal_heading: npt.ArrayLike, heading: npt.ArrayLike,
+                offset: float) -> FloatArray:
+    """
+    Return the position shift ``c (cos theta_bar - cos theta, sin theta_bar - sin theta)``, m.
+
+    A heading error ``theta - theta_bar`` turned about the point ``c`` ahead of the robot moves
+    the robot by this (``(..., 2)``).
+    """
+    nominal = np.asarray(nominal_heading, dtype=np.float64)
+    actual = np.asarray(heading, dtype=np.float64)
+    return np.stack([offset * (np.cos(nominal) - np.cos(actual)),
+                     offset * (np.sin(nominal) - np.sin(actual))], axis=-1)
 
 
 def _preimage_log_density(control: Sequence[Number], hypothesis: Sequence[Number],
@@ -257,10 +258,14 @@ def _log_density(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
     if control.shape[-2:] != (2, 3):
         raise ValueError(f'u_t must have shape (..., 2, 3), got {control.shape}')
     offset = check_rotation_center_offset(rotation_center_offset)
-    if offset != 0.0:  # the book's density of the centre's poses (the shift's Jacobian is 1)
-        control = shift_along_heading(control, offset)
-        x_prev = shift_along_heading(x_prev, offset)
-        x_t = shift_along_heading(x_t, offset)
+    if offset != 0.0:  # the book's density at the pose moved back (the map's Jacobian is 1)
+        nominal_rot1, _, nominal_rot2 = odometry_deltas(control[..., 0, :], control[..., 1, :],
+                                                        min_translation)
+        before = np.asarray(x_prev, dtype=np.float64)
+        moved = np.array(x_t, dtype=np.float64)
+        moved[..., :2] -= lever_shift(before[..., 2] + nominal_rot1 + nominal_rot2,
+                                      moved[..., 2], offset)
+        x_t = moved
     rot1, trans, rot2 = odometry_deltas(control[..., 0, :], control[..., 1, :],
                                         min_translation)
     if variance_from == 'hypothesis':  # the book's Table 5.5, refinements on both sides
@@ -328,8 +333,8 @@ def motion_model_odometry(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.Ar
         ``'hypothesis'`` variances it does not quite (1.06 to 1.3 for the figures' settings):
         the variances then change with the hypothesis. The book's table returns the density
         over the three error variables (``jacobian=False``, units 1/(rad^2 m)).
-    :param rotation_center_offset: ``c`` (m): the density of the rotation centre's poses
-        (module docstring; the same value in both units, the shift's Jacobian is 1).
+    :param rotation_center_offset: ``c`` (m): the heading error turns about ``c`` ahead
+        (module docstring; the same value in both units, the map's Jacobian is 1).
     :return: one density per broadcast pose. NaN inputs give NaN.
     """
     log_density = _log_density(x_t, u_t, x_prev, alphas, distribution, min_translation,

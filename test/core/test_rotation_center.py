@@ -8,8 +8,7 @@ from scipy import stats
 
 from motion_model_ros.core import reference
 from motion_model_ros.core.odometry_model import (log_motion_model_odometry, motion_model_odometry,
-                                                  sample_motion_model_odometry,
-                                                  shift_along_heading)
+                                                  sample_motion_model_odometry)
 
 Z = stats.norm.isf(1e-3 / 2.0)  # two-sided, 3.29 standard errors
 ALPHAS = (0.05, 0.02, 0.02, 0.01)
@@ -50,12 +49,14 @@ def test_offset_zero_is_the_book_bit_for_bit():
     assert np.array_equal(default, zero)
 
 
-def test_density_is_the_books_on_the_centres_poses():
-    """Known values: a turn about the centre C, the hypothesis C moved 2 cm and turned 0.1 more."""
+def test_density_is_the_books_at_the_pose_moved_back():
+    """Known values: a turn in place by 1 rad; the hypothesis turned 1.1 and moved sideways."""
     c, phi = 0.25, 1.0
-    x_prev = (-c, 0.0, 0.0)  # C at the origin
-    u_t = (x_prev, (-c * math.cos(phi), -c * math.sin(phi), phi))  # C stays, turns phi
-    x_t = (0.02 - c * math.cos(1.1), -c * math.sin(1.1), 1.1)  # C at (0.02, 0), heading 1.1
+    x_prev = (0.0, 0.0, 0.0)
+    u_t = (x_prev, (0.0, 0.0, phi))  # rot1 = 0, trans = 0, rot2 = 1 (min_translation)
+    # the book's hypothesis: 2 cm ahead at heading 0 (rot1_hat 0), turned to 1.1 in the end;
+    # the lever moves it by c (cos 1 - cos 1.1, sin 1 - sin 1.1)
+    x_t = (0.02 + c * (math.cos(1.0) - math.cos(1.1)), c * (math.sin(1.0) - math.sin(1.1)), 1.1)
     a1, a2, a3, a4 = ALPHAS
     # control deltas (0, 0, 1.0); hypothesis (0, 0.02, 1.1); the book's variances from the latter
     expected = (stats.norm.pdf(0.0, scale=math.sqrt(a2 * 0.02 ** 2))
@@ -65,30 +66,32 @@ def test_density_is_the_books_on_the_centres_poses():
     assert got == pytest.approx(expected, rel=1e-9)
     assert log_motion_model_odometry(x_t, u_t, x_prev, ALPHAS, rotation_center_offset=c) == \
         pytest.approx(math.log(expected), rel=1e-12)
-    # the shift's Jacobian is 1: the pose density is the noise density over |trans_hat|
+    # the map's Jacobian is 1: the pose density is the noise density over |trans_hat|
     assert motion_model_odometry(x_t, u_t, x_prev, ALPHAS, rotation_center_offset=c,
                                  jacobian=True) == pytest.approx(expected / 0.02, rel=1e-9)
 
 
-def test_turn_in_place_about_the_centre_spreads_sideways_on_its_circle():
-    """Only alpha1: C stays put, the pose ends on the circle of radius c about C, exactly."""
+def test_turn_in_place_spreads_sideways_on_the_circle_about_the_centre():
+    """Only alpha1: the pose ends on the circle of radius c about the point c ahead, exactly."""
     c, phi, n = 0.3, 1.2, 20_000
-    u_t = ((-c, 0.0, 0.0), (-c * math.cos(phi), -c * math.sin(phi), phi))
-    x_prev = np.tile([-c, 0.0, 0.0], (n, 1))
+    u_t = ((0.0, 0.0, 0.0), (0.0, 0.0, phi))
+    x_prev = np.zeros((n, 3))
     samples = sample_motion_model_odometry(u_t, x_prev, (0.05, 0.0, 0.0, 0.0),
                                            np.random.default_rng(4), rotation_center_offset=c)
-    centre = shift_along_heading(samples, c)
-    assert np.max(np.abs(centre[:, :2])) < 1e-12
-    # y = -c sin(theta), theta ~ N(phi, s^2): Var y = c^2 (1 - cos 2phi e^{-2s^2}) / 2
-    # - c^2 sin^2 phi e^{-s^2}; the sample variance's standard error from its own samples
+    centre = (c * math.cos(phi), c * math.sin(phi))  # c ahead of the noise-free end pose
+    ahead = samples[:, :2] + c * np.column_stack([np.cos(samples[:, 2]),
+                                                  np.sin(samples[:, 2])])
+    assert np.max(np.abs(ahead - centre)) < 1e-12
+    # x = c (cos phi - cos theta), theta ~ N(phi, s^2): Var x = c^2 (Var cos theta), with
+    # Var cos = (1 + cos 2phi e^{-2s^2}) / 2 - cos^2 phi e^{-s^2}; the sample variance's
+    # standard error from its own samples
     s2 = 0.05 * phi ** 2
-    expected = c ** 2 * ((1 - math.cos(2 * phi) * math.exp(-2 * s2)) / 2
-                         - math.sin(phi) ** 2 * math.exp(-s2))
-    squares = np.square(samples[:, 1] - np.mean(samples[:, 1]))
+    expected = c ** 2 * ((1 + math.cos(2 * phi) * math.exp(-2 * s2)) / 2
+                         - math.cos(phi) ** 2 * math.exp(-s2))
+    squares = np.square(samples[:, 0] - np.mean(samples[:, 0]))
     assert abs(float(np.mean(squares)) - expected) <= Z * float(np.std(squares)) / math.sqrt(n)
-    # the book turning in place about the odometry origin: every sample at the same point
-    in_place = ((0.0, 0.0, 0.0), (0.0, 0.0, phi))
-    book = sample_motion_model_odometry(in_place, np.zeros((n, 3)), (0.05, 0.0, 0.0, 0.0),
+    # the book: every sample at the same point
+    book = sample_motion_model_odometry(u_t, x_prev, (0.05, 0.0, 0.0, 0.0),
                                         np.random.default_rng(4))
     assert np.ptp(book[:, 0]) == 0.0 and np.ptp(book[:, 1]) == 0.0
 
