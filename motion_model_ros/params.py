@@ -21,7 +21,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 from .core.alphas import OdometryAlphas, OmniAlphas, StationaryDiffusion, VelocityAlphas
 from .core.noise import STUDENT_T, student_t
 from .core.particles import MAX_PARTICLES
-from .engine.config import MODELS, PredictorConfig, VELOCITY_SOURCES
+from .engine.config import MODELS, PredictorConfig, ROTATION_CENTER_OFFSET_MAX, VELOCITY_SOURCES
 from .engine.corrections import InputCorrections, OFFSET_MAX, SCALE_RANGE
 from .errors import one_line, ToolError
 
@@ -165,6 +165,11 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
     ParameterSpec('odometry.fold_reverse', _DEFAULT.fold_reverse,
                   'Odometry model: take rotation noise from min(|rot|, pi - |rot|) so that '
                   'driving backwards is as noisy as forwards (AMCL).'),
+    ParameterSpec('odometry.rotation_center_offset', _DEFAULT.rotation_center_offset,
+                  'Odometry model: the heading error of a motion turns about the point this far '
+                  "ahead on the robot's x axis (m), so that turning in place spreads sideways "
+                  "too; 0 = the book's form.", -ROTATION_CENTER_OFFSET_MAX,
+                  ROTATION_CENTER_OFFSET_MAX),
     ParameterSpec('update_min_d', _DEFAULT.update_min_d,
                   'Odometry and omni models: update once the robot moved more than this (m) '
                   'since the last update; 0 = on every motion.', 0.0, 100.0),
@@ -320,6 +325,7 @@ def config_from_parameters(values: Mapping[str, Any]) -> PredictorConfig:
                                          v['noise.student_t_dof']),
         min_translation=v['odometry.min_translation'],
         fold_reverse=v['odometry.fold_reverse'],
+        rotation_center_offset=v['odometry.rotation_center_offset'],
         update_min_d=v['update_min_d'],
         update_min_a=v['update_min_a'],
         velocity_source=v['velocity.source'],

@@ -58,6 +58,8 @@ MODELS: Dict[str, MotionModel] = {model.name: model
                                   for model in (ODOMETRY, VELOCITY, OMNI, STATIONARY)}
 #: Where the velocity model takes its velocities from: commands, or the odometry's twist.
 VELOCITY_SOURCES = ('cmd_vel', 'odom')
+#: Largest rotation centre offset (m): a wheeled robot turns within a metre of its odometry frame.
+ROTATION_CENTER_OFFSET_MAX = 1.0
 #: Inputs beyond this magnitude (m, m/s, rad/s) are nonsense for any robot (2.6 times the
 #: distance to the Moon, faster than light) and are rejected like non-finite ones: they would
 #: only make clouds whose numbers mean nothing (and whose covariance overflows float64).
@@ -93,6 +95,9 @@ class PredictorConfig:
     distribution: str = 'normal'
     min_translation: float = 0.01
     fold_reverse: bool = True
+    #: odometry model: the heading error turns about this point ahead (m; 0 = the book's form,
+    #: :mod:`motion_model_ros.core.odometry_model`)
+    rotation_center_offset: float = 0.0
     update_min_d: float = 0.25
     update_min_a: float = 0.2
     velocity_source: str = 'cmd_vel'
@@ -139,6 +144,10 @@ class PredictorConfig:
         if len(self.initial_cov) != 3 or not all(
                 math.isfinite(c) and c >= 0.0 for c in self.initial_cov):
             raise ValueError('initial_cov must be 3 finite numbers >= 0 (xx, yy, aa)')
+        if not (math.isfinite(self.rotation_center_offset)
+                and abs(self.rotation_center_offset) <= ROTATION_CENTER_OFFSET_MAX):
+            raise ValueError(f'rotation_center_offset must be in [-{ROTATION_CENTER_OFFSET_MAX}, '
+                             f'{ROTATION_CENTER_OFFSET_MAX}] m, got {self.rotation_center_offset}')
         self.input_corrections.validate()
         return self
 

@@ -361,7 +361,8 @@ class MotionPredictor:
                 self._noise.rng, config.distribution, min_translation=config.min_translation,
                 fold_reverse=config.fold_reverse, out=self.particles.poses,
                 check_finite=False, fast_trig=config.fast_trig,
-                prepared_noise=self._noise.take(count, config.distribution))
+                prepared_noise=self._noise.take(count, config.distribution),
+                rotation_center_offset=config.rotation_center_offset)
         self._prefetch_after_sampler(count, config.distribution)
 
     def _applied(self, stamp: float, outcome: Outcome, motion: AppliedMotion) -> None:

@@ -101,3 +101,33 @@ def test_parameter_files_carry_the_corrections(tmp_path):
     path.write_text('/**:\n  ros__parameters:\n    velocity:\n      v_offset: 20.0\n')
     with pytest.raises(params.ParameterError, match='velocity.v_offset must be in'):
         params.resolve_parameters(params.parameters_from_sources([('file', str(path))]))
+
+
+def test_the_odometry_model_applies_the_rotation_center_offset(tmp_path):
+    """A turn in place spreads sideways, on the geometry of the core's option (exact)."""
+    base = dict(num_particles=500, random_seed=5, prefetch_noise=False, update_min_d=0.1,
+                initial_cov=(0.0, 0.0, 0.0))
+    config = PredictorConfig(rotation_center_offset=0.2, **base)
+
+    def run(engine):
+        engine.handle_odometry(0.0, 0.0, 0.0, 0.0)
+        engine.handle_odometry(0.1, 0.0, 0.0, 0.5)  # a turn in place
+    cloud, count = _cloud(config, run)
+    assert count == 1
+    book, _ = _cloud(PredictorConfig(**base), run)
+    assert np.ptp(book[:, 1]) < 1e-9 < np.ptp(cloud[:, 1])  # the book: no sideways spread
+    # rot1 = 0 with no variance: the book puts each particle at (trans_hat, 0); the option adds
+    # 0.2 (u(0.5) - u(theta')), so the point 0.2 ahead minus 0.2 u(0.5) lies on the x axis
+    ahead = cloud[:, :2] + 0.2 * np.column_stack([np.cos(cloud[:, 2]), np.sin(cloud[:, 2])])
+    np.testing.assert_allclose(ahead[:, 1] - 0.2 * math.sin(0.5), 0.0, atol=1e-12)
+    path = tmp_path / 'robot.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    odometry:\n'
+                    '      rotation_center_offset: -0.15\n')
+    values = params.resolve_parameters(params.parameters_from_sources([('file', str(path))]))
+    assert params.config_from_parameters(values).rotation_center_offset == -0.15
+    path.write_text('/**:\n  ros__parameters:\n    odometry:\n'
+                    '      rotation_center_offset: 1.5\n')
+    with pytest.raises(params.ParameterError, match='rotation_center_offset must be in'):
+        params.resolve_parameters(params.parameters_from_sources([('file', str(path))]))
+    with pytest.raises(ValueError, match='rotation_center_offset must be in'):
+        PredictorConfig(rotation_center_offset=math.nan).validate()
