@@ -23,6 +23,7 @@ from .errors import CalibrationError
 from .intervals import classify_motion
 from .judge import odometry_kinds
 from .logs import KeyframeIntervals
+from .rotation_center import apply_rotation_center
 from .pipeline import (_decide_corrections, _finish, _odometry_robot_corrections, _still,
                        CalibrationResult)
 from .pose import odometry_pose_problem, pose_stage
@@ -170,6 +171,11 @@ def calibrate_keyframes(intervals: KeyframeIntervals,
                                  folds=settings.folds, block_length=settings.block_length,
                                  seed=settings.seed, levels=settings.levels)
         result.timing['pose_space'] = time.perf_counter() - began
+        if settings.rotation_center == 'auto':
+            began = time.perf_counter()
+            apply_rotation_center(result, u, x_prev, x_t, judge_kinds, ~problem.impossible(),
+                                  {}, settings)
+            result.timing['rotation_center'] = time.perf_counter() - began
     return result
 
 

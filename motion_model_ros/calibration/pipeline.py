@@ -62,6 +62,8 @@ class CalibrationResult:
     derived: Dict[str, str] = field(default_factory=dict)
     #: the intervals were a keyframe log's (:func:`.keyframes.calibrate_keyframes`)
     keyframes: bool = False
+    #: the odometry model's rotation centre fit (:mod:`.rotation_center`), if it ran
+    rotation_center: Optional[object] = None
 
     @property
     def alphas(self) -> np.ndarray:
@@ -396,6 +398,12 @@ def calibrate_odometry(odom: PoseStream, reference: PoseStream,
         _pose_stage(result, odometry_pose_problem(u, x_prev, x_t, settings.min_translation,
                                                   settings.fold_reverse),
                     judge_kinds, subset, drops, settings)
+        if settings.rotation_center == 'auto':
+            from .rotation_center import apply_rotation_center
+            began = time.perf_counter()
+            apply_rotation_center(result, u, x_prev, x_t, judge_kinds, subset,
+                                  result.pose.excluded, settings)
+            result.timing['rotation_center'] = time.perf_counter() - began
     return result
 
 

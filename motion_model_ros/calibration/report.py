@@ -116,6 +116,8 @@ def format_report(result: CalibrationResult) -> str:
     if result.pose is not None:
         from .pose import format_pose_stage
         lines.extend(format_pose_stage(result.pose, ALPHA_UNITS[result.model]))
+    if result.rotation_center is not None:
+        lines.append(f'rotation centre for the node: {result.rotation_center.reason}')
     for warning in result.warnings:
         lines.append(f'warning: {warning}')
     return '\n'.join(lines)
@@ -161,10 +163,12 @@ def _systematic_text(result: CalibrationResult) -> List[str]:
                 if name.endswith('offset') else 'none'
             lines.append(f'  robot side, {label}: '
                          + _flagged(estimate, estimate.significant, none))
-    if result.robot_corrections:
+    removed = {name: value for name, value in result.robot_corrections.items()
+               if name != 'rotation_center_offset'}  # a noise shape, reported with the fit
+    if removed:
         lines.append('  robot side, removed from the control and written for the node: '
                      + ', '.join(f'{result.model}.{name} {value:.5g}'
-                                 for name, value in sorted(result.robot_corrections.items())))
+                                 for name, value in sorted(removed.items())))
     applied = {k: v for k, v in result.corrections.items() if k != 'time_offset'}
     if applied:
         lines.append('  corrected before the fit: ' + ', '.join(

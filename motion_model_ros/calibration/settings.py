@@ -57,6 +57,9 @@ class CalibrationSettings:
     ``fit_space``: ``'pose'`` (normal noise: refit the alphas jointly with the reference noise on
     every interval in pose space, :mod:`.pose`; those alphas are written) or ``'noise'`` (the
     noise-space fit only).
+    ``rotation_center``: the odometry model's ``rotation_center_offset`` (robot-side,
+    :mod:`.rotation_center`), with ``fit_space='pose'``: ``'auto'`` (fit it, write it if it
+    beats the book's 0 on held-out log-likelihood) or ``'off'`` (the book's form).
     """
 
     distribution: str = 'normal'
@@ -86,6 +89,7 @@ class CalibrationSettings:
     turn_radius: float = 0.05
     levels: Tuple[float, ...] = LEVELS
     fit_space: str = 'pose'
+    rotation_center: str = 'auto'
 
     def validate(self) -> 'CalibrationSettings':
         """Return ``self`` if consistent, else raise :class:`CalibrationError`."""
@@ -96,6 +100,8 @@ class CalibrationSettings:
             raise CalibrationError("robot_correction must be 'auto', 'on' or 'off'")
         if self.fit_space not in ('pose', 'noise'):
             raise CalibrationError("fit_space must be 'pose' or 'noise'")
+        if self.rotation_center not in ('auto', 'off'):
+            raise CalibrationError("rotation_center must be 'auto' or 'off'")
         if self.ill_conditioned not in ('drop', 'floor'):
             raise CalibrationError("ill_conditioned must be 'drop' or 'floor'")
         for name in ('update_min_d', 'update_min_a', 'min_translation', 'cmd_vel_timeout'):
