@@ -105,6 +105,11 @@ def build_parser() -> argparse.ArgumentParser:
                       help='pose: refit the alphas with the reference noise on every interval '
                            '(normal noise; these alphas are written); noise: the noise-space '
                            'fit only')
+    data.add_argument('--rotation-center', choices=('auto', 'off'), default='auto',
+                      help="odometry model: fit odometry.rotation_center_offset (the heading "
+                           'error turns about a point ahead, turning in place spreads '
+                           "sideways) and write it if it predicts better held out; off: the "
+                           "book's form")
     data.add_argument('--no-robust', action='store_true', help='no outlier component')
     data.add_argument('--max-outlier-fraction', type=float, default=0.05)
     data.add_argument('--ill-conditioned', choices=('drop', 'floor'), default='drop')
@@ -139,7 +144,8 @@ def _settings(args: argparse.Namespace, distribution: str) -> CalibrationSetting
         max_odom_jump_angle=args.max_odom_jump_angle,
         time_offset=time_offset, reference_correction=args.reference_correction,
         correct_scale=args.correct_scale, robot_correction=args.robot_correction,
-        fit_space=args.fit_space, robust=not args.no_robust,
+        fit_space=args.fit_space, rotation_center=args.rotation_center,
+        robust=not args.no_robust,
         max_outlier_fraction=args.max_outlier_fraction, ill_conditioned=args.ill_conditioned,
         reference_jitter=args.reference_jitter, folds=args.folds, seed=args.seed).validate()
 

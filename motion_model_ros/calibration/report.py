@@ -353,6 +353,12 @@ def result_to_dict(result: CalibrationResult) -> Dict[str, Any]:
         'robot_estimates': {name: {'value': finite(e.value), 'stderr': finite(e.stderr)}
                             for name, e in result.robot_estimates.items()},
     }
+    found = result.rotation_center
+    if found is not None:
+        summary['rotation_center'] = {'offset': found.offset, 'best': found.best,
+                                      'heldout_gain': finite(found.gain),
+                                      'heldout_gain_se': finite(found.se),
+                                      'profile': [[c, finite(v)] for c, v in found.profile]}
     stage = result.pose
     if stage is not None:
         summary['pose_space'] = {
