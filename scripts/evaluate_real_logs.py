@@ -14,7 +14,8 @@ with the reference noise (estimated on the first half, see
 
 Usage (from the repository; the data is read from ``../shared/data`` or ``--data``)::
 
-    PYTHONPATH=$PWD python3 scripts/evaluate_real_logs.py [--data DIR] [--only NAME]
+    PYTHONPATH=$PWD python3 scripts/evaluate_real_logs.py [--data DIR] [--only NAME] \
+        [--rotation-center off]
 """
 
 import argparse
@@ -90,7 +91,8 @@ def evaluate_carmen(path: Path, settings: cal.CalibrationSettings) -> dict:
         u = np.stack([u[:, 0], cal.se2_compose(u[:, 0], delta)], axis=1)
     problem = odometry_pose_problem(u, _corrected(judge_part.reference_start, result.corrections),
                                     _corrected(judge_part.reference_end, result.corrections),
-                                    settings.min_translation, settings.fold_reverse)
+                                    settings.min_translation, settings.fold_reverse,
+                                    result.robot_corrections.get('rotation_center_offset', 0.0))
     durations = np.where(judge_part.durations > 0, judge_part.durations, 1.0)
     kinds = ev.odometry_kinds(u, durations, settings.still_speed, settings.still_turn_rate,
                               settings.turn_radius)
@@ -167,6 +169,8 @@ def print_tables(name: str, model: str, outcome: dict, out) -> None:
           file=out)
     if result.pose is not None:
         print(f'- {result.pose.choice}', file=out)
+    if result.rotation_center is not None:
+        print(f'- {result.rotation_center.reason}', file=out)
     print(f'- reference noise: {outcome["noise"]}; judged {outcome["judged"]} of '
           f'{outcome["total"]} held-out intervals (excluded: '
           + (', '.join(f'{k} {v}' for k, v in outcome['excluded'].items()) or 'none') + ')',
@@ -225,8 +229,11 @@ def main(argv=None) -> int:
     parser.add_argument('--only', help='evaluate the datasets whose name contains this')
     parser.add_argument('--summary', action='store_true',
                         help="also print the README's table (one row per dataset and kind)")
+    parser.add_argument('--rotation-center', choices=('auto', 'off'), default='auto',
+                        help="as motion_model_calibrate's flag (off: the book's odometry model)")
     args = parser.parse_args(argv)
-    settings = cal.CalibrationSettings()  # motion_model_calibrate's defaults
+    # motion_model_calibrate's defaults
+    settings = cal.CalibrationSettings(rotation_center=args.rotation_center)
     print('Temporal split: fit on the first half, judge every interval of the second half. '
           'Coverage in % of the 50/90/99 % regions, convolved with the reference noise '
           '(model alone in brackets); log-likelihood: mean log density of the relative '

@@ -82,10 +82,10 @@ class RotationCenterFit:
     def reason(self) -> str:
         """Return one line for the report: the figures and the decision."""
         figures = (f'profile maximum at {self.best:+.3f} m, held-out log-likelihood '
-                   f'{self.gain:+.4f} +- {self.se:.4f} per interval against the book\'s 0')
+                   f"{self.gain:+.4f} +- {self.se:.4f} per interval against the book's 0")
         if self.offset != 0.0:
             return f'rotation_center_offset {self.offset:+.3f} m written ({figures})'
-        return f'rotation_center_offset 0 kept, the book\'s form ({figures})'
+        return f"rotation_center_offset 0 kept, the book's form ({figures})"
 
 
 def fit_rotation_center(u, x_prev, x_t, kinds, subset_mask, excluded, book: PoseStage, *,

@@ -1,17 +1,26 @@
 #!/usr/bin/env python3
 """
-Measure a lateral noise term for turning in place (issue 16, item 5) on the shared CARMEN logs.
+Compare refinements of the odometry model for turning in place (issue 16, item 5) on CARMEN logs.
 
 The book's odometry model moves a particle by ``trans_hat`` along ``theta + rot1_hat``: turning
-in place (``trans ~ 0``, ``rot1 = 0``) spreads the cloud along the heading only. The candidate
-refinement adds a position error **across** the direction of travel, of variance
-``alpha5 (rot1^2 + rot2^2)`` (m^2/rad^2, the rotations folded as ``fold_reverse`` does): in
-pose space its covariance term is ``alpha5 (rot1^2 + rot2^2) n n^T`` with
-``n = (-sin rot1, cos rot1, 0)`` in the start frame. Both forms are fitted in pose space with the
-reference noise (:func:`motion_model_ros.calibration.pose.pose_stage`, blocked 5-fold, every
-keyframe interval, the keyframe calibration's corrections applied) and judged held out.
+in place (``trans ~ 0``, ``rot1 = 0``) spreads the cloud along the heading only. Forms:
 
-Usage: ``PYTHONPATH=$PWD python3 scripts/compare_turning_lateral.py [--data DIR]``
+- ``book``: Table 5.6;
+- ``centre``: the node's option ``odometry.rotation_center_offset`` ``c``: the heading error
+  turns about the point ``c`` ahead (:mod:`motion_model_ros.core.odometry_model`), ``c``
+  fitted by profile likelihood on every interval (:mod:`motion_model_ros.calibration.
+  rotation_center`; one parameter fitted on the judged intervals, the alphas refitted per
+  fold);
+- ``lateral`` (measured only, not a node option: its pose density has no closed form): a
+  position error across the direction of travel of variance ``alpha5 (rot1^2 + rot2^2)``
+  (m^2/rad^2), pose-space covariance ``alpha5 (rot1^2 + rot2^2) n n^T``,
+  ``n = (-sin rot1, cos rot1, 0)``.
+
+Each is fitted in pose space with the reference noise (:func:`motion_model_ros.calibration.
+pose.pose_stage`, blocked 5-fold, every keyframe interval, the keyframe calibration's
+corrections applied) and judged held out, normal and Student-t.
+
+Usage: ``PYTHONPATH=$PWD python3 scripts/compare_turning.py [--data DIR]``
 """
 
 import argparse
@@ -27,6 +36,8 @@ from motion_model_ros.calibration.keyframes import calibrate_keyframes, correct_
 from motion_model_ros.calibration.logs import read_carmen
 from motion_model_ros.calibration.pose import odometry_pose_problem, pose_stage
 from motion_model_ros.calibration.pose import PoseProblem
+from motion_model_ros.calibration.rotation_center import (fit_rotation_center, node_log_density,
+                                                          paired_gain)
 from motion_model_ros.core.odometry_model import (odometry_deltas,
                                                   rotation_noise_magnitude)
 
@@ -53,8 +64,9 @@ def main() -> int:
                         / 'shared' / 'data')
     args = parser.parse_args()
     settings = cal.CalibrationSettings()
-    print('| log | form | alpha5 | kind (n) | held-out 50/90/99 normal | log-lik. normal | '
-          '50/90/99 t | log-lik. t |')
+    notes = []
+    print('| log | form | c (m) or alpha5 | kind (n) | held-out 50/90/99 normal | '
+          'log-lik. normal | 50/90/99 t | log-lik. t |')
     print('|---|---|---|---|---|---|---|---|')
     for name, relative in LOGS:
         log = read_carmen(args.data / relative)
@@ -73,11 +85,28 @@ def main() -> int:
         durations = np.where(log.durations > 0, log.durations, 1.0)
         kinds = ev.odometry_kinds(u, durations, settings.still_speed, settings.still_turn_rate,
                                   settings.turn_radius)
-        for form, problem in (('book', book), ('lateral', lateral_problem(book, u, settings))):
-            stage = pose_stage(problem, kinds, np.ones(len(problem), bool), {},
-                               robust=settings.robust, folds=settings.folds,
-                               block_length=settings.block_length, seed=settings.seed)
-            alpha5 = f'{stage.fit.alphas[4]:.3g}' if problem.n_alphas == 5 else '-'
+        every = np.ones(len(book), bool)
+        options = dict(robust=settings.robust, folds=settings.folds,
+                       block_length=settings.block_length, seed=settings.seed)
+        book_stage = pose_stage(book, kinds, every, {}, **options)
+        x_prev = correct_poses(log.reference_start, heading, lever)
+        x_t = correct_poses(log.reference_end, heading, lever)
+        centre = fit_rotation_center(u, x_prev, x_t, kinds, every, {}, book_stage,
+                                     min_translation=settings.min_translation,
+                                     fold_reverse=settings.fold_reverse, **options)
+        turning = kinds == ev.JUDGE_KINDS.index('turning')
+        gain, se = paired_gain(node_log_density(centre.stage)[turning],
+                               node_log_density(book_stage)[turning], settings.block_length)
+        notes.append(f"{name}: c {centre.best:+.3f} m; held-out gain (the node's "
+                     f'distribution, {centre.stage.distribution}) {centre.gain:+.4f} +- '
+                     f'{centre.se:.4f} per interval, {gain:+.4f} +- {se:.4f} per turning '
+                     f'interval; {"kept" if centre.offset else "not kept (< 2 se)"}')
+        forms = (('book', book_stage), ('centre', centre.stage),
+                 ('lateral', pose_stage(lateral_problem(book, u, settings), kinds, every, {},
+                                        **options)))
+        for form, stage in forms:
+            alpha5 = (f'{stage.fit.alphas[4]:.3g}' if stage.fit.alphas.shape[0] == 5 else
+                      f'{centre.best:+.3f}' if form == 'centre' else '-')
             for kind in ev.JUDGE_KINDS + ('all',):
                 count = stage.heldout.coverage[kind][0.5][1]
                 if count < 5:
@@ -89,6 +118,9 @@ def main() -> int:
                 print(f'| {name} | {form} | {alpha5} | {kind} ({count}) | {cells} | '
                       f'{stage.heldout.mean_log_density[kind]:.3f} | {tails} | '
                       f'{stage.heavy_tails.mean_log_density[kind]:.3f} |', flush=True)
+    print()
+    for note in notes:
+        print(f'- {note}')
     return 0
 
 
