@@ -152,5 +152,5 @@ def apply_rotation_center(result, u, x_prev, x_t, kinds, subset_mask, excluded,
     return found
 
 
-__all__ = ['apply_rotation_center', 'OFFSET_BOUNDS', 'RotationCenterFit', 'fit_rotation_center', 'node_log_density',
-           'paired_gain']
+__all__ = ['OFFSET_BOUNDS', 'RotationCenterFit', 'apply_rotation_center', 'fit_rotation_center',
+           'node_log_density', 'paired_gain']

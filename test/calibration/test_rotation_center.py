@@ -1,4 +1,4 @@
-"""The odometry model's rotation centre offset in the calibration: exact linearisation, recovery."""
+"""The rotation centre offset in the calibration: exact linearisation, recovery of the offset."""
 
 import math
 
