@@ -15,7 +15,7 @@ with the reference noise (estimated on the first half, see
 Usage (from the repository; the data is read from ``../shared/data`` or ``--data``)::
 
     PYTHONPATH=$PWD python3 scripts/evaluate_real_logs.py [--data DIR] [--only NAME] \
-        [--rotation-center off]
+        [--rotation-center auto]
 """
 
 import argparse
@@ -229,8 +229,9 @@ def main(argv=None) -> int:
     parser.add_argument('--only', help='evaluate the datasets whose name contains this')
     parser.add_argument('--summary', action='store_true',
                         help="also print the README's table (one row per dataset and kind)")
-    parser.add_argument('--rotation-center', choices=('auto', 'off'), default='auto',
-                        help="as motion_model_calibrate's flag (off: the book's odometry model)")
+    parser.add_argument('--rotation-center', choices=('auto', 'off'), default='off',
+                        help="as motion_model_calibrate's flag (auto: fit the rotation centre "
+                             'offset of the odometry model)')
     args = parser.parse_args(argv)
     # motion_model_calibrate's defaults
     settings = cal.CalibrationSettings(rotation_center=args.rotation_center)

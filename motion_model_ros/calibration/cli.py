@@ -105,11 +105,11 @@ def build_parser() -> argparse.ArgumentParser:
                       help='pose: refit the alphas with the reference noise on every interval '
                            '(normal noise; these alphas are written); noise: the noise-space '
                            'fit only')
-    data.add_argument('--rotation-center', choices=('auto', 'off'), default='auto',
-                      help="odometry model: fit odometry.rotation_center_offset (the heading "
-                           'error turns about a point ahead, turning in place spreads '
-                           "sideways) and write it if it predicts better held out; off: the "
-                           "book's form")
+    data.add_argument('--rotation-center', choices=('auto', 'off'), default='off',
+                      help="odometry model: auto fits odometry.rotation_center_offset (the "
+                           'heading error turns about a point ahead, turning in place spreads '
+                           'sideways) and writes it if it predicts better held out; off (the '
+                           "default): the book's form")
     data.add_argument('--no-robust', action='store_true', help='no outlier component')
     data.add_argument('--max-outlier-fraction', type=float, default=0.05)
     data.add_argument('--ill-conditioned', choices=('drop', 'floor'), default='drop')

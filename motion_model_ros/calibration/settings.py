@@ -58,8 +58,9 @@ class CalibrationSettings:
     every interval in pose space, :mod:`.pose`; those alphas are written) or ``'noise'`` (the
     noise-space fit only).
     ``rotation_center``: the odometry model's ``rotation_center_offset`` (robot-side,
-    :mod:`.rotation_center`), with ``fit_space='pose'``: ``'auto'`` (fit it, write it if it
-    beats the book's 0 on held-out log-likelihood) or ``'off'`` (the book's form).
+    :mod:`.rotation_center`), with ``fit_space='pose'``: ``'off'``, the default (the book's
+    form: on the shared logs the offset did not predict better held out), or ``'auto'`` (fit
+    it, write it if it beats the book's 0 on held-out log-likelihood by 2 standard errors).
     """
 
     distribution: str = 'normal'
@@ -89,7 +90,7 @@ class CalibrationSettings:
     turn_radius: float = 0.05
     levels: Tuple[float, ...] = LEVELS
     fit_space: str = 'pose'
-    rotation_center: str = 'auto'
+    rotation_center: str = 'off'
 
     def validate(self) -> 'CalibrationSettings':
         """Return ``self`` if consistent, else raise :class:`CalibrationError`."""

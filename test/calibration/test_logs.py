@@ -302,3 +302,43 @@ def test_cli_on_an_mrclam_robot_removes_the_reference_errors_and_writes_omega_sc
     config = params.config_from_parameters(values)
     assert config.model == 'velocity'
     assert config.input_corrections.omega_scale == pytest.approx(1.0 + omega['value'])
+
+
+def test_rotation_center_fit_on_a_keyframe_log_does_not_absorb_the_lever_arm(tmp_path, capsys):
+    """
+    The laser's 0.1 m lever arm is reference-side: removed from the reference (the mean) first,
+    so the robot-side rotation centre, fitted afterwards on the noise, is consistent with the
+    truth 0 (a profile log-likelihood drop of at most 8, 4 sigma). A kept offset is written
+    for the node and the node loads it.
+    """
+    import json
+    yaml = pytest.importorskip('yaml')
+    from motion_model_ros import params
+    from motion_model_ros.calibration import cli as calibration_cli
+    from motion_model_ros.calibration.keyframes import calibrate_keyframes
+    from motion_model_ros.calibration.report import parameter_yaml
+    from motion_model_ros.calibration.settings import CalibrationSettings
+    log = synthetic_keyframe_log(tmp_path / 'robot.log')
+    out, summary = tmp_path / 'alphas.yaml', tmp_path / 'summary.json'
+    status = calibration_cli.main(['--log', str(log), '--distribution', 'normal', '-o', str(out),
+                                   '--json', str(summary), '--folds', '3',
+                                   '--rotation-center', 'auto'])
+    text = capsys.readouterr().out
+    assert status == 0, text
+    (result,) = json.loads(summary.read_text())
+    lever = result['systematic']['lever_arm_x']
+    assert abs(lever['value'] - 0.1) < 4 * lever['stderr']
+    found = result['rotation_center']
+    at_zero = next(value for c, value in found['profile'] if c == 0.0)
+    assert max(value for _, value in found['profile']) - at_zero <= 8.0
+    assert 'rotation centre for the node' in text
+    parameters = yaml.safe_load(out.read_text())['/**']['ros__parameters']
+    assert parameters['odometry'].get('rotation_center_offset', 0.0) == found['offset']
+    # a kept offset goes through the node's validated writer and back
+    calibrated = calibrate_keyframes(read_carmen(log), CalibrationSettings(folds=3))
+    assert calibrated.rotation_center is None  # off by default: the book's form
+    calibrated.robot_corrections['rotation_center_offset'] = 0.2
+    written = tmp_path / 'offset.yaml'
+    written.write_text(parameter_yaml([calibrated]))
+    values = params.resolve_parameters(params.parameters_from_sources([('file', str(written))]))
+    assert params.config_from_parameters(values).rotation_center_offset == 0.2
