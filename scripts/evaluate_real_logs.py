@@ -100,9 +100,16 @@ def evaluate_carmen(path: Path, settings: cal.CalibrationSettings) -> dict:
     return _outcome(result, problem, kinds, subset, {}, len(fit_part), len(judge_part))
 
 
-def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings) -> dict:
-    """Fit on the first half of the overlap of commands and Vicon, judge the second half."""
+def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filter=None) -> dict:
+    """
+    Fit on the first half of the overlap of commands and Vicon, judge the second half.
+
+    ``commands_filter``: a function of the command stream applied before both halves (see
+    ``scripts/measure_coasting.py``).
+    """
     commands, reference, _ = read_mrclam(path)
+    if commands_filter is not None:
+        commands = commands_filter(commands)
     begin = max(commands.stamps[0], reference.stamps[0])
     end = min(commands.stamps[-1], reference.stamps[-1])
     middle = 0.5 * (begin + end)
