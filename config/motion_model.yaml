@@ -26,6 +26,9 @@
       # model. 1 = none.
       translation_scale: 1.0
       rotation_scale: 1.0
+      # m, [-1, 1]: the heading error turns about the point this far ahead on the robot's
+      # x axis, so that turning in place spreads sideways too. 0 = the book's form.
+      rotation_center_offset: 0.0
 
     velocity:
       # Noise of the velocity model, each in [0, 10]; v in m/s, omega in rad/s:
