@@ -14,7 +14,11 @@ in place (``trans ~ 0``, ``rot1 = 0``) spreads the cloud along the heading only.
 - ``lateral`` (measured only, not a node option: its pose density has no closed form): a
   position error across the direction of travel of variance ``alpha5 (rot1^2 + rot2^2)``
   (m^2/rad^2), pose-space covariance ``alpha5 (rot1^2 + rot2^2) n n^T``,
-  ``n = (-sin rot1, cos rot1, 0)``.
+  ``n = (-sin rot1, cos rot1, 0)``;
+- ``isotropic`` (measured only, no new parameter): below ``min_translation`` the alpha4 term
+  of the translation error goes in every direction, ``alpha4 (rot1^2 + rot2^2) (t t^T + n n^T)``
+  (``t`` the direction of travel), as a rotation in place whose translation error has a uniform
+  direction would (closed-form in 2-D, not built).
 
 Each is fitted in pose space with the reference noise (:func:`motion_model_ros.calibration.
 pose.pose_stage`, blocked 5-fold, every keyframe interval, the keyframe calibration's
@@ -54,6 +58,19 @@ def lateral_problem(problem: PoseProblem, u: np.ndarray, settings) -> PoseProble
     normal = np.stack([-np.sin(rot1), np.cos(rot1), np.zeros_like(rot1)], axis=1)
     term = size[:, None, None] * normal[:, :, None] * normal[:, None, :]
     basis = np.concatenate([problem.basis[:, :4], term[:, None], problem.basis[:, 4:]], axis=1)
+    return PoseProblem('odometry', problem.observed, problem.mean, basis)
+
+
+def isotropic_problem(problem: PoseProblem, u: np.ndarray, settings) -> PoseProblem:
+    """Return ``problem`` with the in-place translation error of alpha4 also across (no alpha)."""
+    rot1, trans, rot2 = odometry_deltas(u[:, 0], u[:, 1], settings.min_translation)
+    size = (np.square(rotation_noise_magnitude(rot1, settings.fold_reverse))
+            + np.square(rotation_noise_magnitude(rot2, settings.fold_reverse)))
+    normal = np.stack([-np.sin(rot1), np.cos(rot1), np.zeros_like(rot1)], axis=1)
+    across = size[:, None, None] * normal[:, :, None] * normal[:, None, :]
+    basis = problem.basis.copy()
+    in_place = trans < settings.min_translation
+    basis[in_place, 3] += across[in_place]
     return PoseProblem('odometry', problem.observed, problem.mean, basis)
 
 
@@ -103,7 +120,9 @@ def main() -> int:
                      f'interval; {"kept" if centre.offset else "not kept (< 2 se)"}')
         forms = (('book', book_stage), ('centre', centre.stage),
                  ('lateral', pose_stage(lateral_problem(book, u, settings), kinds, every, {},
-                                        **options)))
+                                        **options)),
+                 ('isotropic', pose_stage(isotropic_problem(book, u, settings), kinds, every,
+                                          {}, **options)))
         for form, stage in forms:
             alpha5 = (f'{stage.fit.alphas[4]:.3g}' if stage.fit.alphas.shape[0] == 5 else
                       f'{centre.best:+.3f}' if form == 'centre' else '-')
