@@ -16,6 +16,20 @@ function here, on by default:
   ``min(|delta_rot|, pi - |delta_rot|)`` instead (for ``delta_rot1`` and ``delta_rot2``).
 
 With ``min_translation=0.0, fold_reverse=False`` the functions are exactly the book's tables.
+
+A third option, off by default, is a refinement for turning in place (issue 16, item 5):
+
+* ``rotation_center_offset`` ``c`` (m, along the robot's x axis, default 0): the heading error
+  of a motion is a rotation about the point ``c`` ahead of the robot, not about the odometry
+  frame's origin. With ``theta_bar = theta + rot1 + rot2`` the noise-free heading and
+  ``theta'`` the sampled one, the book's sample moves by
+  ``c (cos theta_bar - cos theta', sin theta_bar - sin theta')`` (about ``c e`` sideways for a
+  heading error ``e``); the heading is the book's. The noise-free motion is the odometry's
+  exactly, and a turn in place now spreads in 2-D. The map adds to the position a function of
+  the heading only, so its Jacobian is triangular with determinant 1: the density is the book's
+  at the pose moved back, ``x* = x_t - c (cos theta_bar - cos theta_t, sin theta_bar -
+  sin theta_t, 0)``, and with ``jacobian=True`` still ``p(errors) / |trans_hat|``. ``c = 0``
+  takes the book's code path unchanged.
 """
 
 import math
@@ -63,6 +77,14 @@ def odometry_deltas(pose_prev: npt.ArrayLike, pose_now: npt.ArrayLike,
     return np.asarray(delta_rot1), np.asarray(delta_trans), np.asarray(delta_rot2)
 
 
+def check_rotation_center_offset(offset: float) -> float:
+    """Return ``offset`` (m) as a float if it is finite, else raise ``ValueError``."""
+    value = float(offset)
+    if not math.isfinite(value):
+        raise ValueError(f'rotation_center_offset must be finite, got {offset}')
+    return value
+
+
 def rotation_noise_magnitude(delta_rot: npt.ArrayLike, fold_reverse: bool = True
                              ) -> FloatArray:
     """
@@ -104,7 +126,8 @@ def sample_motion_model_odometry(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alph
                                  out: Optional[FloatArray] = None,
                                  check_finite: bool = True,
                                  fast_trig: bool = False,
-                                 prepared_noise: Optional[FloatArray] = None) -> FloatArray:
+                                 prepared_noise: Optional[FloatArray] = None,
+                                 rotation_center_offset: float = 0.0) -> FloatArray:
     """
     Sample ``x_t ~ p(x_t | u_t, x_prev)`` for every particle (Table 5.6), whole-array.
 
@@ -125,8 +148,14 @@ def sample_motion_model_odometry(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alph
     :param prepared_noise: this call's standardised noise, drawn ahead by
         :func:`~._kernels.draw_sampler_noise` (see :mod:`~.prefetch`); consumed.
     :param check_finite: reject non-finite particles (the node's particles are always finite).
+    :param rotation_center_offset: ``c`` (m): the heading error turns about ``c`` ahead of the
+        odometry origin (module docstring); 0 is the book's form.
     :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.
     """
+    if rotation_center_offset != 0.0:
+        return _sample_about_center(u_t, x_prev, alphas, rng, distribution, min_translation,
+                                    fold_reverse, out, check_finite, fast_trig, prepared_noise,
+                                    check_rotation_center_offset(rotation_center_offset))
     check_distribution(distribution)
     odom_prev, odom_now = odometry_control(u_t)
     x_prev = particle_array(x_prev, check_finite)
@@ -176,6 +205,39 @@ def sample_motion_model_odometry(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alph
     return out
 
 
+def _sample_about_center(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alphas: AlphasLike,
+                         rng: np.random.Generator, distribution: str, min_translation: float,
+                         fold_reverse: bool, out: Optional[FloatArray], check_finite: bool,
+                         fast_trig: bool, prepared_noise: Optional[FloatArray],
+                         offset: float) -> FloatArray:
+    """Table 5.6, then the heading error turned about the rotation centre (module docstring)."""
+    odom_prev, odom_now = odometry_control(u_t)
+    particles = particle_array(x_prev, check_finite)
+    rot1, _, rot2 = odometry_deltas(odom_prev, odom_now, min_translation)
+    nominal = particles[:, 2] + rot1 + rot2  # before an in-place sampler overwrites it
+    out = sample_motion_model_odometry(u_t, particles, alphas, rng, distribution,
+                                       min_translation=min_translation,
+                                       fold_reverse=fold_reverse, out=out,
+                                       check_finite=check_finite, fast_trig=fast_trig,
+                                       prepared_noise=prepared_noise)
+    out[:, :2] += lever_shift(nominal, out[:, 2], offset)
+    return out
+
+
+def lever_shift(nominal_heading: npt.ArrayLike, heading: npt.ArrayLike,
+                offset: float) -> FloatArray:
+    """
+    Return the position shift ``c (cos theta_bar - cos theta, sin theta_bar - sin theta)``, m.
+
+    A heading error ``theta - theta_bar`` turned about the point ``c`` ahead of the robot moves
+    the robot by this (``(..., 2)``).
+    """
+    nominal = np.asarray(nominal_heading, dtype=np.float64)
+    actual = np.asarray(heading, dtype=np.float64)
+    return np.stack([offset * (np.cos(nominal) - np.cos(actual)),
+                     offset * (np.sin(nominal) - np.sin(actual))], axis=-1)
+
+
 def _preimage_log_density(control: Sequence[Number], hypothesis: Sequence[Number],
                           variances: Sequence[Number], distribution: str) -> FloatArray:
     """Log-density of the three errors ``control - hypothesis`` (Table 5.5, lines 8 to 11)."""
@@ -187,13 +249,23 @@ def _preimage_log_density(control: Sequence[Number], hypothesis: Sequence[Number
 
 def _log_density(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
                  alphas: AlphasLike, distribution: str, min_translation: float,
-                 fold_reverse: bool, variance_from: str, jacobian: bool) -> Density:
+                 fold_reverse: bool, variance_from: str, jacobian: bool,
+                 rotation_center_offset: float = 0.0) -> Density:
     check_distribution(distribution)
     if variance_from not in ('hypothesis', 'control'):
         raise ValueError("variance_from must be 'hypothesis' or 'control'")
     control = np.asarray(u_t, dtype=np.float64)
     if control.shape[-2:] != (2, 3):
         raise ValueError(f'u_t must have shape (..., 2, 3), got {control.shape}')
+    offset = check_rotation_center_offset(rotation_center_offset)
+    if offset != 0.0:  # the book's density at the pose moved back (the map's Jacobian is 1)
+        nominal_rot1, _, nominal_rot2 = odometry_deltas(control[..., 0, :], control[..., 1, :],
+                                                        min_translation)
+        before = np.asarray(x_prev, dtype=np.float64)
+        moved = np.array(x_t, dtype=np.float64)
+        moved[..., :2] -= lever_shift(before[..., 2] + nominal_rot1 + nominal_rot2,
+                                      moved[..., 2], offset)
+        x_t = moved
     rot1, trans, rot2 = odometry_deltas(control[..., 0, :], control[..., 1, :],
                                         min_translation)
     if variance_from == 'hypothesis':  # the book's Table 5.5, refinements on both sides
@@ -226,17 +298,19 @@ def log_motion_model_odometry(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: np
                               min_translation: float = DEFAULT_MIN_TRANSLATION,
                               fold_reverse: bool = True,
                               variance_from: str = 'hypothesis',
-                              jacobian: bool = False) -> Density:
+                              jacobian: bool = False,
+                              rotation_center_offset: float = 0.0) -> Density:
     """Natural log of :func:`motion_model_odometry` (no underflow for unlikely poses)."""
     return _log_density(x_t, u_t, x_prev, alphas, distribution, min_translation, fold_reverse,
-                        variance_from, jacobian)
+                        variance_from, jacobian, rotation_center_offset)
 
 
 def motion_model_odometry(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.ArrayLike,
                           alphas: AlphasLike, distribution: str = 'normal', *,
                           min_translation: float = DEFAULT_MIN_TRANSLATION,
                           fold_reverse: bool = True, variance_from: str = 'hypothesis',
-                          jacobian: bool = False) -> Density:
+                          jacobian: bool = False,
+                          rotation_center_offset: float = 0.0) -> Density:
     """
     Density ``p(x_t | u_t, x_prev)`` of the odometry motion model (Table 5.5).
 
@@ -259,8 +333,10 @@ def motion_model_odometry(x_t: npt.ArrayLike, u_t: npt.ArrayLike, x_prev: npt.Ar
         ``'hypothesis'`` variances it does not quite (1.06 to 1.3 for the figures' settings):
         the variances then change with the hypothesis. The book's table returns the density
         over the three error variables (``jacobian=False``, units 1/(rad^2 m)).
+    :param rotation_center_offset: ``c`` (m): the heading error turns about ``c`` ahead
+        (module docstring; the same value in both units, the map's Jacobian is 1).
     :return: one density per broadcast pose. NaN inputs give NaN.
     """
     log_density = _log_density(x_t, u_t, x_prev, alphas, distribution, min_translation,
-                               fold_reverse, variance_from, jacobian)
+                               fold_reverse, variance_from, jacobian, rotation_center_offset)
     return float(np.exp(log_density)) if np.ndim(log_density) == 0 else np.exp(log_density)

@@ -406,7 +406,8 @@ class MotionPredictor:
         else:
             self._sample(sample_motion_model_odometry, odometry, config.odometry_alphas,
                          min_translation=config.min_translation,
-                         fold_reverse=config.fold_reverse)
+                         fold_reverse=config.fold_reverse,
+                         rotation_center_offset=config.rotation_center_offset)
 
     def _applied(self, stamp: float, outcome: Outcome, motion: AppliedMotion) -> None:
         self.history.append(motion)
