@@ -1,7 +1,7 @@
 """A particle set: ``N`` poses ``(x, y, theta)`` in one ``(N, 3)`` float64 array (numpy only)."""
 
 import math
-from typing import Callable, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 import numpy.typing as npt
@@ -44,18 +44,43 @@ def _block_count(count: int) -> int:
     return -(-count // BLOCK_SIZE)
 
 
-#: ``each_block(body, count)`` calls ``body(index, block)`` once for every
-#: ``(index, block)`` of ``enumerate(blocks(count))``, in any order or concurrently (each body
-#: writes only its own index): how :meth:`ParticleSet.mean` and :meth:`ParticleSet.covariance`
-#: visit the cloud. Their sums are reduced afterwards in block order, so the result does not
-#: depend on it (``engine.blocks.BlockSampler.each_block`` spreads them over threads).
+#: ``each_block(body, count)`` calls ``body(index, rows)`` so that every block of
+#: ``enumerate(blocks(count))`` is covered once, in any order or concurrently: ``rows`` is one
+#: block or a run of consecutive ones (``rows.start == index * BLOCK_SIZE``; only the cloud's
+#: last block may be short), and each body writes only the sums of its own blocks ``index ..``.
+#: This is how :meth:`ParticleSet.mean` and :meth:`ParticleSet.covariance` visit the cloud.
+#: Their sums are per block whatever the run (element-wise work on a run, then one pairwise
+#: sum per block) and reduced afterwards in block order, so the result does not depend on the
+#: visit (``engine.blocks.BlockSampler.each_block`` spreads runs over threads: a run costs the
+#: Python overhead of one block, which holds the GIL).
 BlockMap = Callable[[Callable[[int, slice], None], int], None]
 
 
 def each_block(body: Callable[[int, slice], None], count: int) -> None:
-    """Visit the blocks in order on this thread (the serial :data:`BlockMap`)."""
+    """Visit the blocks one by one in order on this thread (the serial :data:`BlockMap`)."""
     for index, block in enumerate(blocks(count)):
         body(index, block)
+
+
+def block_sums(values: npt.NDArray[Any]) -> npt.NDArray[Any]:
+    """
+    Return the pairwise sum of each :data:`BLOCK_SIZE` block of a run (the last may be short).
+
+    One ``np.add.reduce`` over the full blocks as rows: the same bits as one reduce per block.
+    """
+    size = values.shape[0]
+    full = size // BLOCK_SIZE
+    sums = np.empty(_block_count(size), dtype=values.dtype)
+    np.add.reduce(values[:full * BLOCK_SIZE].reshape(full, BLOCK_SIZE), axis=1,
+                  out=sums[:full])
+    if full < sums.shape[0]:
+        sums[full] = np.add.reduce(values[full * BLOCK_SIZE:])
+    return sums
+
+
+def _summer(size: int) -> Callable[[npt.NDArray[Any]], Any]:
+    """Return the per-block sum of a run of ``size`` particles: one reduce for one block."""
+    return np.add.reduce if size <= BLOCK_SIZE else block_sums
 
 
 class ParticleSet:
@@ -127,15 +152,17 @@ class ParticleSet:
         # per block: the sums of 1 + cos h and of sin h
         trig_sums = np.empty((2, block_count))
 
-        def body(index: int, block: slice) -> None:
+        def body(index: int, rows: slice) -> None:
             with np.errstate(over='ignore', invalid='ignore'):  # per thread; overflow: inf/NaN
-                offsets = scratch('estimate_offsets', block.stop - block.start, np.complex128)
-                np.subtract(xy[block], origin, out=offsets)
-                xy_sums[index] = np.add.reduce(offsets)
-                tangent, one_plus_cos = half_angle_step(poses[block, 2], 1.0)
-                trig_sums[0, index] = np.add.reduce(one_plus_cos)
-                trig_sums[1, index] = np.add.reduce(np.multiply(tangent, one_plus_cos,
-                                                                out=tangent))  # sin h
+                size = rows.stop - rows.start
+                sums, stop = _summer(size), index + _block_count(size)
+                offsets = scratch('estimate_offsets', size, np.complex128)
+                np.subtract(xy[rows], origin, out=offsets)
+                xy_sums[index:stop] = sums(offsets)
+                tangent, one_plus_cos = half_angle_step(poses[rows, 2], 1.0)
+                trig_sums[0, index:stop] = sums(one_plus_cos)
+                trig_sums[1, index:stop] = sums(np.multiply(tangent, one_plus_cos,
+                                                            out=tangent))  # sin h
         visit(body, count)
         with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud gives inf/NaN
             offset = complex(np.add.reduce(xy_sums)) / count
@@ -171,22 +198,23 @@ class ParticleSet:
         # per block: the sums of dx dx, dx dy, dx dtheta, dy dy, dy dtheta, dtheta dtheta
         partial = np.empty((6, _block_count(count)))
 
-        def body(index: int, block: slice) -> None:
+        def body(index: int, rows: slice) -> None:
             with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud: inf/NaN
-                size = block.stop - block.start
+                size = rows.stop - rows.start
+                sums, stop = _summer(size), index + _block_count(size)
                 deviations = scratch('estimate_deviations', (3, size))
-                np.subtract(poses[block].T, center, out=deviations)  # contiguous rows
+                np.subtract(poses[rows].T, center, out=deviations)  # contiguous rows
                 dx, dy, dtheta = deviations
                 wrap_into(dtheta, dtheta)  # wrap_angle, bit for bit
                 # one product at a time into one buffer: fewer bytes through the cache than
                 # all six at once, which measured slower
                 product = scratch('estimate_product', size)
-                partial[0, index] = np.add.reduce(np.square(dx, out=product))
-                partial[1, index] = np.add.reduce(np.multiply(dx, dy, out=product))
-                partial[2, index] = np.add.reduce(np.multiply(dx, dtheta, out=product))
-                partial[3, index] = np.add.reduce(np.square(dy, out=product))
-                partial[4, index] = np.add.reduce(np.multiply(dy, dtheta, out=product))
-                partial[5, index] = np.add.reduce(np.square(dtheta, out=product))
+                partial[0, index:stop] = sums(np.square(dx, out=product))
+                partial[1, index:stop] = sums(np.multiply(dx, dy, out=product))
+                partial[2, index:stop] = sums(np.multiply(dx, dtheta, out=product))
+                partial[3, index:stop] = sums(np.square(dy, out=product))
+                partial[4, index:stop] = sums(np.multiply(dy, dtheta, out=product))
+                partial[5, index:stop] = sums(np.square(dtheta, out=product))
         visit(body, count)
         with np.errstate(over='ignore', invalid='ignore'):
             total = np.add.reduce(partial, axis=1)

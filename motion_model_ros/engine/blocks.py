@@ -28,7 +28,7 @@ from typing import Callable, List, Optional
 import numpy as np
 import numpy.typing as npt
 
-from ..core._kernels import blocks
+from ..core._kernels import BLOCK_SIZE
 
 FloatArray = npt.NDArray[np.float64]
 #: A call on fewer particles than this per thread runs on fewer threads (at least one): below
@@ -37,6 +37,11 @@ FloatArray = npt.NDArray[np.float64]
 MIN_THREAD_PARTICLES = 10_000
 #: The estimate's sums go to threads only with at least this many sampler blocks each.
 MIN_THREAD_BLOCKS = 3
+#: The estimate's element-wise work on up to this many blocks per numpy call (then one sum
+#: per block): its Python overhead, which holds the GIL and so does not run in parallel, was
+#: 30% of the covariance's time per block (46 of 151 us). 4 blocks of 24-byte poses and their
+#: scratch (2 MB per thread) stay in the shared L3 cache.
+ESTIMATE_RUN_BLOCKS = 4
 #: ``sample(block, rng)``: move the ``(n, 3)`` rows ``block`` in place with ``rng``.
 BlockCall = Callable[[FloatArray, np.random.Generator], object]
 
@@ -89,21 +94,23 @@ class BlockSampler:
         """
         Visit the sampler blocks of ``count`` particles on the threads (a ``BlockMap``).
 
-        ``body(index, block)`` for every ``enumerate(blocks(count))``, the indices split into
-        at most :attr:`threads` contiguous runs of at least :data:`MIN_THREAD_BLOCKS` (the
-        estimate reduces the results in index order: the same bits for any thread count).
+        The block indices are split into at most :attr:`threads` contiguous runs of at least
+        :data:`MIN_THREAD_BLOCKS`; each thread calls ``body(index, rows)`` on its run in
+        pieces of at most :data:`ESTIMATE_RUN_BLOCKS` blocks (the estimate reduces per block
+        in index order: the same bits for any thread count and any piece size).
         """
-        pieces = list(enumerate(blocks(count)))
+        block_count = -(-count // BLOCK_SIZE)
 
         def visit(run: slice) -> None:
-            for index, block in pieces[run]:
-                body(index, block)
-        used = max(1, min(self.threads, len(pieces) // MIN_THREAD_BLOCKS))
+            for index in range(run.start, run.stop, ESTIMATE_RUN_BLOCKS):
+                stop = min(index + ESTIMATE_RUN_BLOCKS, run.stop)
+                body(index, slice(index * BLOCK_SIZE, min(stop * BLOCK_SIZE, count)))
+        used = max(1, min(self.threads, block_count // MIN_THREAD_BLOCKS))
         if used == 1:
-            visit(slice(0, len(pieces)))
+            visit(slice(0, block_count))
         else:
             self._parallel([functools.partial(visit, run)
-                            for run in block_bounds(len(pieces), used)])
+                            for run in block_bounds(block_count, used)])
 
     def _parallel(self, tasks: List[Callable[[], object]]) -> None:
         """Run ``tasks``, the first on this thread, the others on the pool; wait for all."""

@@ -8,7 +8,7 @@ from scipy import stats
 
 from motion_model_ros.core._kernels import half_angle_step
 from motion_model_ros.core.angles import wrap_angle
-from motion_model_ros.core.particles import MAX_PARTICLES, ParticleSet
+from motion_model_ros.core.particles import block_sums, MAX_PARTICLES, ParticleSet
 
 P_MIN = 1e-3
 Z = stats.norm.isf(P_MIN / 2.0)  # two-sided, 3.29 standard errors
@@ -293,3 +293,37 @@ def test_non_finite_cloud_gives_non_finite_estimate_quietly():
         particles.poses[3, 0] = math.nan
         assert math.isnan(particles.mean()[0])
         assert np.isnan(particles.covariance()[0, 0])
+
+
+def _runs_of(blocks_per_run):
+    """A BlockMap that visits runs of ``blocks_per_run`` consecutive blocks, last run first."""
+    def visit(body, count):
+        block_count = -(-count // BLOCK)
+        for index in reversed(range(0, block_count, blocks_per_run)):
+            body(index, slice(index * BLOCK, min((index + blocks_per_run) * BLOCK, count)))
+    return visit
+
+
+@pytest.mark.parametrize('count', [1, BLOCK, BLOCK + 1, 4 * BLOCK, 9 * BLOCK + 5])
+def test_runs_of_blocks_give_the_bits_of_one_block_at_a_time(count):
+    """The estimate sums per block whatever the run a visit hands its bodies (BlockMap)."""
+    rng = np.random.default_rng(47 + count)
+    particles = ParticleSet(np.column_stack([rng.normal(100.0, 1.0, (count, 2)),
+                                             rng.uniform(-math.pi, math.pi, count)]))
+    mean, covariance = particles.mean(), particles.covariance()
+    for blocks_per_run in (1, 2, 3, 4, 10):
+        visit = _runs_of(blocks_per_run)
+        assert np.array_equal(particles.mean(visit), mean)
+        assert np.array_equal(particles.covariance(visit=visit), covariance)
+
+
+def test_block_sums_are_one_reduce_per_block():
+    rng = np.random.default_rng(48)
+    for size in (1, BLOCK - 1, BLOCK, 2 * BLOCK, 3 * BLOCK + 7):
+        values = rng.normal(1e3, 1.0, size)
+        expected = [np.add.reduce(values[start:start + BLOCK])
+                    for start in range(0, size, BLOCK)]
+        assert block_sums(values).tolist() == expected
+        complex_values = values * (1.0 - 0.5j)
+        assert block_sums(complex_values).tolist() == [
+            np.add.reduce(complex_values[start:start + BLOCK]) for start in range(0, size, BLOCK)]
