@@ -7,7 +7,9 @@ odometry at 50 Hz) into a temporary directory and runs ``motion_model_ros.bags.o
 it, in a child process pinned to one CPU (``os.sched_setaffinity``: the noise prefetch thread
 then shares that core) and, for comparison, on all CPUs; then with ``--threads`` 1 and 2
 (:mod:`motion_model_ros.engine.blocks`) at N = 1e5 and 1e6, the speed-up against the one-thread
-run and against the normal draws' own two-thread speed-up. Reports particle-updates per wall
+run and against the normal draws' own two-thread speed-up; beside them the two-thread
+speed-ups of the estimate alone and of a cache-resident arithmetic kernel (what the CPUs give
+two threads in the same run: other processes on the machine lower it). Reports particle-updates per wall
 second (updates x particles / wall time), the bag-time speed-up (bag seconds per wall second)
 and where the time went (engine, cloud and estimate encoding, the rest: reading and writing
 bags). If ``motion_model_ros.bags.offline`` is missing, the engine is driven directly with the
@@ -182,6 +184,49 @@ def floor_rate(n: int = 100_000, threads: int = 1, repeats: int = 15) -> float:
         sampler.close()
 
 
+def arithmetic_rate(threads: int, repeats: int = 15) -> float:
+    """
+    Return the rate of a cache-resident, GIL-free kernel on ``threads`` threads (calls/s).
+
+    ``np.exp`` over 2^16 doubles (0.5 MB, in each core's L2) in calls of ~0.4 ms, 8 calls per
+    thread: the CPU time the machine gives that many threads right now, without the GIL or
+    memory in the way (a bound for any threaded speed-up in the same run).
+    """
+    from concurrent.futures import ThreadPoolExecutor
+    import numpy as np
+    values = np.linspace(-1.0, 1.0, 1 << 16)
+    scratch = np.empty((threads, 1 << 16))
+    calls = 8
+
+    def work(row: int) -> None:
+        for _ in range(calls):
+            np.exp(values, out=scratch[row])
+
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        def run() -> None:
+            for future in [pool.submit(work, row) for row in range(threads)]:
+                future.result()
+        return threads * calls / best_seconds(run, repeats)
+
+
+def estimate_seconds(n: int, threads: int, repeats: int) -> float:
+    """Return the best time (s) of one estimate (mean and covariance) of ``n`` particles."""
+    import numpy as np
+    from motion_model_ros.core.particles import each_block, ParticleSet
+    from motion_model_ros.engine.blocks import BlockSampler
+    cloud = ParticleSet.from_gaussian([3.0, 2.0, 0.5], np.diag([0.1, 0.1, 0.05]), n,
+                                      np.random.default_rng(0))
+    sampler = BlockSampler(np.random.SeedSequence(0), threads)
+    visit = each_block if threads == 1 else sampler.each_block
+
+    def estimate():
+        cloud.covariance(cloud.mean(visit), visit)
+    try:
+        return best_seconds(estimate, repeats)
+    finally:
+        sampler.close()
+
+
 def _rate_figures(case: Case, r: Dict[str, float], bound: float) -> List[Figure]:
     rate = r['updates'] * r['particles'] / r['wall']
     engine_rate = r['updates'] * r['particles'] / r['engine'] if r['engine'] else 0.0
@@ -210,6 +255,12 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
     """
     figures: List[Figure] = []
     parameters = {'update_min_d': 0.0, 'update_min_a': 0.0, 'max_published_poses': 1000}
+    arithmetic = {k: arithmetic_rate(k) for k in (1, 2)}
+    figures.append(Figure(
+        SECTION, 'bound: cache-resident arithmetic (np.exp, 0.5 MB), 2 threads', arithmetic[2],
+        'calls/s', baseline='one thread', baseline_value=arithmetic[1],
+        ratio_label='x one thread', ratio=arithmetic[2] / arithmetic[1],
+        note='GIL-free, no memory traffic: what the 2 CPUs give two threads in this run'))
     for n, durations in THREAD_BAG.items():
         os.makedirs(os.path.join(directory, f'threads_{n}'))
         bag, _ = write_bag(os.path.join(directory, f'threads_{n}'),
@@ -221,6 +272,15 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
             'updates/s', baseline='one thread', baseline_value=bounds[1],
             ratio_label='x one thread', ratio=bounds[2] / bounds[1],
             note='numpy PCG64, one generator per block (engine.blocks)'))
+        estimates = {k: estimate_seconds(n, k, 5 if n >= 1_000_000 else 30) for k in (1, 2)}
+        figures.append(Figure(
+            SECTION, f'estimate (mean and covariance), {at}: 2 threads vs 1',
+            estimates[1] / estimates[2], 'x', baseline='arithmetic on 2 threads',
+            baseline_value=arithmetic[2] / arithmetic[1], ratio_label='of the bound',
+            ratio=estimates[1] / estimates[2] / (arithmetic[2] / arithmetic[1]),
+            note=f'{estimates[1] * 1e3:.2f} ms -> {estimates[2] * 1e3:.2f} ms; the same bits '
+            '(engine.blocks.BlockSampler.each_block); its per-block Python overhead holds '
+            'the GIL'))
         best: Dict[int, Tuple[Case, Dict[str, float]]] = {}
         for threads in (1, 2) * (1 if quick else 2):  # alternating: the same load for both
             case = Case(f'--threads {threads}, every odom message an update, 1000 poses per '
@@ -239,7 +299,8 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
             ratio_label='of the bound', ratio=speedup / (bounds[2] / bounds[1]),
             target=f'>= {TARGET_SPEEDUP}x', met=speedup >= TARGET_SPEEDUP,
             note=f'wall {walls[1]:.2f} s -> {walls[2]:.2f} s, engine {engines[1]:.2f} s -> '
-            f'{engines[2]:.2f} s ({engines[1] / engines[2]:.2f} x); best of '
+            f'{engines[2]:.2f} s ({engines[1] / engines[2]:.2f} x), arithmetic '
+            f'{arithmetic[2] / arithmetic[1]:.2f} x; best of '
             f'{1 if quick else 2} alternating runs each'))
     return figures
 
