@@ -7,9 +7,9 @@ odometry at 50 Hz) into a temporary directory and runs ``motion_model_ros.bags.o
 it, in a child process pinned to one CPU (``os.sched_setaffinity``: the noise prefetch thread
 then shares that core) and, for comparison, on all CPUs; then with ``--threads`` 1 and 2
 (:mod:`motion_model_ros.engine.blocks`) at N = 1e5 and 1e6, the speed-up against the one-thread
-run and against the normal draws' own two-thread speed-up; beside them the two-thread
-speed-ups of the estimate alone and of a cache-resident arithmetic kernel (what the CPUs give
-two threads in the same run: other processes on the machine lower it). Reports particle-updates per wall
+run and against the normal draws' own two-thread speed-up; beside them the two-thread speed-ups
+of the estimate alone and of a cache-resident arithmetic kernel (what the CPUs give two threads
+in the same run: other processes on the machine lower it). Reports particle-updates per wall
 second (updates x particles / wall time), the bag-time speed-up (bag seconds per wall second)
 and where the time went (engine, cloud and estimate encoding, the rest: reading and writing
 bags). If ``motion_model_ros.bags.offline`` is missing, the engine is driven directly with the
