@@ -21,6 +21,7 @@ Usage: ``python benchmarks/bench_offline.py [--quick]``.
 import argparse
 from dataclasses import dataclass, field
 import json
+import math
 import os
 import subprocess
 import sys
@@ -37,6 +38,8 @@ TARGET_SPEEDUP = 1.8  # two threads against one (issue 18), N >= 1e5
 #: seconds of the sample bag for the thread rows, (quick, full): N = 1e6 takes ~0.1 s per
 #: update on one thread; the full run alternates 1 and 2 threads twice, best wall time each
 THREAD_BAG = {100_000: (10.0, 20.0), 1_000_000: (2.0, 3.0)}
+#: particles of the run that measures the per-update cost that does not grow with N
+FIXED_COST_PARTICLES = 1000
 
 
 @dataclass(frozen=True)
@@ -209,22 +212,28 @@ def arithmetic_rate(threads: int, repeats: int = 15) -> float:
         return threads * calls / best_seconds(run, repeats)
 
 
-def estimate_seconds(n: int, threads: int, repeats: int) -> float:
-    """Return the best time (s) of one estimate (mean and covariance) of ``n`` particles."""
+def estimate_seconds(n: int, repeats: int) -> Dict[int, float]:
+    """
+    Return the best time (s) of one estimate (mean and covariance) of ``n`` particles on 1
+    and on 2 threads (:class:`~motion_model_ros.engine.blocks.BlockSampler`), alternating.
+    """
     import numpy as np
     from motion_model_ros.core.particles import each_block, ParticleSet
     from motion_model_ros.engine.blocks import BlockSampler
     cloud = ParticleSet.from_gaussian([3.0, 2.0, 0.5], np.diag([0.1, 0.1, 0.05]), n,
                                       np.random.default_rng(0))
-    sampler = BlockSampler(np.random.SeedSequence(0), threads)
-    visit = each_block if threads == 1 else sampler.each_block
-
-    def estimate():
-        cloud.covariance(cloud.mean(visit), visit)
+    sampler = BlockSampler(np.random.SeedSequence(0), 2)
+    visits = {1: each_block, 2: sampler.each_block}
+    best = dict.fromkeys(visits, math.inf)
     try:
-        return best_seconds(estimate, repeats)
+        for _ in range(repeats):
+            for threads, visit in visits.items():
+                started = time.perf_counter()
+                cloud.covariance(cloud.mean(visit), visit)
+                best[threads] = min(best[threads], time.perf_counter() - started)
     finally:
         sampler.close()
+    return best
 
 
 def _rate_figures(case: Case, r: Dict[str, float], bound: float) -> List[Figure]:
@@ -265,6 +274,11 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
         os.makedirs(os.path.join(directory, f'threads_{n}'))
         bag, _ = write_bag(os.path.join(directory, f'threads_{n}'),
                            durations[0] if quick else durations[1])
+        # the per-update work that does not grow with N (reading, handling, encoding, the
+        # estimate's reductions): N = 1000 runs on one thread whatever --threads says
+        fixed = run_case(Case('fixed cost', FIXED_COST_PARTICLES, parameters, one_core=False,
+                              threads=2), bag, directory)
+        fixed_per_update = fixed['wall'] / max(1, fixed['updates'])
         at = f'N={n:.0e}'.replace('e+0', 'e')
         bounds = {k: floor_rate(n, k, 5 if n >= 1_000_000 else 15) for k in (1, 2)}
         figures.append(Figure(
@@ -272,7 +286,7 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
             'updates/s', baseline='one thread', baseline_value=bounds[1],
             ratio_label='x one thread', ratio=bounds[2] / bounds[1],
             note='numpy PCG64, one generator per block (engine.blocks)'))
-        estimates = {k: estimate_seconds(n, k, 5 if n >= 1_000_000 else 30) for k in (1, 2)}
+        estimates = estimate_seconds(n, 10 if n >= 1_000_000 else 100)
         figures.append(Figure(
             SECTION, f'estimate (mean and covariance), {at}: 2 threads vs 1',
             estimates[1] / estimates[2], 'x', baseline='arithmetic on 2 threads',
@@ -293,6 +307,17 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
         walls = {threads: r['wall'] for threads, (_, r) in best.items()}
         engines = {threads: r['engine'] for threads, (_, r) in best.items()}
         speedup = walls[1] / walls[2]
+        # Amdahl: the N-independent part F per update stays serial (Python, under the GIL),
+        # the rest speeds up as the normal draws do at best
+        updates = best[1][1]['updates']
+        serial = min(1.0, fixed_per_update * updates / walls[1])
+        amdahl = 1.0 / (serial + (1.0 - serial) / (bounds[2] / bounds[1]))
+        figures.append(Figure(
+            SECTION, f'bound: --threads 2 vs 1 with the fixed per-update cost serial, {at}',
+            amdahl, 'x', note=f'fixed cost {fixed_per_update * 1e3:.2f} ms per update (the same '
+            f'bag at N={FIXED_COST_PARTICLES}, its start-up and close included), '
+            f'{100 * serial:.0f}% of the one-thread wall time; the rest at the speed-up of '
+            'the normal draws'))
         figures.append(Figure(
             SECTION, f'--threads 2 vs --threads 1, {at}: wall-time speed-up', speedup, 'x',
             baseline='normal draws on 2 threads', baseline_value=bounds[2] / bounds[1],
