@@ -264,12 +264,6 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
     """
     figures: List[Figure] = []
     parameters = {'update_min_d': 0.0, 'update_min_a': 0.0, 'max_published_poses': 1000}
-    arithmetic = {k: arithmetic_rate(k) for k in (1, 2)}
-    figures.append(Figure(
-        SECTION, 'bound: cache-resident arithmetic (np.exp, 0.5 MB), 2 threads', arithmetic[2],
-        'calls/s', baseline='one thread', baseline_value=arithmetic[1],
-        ratio_label='x one thread', ratio=arithmetic[2] / arithmetic[1],
-        note='GIL-free, no memory traffic: what the 2 CPUs give two threads in this run'))
     for n, durations in THREAD_BAG.items():
         os.makedirs(os.path.join(directory, f'threads_{n}'))
         bag, _ = write_bag(os.path.join(directory, f'threads_{n}'),
@@ -281,6 +275,12 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
         fixed_per_update = fixed['wall'] / max(1, fixed['updates'])
         at = f'N={n:.0e}'.replace('e+0', 'e')
         bounds = {k: floor_rate(n, k, 5 if n >= 1_000_000 else 15) for k in (1, 2)}
+        arithmetic = {k: arithmetic_rate(k) for k in (1, 2)}  # just before the runs of this N
+        figures.append(Figure(
+            SECTION, f'bound: cache-resident arithmetic (np.exp, 0.5 MB), 2 threads, before {at}',
+            arithmetic[2], 'calls/s', baseline='one thread', baseline_value=arithmetic[1],
+            ratio_label='x one thread', ratio=arithmetic[2] / arithmetic[1],
+            note='GIL-free, no memory traffic: what the 2 CPUs give two threads now'))
         figures.append(Figure(
             SECTION, f'bound: 3 normal draws / particle-update, {at}, 2 threads', bounds[2],
             'updates/s', baseline='one thread', baseline_value=bounds[1],

@@ -18,7 +18,8 @@ from motion_model_ros.core._kernels import BLOCK_SIZE
 from motion_model_ros.core.particles import ParticleSet
 from motion_model_ros.core.velocity_model import sample_motion_model_velocity
 from motion_model_ros.engine import MotionPredictor
-from motion_model_ros.engine.blocks import (block_bounds, BlockSampler, MIN_THREAD_PARTICLES)
+from motion_model_ros.engine.blocks import (block_bounds, BlockSampler, ESTIMATE_RUN_BLOCKS,
+                                            MIN_THREAD_PARTICLES)
 from motion_model_ros.engine.config import PredictorConfig
 
 ALPHAS = (0.1, 0.05, 0.05, 0.1, 0.02, 0.02)
@@ -132,10 +133,13 @@ def test_the_engine_on_one_thread_is_unchanged_and_on_two_is_reproducible():
     assert not _block_threads()
 
 
-def test_the_estimate_is_the_same_bits_on_any_thread_count():
+@pytest.mark.parametrize('count', [9 * BLOCK_SIZE + 5,  # thread runs of 5 and 4 + 1 blocks
+                                   2 * (2 * ESTIMATE_RUN_BLOCKS + 1) * BLOCK_SIZE - 3])
+def test_the_estimate_is_the_same_bits_on_any_thread_count(count):
+    """Threads visit runs of blocks, in pieces of ESTIMATE_RUN_BLOCKS: the serial bits."""
     rng = np.random.default_rng(2)
-    cloud = ParticleSet(np.column_stack([rng.normal(100.0, 1.0, (9 * BLOCK_SIZE + 5, 2)),
-                                         rng.uniform(-math.pi, math.pi, 9 * BLOCK_SIZE + 5)]))
+    cloud = ParticleSet(np.column_stack([rng.normal(100.0, 1.0, (count, 2)),
+                                         rng.uniform(-math.pi, math.pi, count)]))
     mean, covariance = cloud.mean(), cloud.covariance()
     for threads in (2, 3, 4):
         sampler = BlockSampler(np.random.SeedSequence(0), threads)
