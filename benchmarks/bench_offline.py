@@ -36,8 +36,11 @@ SECTION = 'offline bag'
 TARGET = 1e8  # particle-updates per wall second on one core
 TARGET_SPEEDUP = 1.8  # two threads against one (issue 18), N >= 1e5
 #: seconds of the sample bag for the thread rows, (quick, full): N = 1e6 takes ~0.1 s per
-#: update on one thread; the full run alternates 1 and 2 threads twice, best wall time each
+#: update on one thread; 1 and 2 threads alternate (ALTERNATIONS), best wall time each
 THREAD_BAG = {100_000: (10.0, 20.0), 1_000_000: (2.0, 3.0)}
+#: runs of each thread count, (quick, full): the load of a shared machine changes within
+#: seconds, the best of several alternating runs is the one least disturbed
+ALTERNATIONS = (2, 3)
 #: particles of the run that measures the per-update cost that does not grow with N
 FIXED_COST_PARTICLES = 1000
 
@@ -296,7 +299,7 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
             '(engine.blocks.BlockSampler.each_block); its per-block Python overhead holds '
             'the GIL'))
         best: Dict[int, Tuple[Case, Dict[str, float]]] = {}
-        for threads in (1, 2) * (1 if quick else 2):  # alternating: the same load for both
+        for threads in (1, 2) * ALTERNATIONS[0 if quick else 1]:  # the same load for both
             case = Case(f'--threads {threads}, every odom message an update, 1000 poses per '
                         'cloud', n, parameters, one_core=False, threads=threads)
             r = run_case(case, bag, directory)
@@ -326,7 +329,7 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
             note=f'wall {walls[1]:.2f} s -> {walls[2]:.2f} s, engine {engines[1]:.2f} s -> '
             f'{engines[2]:.2f} s ({engines[1] / engines[2]:.2f} x), arithmetic '
             f'{arithmetic[2] / arithmetic[1]:.2f} x; best of '
-            f'{1 if quick else 2} alternating runs each'))
+            f'{ALTERNATIONS[0 if quick else 1]} alternating runs each'))
     return figures
 
 
