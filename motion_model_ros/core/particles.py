@@ -1,7 +1,7 @@
 """A particle set: ``N`` poses ``(x, y, theta)`` in one ``(N, 3)`` float64 array (numpy only)."""
 
 import math
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Optional, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -78,9 +78,17 @@ def block_sums(values: npt.NDArray[Any]) -> npt.NDArray[Any]:
     return sums
 
 
-def _summer(size: int) -> Callable[[npt.NDArray[Any]], Any]:
-    """Return the per-block sum of a run of ``size`` particles: one reduce for one block."""
-    return np.add.reduce if size <= BLOCK_SIZE else block_sums
+def _run_sums(index: int, size: int) -> Tuple[Callable[[npt.NDArray[Any]], Any],
+                                               Union[int, slice]]:
+    """
+    Return how to sum a run of ``size`` particles from block ``index``, and where to.
+
+    One block (the serial visit): ``np.add.reduce`` into ``[index]``; more: :func:`block_sums`
+    into ``[index:index + blocks]``.
+    """
+    if size <= BLOCK_SIZE:
+        return np.add.reduce, index
+    return block_sums, slice(index, index + _block_count(size))
 
 
 class ParticleSet:
@@ -155,14 +163,14 @@ class ParticleSet:
         def body(index: int, rows: slice) -> None:
             with np.errstate(over='ignore', invalid='ignore'):  # per thread; overflow: inf/NaN
                 size = rows.stop - rows.start
-                sums, stop = _summer(size), index + _block_count(size)
+                sums, at = _run_sums(index, size)
                 offsets = scratch('estimate_offsets', size, np.complex128)
                 np.subtract(xy[rows], origin, out=offsets)
-                xy_sums[index:stop] = sums(offsets)
+                xy_sums[at] = sums(offsets)
                 tangent, one_plus_cos = half_angle_step(poses[rows, 2], 1.0)
-                trig_sums[0, index:stop] = sums(one_plus_cos)
-                trig_sums[1, index:stop] = sums(np.multiply(tangent, one_plus_cos,
-                                                            out=tangent))  # sin h
+                trig_sums[0, at] = sums(one_plus_cos)
+                trig_sums[1, at] = sums(np.multiply(tangent, one_plus_cos,
+                                                    out=tangent))  # sin h
         visit(body, count)
         with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud gives inf/NaN
             offset = complex(np.add.reduce(xy_sums)) / count
@@ -201,7 +209,7 @@ class ParticleSet:
         def body(index: int, rows: slice) -> None:
             with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud: inf/NaN
                 size = rows.stop - rows.start
-                sums, stop = _summer(size), index + _block_count(size)
+                sums, at = _run_sums(index, size)
                 deviations = scratch('estimate_deviations', (3, size))
                 np.subtract(poses[rows].T, center, out=deviations)  # contiguous rows
                 dx, dy, dtheta = deviations
@@ -209,12 +217,12 @@ class ParticleSet:
                 # one product at a time into one buffer: fewer bytes through the cache than
                 # all six at once, which measured slower
                 product = scratch('estimate_product', size)
-                partial[0, index:stop] = sums(np.square(dx, out=product))
-                partial[1, index:stop] = sums(np.multiply(dx, dy, out=product))
-                partial[2, index:stop] = sums(np.multiply(dx, dtheta, out=product))
-                partial[3, index:stop] = sums(np.square(dy, out=product))
-                partial[4, index:stop] = sums(np.multiply(dy, dtheta, out=product))
-                partial[5, index:stop] = sums(np.square(dtheta, out=product))
+                partial[0, at] = sums(np.square(dx, out=product))
+                partial[1, at] = sums(np.multiply(dx, dy, out=product))
+                partial[2, at] = sums(np.multiply(dx, dtheta, out=product))
+                partial[3, at] = sums(np.square(dy, out=product))
+                partial[4, at] = sums(np.multiply(dy, dtheta, out=product))
+                partial[5, at] = sums(np.square(dtheta, out=product))
         visit(body, count)
         with np.errstate(over='ignore', invalid='ignore'):
             total = np.add.reduce(partial, axis=1)
