@@ -7,7 +7,9 @@ odometry at 50 Hz) into a temporary directory and runs ``motion_model_ros.bags.o
 it, in a child process pinned to one CPU (``os.sched_setaffinity``: the noise prefetch thread
 then shares that core) and, for comparison, on all CPUs; then with ``--threads`` 1 and 2
 (:mod:`motion_model_ros.engine.blocks`) at N = 1e5 and 1e6, the speed-up against the one-thread
-run and against the normal draws' own two-thread speed-up. Reports particle-updates per wall
+run and against the normal draws' own two-thread speed-up; beside them the two-thread speed-ups
+of the estimate alone and of a cache-resident arithmetic kernel (what the CPUs give two threads
+in the same run: other processes on the machine lower it). Reports particle-updates per wall
 second (updates x particles / wall time), the bag-time speed-up (bag seconds per wall second)
 and where the time went (engine, cloud and estimate encoding, the rest: reading and writing
 bags). If ``motion_model_ros.bags.offline`` is missing, the engine is driven directly with the
@@ -19,6 +21,7 @@ Usage: ``python benchmarks/bench_offline.py [--quick]``.
 import argparse
 from dataclasses import dataclass, field
 import json
+import math
 import os
 import subprocess
 import sys
@@ -33,8 +36,13 @@ SECTION = 'offline bag'
 TARGET = 1e8  # particle-updates per wall second on one core
 TARGET_SPEEDUP = 1.8  # two threads against one (issue 18), N >= 1e5
 #: seconds of the sample bag for the thread rows, (quick, full): N = 1e6 takes ~0.1 s per
-#: update on one thread; the full run alternates 1 and 2 threads twice, best wall time each
+#: update on one thread; 1 and 2 threads alternate (ALTERNATIONS), best wall time each
 THREAD_BAG = {100_000: (10.0, 20.0), 1_000_000: (2.0, 3.0)}
+#: runs of each thread count, (quick, full): the load of a shared machine changes within
+#: seconds, the best of several alternating runs is the one least disturbed
+ALTERNATIONS = (2, 3)
+#: particles of the run that measures the per-update cost that does not grow with N
+FIXED_COST_PARTICLES = 1000
 
 
 @dataclass(frozen=True)
@@ -182,6 +190,55 @@ def floor_rate(n: int = 100_000, threads: int = 1, repeats: int = 15) -> float:
         sampler.close()
 
 
+def arithmetic_rate(threads: int, repeats: int = 15) -> float:
+    """
+    Return the rate of a cache-resident, GIL-free kernel on ``threads`` threads (calls/s).
+
+    ``np.exp`` over 2^16 doubles (0.5 MB, in each core's L2) in calls of ~0.4 ms, 8 calls per
+    thread: the CPU time the machine gives that many threads right now, without the GIL or
+    memory in the way (a bound for any threaded speed-up in the same run).
+    """
+    from concurrent.futures import ThreadPoolExecutor
+    import numpy as np
+    values = np.linspace(-1.0, 1.0, 1 << 16)
+    scratch = np.empty((threads, 1 << 16))
+    calls = 8
+
+    def work(row: int) -> None:
+        for _ in range(calls):
+            np.exp(values, out=scratch[row])
+
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        def run() -> None:
+            for future in [pool.submit(work, row) for row in range(threads)]:
+                future.result()
+        return threads * calls / best_seconds(run, repeats)
+
+
+def estimate_seconds(n: int, repeats: int) -> Dict[int, float]:
+    """
+    Return the best time (s) of one estimate (mean and covariance) of ``n`` particles on 1
+    and on 2 threads (:class:`~motion_model_ros.engine.blocks.BlockSampler`), alternating.
+    """
+    import numpy as np
+    from motion_model_ros.core.particles import each_block, ParticleSet
+    from motion_model_ros.engine.blocks import BlockSampler
+    cloud = ParticleSet.from_gaussian([3.0, 2.0, 0.5], np.diag([0.1, 0.1, 0.05]), n,
+                                      np.random.default_rng(0))
+    sampler = BlockSampler(np.random.SeedSequence(0), 2)
+    visits = {1: each_block, 2: sampler.each_block}
+    best = dict.fromkeys(visits, math.inf)
+    try:
+        for _ in range(repeats):
+            for threads, visit in visits.items():
+                started = time.perf_counter()
+                cloud.covariance(cloud.mean(visit), visit)
+                best[threads] = min(best[threads], time.perf_counter() - started)
+    finally:
+        sampler.close()
+    return best
+
+
 def _rate_figures(case: Case, r: Dict[str, float], bound: float) -> List[Figure]:
     rate = r['updates'] * r['particles'] / r['wall']
     engine_rate = r['updates'] * r['particles'] / r['engine'] if r['engine'] else 0.0
@@ -214,15 +271,35 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
         os.makedirs(os.path.join(directory, f'threads_{n}'))
         bag, _ = write_bag(os.path.join(directory, f'threads_{n}'),
                            durations[0] if quick else durations[1])
+        # the per-update work that does not grow with N (reading, handling, encoding, the
+        # estimate's reductions): N = 1000 runs on one thread whatever --threads says
+        fixed = run_case(Case('fixed cost', FIXED_COST_PARTICLES, parameters, one_core=False,
+                              threads=2), bag, directory)
+        fixed_per_update = fixed['wall'] / max(1, fixed['updates'])
         at = f'N={n:.0e}'.replace('e+0', 'e')
         bounds = {k: floor_rate(n, k, 5 if n >= 1_000_000 else 15) for k in (1, 2)}
+        arithmetic = {k: arithmetic_rate(k) for k in (1, 2)}  # just before the runs of this N
+        figures.append(Figure(
+            SECTION, f'bound: cache-resident arithmetic (np.exp, 0.5 MB), 2 threads, before {at}',
+            arithmetic[2], 'calls/s', baseline='one thread', baseline_value=arithmetic[1],
+            ratio_label='x one thread', ratio=arithmetic[2] / arithmetic[1],
+            note='GIL-free, no memory traffic: what the 2 CPUs give two threads now'))
         figures.append(Figure(
             SECTION, f'bound: 3 normal draws / particle-update, {at}, 2 threads', bounds[2],
             'updates/s', baseline='one thread', baseline_value=bounds[1],
             ratio_label='x one thread', ratio=bounds[2] / bounds[1],
             note='numpy PCG64, one generator per block (engine.blocks)'))
+        estimates = estimate_seconds(n, 10 if n >= 1_000_000 else 100)
+        figures.append(Figure(
+            SECTION, f'estimate (mean and covariance), {at}: 2 threads vs 1',
+            estimates[1] / estimates[2], 'x', baseline='arithmetic on 2 threads',
+            baseline_value=arithmetic[2] / arithmetic[1], ratio_label='of the bound',
+            ratio=estimates[1] / estimates[2] / (arithmetic[2] / arithmetic[1]),
+            note=f'{estimates[1] * 1e3:.2f} ms -> {estimates[2] * 1e3:.2f} ms; the same bits '
+            '(engine.blocks.BlockSampler.each_block); its per-block Python overhead holds '
+            'the GIL'))
         best: Dict[int, Tuple[Case, Dict[str, float]]] = {}
-        for threads in (1, 2) * (1 if quick else 2):  # alternating: the same load for both
+        for threads in (1, 2) * ALTERNATIONS[0 if quick else 1]:  # the same load for both
             case = Case(f'--threads {threads}, every odom message an update, 1000 poses per '
                         'cloud', n, parameters, one_core=False, threads=threads)
             r = run_case(case, bag, directory)
@@ -233,14 +310,26 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
         walls = {threads: r['wall'] for threads, (_, r) in best.items()}
         engines = {threads: r['engine'] for threads, (_, r) in best.items()}
         speedup = walls[1] / walls[2]
+        # Amdahl: the N-independent part F per update stays serial (Python, under the GIL),
+        # the rest speeds up as the normal draws do at best
+        updates = best[1][1]['updates']
+        serial = min(1.0, fixed_per_update * updates / walls[1])
+        amdahl = 1.0 / (serial + (1.0 - serial) / (bounds[2] / bounds[1]))
+        figures.append(Figure(
+            SECTION, f'bound: --threads 2 vs 1 with the fixed per-update cost serial, {at}',
+            amdahl, 'x', note=f'fixed cost {fixed_per_update * 1e3:.2f} ms per update (the same '
+            f'bag at N={FIXED_COST_PARTICLES}, its start-up and close included), '
+            f'{100 * serial:.0f}% of the one-thread wall time; the rest at the speed-up of '
+            'the normal draws'))
         figures.append(Figure(
             SECTION, f'--threads 2 vs --threads 1, {at}: wall-time speed-up', speedup, 'x',
             baseline='normal draws on 2 threads', baseline_value=bounds[2] / bounds[1],
             ratio_label='of the bound', ratio=speedup / (bounds[2] / bounds[1]),
             target=f'>= {TARGET_SPEEDUP}x', met=speedup >= TARGET_SPEEDUP,
             note=f'wall {walls[1]:.2f} s -> {walls[2]:.2f} s, engine {engines[1]:.2f} s -> '
-            f'{engines[2]:.2f} s ({engines[1] / engines[2]:.2f} x); best of '
-            f'{1 if quick else 2} alternating runs each'))
+            f'{engines[2]:.2f} s ({engines[1] / engines[2]:.2f} x), arithmetic '
+            f'{arithmetic[2] / arithmetic[1]:.2f} x; best of '
+            f'{ALTERNATIONS[0 if quick else 1]} alternating runs each'))
     return figures
 
 
