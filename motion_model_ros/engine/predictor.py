@@ -53,6 +53,26 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+def _merge_repeats(pieces: List[Tuple[Tuple[float, float], float]]
+                   ) -> List[Tuple[Tuple[float, float], float]]:
+    """
+    Merge consecutive pieces of one control into one piece of their summed duration (s).
+
+    A command repeated at a high rate (a 1 kHz teleop burst) is one constant-velocity arc over
+    the interval, not one sampling step per message: arcs of one ``(v, omega)`` compose into
+    the arc of their summed duration exactly (also across a timeout gap, where the robot
+    stands), so the motion is unchanged and the interval costs one sampler call per change of
+    command.
+    """
+    merged: List[Tuple[Tuple[float, float], float]] = []
+    for control, dt in pieces:
+        if merged and merged[-1][0] == control:
+            merged[-1] = (control, merged[-1][1] + dt)
+        else:
+            merged.append((control, dt))
+    return merged
+
+
 class MotionPredictor:
     """
     Particle prediction from odometry, velocity commands, or time alone.
@@ -106,6 +126,7 @@ class MotionPredictor:
         self._odom_reference: Optional[FloatArray] = None  # pose at the last odometry update
         self._odom_last: Optional[FloatArray] = None
         self._odom_last_stamp: Optional[float] = None
+        self._odom_deferred = False  # odometry taken with update=False awaits its update
         self._last_stamp: Optional[float] = None  # newest event time seen (all streams)
         self._stream_stamps: Dict[str, float] = {}  # newest event time per stream
         self._commands: List[Command] = []
@@ -248,14 +269,24 @@ class MotionPredictor:
         self._odom_reference = None
         self._odom_last = None
         self._odom_last_stamp = None
+        self._odom_deferred = False
         self._commands = []
         self._next_tick = None
         self._grid_from = None
         self.reset()
 
     def handle_odometry(self, stamp: float, x: float, y: float, yaw: float,
-                        v: float = 0.0, omega: float = 0.0) -> Outcome:
-        """Take one odometry message: pose ``(x, y, yaw)`` (m, rad), twist ``(v, omega)``."""
+                        v: float = 0.0, omega: float = 0.0, update: bool = True) -> Outcome:
+        """
+        Take one odometry message: pose ``(x, y, yaw)`` (m, rad), twist ``(v, omega)``.
+
+        ``update=False`` (coalescing a backlog of queued messages): the pose and twist are
+        taken and checked as usual, but the update they may trigger waits for the next message
+        taken with ``update=True`` or for :meth:`flush_odometry`. Odometry is cumulative, so
+        the one update from the reference pose to the newest pose carries all their motion
+        (the rigid motions compose exactly); the velocity grid keeps every twist recorded. An
+        odometry jump first applies the motion waiting before it, as one-by-one updates would.
+        """
         outcome = Outcome()
         if not _finite(x, y, yaw):
             outcome.rejected = 'non_finite_odometry_pose'
@@ -278,6 +309,10 @@ class MotionPredictor:
                 outcome.reset = 'odometry_jump'
                 outcome.detail = (f'moved {math.hypot(step[0], step[1]):.3f} m, '
                                   f'{abs(wrap_angle(step[2])):.3f} rad in one message')
+                if self._odom_deferred and not self.config.motion.on_time_grid:
+                    self._odom_deferred = False  # the motion up to the jump is not lost
+                    assert self._odom_last_stamp is not None  # set with _odom_last
+                    self._odometry_update(self._odom_last_stamp, outcome)
                 self._odom_reference = pose
         self._odom_last = pose
         self._odom_last_stamp = stamp
@@ -291,11 +326,24 @@ class MotionPredictor:
                 outcome.detail = f'odometry twist v={v:g} m/s, omega={omega:g} rad/s'
             else:
                 self._record_command(stamp, v, omega)
+        self._odom_deferred = not update
+        if update:
+            self._update_from_odometry(stamp, outcome)
+        return outcome
+
+    def flush_odometry(self) -> Outcome:
+        """Apply the update that odometry taken with ``update=False`` left waiting (if any)."""
+        outcome = Outcome()
+        if self._odom_deferred and self._odom_last_stamp is not None:
+            self._odom_deferred = False
+            self._update_from_odometry(self._odom_last_stamp, outcome)
+        return outcome
+
+    def _update_from_odometry(self, stamp: float, outcome: Outcome) -> None:
         if self.config.motion.on_time_grid:
             self._advance_velocity(stamp, outcome)
         else:
             self._odometry_update(stamp, outcome)
-        return outcome
 
     def handle_command(self, stamp: float, v: float, omega: float) -> Outcome:
         """Take one velocity command ``(v, omega)`` (m/s, rad/s) valid from ``stamp`` on."""
@@ -456,7 +504,7 @@ class MotionPredictor:
             return  # standing still: nothing moved, so there is no new cloud
         applied = []  # the corrected controls: what a set that comes back late gets too
         corrections = self.config.input_corrections
-        for raw, dt in pieces:
+        for raw, dt in _merge_repeats(pieces):
             control = corrections.velocity(*raw)
             if not self._control_ok(*control):  # recorded before an alpha change
                 outcome.rejected = 'control_too_large'

@@ -10,7 +10,7 @@ online and offline clouds are the same bytes because this is the only copy.
 """
 
 import contextlib
-from typing import Any, Callable, Optional, Tuple
+from typing import Any, Callable, Optional, Sequence, Tuple
 
 from . import messages
 from ..engine.predictor import MotionPredictor, Outcome
@@ -64,6 +64,8 @@ class MessageHandler:
         self.updates = 0  # motion updates applied
         self.particle_sets = 0  # particles_in sets taken
         self.motions_reapplied = 0  # motions re-applied to them
+        # messages taken with others into one update ('odometry') or one cloud ('commands')
+        self.coalesced = {'odometry': 0, 'commands': 0}
 
     def start(self) -> None:
         """Publish the initial cloud unless it waits for its anchor (the first odometry pose)."""
@@ -72,25 +74,67 @@ class MessageHandler:
 
     def odometry(self, msg: Any) -> None:
         """Handle a ``nav_msgs/Odometry``."""
-        try:
-            event = messages.odometry_event(msg)
-        except messages.InvalidOrientation as error:
-            self.warn('invalid_quaternion', str(error))
-            return
-        seconds, stamp = self.stamp_of(msg)
-        self.handle(self.engine.handle_odometry(seconds, *event[1:]), seconds, stamp)
+        self.odometries((msg,))
+
+    def odometries(self, msgs: Sequence[Any]) -> None:
+        """
+        Handle ``nav_msgs/Odometry`` messages queued together as one (coalesced) update.
+
+        Each message is checked and taken as :meth:`odometry` would, but only the newest one
+        triggers the update (the engine's ``update=False``), so a backlog costs one sampler
+        call and one cloud, with all of its motion (odometry is cumulative). Counted in
+        :attr:`coalesced`.
+        """
+        outcomes = []
+        seconds: Optional[float] = None
+        stamp: Optional[Stamp] = None
+        for index, msg in enumerate(msgs):
+            try:
+                event = messages.odometry_event(msg)
+            except messages.InvalidOrientation as error:
+                self.warn('invalid_quaternion', str(error))
+                continue
+            seconds, stamp = self.stamp_of(msg)
+            outcomes.append((self.engine.handle_odometry(
+                seconds, *event[1:], update=index == len(msgs) - 1), seconds, stamp))
+        # the last one was rejected: the update the others left waiting, with their stamp
+        outcomes.append((self.engine.flush_odometry(), seconds, stamp))
+        self.coalesced['odometry'] += len(msgs) - 1
+        self._handle_all(outcomes)
 
     def twist(self, msg: Any) -> None:
         """Handle a ``geometry_msgs/Twist``: it has no stamp and holds from its receipt on."""
-        seconds, stamp = self.now()
-        self.handle(self.engine.handle_command(seconds, *messages.twist_command(msg)),
-                    seconds, stamp)
+        self.twists((msg,))
+
+    def twists(self, msgs: Sequence[Any]) -> None:
+        """Handle queued ``geometry_msgs/Twist`` messages, each from its receipt on (now)."""
+        outcomes = []
+        for msg in msgs:
+            seconds, stamp = self.now()
+            outcomes.append((self.engine.handle_command(
+                seconds, *messages.twist_command(msg)), seconds, stamp))
+        self.coalesced['commands'] += len(msgs) - 1
+        self._handle_all(outcomes)
 
     def twist_stamped(self, msg: Any) -> None:
         """Handle a ``geometry_msgs/TwistStamped``."""
-        _, v, omega = messages.twist_stamped_command(msg)
-        seconds, stamp = self.stamp_of(msg)
-        self.handle(self.engine.handle_command(seconds, v, omega), seconds, stamp)
+        self.twists_stamped((msg,))
+
+    def twists_stamped(self, msgs: Sequence[Any]) -> None:
+        """
+        Handle queued ``geometry_msgs/TwistStamped`` messages: one cloud for all of them.
+
+        Every command is recorded and the grid times they pass are processed as they come
+        (commands are piecewise-constant controls: none is dropped), but only the last cloud
+        is requested.
+        """
+        outcomes = []
+        for msg in msgs:
+            _, v, omega = messages.twist_stamped_command(msg)
+            seconds, stamp = self.stamp_of(msg)
+            outcomes.append((self.engine.handle_command(seconds, v, omega), seconds, stamp))
+        self.coalesced['commands'] += len(msgs) - 1
+        self._handle_all(outcomes)
 
     def stamp_of(self, msg: Any) -> Tuple[float, Stamp]:
         """Return the header stamp of ``msg`` (s, and exact), or the receipt time if unset."""
@@ -184,8 +228,17 @@ class MessageHandler:
         Then start the noise prefetch of the next update (with ``max_publish_rate`` a cloud held
         back goes out later, from the node's timer, and may then overlap the draw).
         """
+        self._handle_all(((outcome, event_seconds, event_stamp),))
+
+    def _handle_all(self, outcomes: Sequence[Tuple[Outcome, Optional[float],
+                                                   Optional[Stamp]]]) -> None:
+        """:meth:`handle` of several events taken together: one cloud, the newest."""
         try:
-            self._report_and_publish(outcome, event_seconds, event_stamp)
+            stamp = None
+            for outcome, event_seconds, event_stamp in outcomes:
+                stamp = self._report(outcome, event_seconds, event_stamp) or stamp
+            if stamp is not None:
+                self.publish(stamp)
         except BaseException:
             # even when publishing failed (else the next update draws inline), but the
             # publishing error is the one to report
@@ -194,8 +247,9 @@ class MessageHandler:
             raise
         self.engine.start_prefetch()
 
-    def _report_and_publish(self, outcome: Outcome, event_seconds: Optional[float],
-                            event_stamp: Optional[Stamp]) -> None:
+    def _report(self, outcome: Outcome, event_seconds: Optional[float],
+                event_stamp: Optional[Stamp]) -> Optional[Stamp]:
+        """Report ``outcome``; return the stamp of the cloud it changed (None: unchanged)."""
         if outcome.rejected:
             self.warn(outcome.rejected, outcome.detail)
         if outcome.reset == 'initialized_from_odometry':
@@ -206,11 +260,11 @@ class MessageHandler:
             self.updates += len(outcome.update_stamps)
             seconds = outcome.update_stamps[-1]
             # echo the message's own stamp exactly when it triggered the update
-            stamp = (event_stamp if seconds == event_seconds and event_stamp is not None
-                     else messages.seconds_to_stamp(seconds))
-            self.publish(stamp)
-        elif outcome.reset in REDRAWS and event_stamp is not None:
-            self.publish(event_stamp)
+            return (event_stamp if seconds == event_seconds and event_stamp is not None
+                    else messages.seconds_to_stamp(seconds))
+        if outcome.reset in REDRAWS and event_stamp is not None:
+            return event_stamp
+        return None
 
 
 #: Engine resets after which the cloud differs from the last one published.

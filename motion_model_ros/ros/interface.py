@@ -37,10 +37,12 @@ class Endpoint:
 
 
 # Inputs, best effort. Odometry may come at 100 Hz and one update of a large cloud takes
-# milliseconds, so keep a few hundred milliseconds of it; commands and initial poses are rare.
+# milliseconds, so keep a few hundred milliseconds of it; commands may come in 1 kHz bursts
+# (each one is motion: none may be overwritten while an update runs), so keep 100 ms of those.
+# The node takes what queued up at once, as one update (node._subscribe, coalesce).
 ODOM = Endpoint('odom', 'nav_msgs/msg/Odometry', 20, reliable=False)
-CMD_VEL = Endpoint('cmd_vel', 'geometry_msgs/msg/Twist', 10, reliable=False)
-CMD_VEL_STAMPED = Endpoint('cmd_vel', 'geometry_msgs/msg/TwistStamped', 10, reliable=False)
+CMD_VEL = Endpoint('cmd_vel', 'geometry_msgs/msg/Twist', 100, reliable=False)
+CMD_VEL_STAMPED = Endpoint('cmd_vel', 'geometry_msgs/msg/TwistStamped', 100, reliable=False)
 INITIALPOSE = Endpoint('initialpose', 'geometry_msgs/msg/PoseWithCovarianceStamped', 5,
                        reliable=False)
 # Sets from a measurement step (best effort also matches reliable publishers); a few suffice,

@@ -265,15 +265,19 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         self._values = {}
 
     def _open_inputs(self) -> None:
-        self._inputs = [self._subscribe(Odometry, ODOM.name, self._on_odometry,
-                                        qos_profile(ODOM))]
+        # odometry and commands: what queued up while an update ran is taken at once and
+        # coalesced into one update and one cloud (MessageHandler.odometries, .twists)
+        self._inputs = [self._subscribe(Odometry, ODOM.name,
+                                        lambda msgs: self._handler.odometries(msgs),
+                                        qos_profile(ODOM), coalesce=True)]
         if self._values['cmd_vel_stamped']:
             self._inputs.append(self._subscribe(TwistStamped, CMD_VEL_STAMPED.name,
-                                                self._on_twist_stamped,
-                                                qos_profile(CMD_VEL_STAMPED)))
+                                                lambda msgs: self._handler.twists_stamped(msgs),
+                                                qos_profile(CMD_VEL_STAMPED), coalesce=True))
         else:
-            self._inputs.append(self._subscribe(Twist, CMD_VEL.name, self._on_twist,
-                                                qos_profile(CMD_VEL)))
+            self._inputs.append(self._subscribe(Twist, CMD_VEL.name,
+                                                lambda msgs: self._handler.twists(msgs),
+                                                qos_profile(CMD_VEL), coalesce=True))
         self._inputs.append(self._subscribe(PoseWithCovarianceStamped, INITIALPOSE.name,
                                             self._on_initial_pose, qos_profile(INITIALPOSE)))
         self._inputs.append(self._subscribe(PoseArray, PARTICLES_IN.name, self._on_particles,
@@ -397,35 +401,53 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
     # --- inputs ----------------------------------------------------------------------------
 
     def _subscribe(self, msg_type: Any, topic: str, handler: Any, qos: QoSProfile,
-                   deserialize: bool = True) -> Any:
+                   deserialize: bool = True, coalesce: bool = False) -> Any:
         """
         Subscribe to serialised ``msg_type`` on ``topic``; ``handler`` gets it deserialised.
 
         ``deserialize=False``: ``handler`` gets the bytes (it reads and checks them itself).
+        ``coalesce``: ``handler`` gets a list, the message and every one queued behind it
+        (taken from the subscription at once, so a backlog is one call, not one per message).
         """
         self._received.setdefault(topic, 0)
+        subscription: List[Any] = []
+        received = self._received
 
         def on_bytes(data: bytes) -> None:
             receipt = time.perf_counter()
-            self._received[topic] += 1
-            try:
-                msg = deserialize_message(data, msg_type) if deserialize else data
-            except Exception as error:  # RMWError for truncated or garbage CDR
-                self._warnings.warn('malformed_message', f"on '{topic}', {len(data)} bytes: "
-                                    f'{str(error).split(", at ")[0]}')
+            batch = [data]
+            if coalesce:
+                handle = subscription[0].handle
+                with handle:  # as rclpy's executor takes
+                    while len(batch) < qos.depth:
+                        taken = handle.take_message(msg_type, True)
+                        if taken is None:
+                            break
+                        batch.append(taken[0])
+            received[topic] += len(batch)
+            msgs = []
+            for data in batch:
+                try:
+                    msgs.append(deserialize_message(data, msg_type) if deserialize else data)
+                except Exception as error:  # RMWError for truncated or garbage CDR
+                    self._warnings.warn('malformed_message', f"on '{topic}', {len(data)} "
+                                        f'bytes: {str(error).split(", at ")[0]}')
+            if not msgs:
                 return
             self._receipt = receipt
             try:
-                handler(msg)
+                handler(msgs if coalesce else msgs[0])
             finally:
                 self._receipt = None
 
         events = SubscriptionEventCallbacks(message_lost=self._on_message_lost)
         try:
-            return self.create_subscription(msg_type, topic, on_bytes, qos, raw=True,
-                                            event_callbacks=events)
+            subscription.append(self.create_subscription(
+                msg_type, topic, on_bytes, qos, raw=True, event_callbacks=events))
         except UnsupportedEventTypeError:  # an RMW without the message-lost event
-            return self.create_subscription(msg_type, topic, on_bytes, qos, raw=True)
+            subscription.append(self.create_subscription(msg_type, topic, on_bytes, qos,
+                                                         raw=True))
+        return subscription[0]
 
     def _on_message_lost(self, info: Any) -> None:
         self._stats['inputs_lost'] += int(info.total_count_change)
