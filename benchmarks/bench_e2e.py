@@ -326,11 +326,22 @@ def _stop(process: subprocess.Popen, timeout: float = 20.0) -> None:
             process.wait()
 
 
-def run_scenario(scenario: Scenario, duration: float, directory: str) -> Dict[str, float]:
-    """Run one scenario; return its measured figures (see the module docstring)."""
-    name = f'n{scenario.particles}_r{scenario.rate:g}_p{scenario.max_published_poses}' + (
-        '_fast' if scenario.fast_trig else '') + ('_dds' if scenario.dds_only else '') + (
-        '_keep' if scenario.subscriber_keeps_memory else '')
+def run_scenario(scenario: Scenario, duration: float, directory: str,
+                 node_command: Optional[List[str]] = None,
+                 parameters: Optional[Dict[str, object]] = None,
+                 driver_command: Optional[List[str]] = None,
+                 name: str = '') -> Dict[str, float]:
+    """
+    Run one scenario; return its measured figures (see the module docstring).
+
+    For other benchmarks (``bench_node_path``): ``node_command`` runs instead of the node (it
+    writes ``updates=K`` to its log at exit), ``parameters`` override the node's, and
+    ``driver_command`` replaces the odometry driver (``--ready``, ``--out`` are appended).
+    """
+    name = name or (
+        f'n{scenario.particles}_r{scenario.rate:g}_p{scenario.max_published_poses}'
+        + ('_fast' if scenario.fast_trig else '') + ('_dds' if scenario.dds_only else '')
+        + ('_keep' if scenario.subscriber_keeps_memory else ''))
     paths = {key: os.path.join(directory, f'{name}_{key}') for key in (
         'ready', 'stop', 'sent.json', 'received.json', 'node.log', 'driver.log',
         'subscriber.log')}
@@ -340,7 +351,7 @@ def run_scenario(scenario: Scenario, duration: float, directory: str) -> Dict[st
     parameters = {
         'num_particles': scenario.particles, 'update_min_d': 0.0, 'update_min_a': 0.0,
         'max_publish_rate': 0.0, 'max_published_poses': scenario.max_published_poses,
-        'random_seed': 1, 'fast_trig': scenario.fast_trig,
+        'random_seed': 1, 'fast_trig': scenario.fast_trig, **(parameters or {}),
     }
     node_arguments = [sys.executable, '-m', 'motion_model_ros.ros.node', '--ros-args']
     for key, value in parameters.items():
@@ -353,7 +364,7 @@ def run_scenario(scenario: Scenario, duration: float, directory: str) -> Dict[st
                        str(duration), '--settle', '3.0', '--ready', paths['ready'], '--out',
                        paths['sent.json']], paths['node.log'])
     else:
-        node = _spawn(node_arguments, paths['node.log'])
+        node = _spawn(node_command or node_arguments, paths['node.log'])
     monitor = ProcessMonitor(node.pid)
     monitor.start()
     subscriber = _spawn([sys.executable, script, '--role', 'subscriber', '--ready',
@@ -362,9 +373,9 @@ def run_scenario(scenario: Scenario, duration: float, directory: str) -> Dict[st
                         {'GLIBC_TUNABLES': RECEIVER_TUNABLES}
                         if scenario.subscriber_keeps_memory else None)
     driver = node if scenario.dds_only else _spawn(
-        [sys.executable, script, '--role', 'driver', '--rate', str(scenario.rate),
-         '--duration', str(duration), '--settle', '3.0', '--ready', paths['ready'],
-         '--out', paths['sent.json']], paths['driver.log'])
+        (driver_command or [sys.executable, script, '--role', 'driver', '--rate',
+                            str(scenario.rate), '--duration', str(duration), '--settle', '3.0'])
+        + ['--ready', paths['ready'], '--out', paths['sent.json']], paths['driver.log'])
     try:
         driver.wait(duration + 180.0)
     except subprocess.TimeoutExpired:
@@ -420,6 +431,12 @@ def analyse(scenario: Scenario, sent_data: dict, received: list, node_log: str,
     # every message is an update except the first, which anchors the cloud
     result['node_updates'] = float(int(match.group(1))) if match else math.nan
     result['updates_expected'] = float(sent_data['published'] - 1)
+    result['inputs_sent'] = float(sent_data['published'])
+    for key, value in re.findall(r'\b(\w+_coalesced|received_\w+)=(\d+)', node_log):
+        result[key] = float(value)  # the node's statistics line at exit
+    result['coalesced'] = (result.get('odometry_coalesced', 0.0)
+                           + result.get('commands_coalesced', 0.0))
+    result['inputs_received'] = sum(v for k, v in result.items() if k.startswith('received_'))
     result['cpu_per_s'] = monitor.cpu_between(sent[0][1], last_published)
     result['peak_bytes'] = float(peak)
     result['peak_bytes_per_particle'] = peak / scenario.particles

@@ -14,6 +14,9 @@ against its baseline in the same run:
 * ``e2e``: over DDS on localhost, node + odometry driver + raw cloud subscriber processes,
   with Fast DDS's default transports and with ``config/fastdds_single_host.xml`` (large
   shared-memory segments);
+* ``node_path`` (issue 18): the node's own path over DDS: small clouds (N = 500 to 5 000 at 50
+  and 100 Hz) against a pass-through rclpy floor node run alternately, and overload
+  (N = 10^5 at 50 Hz odometry, 10 runs; 1 kHz ``cmd_vel``), p90 / median latency per run;
 * ``offline``: ``motion_model_ros.bags.offline`` over the sample bag, on one core.
 
 Prints a table (figure, baseline, ratio, target, met or not, 1-minute load average when it
@@ -38,7 +41,7 @@ from typing import Dict, List
 import _common
 from _common import Figure, machine_info, markdown_table, print_table, REPO_ROOT  # noqa: I100
 
-SECTIONS = ('samplers', 'cdr', 'prefetch', 'e2e', 'offline')
+SECTIONS = ('samplers', 'cdr', 'prefetch', 'e2e', 'node_path', 'offline')
 DEFAULT_OUTPUT = os.path.join(REPO_ROOT, 'benchmarks', 'results.md')
 DEFAULT_PLOT = os.path.join(REPO_ROOT, 'docs', 'images', 'benchmark_scaling.png')
 LARGE_SHM_PROFILE = os.path.join(REPO_ROOT, 'config', 'fastdds_single_host.xml')
@@ -200,6 +203,9 @@ def main(argv=None) -> int:
             section_figures, _ = bench_prefetch.run(args.quick)
         elif section == 'e2e':
             section_figures = run_e2e(args.quick)
+        elif section == 'node_path':
+            import bench_node_path
+            section_figures, _ = bench_node_path.run(args.quick)
         else:
             import bench_offline
             section_figures, _ = bench_offline.run(args.quick)

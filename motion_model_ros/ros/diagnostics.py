@@ -144,6 +144,8 @@ class Snapshot:
     inputs_lost: int = 0  # reported lost by the middleware (a gap in a best-effort stream)
     inputs_rejected: int = 0  # messages ignored as invalid (the warnings' input kinds)
     clouds_coalesced: int = 0  # updates merged into a later cloud by max_publish_rate
+    # queued input messages taken together with another one (one update, one cloud)
+    inputs_coalesced: int = 0
     updates: int = 0
     clouds_published: int = 0
     estimates_published: int = 0
@@ -203,6 +205,7 @@ def status(snapshot: Snapshot) -> Tuple[int, str, List[Tuple[str, str]]]:
         ('input messages lost', str(snapshot.inputs_lost)),
         ('input messages rejected', str(snapshot.inputs_rejected)),
         ('updates coalesced', str(snapshot.clouds_coalesced)),
+        ('input messages coalesced', str(snapshot.inputs_coalesced)),
         ('updates', str(snapshot.updates)),
         ('clouds published', str(snapshot.clouds_published)),
         ('estimates published', str(snapshot.estimates_published)),

@@ -110,6 +110,7 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
                        'clouds_coalesced': 0, 'inputs_lost': 0}
         self._received: Dict[str, int] = {}  # input topic -> messages received
         self._released_updates = 0  # updates of engines released by cleanup
+        self._released_coalesced = 0  # and their coalesced input messages
         self._rates = diagnostics.Rates()
         self._update_rates = diagnostics.Rates()
         self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
@@ -260,29 +261,30 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
             self._engine.close()
         if self._handler is not None:
             self._released_updates += self._handler.updates
+            self._released_coalesced += sum(self._handler.coalesced.values())
         self._cloud_pub = self._pose_pub = self._reset_service = None
         self._engine = self._handler = None
         self._values = {}
 
     def _open_inputs(self) -> None:
         # odometry and commands: what queued up while an update ran is taken at once and
-        # coalesced into one update and one cloud (MessageHandler.odometries, .twists)
-        self._inputs = [self._subscribe(Odometry, ODOM.name,
-                                        lambda msgs: self._handler.odometries(msgs),
+        # coalesced into one update and one cloud (MessageHandler.odometries, .twists); the
+        # handler of this configuration (inputs close before a cleanup)
+        handler = self._handler
+        self._inputs = [self._subscribe(Odometry, ODOM.name, handler.odometries,
                                         qos_profile(ODOM), coalesce=True)]
         if self._values['cmd_vel_stamped']:
             self._inputs.append(self._subscribe(TwistStamped, CMD_VEL_STAMPED.name,
-                                                lambda msgs: self._handler.twists_stamped(msgs),
+                                                handler.twists_stamped,
                                                 qos_profile(CMD_VEL_STAMPED), coalesce=True))
         else:
-            self._inputs.append(self._subscribe(Twist, CMD_VEL.name,
-                                                lambda msgs: self._handler.twists(msgs),
+            self._inputs.append(self._subscribe(Twist, CMD_VEL.name, handler.twists,
                                                 qos_profile(CMD_VEL), coalesce=True))
         self._inputs.append(self._subscribe(PoseWithCovarianceStamped, INITIALPOSE.name,
                                             self._on_initial_pose, qos_profile(INITIALPOSE)))
         self._inputs.append(self._subscribe(PoseArray, PARTICLES_IN.name, self._on_particles,
                                             qos_profile(PARTICLES_IN), deserialize=False))
-        self._start_timer(self._engine.config.update_rate)
+        self._start_timer(self._engine.config)
 
     def _close_inputs(self) -> None:
         self._active = False
@@ -377,8 +379,9 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         self._engine.reconfigure(config)
         self._max_poses = values['max_published_poses']
         self._max_rate = values['max_publish_rate']
-        if config.update_rate != old.update_rate and self._timer is not None:
-            self._start_timer(config.update_rate)
+        if self._active and (config.update_rate != old.update_rate
+                             or config.motion.on_time_grid != old.motion.on_time_grid):
+            self._start_timer(config)
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{name}={value!r}' for name, value in changed.items()))
 
@@ -392,11 +395,14 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         sec, nanosec = divmod(nanoseconds, NS)
         return nanoseconds / 1e9, (sec, nanosec)
 
-    def _start_timer(self, rate: float) -> None:
+    def _start_timer(self, config: PredictorConfig) -> None:
+        """(Re)start the grid timer; only the time-grid models need one (one wake-up less)."""
         if self._timer is not None:
             self.destroy_timer(self._timer)
-        self._period = 1.0 / rate
-        self._timer = self.create_timer(self._period, self._on_timer)  # node clock: sim time
+            self._timer = None
+        self._period = 1.0 / config.update_rate
+        if config.motion.on_time_grid:  # node clock: sim time
+            self._timer = self.create_timer(self._period, self._on_timer)
 
     # --- inputs ----------------------------------------------------------------------------
 
@@ -571,6 +577,8 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
             inputs_rejected=sum(count for kind, count in counts.items()
                                 if kind in diagnostics.REJECTED_INPUT_KINDS),
             clouds_coalesced=self._stats['clouds_coalesced'], updates=updates,
+            inputs_coalesced=self._released_coalesced + (
+                sum(self._handler.coalesced.values()) if self._handler is not None else 0),
             clouds_published=(self._stats['clouds_published']
                               + self._stats['clouds_republished_for_new_subscriber']),
             estimates_published=self._stats['pose_estimates_published'],
@@ -608,11 +616,15 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
 
     def log_statistics(self) -> None:
         """Log what the node did: updates, clouds published or skipped, warnings by kind."""
-        sets = (self._handler.particle_sets, self._handler.motions_reapplied) \
-            if self._handler is not None else (0, 0)  # since the last configure
+        handler = self._handler  # its figures: since the last configure
+        sets = (handler.particle_sets, handler.motions_reapplied) if handler else (0, 0)
+        coalesced = {f'{kind}_coalesced': count for kind, count in
+                     (handler.coalesced if handler else {}).items()}
+        received = {f'received_{topic.strip("/").replace("/", "_")}': count
+                    for topic, count in self._received.items()}
         stats = ', '.join(f'{name}={value}' for name, value in
                           dict(updates=self.updates, **self._stats, particle_sets=sets[0],
-                               motions_reapplied=sets[1]).items())
+                               motions_reapplied=sets[1], **coalesced, **received).items())
         warnings = ', '.join(f'{kind}={count}'
                              for kind, count in sorted(self._warnings.counts.items()))
         # a child logger: at shutdown the node's rosout publisher is already gone

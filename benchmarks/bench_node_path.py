@@ -1,0 +1,293 @@
+#!/usr/bin/env python3
+"""
+The node's own path over DDS (issue 18): small clouds against a pass-through floor, overload.
+
+Processes and records as in :mod:`bench_e2e` (its driver, raw cloud subscriber and analysis).
+
+* **Small clouds**: N = 500, 2 000 and 5 000 at 50 and 100 Hz odometry, odometry model, every
+  message an update (``update_min_d = update_min_a = 0``, ``max_publish_rate = 0``),
+  ``particlecloud`` and ``pose_estimate`` published. The floor is a pass-through rclpy node
+  (``--role floor``): the node's QoS, a raw odometry subscription (as the node's: bytes, no
+  message objects), and per message a pre-encoded PoseArray of the same N and a pre-encoded
+  PoseWithCovarianceStamped, each stamped with the odometry's header stamp (one copy of the
+  bytes), published as bytes. So the floor is what rclpy and DDS cost for the same traffic;
+  the rest is the node's (deserialisation, handler, engine, estimate, encoding). Node and
+  floor runs alternate (``ROUNDS`` pairs, the median of each figure), so load affects both.
+  Figures: CPU per update (process CPU s/s over the run divided by the rate, ms) and median
+  odometry-to-cloud latency; target within 1.5x of the floor.
+* **Overload**: N = 10^5 at 50 Hz, ``OVERLOAD_RUNS`` runs: p90 / median latency per run
+  (target <= 2 in every run: the node coalesces queued odometry instead of building a
+  backlog), with the odometry messages coalesced.
+* **cmd_vel bursts**: velocity model (no noise prefetch change: the defaults), N = 10^5,
+  ``update_rate`` 10 Hz, a driver (``--role cmd_driver``) publishing ``geometry_msgs/Twist``
+  at 1 kHz; latency from each grid time to its cloud (the node clock is the system clock),
+  p90 / median per run, commands received by the node vs sent, clouds vs grid times. That
+  the integrated motion equals the commanded one is a test (``test/engine/test_coalescing``,
+  exact values with zero noise); here the figures are that nothing queues up.
+
+Usage: ``python benchmarks/bench_node_path.py [--quick] [--duration S]
+[--only small|overload|cmd_vel]``.
+"""
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import tempfile
+import time
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import _common  # noqa: F401  (environment and sys.path first)
+from _common import Figure, median, print_table  # noqa: I100
+import bench_e2e
+from bench_e2e import Scenario
+
+SMALL = 'node path, small clouds (vs pass-through floor)'
+OVERLOAD = 'node path, overload'
+SMALL_SIZES = (500, 2_000, 5_000)
+SMALL_RATES = (50.0, 100.0)
+RATIO_TARGET = 1.5
+SPREAD_TARGET = 2.0  # p90 / median latency
+OVERLOAD_N = 100_000
+OVERLOAD_RATE = 50.0
+OVERLOAD_RUNS = 10
+CMD_RATE = 1000.0
+GRID_RATE = 10.0
+HERE = os.path.abspath(__file__)
+
+
+# --- the floor and the command driver --------------------------------------------------------
+
+def floor_main(args: argparse.Namespace) -> int:
+    """Pass-through: each odometry message (raw) -> a pre-encoded cloud and estimate, stamped."""
+    import numpy as np
+    import rclpy
+    from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+
+    from motion_model_ros.ros.cdr import (encode_pose_array,
+                                          encode_pose_with_covariance_stamped)
+    from motion_model_ros.ros.interface import CLOUD, ODOM, POSE_ESTIMATE, qos_profile
+    rclpy.init()
+    node = rclpy.create_node(f'bench_floor_{os.getpid()}')
+    poses = np.random.default_rng(0).standard_normal((args.particles, 3))
+    cloud = encode_pose_array(poses, 'odom', 0, 0)
+    estimate = encode_pose_with_covariance_stamped(np.zeros(3), np.eye(6), 'odom', 0, 0)
+    cloud_pub = node.create_publisher(PoseArray, CLOUD.name, qos_profile(CLOUD))
+    pose_pub = node.create_publisher(PoseWithCovarianceStamped, POSE_ESTIMATE.name,
+                                     qos_profile(POSE_ESTIMATE))
+    count = [0]
+
+    def on_odometry(data: bytes) -> None:
+        stamp = data[4:12]  # header stamp after the encapsulation, as in every header
+        cloud_pub.publish(cloud[:4] + stamp + cloud[12:])
+        pose_pub.publish(estimate[:4] + stamp + estimate[12:])
+        count[0] += 1
+
+    node.create_subscription(Odometry, ODOM.name, on_odometry, qos_profile(ODOM), raw=True)
+    stop = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
+    executor = SingleThreadedExecutor()  # as rclpy.spin(node), the node's executor
+    executor.add_node(node)
+    while not stop:
+        executor.spin_once(timeout_sec=0.1)
+    print(f'updates={count[0]}', flush=True)
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+def cmd_driver_main(args: argparse.Namespace) -> int:
+    """Publish Twist at ``args.rate``; write the grid times of the run as the 'sent' records."""
+    import rclpy
+    from geometry_msgs.msg import Twist
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from motion_model_ros.ros.messages import NS, seconds_to_stamp
+    rclpy.init()
+    node = rclpy.create_node(f'bench_cmd_driver_{os.getpid()}')
+    publisher = node.create_publisher(Twist, 'cmd_vel', QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
+    status, sent, published = 'ok', [], 0
+    try:
+        if not bench_e2e._wait_for(lambda: publisher.get_subscription_count() >= 1, 60.0):
+            status = 'the node never subscribed to cmd_vel'
+        elif not bench_e2e._wait_for(lambda: os.path.exists(args.ready), 60.0):
+            status = 'the subscriber never matched the cloud publisher'
+        message = Twist()
+        message.linear.x, message.angular.z = 0.5, 0.2
+        offset = time.time_ns() - time.monotonic_ns()  # node clock (system) -> monotonic
+        warm_up = 1.0
+        start = time.monotonic() + 0.2
+        total = int(round((warm_up + args.duration) * args.rate))
+        for k in range(total if status == 'ok' else 0):
+            bench_e2e._sleep_until(start + k / args.rate)
+            publisher.publish(message)
+            published += 1
+        end = time.time_ns()
+        # the grid times of the measured part: each should give a cloud stamped with it
+        first = math.ceil((start + warm_up + offset / 1e9) * GRID_RATE)
+        last = math.floor(end / 1e9 * GRID_RATE) - 1  # processed by a later command
+        for tick in range(first, last + 1):
+            sec, nanosec = seconds_to_stamp(tick / GRID_RATE)
+            stamp_ns = sec * NS + nanosec
+            sent.append((stamp_ns, stamp_ns - offset))
+        time.sleep(args.settle)
+    finally:
+        with open(args.out, 'w') as out:
+            json.dump({'status': status, 'sent': sent, 'published': published}, out)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0 if status == 'ok' else 1
+
+
+# --- scenarios ------------------------------------------------------------------------------
+
+def _floor_command(particles: int) -> List[str]:
+    return [sys.executable, HERE, '--role', 'floor', '--particles', str(particles)]
+
+
+def run_small(duration: float, rounds: int, directory: str,
+              sizes: Sequence[int] = SMALL_SIZES, rates: Sequence[float] = SMALL_RATES
+              ) -> Tuple[List[Figure], Dict[str, dict]]:
+    """Node vs floor, alternating, for every N and rate; return the figures and raw runs."""
+    figures: List[Figure] = []
+    raw: Dict[str, dict] = {}
+    for rate in rates:
+        for particles in sizes:
+            scenario = Scenario(particles, rate)
+            runs: Dict[str, List[Dict[str, float]]] = {'node': [], 'floor': []}
+            for round_index in range(rounds):
+                for kind in ('node', 'floor'):
+                    runs[kind].append(bench_e2e.run_scenario(
+                        scenario, duration, directory,
+                        node_command=_floor_command(particles) if kind == 'floor' else None,
+                        name=f'small_{kind}_{particles}_{rate:g}_{round_index}'))
+            raw[scenario.label] = runs
+            figures.extend(_small_figures(scenario, runs))
+    return figures, raw
+
+
+def _figure_of(runs: List[Dict[str, float]], key: str) -> float:
+    values = [r[key] for r in runs if r.get('status_ok') == 1.0 and key in r]
+    return median(values) if values else math.nan
+
+
+def _small_figures(scenario: Scenario, runs: Dict[str, List[Dict[str, float]]]
+                   ) -> List[Figure]:
+    label = scenario.label
+    node_cpu = _figure_of(runs['node'], 'cpu_per_s') / scenario.rate * 1e3
+    floor_cpu = _figure_of(runs['floor'], 'cpu_per_s') / scenario.rate * 1e3
+    node_latency = _figure_of(runs['node'], 'latency_median_ms')
+    floor_latency = _figure_of(runs['floor'], 'latency_median_ms')
+    updates = _figure_of(runs['node'], 'node_updates')
+    expected = _figure_of(runs['node'], 'updates_expected')
+    received = _figure_of(runs['node'], 'received')
+    sent = _figure_of(runs['node'], 'sent')
+    note = (f'median of {len(runs["node"])} node / floor runs alternating; node updates '
+            f'{updates:.0f} of {expected:.0f}, clouds received {received:.0f} of {sent:.0f}')
+    figures = []
+    for what, value, floor, unit in (('CPU per update', node_cpu, floor_cpu, 'ms'),
+                                     ('odom -> cloud latency, median', node_latency,
+                                      floor_latency, 'ms')):
+        ratio = value / floor if floor > 0 else math.nan
+        figures.append(Figure(SMALL, f'{label}: node {what}', value, unit,
+                              baseline='pass-through floor', baseline_value=floor,
+                              ratio_label='x floor', ratio=ratio,
+                              target=f'<= {RATIO_TARGET:g}x floor',
+                              met=bool(ratio <= RATIO_TARGET), note=note))
+    return figures
+
+
+def run_overload(duration: float, runs: int, directory: str) -> Tuple[List[Figure], list]:
+    """N = 10^5 at 50 Hz, ``runs`` times: p90 / median latency of each run."""
+    scenario = Scenario(OVERLOAD_N, OVERLOAD_RATE)
+    results = [bench_e2e.run_scenario(scenario, duration, directory, name=f'overload_{k}')
+               for k in range(runs)]
+    return [_spread_figure(f'{scenario.label}, odometry model', results,
+                           'odometry messages coalesced')], results
+
+
+def run_cmd_vel(duration: float, runs: int, directory: str) -> Tuple[List[Figure], list]:
+    """Velocity model, N = 10^5, Twist at 1 kHz: grid time -> cloud latency, per run."""
+    scenario = Scenario(OVERLOAD_N, GRID_RATE)
+    parameters = {'model': 'velocity', 'update_rate': GRID_RATE,
+                  'initial_pose_from_odom': False}
+    driver = [sys.executable, HERE, '--role', 'cmd_driver', '--rate', str(CMD_RATE),
+              '--duration', str(duration), '--settle', '3.0']
+    results = [bench_e2e.run_scenario(scenario, duration, directory, parameters=parameters,
+                                      driver_command=driver, name=f'cmd_vel_{k}')
+               for k in range(runs)]
+    label = (f'velocity model, N={OVERLOAD_N:.0e}, cmd_vel at {CMD_RATE:g} Hz, grid '
+             f'{GRID_RATE:g} Hz').replace('e+0', 'e')
+    return [_spread_figure(label, results, 'commands coalesced')], results
+
+
+def _spread_figure(label: str, results: List[Dict[str, float]], coalesced: str) -> Figure:
+    ok = [r for r in results if r.get('status_ok') == 1.0 and 'latency_median_ms' in r]
+    spreads = [r['latency_p90_ms'] / r['latency_median_ms'] for r in ok]
+    per_run = ', '.join(f'{s:.2f}' for s in spreads)
+    medians = ', '.join(f'{r["latency_median_ms"]:.1f}' for r in ok)
+    extra = ', '.join(f'{r.get("coalesced", math.nan):.0f}' for r in ok)
+    received = sum(r['received'] for r in ok)
+    sent = sum(r['sent'] for r in ok)
+    note = (f'p90/median per run: {per_run}; medians (ms): {medians}; {coalesced} per run: '
+            f'{extra}; clouds received {received:.0f} of {sent:.0f}')
+    if ok and 'inputs_received' in ok[0]:
+        note += '; commands received / sent: ' + ', '.join(
+            f'{r["inputs_received"]:.0f}/{r["inputs_sent"]:.0f}' for r in ok)
+    worst = max(spreads) if spreads else math.nan
+    return Figure(OVERLOAD, f'{label}: latency p90 / median, worst of {len(results)} runs',
+                  worst, 'x', target=f'<= {SPREAD_TARGET:g} in every run',
+                  met=bool(len(ok) == len(results) and worst <= SPREAD_TARGET), note=note)
+
+
+def run(quick: bool = False, duration: Optional[float] = None,
+        only: Sequence[str] = ('small', 'overload', 'cmd_vel')
+        ) -> Tuple[List[Figure], Dict[str, object]]:
+    """Run the chosen parts; return the table's figures and the raw results."""
+    duration = duration or (3.0 if quick else 8.0)
+    figures: List[Figure] = []
+    raw: Dict[str, object] = {}
+    with tempfile.TemporaryDirectory(prefix='motion_model_node_path_') as directory:
+        if 'small' in only:
+            part, raw['small'] = run_small(duration, 1 if quick else 2, directory)
+            figures += part
+        if 'overload' in only:
+            part, raw['overload'] = run_overload(duration, 3 if quick else OVERLOAD_RUNS,
+                                                 directory)
+            figures += part
+        if 'cmd_vel' in only:
+            part, raw['cmd_vel'] = run_cmd_vel(duration, 2 if quick else 5, directory)
+            figures += part
+    return figures, raw
+
+
+def main(argv=None) -> int:
+    """Run the benchmark (or one of its helper processes)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--quick', action='store_true')
+    parser.add_argument('--duration', type=float, default=None)
+    parser.add_argument('--only', action='append', choices=('small', 'overload', 'cmd_vel'))
+    parser.add_argument('--role', choices=('floor', 'cmd_driver'), help=argparse.SUPPRESS)
+    parser.add_argument('--particles', type=int, help=argparse.SUPPRESS)
+    parser.add_argument('--rate', type=float, help=argparse.SUPPRESS)
+    parser.add_argument('--settle', type=float, default=3.0, help=argparse.SUPPRESS)
+    parser.add_argument('--ready', help=argparse.SUPPRESS)
+    parser.add_argument('--out', help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.role == 'floor':
+        return floor_main(args)
+    if args.role == 'cmd_driver':
+        return cmd_driver_main(args)
+    figures, _ = run(args.quick, args.duration, args.only or ('small', 'overload', 'cmd_vel'))
+    print_table(figures)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
