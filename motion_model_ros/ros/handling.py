@@ -74,17 +74,21 @@ class MessageHandler:
 
     def odometry(self, msg: Any) -> None:
         """Handle a ``nav_msgs/Odometry``."""
-        self.odometries((msg,))
+        self._odometries((msg,))
 
     def odometries(self, msgs: Sequence[Any]) -> None:
         """
-        Handle ``nav_msgs/Odometry`` messages queued together as one (coalesced) update.
+        Handle ``nav_msgs/Odometry`` messages that queued up together (oldest first).
 
-        Each message is checked and taken as :meth:`odometry` would, but only the newest one
-        triggers the update (the engine's ``update=False``), so a backlog costs one sampler
-        call and one cloud, with all of its motion (odometry is cumulative). Counted in
-        :attr:`coalesced`.
+        Fewer than :data:`COALESCE_AT` are handled one by one, as :meth:`odometry`, so a
+        node that keeps up makes the offline mode's clouds. A backlog of more becomes one
+        update: each message is checked and taken, but only the newest one triggers the
+        update (the engine's ``update=False``), so it costs one sampler call and one cloud,
+        with all of the motion (odometry is cumulative). Counted in :attr:`coalesced`.
         """
+        self._coalesce(self._odometries, msgs)
+
+    def _odometries(self, msgs: Sequence[Any]) -> None:
         outcomes = []
         seconds: Optional[float] = None
         stamp: Optional[Stamp] = None
@@ -104,10 +108,21 @@ class MessageHandler:
 
     def twist(self, msg: Any) -> None:
         """Handle a ``geometry_msgs/Twist``: it has no stamp and holds from its receipt on."""
-        self.twists((msg,))
+        self._twists((msg,))
 
     def twists(self, msgs: Sequence[Any]) -> None:
         """Handle queued ``geometry_msgs/Twist`` messages, each from its receipt on (now)."""
+        self._coalesce(self._twists, msgs)
+
+    def _coalesce(self, handle: Callable[[Sequence[Any]], None], msgs: Sequence[Any]) -> None:
+        """Pass ``msgs`` to ``handle`` at once if they are a backlog, else one by one."""
+        if len(msgs) < COALESCE_AT:
+            for msg in msgs:
+                handle((msg,))
+        else:
+            handle(msgs)
+
+    def _twists(self, msgs: Sequence[Any]) -> None:
         outcomes = []
         for msg in msgs:
             seconds, stamp = self.now()
@@ -118,16 +133,19 @@ class MessageHandler:
 
     def twist_stamped(self, msg: Any) -> None:
         """Handle a ``geometry_msgs/TwistStamped``."""
-        self.twists_stamped((msg,))
+        self._twists_stamped((msg,))
 
     def twists_stamped(self, msgs: Sequence[Any]) -> None:
         """
-        Handle queued ``geometry_msgs/TwistStamped`` messages: one cloud for all of them.
+        Handle queued ``geometry_msgs/TwistStamped`` messages: a backlog is one cloud.
 
         Every command is recorded and the grid times they pass are processed as they come
-        (commands are piecewise-constant controls: none is dropped), but only the last cloud
-        is requested.
+        (commands are piecewise-constant controls: none is dropped); of a backlog of at least
+        :data:`COALESCE_AT` only the last cloud is requested (fewer: one by one).
         """
+        self._coalesce(self._twists_stamped, msgs)
+
+    def _twists_stamped(self, msgs: Sequence[Any]) -> None:
         outcomes = []
         for msg in msgs:
             _, v, omega = messages.twist_stamped_command(msg)
@@ -266,6 +284,12 @@ class MessageHandler:
             return event_stamp
         return None
 
+
+#: Input messages queued together from which they are one update (odometry) or one cloud
+#: (commands): a node that is a message or two behind works through them one by one (the
+#: offline mode's clouds, byte for byte); a longer queue is a backlog, coalesced so that the
+#: latency stays bounded (README, "Overload: coalescing").
+COALESCE_AT = 3
 
 #: Engine resets after which the cloud differs from the last one published.
 REDRAWS = ('initialized_from_odometry', 'time_went_backwards')
