@@ -286,10 +286,11 @@ class MessageHandler:
 
 
 #: Input messages queued together from which they are one update (odometry) or one cloud
-#: (commands): a node that is a message or two behind works through them one by one (the
-#: offline mode's clouds, byte for byte); a longer queue is a backlog, coalesced so that the
-#: latency stays bounded (README, "Overload: coalescing").
-COALESCE_AT = 3
+#: (commands): a node a few messages behind (a loaded machine, a hiccup) works through them
+#: one by one (the offline mode's clouds, byte for byte); a longer queue (100 ms of 50 Hz
+#: odometry) is a backlog, coalesced so that the latency stays bounded (README, "Overload:
+#: coalescing").
+COALESCE_AT = 5
 
 #: Engine resets after which the cloud differs from the last one published.
 REDRAWS = ('initialized_from_odometry', 'time_went_backwards')
