@@ -45,7 +45,7 @@ def _one_by_one(config, poses):
 
 
 def _coalesced(config, poses):
-    """The first message alone (it anchors the cloud), then the rest as one backlog."""
+    """Feed the first message alone (it anchors the cloud), then the rest as one backlog."""
     engine = MotionPredictor(config)
     engine.handle_odometry(*poses[0])
     outcomes = [engine.handle_odometry(*pose, update=False) for pose in poses[1:-1]]
