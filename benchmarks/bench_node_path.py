@@ -238,7 +238,7 @@ def _spread_figure(label: str, results: List[Dict[str, float]], coalesced: str) 
     note = (f'p90/median per run: {per_run}; medians (ms): {medians}; {coalesced} per run: '
             f'{extra}; clouds received {received:.0f} of {sent:.0f}')
     if ok and 'inputs_received' in ok[0]:
-        note += '; commands received / sent: ' + ', '.join(
+        note += '; input messages received / sent: ' + ', '.join(
             f'{r["inputs_received"]:.0f}/{r["inputs_sent"]:.0f}' for r in ok)
     worst = max(spreads) if spreads else math.nan
     return Figure(OVERLOAD, f'{label}: latency p90 / median, worst of {len(results)} runs',
