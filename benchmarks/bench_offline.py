@@ -217,8 +217,10 @@ def arithmetic_rate(threads: int, repeats: int = 15) -> float:
 
 def estimate_seconds(n: int, repeats: int) -> Dict[int, float]:
     """
-    Return the best time (s) of one estimate (mean and covariance) of ``n`` particles on 1
-    and on 2 threads (:class:`~motion_model_ros.engine.blocks.BlockSampler`), alternating.
+    Return the best time (s) of one estimate of ``n`` particles on 1 and on 2 threads.
+
+    The estimate is the mean and the covariance; the threads are a
+    :class:`~motion_model_ros.engine.blocks.BlockSampler`'s; the two alternate.
     """
     import numpy as np
     from motion_model_ros.core.particles import each_block, ParticleSet

@@ -78,8 +78,10 @@ def block_sums(values: npt.NDArray[Any]) -> npt.NDArray[Any]:
     return sums
 
 
-def _run_sums(index: int, size: int) -> Tuple[Callable[[npt.NDArray[Any]], Any],
-                                               Union[int, slice]]:
+RunSums = Tuple[Callable[[npt.NDArray[Any]], Any], Union[int, slice]]
+
+
+def _run_sums(index: int, size: int) -> RunSums:
     """
     Return how to sum a run of ``size`` particles from block ``index``, and where to.
 

@@ -306,6 +306,8 @@ def test_cli_on_an_mrclam_robot_removes_the_reference_errors_and_writes_omega_sc
 
 def test_rotation_center_fit_on_a_keyframe_log_does_not_absorb_the_lever_arm(tmp_path, capsys):
     """
+    The laser's lever arm is not taken for a rotation centre.
+
     The laser's 0.1 m lever arm is reference-side: removed from the reference (the mean) first,
     so the robot-side rotation centre, fitted afterwards on the noise, is consistent with the
     truth 0 (a profile log-likelihood drop of at most 8, 4 sigma). A kept offset is written

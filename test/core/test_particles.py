@@ -296,7 +296,7 @@ def test_non_finite_cloud_gives_non_finite_estimate_quietly():
 
 
 def _runs_of(blocks_per_run):
-    """A BlockMap that visits runs of ``blocks_per_run`` consecutive blocks, last run first."""
+    """Return a BlockMap visiting runs of ``blocks_per_run`` consecutive blocks, last first."""
     def visit(body, count):
         block_count = -(-count // BLOCK)
         for index in reversed(range(0, block_count, blocks_per_run)):
