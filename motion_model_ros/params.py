@@ -222,6 +222,12 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
     ParameterSpec('max_publish_rate', 0.0,
                   'Upper bound on the publishing rate (Hz, 0 = every update); an update inside '
                   'the window is published when the window ends, never dropped.', 0.0, 1000.0),
+    ParameterSpec('coalesce_backlog', 2,
+                  'Messages queued together on odom or cmd_vel (the node fell behind) at which '
+                  'they are handled as one update and one cloud, with all of their motion; '
+                  '2 = any backlog, so the latency stays bounded; 0 = never, one update per '
+                  'message (the offline mode, which handles every message, byte for byte). '
+                  'Ignored offline.', 0, 1000),
     ParameterSpec('fast_trig', _DEFAULT.fast_trig,
                   "Evaluate the cloud encoder's and the samplers' trigonometry in float32 "
                   '(SIMD): about 5 % faster cloud encoding, samplers unchanged (measured); '

@@ -45,6 +45,9 @@ class MessageHandler:
     :param defer_prefetch: set the engine's ``defer_prefetch``: the next update's noise is
         drawn only after :meth:`handle` has requested the cloud
         (:mod:`motion_model_ros.core.prefetch` says why).
+    :param coalesce_backlog: the ``coalesce_backlog`` parameter: queued messages at which
+        :meth:`odometries`, :meth:`twists` and :meth:`twists_stamped` handle them as one update
+        (0 = never, one by one: the offline mode's clouds).
 
     Messages are read by attribute (rclpy and rosbags messages alike).
     """
@@ -53,8 +56,9 @@ class MessageHandler:
                  now: Callable[[], Tuple[float, Stamp]], publish: Callable[[Stamp], None],
                  warn: Callable[[str, str], None] = lambda kind, detail: None,
                  info: Callable[[str], None] = lambda text: None,
-                 defer_prefetch: bool = True) -> None:
+                 defer_prefetch: bool = True, coalesce_backlog: int = 0) -> None:
         self.engine = engine
+        self.coalesce_backlog = coalesce_backlog
         engine.defer_prefetch = defer_prefetch
         self.frame_id = frame_id
         self.now = now
@@ -80,9 +84,9 @@ class MessageHandler:
         """
         Handle ``nav_msgs/Odometry`` messages that queued up together (oldest first).
 
-        Fewer than :data:`COALESCE_AT` are handled one by one, as :meth:`odometry`, so a
-        node that keeps up makes the offline mode's clouds. A backlog of more becomes one
-        update: each message is checked and taken, but only the newest one triggers the
+        Fewer than :attr:`coalesce_backlog` (or any number if it is 0) are handled one by one,
+        as :meth:`odometry`, so a node that keeps up makes the offline mode's clouds. A backlog
+        of at least that many becomes one update: each message is checked and taken, but only the newest one triggers the
         update (the engine's ``update=False``), so it costs one sampler call and one cloud,
         with all of the motion (odometry is cumulative). Counted in :attr:`coalesced`.
         """
@@ -116,7 +120,7 @@ class MessageHandler:
 
     def _coalesce(self, handle: Callable[[Sequence[Any]], None], msgs: Sequence[Any]) -> None:
         """Pass ``msgs`` to ``handle`` at once if they are a backlog, else one by one."""
-        if len(msgs) < COALESCE_AT:
+        if not self.coalesce_backlog or len(msgs) < self.coalesce_backlog:
             for msg in msgs:
                 handle((msg,))
         else:
@@ -141,7 +145,7 @@ class MessageHandler:
 
         Every command is recorded and the grid times they pass are processed as they come
         (commands are piecewise-constant controls: none is dropped); of a backlog of at least
-        :data:`COALESCE_AT` only the last cloud is requested (fewer: one by one).
+        :attr:`coalesce_backlog` only the last cloud is requested (fewer, or 0: one by one).
         """
         self._coalesce(self._twists_stamped, msgs)
 
@@ -284,13 +288,6 @@ class MessageHandler:
             return event_stamp
         return None
 
-
-#: Input messages queued together from which they are one update (odometry) or one cloud
-#: (commands): a node a few messages behind (a loaded machine, a hiccup) works through them
-#: one by one (the offline mode's clouds, byte for byte); a longer queue (100 ms of 50 Hz
-#: odometry) is a backlog, coalesced so that the latency stays bounded (README, "Overload:
-#: coalescing").
-COALESCE_AT = 5
 
 #: Engine resets after which the cloud differs from the last one published.
 REDRAWS = ('initialized_from_odometry', 'time_went_backwards')

@@ -243,7 +243,8 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         self._handler = MessageHandler(
             self._engine, self._frame_id, lambda: self._now(),  # noqa: PLW0108
             lambda stamp: self._request_publish(stamp),  # noqa: PLW0108
-            warn=self._warnings.warn, info=lambda text: self.get_logger().info(text))
+            warn=self._warnings.warn, info=lambda text: self.get_logger().info(text),
+            coalesce_backlog=values['coalesce_backlog'])
         self._cloud_pub = self.create_lifecycle_publisher(
             PoseArray, CLOUD.name, qos_profile(CLOUD),
             event_callbacks=PublisherEventCallbacks(matched=self._on_cloud_matched))
@@ -379,6 +380,8 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         self._engine.reconfigure(config)
         self._max_poses = values['max_published_poses']
         self._max_rate = values['max_publish_rate']
+        if self._handler is not None:
+            self._handler.coalesce_backlog = values['coalesce_backlog']
         if self._active and (config.update_rate != old.update_rate
                              or config.motion.on_time_grid != old.motion.on_time_grid):
             self._start_timer(config)
@@ -413,7 +416,8 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
 
         ``deserialize=False``: ``handler`` gets the bytes (it reads and checks them itself).
         ``coalesce``: ``handler`` gets a list, the message and every one queued behind it
-        (taken from the subscription at once, so a backlog is one call, not one per message).
+        (taken from the subscription at once, so a backlog is one call, not one per message;
+        with ``coalesce_backlog`` 0 only the message, as rclpy delivers it).
         """
         self._received.setdefault(topic, 0)
         subscription: List[Any] = []
@@ -422,7 +426,7 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         def on_bytes(data: bytes) -> None:
             receipt = time.perf_counter()
             batch = [data]
-            if coalesce:
+            if coalesce and self._handler is not None and self._handler.coalesce_backlog:
                 handle = subscription[0].handle
                 with handle:  # as rclpy's executor takes
                     while len(batch) < qos.depth:

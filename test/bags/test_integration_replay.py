@@ -49,23 +49,24 @@ def replay(bag, out, *, rate=RATE, settle=0.6, storage='sqlite3', topics=('/odom
 
 
 def online(bag, out, parameters, **kwargs):
-    """Run the node with ``parameters`` (and sim time) while ``bag`` is replayed."""
+    """
+    Run the node with ``parameters`` (and sim time) while ``bag`` is replayed.
+
+    With ``coalesce_backlog`` 0: a node that falls behind on a loaded machine still makes one
+    update per message, as offline, so the clouds stay byte-comparable (coalescing, the
+    default, is ``test/ros/test_node_coalescing.py``'s).
+    """
     started = time.monotonic()
-    with NodeProcess(parameters, use_sim_time=True) as node:
+    with NodeProcess({**parameters, 'coalesce_backlog': 0}, use_sim_time=True) as node:
         try:
             replay(bag, out, **kwargs)
         except ReplayError as error:
             pytest.fail(f'{error}\n{node.output}')
         assert node.alive(), node.output
-    # the statistics line at exit: queued odometry the node coalesced (a backlog of
-    # handling.COALESCE_AT or more on a loaded machine): one update where offline has several
+    # the statistics line at exit: nothing taken together
     counts = re.findall(r'\b(?:odometry|commands)_coalesced=(\d+)', node.output)
-    LAST_RUN['coalesced'] = sum(int(count) for count in counts)
+    assert counts and all(count == '0' for count in counts), node.output
     return bag_messages(out), time.monotonic() - started
-
-
-#: What the last :func:`online` run's node reported.
-LAST_RUN = {'coalesced': 0}
 
 
 def clouds_of(messages):
@@ -96,18 +97,6 @@ def last_odometry_ns(bag):
 
 
 def assert_same_as_offline(recorded, offline_messages, what, tail_from=None):
-    """:func:`_assert_same_as_offline`; skipped if it fails after the node coalesced."""
-    try:
-        return _assert_same_as_offline(recorded, offline_messages, what, tail_from)
-    except AssertionError:
-        if not LAST_RUN['coalesced']:
-            raise
-        pytest.skip(f"{what}: the node fell behind and coalesced {LAST_RUN['coalesced']} "
-                    'queued messages, one update where offline has several: not '
-                    'byte-comparable with offline (the motion is the same, the draws not)')
-
-
-def _assert_same_as_offline(recorded, offline_messages, what, tail_from=None):
     """
     Assert that the node's clouds and estimates equal offline's byte for byte, in order.
 
@@ -118,9 +107,7 @@ def _assert_same_as_offline(recorded, offline_messages, what, tail_from=None):
     may not): the node echoes a message's exact stamp when that message processed the grid
     time, and else rounds the float grid time, so a grid time that coincides with a message
     stamp is stamped either way, depending on whether the message or the timer came first.
-    Returns ``(stamps rounded differently, clouds skipped in the tail)``. A coalesced
-    backlog (:func:`assert_same_as_offline`) gives the same bytes unless a message inside it
-    passed the update gates on its own.
+    Returns ``(stamps rounded differently, clouds skipped in the tail)``.
     """
     if tail_from is None:
         for topic in ('/particlecloud', '/pose_estimate'):

@@ -4,7 +4,9 @@ Coalescing at topic level: odometry queued while the node was busy is one update
 The node runs in-process on a private context and is not spun while a burst of odometry
 messages goes out, so they queue in its subscription (the robot's messages while an update of
 a large cloud runs); the first callback then takes them all. Zero noise and zero initial spread:
-every particle must be the burst's last pose, exactly, after fewer updates than messages.
+every particle must be the burst's last pose, exactly, after fewer updates than messages
+(the default ``coalesce_backlog``), or after one update per message with ``coalesce_backlog``
+0 (never coalesce: the offline mode's updates).
 """
 
 import math
@@ -27,8 +29,9 @@ def _spin_until(executor, condition, timeout=10.0):
     return condition()
 
 
-@pytest.mark.parametrize('model', ['odometry', 'omni'])
-def test_a_queued_odometry_burst_is_one_update_with_all_its_motion(model):
+@pytest.mark.parametrize('model, coalesce_backlog', [('odometry', None), ('omni', None),
+                                                     ('odometry', 0), ('odometry', BURST + 1)])
+def test_a_queued_odometry_burst_is_one_update_with_all_its_motion(model, coalesce_backlog):
     import rclpy
     from nav_msgs.msg import Odometry
     from rclpy.context import Context
@@ -42,6 +45,8 @@ def test_a_queued_odometry_burst_is_one_update_with_all_its_motion(model):
               'update_min_a': 0.0, 'initial_cov.xx': 0.0, 'initial_cov.yy': 0.0,
               'initial_cov.aa': 0.0, 'max_publish_rate': 0.0,
               **{f'{model}.alpha{i}': 0.0 for i in range(1, 6 if model == 'omni' else 5)}}
+    if coalesce_backlog is not None:
+        values['coalesce_backlog'] = coalesce_backlog
     context = Context()
     rclpy.init(context=context)
     try:
@@ -76,8 +81,11 @@ def test_a_queued_odometry_burst_is_one_update_with_all_its_motion(model):
         time.sleep(0.5)  # delivered into the subscription's queue (no spin meanwhile)
         handler = node._handler
         assert _spin_until(executor, lambda: node._received['odom'] == BURST + 1)
-        assert 1 <= handler.updates < BURST  # coalesced: fewer updates than messages
-        assert handler.coalesced['odometry'] == BURST - handler.updates
+        if coalesce_backlog is None:
+            assert 1 <= handler.updates < BURST  # coalesced: fewer updates than messages
+            assert handler.coalesced['odometry'] == BURST - handler.updates
+        else:  # off, or a backlog shorter than the threshold: one update per message
+            assert handler.updates == BURST and handler.coalesced['odometry'] == 0
         error = node.engine.particles.poses - poses[-1]
         error[:, 2] = (error[:, 2] + math.pi) % (2 * math.pi) - math.pi
         assert np.abs(error).max() < 1e-9  # no motion lost
