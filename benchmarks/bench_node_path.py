@@ -14,7 +14,11 @@ Processes and records as in :mod:`bench_e2e` (its driver, raw cloud subscriber a
   the rest is the node's (deserialisation, handler, engine, estimate, encoding). Node and
   floor runs alternate (``ROUNDS`` pairs, the median of each figure), so load affects both.
   Figures: CPU per update (process CPU s/s over the run divided by the rate, ms) and median
-  odometry-to-cloud latency; target within 1.5x of the floor.
+  odometry-to-cloud latency; target within 1.5x of the floor. A second floor in the same
+  rounds, the *lifecycle floor* (``--role floor --lifecycle``): the node itself, configured
+  and active with the same parameters, its odometry callback replaced by the pass-through;
+  so it has the node's services, parameters, subscriptions and event handlers, and measures
+  what rclpy's executor costs any lifecycle node of this shape (the node's ratio to both).
 * **Overload**: N = 10^5 at 50 Hz, ``OVERLOAD_RUNS`` runs: p90 / median latency per run
   (target <= 2 in every run: the node coalesces queued odometry instead of building a
   backlog), with the odometry messages coalesced.
@@ -26,7 +30,7 @@ Processes and records as in :mod:`bench_e2e` (its driver, raw cloud subscriber a
   exact values with zero noise); here the figures are that nothing queues up.
 
 Usage: ``python benchmarks/bench_node_path.py [--quick] [--duration S]
-[--only small|overload|cmd_vel]``.
+[--only small|overload|cmd_vel] [--sizes N ...] [--rates HZ ...]``.
 """
 
 import argparse
@@ -49,6 +53,8 @@ OVERLOAD = 'node path, overload'
 SMALL_SIZES = (500, 2_000, 5_000)
 SMALL_RATES = (50.0, 100.0)
 RATIO_TARGET = 1.5
+#: Small-cloud runs: the node, the pass-through floor, the lifecycle floor (floor_main).
+KINDS = ('node', 'floor', 'lifecycle floor')
 SPREAD_TARGET = 2.0  # p90 / median latency
 OVERLOAD_N = 100_000
 OVERLOAD_RATE = 50.0
@@ -61,7 +67,15 @@ HERE = os.path.abspath(__file__)
 # --- the floor and the command driver --------------------------------------------------------
 
 def floor_main(args: argparse.Namespace) -> int:
-    """Pass-through: each odometry message (raw) -> a pre-encoded cloud and estimate, stamped."""
+    """
+    Pass-through: each odometry message (raw) -> a pre-encoded cloud and estimate, stamped.
+
+    ``args.lifecycle``: the node itself (``MotionModelNode``, configured and active with the
+    benchmark's parameters: its services, parameters, subscriptions, publishers and event
+    handlers, so the executor's work per wake-up is the node's), with the odometry
+    subscription's callback replaced by the pass-through: what any lifecycle node of this
+    shape pays in rclpy.
+    """
     import numpy as np
     import rclpy
     from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
@@ -72,14 +86,24 @@ def floor_main(args: argparse.Namespace) -> int:
                                           encode_pose_with_covariance_stamped)
     from motion_model_ros.ros.interface import CLOUD, ODOM, POSE_ESTIMATE, qos_profile
     rclpy.init()
-    node = rclpy.create_node(f'bench_floor_{os.getpid()}')
     poses = np.random.default_rng(0).standard_normal((args.particles, 3))
     cloud = encode_pose_array(poses, 'odom', 0, 0)
     estimate = encode_pose_with_covariance_stamped(np.zeros(3), np.eye(6), 'odom', 0, 0)
-    cloud_pub = node.create_publisher(PoseArray, CLOUD.name, qos_profile(CLOUD))
-    pose_pub = node.create_publisher(PoseWithCovarianceStamped, POSE_ESTIMATE.name,
-                                     qos_profile(POSE_ESTIMATE))
     count = [0]
+    if args.lifecycle:
+        from rclpy.parameter import Parameter
+
+        from motion_model_ros.ros.node import MotionModelNode
+        node = MotionModelNode(parameter_overrides=[
+            Parameter(name, value=value) for name, value in _small_parameters(
+                args.particles).items()])
+        assert node.autostart_transitions(), node.configure_error
+        cloud_pub, pose_pub = node._cloud_pub, node._pose_pub  # lifecycle publishers
+    else:
+        node = rclpy.create_node(f'bench_floor_{os.getpid()}')
+        cloud_pub = node.create_publisher(PoseArray, CLOUD.name, qos_profile(CLOUD))
+        pose_pub = node.create_publisher(PoseWithCovarianceStamped, POSE_ESTIMATE.name,
+                                         qos_profile(POSE_ESTIMATE))
 
     def on_odometry(data: bytes) -> None:
         stamp = data[4:12]  # header stamp after the encapsulation, as in every header
@@ -87,7 +111,10 @@ def floor_main(args: argparse.Namespace) -> int:
         pose_pub.publish(estimate[:4] + stamp + estimate[12:])
         count[0] += 1
 
-    node.create_subscription(Odometry, ODOM.name, on_odometry, qos_profile(ODOM), raw=True)
+    if args.lifecycle:
+        node._inputs[0].callback = on_odometry  # the raw odom subscription (node._open_inputs)
+    else:
+        node.create_subscription(Odometry, ODOM.name, on_odometry, qos_profile(ODOM), raw=True)
     stop = []
     signal.signal(signal.SIGINT, lambda *_: stop.append(True))
     executor = SingleThreadedExecutor()  # as rclpy.spin(node), the node's executor
@@ -96,9 +123,18 @@ def floor_main(args: argparse.Namespace) -> int:
         executor.spin_once(timeout_sec=0.1)
     print(f'updates={count[0]}', flush=True)
     executor.shutdown()
+    if args.lifecycle:
+        node.engine.close()
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
+
+
+def _small_parameters(particles: int) -> Dict[str, object]:
+    """The node's parameters in the small-cloud runs (:func:`bench_e2e.run_scenario`'s)."""
+    return {'num_particles': particles, 'update_min_d': 0.0, 'update_min_a': 0.0,
+            'max_publish_rate': 0.0, 'max_published_poses': 0, 'random_seed': 1,
+            'fast_trig': False}
 
 
 def cmd_driver_main(args: argparse.Namespace) -> int:
@@ -147,8 +183,9 @@ def cmd_driver_main(args: argparse.Namespace) -> int:
 
 # --- scenarios ------------------------------------------------------------------------------
 
-def _floor_command(particles: int) -> List[str]:
-    return [sys.executable, HERE, '--role', 'floor', '--particles', str(particles)]
+def _floor_command(particles: int, lifecycle: bool = False) -> List[str]:
+    return ([sys.executable, HERE, '--role', 'floor', '--particles', str(particles)]
+            + (['--lifecycle'] if lifecycle else []))
 
 
 def run_small(duration: float, rounds: int, directory: str,
@@ -160,13 +197,15 @@ def run_small(duration: float, rounds: int, directory: str,
     for rate in rates:
         for particles in sizes:
             scenario = Scenario(particles, rate)
-            runs: Dict[str, List[Dict[str, float]]] = {'node': [], 'floor': []}
+            runs: Dict[str, List[Dict[str, float]]] = {kind: [] for kind in KINDS}
             for round_index in range(rounds):
-                for kind in ('node', 'floor'):
+                for kind in KINDS:
                     runs[kind].append(bench_e2e.run_scenario(
                         scenario, duration, directory,
-                        node_command=_floor_command(particles) if kind == 'floor' else None,
-                        name=f'small_{kind}_{particles}_{rate:g}_{round_index}'))
+                        node_command=(None if kind == 'node' else _floor_command(
+                            particles, lifecycle=kind == 'lifecycle floor')),
+                        name=f'small_{kind.replace(" ", "_")}_{particles}_{rate:g}_'
+                             f'{round_index}'))
             raw[scenario.label] = runs
             figures.extend(_small_figures(scenario, runs))
     return figures, raw
@@ -180,26 +219,29 @@ def _figure_of(runs: List[Dict[str, float]], key: str) -> float:
 def _small_figures(scenario: Scenario, runs: Dict[str, List[Dict[str, float]]]
                    ) -> List[Figure]:
     label = scenario.label
-    node_cpu = _figure_of(runs['node'], 'cpu_per_s') / scenario.rate * 1e3
-    floor_cpu = _figure_of(runs['floor'], 'cpu_per_s') / scenario.rate * 1e3
-    node_latency = _figure_of(runs['node'], 'latency_median_ms')
-    floor_latency = _figure_of(runs['floor'], 'latency_median_ms')
+    cpu = {kind: _figure_of(runs[kind], 'cpu_per_s') / scenario.rate * 1e3 for kind in KINDS}
+    latency = {kind: _figure_of(runs[kind], 'latency_median_ms') for kind in KINDS}
     updates = _figure_of(runs['node'], 'node_updates')
     expected = _figure_of(runs['node'], 'updates_expected')
     received = _figure_of(runs['node'], 'received')
     sent = _figure_of(runs['node'], 'sent')
-    note = (f'median of {len(runs["node"])} node / floor runs alternating; node updates '
-            f'{updates:.0f} of {expected:.0f}, clouds received {received:.0f} of {sent:.0f}')
+    note = (f'median of {len(runs["node"])} node / floor / lifecycle-floor runs alternating; '
+            f'node updates {updates:.0f} of {expected:.0f}, clouds received {received:.0f} of '
+            f'{sent:.0f}')
     figures = []
-    for what, value, floor, unit in (('CPU per update', node_cpu, floor_cpu, 'ms'),
-                                     ('odom -> cloud latency, median', node_latency,
-                                      floor_latency, 'ms')):
+    for what, values in (('CPU per update', cpu), ('odom -> cloud latency, median', latency)):
+        value, floor, lifecycle = values['node'], values['floor'], values['lifecycle floor']
         ratio = value / floor if floor > 0 else math.nan
-        figures.append(Figure(SMALL, f'{label}: node {what}', value, unit,
+        lifecycle_ratio = value / lifecycle if lifecycle > 0 else math.nan
+        figures.append(Figure(SMALL, f'{label}: node {what}', value, 'ms',
                               baseline='pass-through floor', baseline_value=floor,
                               ratio_label='x floor', ratio=ratio,
                               target=f'<= {RATIO_TARGET:g}x floor',
-                              met=bool(ratio <= RATIO_TARGET), note=note))
+                              met=bool(ratio <= RATIO_TARGET),
+                              note=f'{note}; lifecycle floor (the node with a pass-through '
+                                   f'odometry callback) {lifecycle:.3g} ms: node '
+                                   f'{lifecycle_ratio:.2f}x it, it {lifecycle / floor:.2f}x '
+                                   'the floor'))
     return figures
 
 
@@ -247,7 +289,8 @@ def _spread_figure(label: str, results: List[Dict[str, float]], coalesced: str) 
 
 
 def run(quick: bool = False, duration: Optional[float] = None,
-        only: Sequence[str] = ('small', 'overload', 'cmd_vel')
+        only: Sequence[str] = ('small', 'overload', 'cmd_vel'),
+        sizes: Sequence[int] = SMALL_SIZES, rates: Sequence[float] = SMALL_RATES
         ) -> Tuple[List[Figure], Dict[str, object]]:
     """Run the chosen parts; return the table's figures and the raw results."""
     duration = duration or (3.0 if quick else 8.0)
@@ -255,7 +298,7 @@ def run(quick: bool = False, duration: Optional[float] = None,
     raw: Dict[str, object] = {}
     with tempfile.TemporaryDirectory(prefix='motion_model_node_path_') as directory:
         if 'small' in only:
-            part, raw['small'] = run_small(duration, 1 if quick else 2, directory)
+            part, raw['small'] = run_small(duration, 1 if quick else 2, directory, sizes, rates)
             figures += part
         if 'overload' in only:
             part, raw['overload'] = run_overload(duration, 3 if quick else OVERLOAD_RUNS,
@@ -273,8 +316,13 @@ def main(argv=None) -> int:
     parser.add_argument('--quick', action='store_true')
     parser.add_argument('--duration', type=float, default=None)
     parser.add_argument('--only', action='append', choices=('small', 'overload', 'cmd_vel'))
+    parser.add_argument('--sizes', type=int, nargs='+', default=list(SMALL_SIZES),
+                        help='small clouds: the particle counts')
+    parser.add_argument('--rates', type=float, nargs='+', default=list(SMALL_RATES),
+                        help='small clouds: the odometry rates (Hz)')
     parser.add_argument('--role', choices=('floor', 'cmd_driver'), help=argparse.SUPPRESS)
     parser.add_argument('--particles', type=int, help=argparse.SUPPRESS)
+    parser.add_argument('--lifecycle', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--rate', type=float, help=argparse.SUPPRESS)
     parser.add_argument('--settle', type=float, default=3.0, help=argparse.SUPPRESS)
     parser.add_argument('--ready', help=argparse.SUPPRESS)
@@ -284,7 +332,8 @@ def main(argv=None) -> int:
         return floor_main(args)
     if args.role == 'cmd_driver':
         return cmd_driver_main(args)
-    figures, _ = run(args.quick, args.duration, args.only or ('small', 'overload', 'cmd_vel'))
+    figures, _ = run(args.quick, args.duration, args.only or ('small', 'overload', 'cmd_vel'),
+                     args.sizes, args.rates)
     print_table(figures)
     return 0
 
