@@ -68,6 +68,7 @@ from ..cli import StopSignals
 from ..engine.config import PredictorConfig
 from ..engine.predictor import MotionPredictor
 from . import amcl
+from .cdr_odometry import read_odometry
 from .handling import encode_cloud, encode_estimate, MessageHandler
 from .interface import (CLOUD, CMD_VEL, CMD_VEL_STAMPED, DIAGNOSTICS, INITIALPOSE, NODE_NAME,
                         ODOM, PARTICLES_IN, POSE_ESTIMATE, qos_profile, RESET_SERVICE)
@@ -421,6 +422,9 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         """
         self._received.setdefault(topic, 0)
         subscription: List[Any] = []
+        # odometry straight from the bytes (rclpy's message objects cost 85-135 us), what
+        # the direct reader does not surely read as rclpy does by rclpy (cdr_odometry)
+        read = read_odometry if msg_type is Odometry else lambda data: None
         received = self._received
 
         def on_bytes(data: bytes) -> None:
@@ -438,7 +442,8 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
             msgs = []
             for data in batch:
                 try:
-                    msgs.append(deserialize_message(data, msg_type) if deserialize else data)
+                    msgs.append((read(data) or deserialize_message(data, msg_type))
+                                if deserialize else data)
                 except Exception as error:  # RMWError for truncated or garbage CDR
                     self._warnings.warn('malformed_message', f"on '{topic}', {len(data)} "
                                         f'bytes: {str(error).split(", at ")[0]}')
