@@ -130,6 +130,12 @@
     # inside the window is published when the window ends, never dropped.
     max_publish_rate: 0.0
 
+    # Messages queued together on odom or cmd_vel (the node fell behind, [0, 1000]) at which
+    # they are one update and one cloud, all of their motion kept: 2 = any backlog (the
+    # latency stays bounded); 0 = never, one update per message (offline's clouds byte for
+    # byte). Ignored offline.
+    coalesce_backlog: 2
+
     # Evaluate sin/cos of the cloud encoder and of the samplers in float32 (SIMD): about 5 %
     # faster cloud encoding, samplers unchanged (benchmarks/results.md); a position step
     # changes by less than 1e-6 of its length, a quaternion component by less than 1.2e-7.
