@@ -131,7 +131,7 @@ def floor_main(args: argparse.Namespace) -> int:
 
 
 def _small_parameters(particles: int) -> Dict[str, object]:
-    """The node's parameters in the small-cloud runs (:func:`bench_e2e.run_scenario`'s)."""
+    """Return the node's parameters in the small-cloud runs (:func:`bench_e2e.run_scenario`'s)."""
     return {'num_particles': particles, 'update_min_d': 0.0, 'update_min_a': 0.0,
             'max_publish_rate': 0.0, 'max_published_poses': 0, 'random_seed': 1,
             'fast_trig': False}

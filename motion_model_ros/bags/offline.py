@@ -65,9 +65,10 @@ message (``/odom`` is often best effort):
 
 What differs by design: ``max_publish_rate`` (wall-time throttling) is ignored, every cloud is
 written; ``coalesce_backlog`` is ignored, every message is handled on its own (a node that
-falls behind coalesces a backlog: the same motion, other draws; with 0 it never does); the initial cloud of ``initial_pose_from_odom: false`` is stamped with the bag's
-first record time (the node stamps it with its clock at start-up, before ``/clock`` runs); a
-message that cannot be deserialised is skipped with a warning, as the node skips it.
+falls behind coalesces a backlog: the same motion, other draws; with 0 it never does); the
+initial cloud of ``initial_pose_from_odom: false`` is stamped with the bag's first record time
+(the node stamps it with its clock at start-up, before ``/clock`` runs); a message that cannot
+be deserialised is skipped with a warning, as the node skips it.
 
 Exit codes (:mod:`motion_model_ros.cli`): 2 for bad arguments, parameters or bag (missing,
 corrupt, truncated, no odometry topic, unexpected message type, output exists). The output bag

@@ -3,10 +3,11 @@ The fields of a serialised ``nav_msgs/Odometry`` that the node reads, without a 
 
 rclpy's ``deserialize_message`` builds 14 message objects per ``Odometry`` (two covariance
 arrays of 36 checked floats among them): 85 us a message, 135 us with
-``ROS_PYTHON_CHECK_FIELDS=1``, against 10 us here (measured in-process, 2-core machine). :func:`read_odometry` reads the stamp, the pose
-and the twist straight from the bytes into an object with the same attribute paths
-(``msg.header.stamp.sec``, ``msg.pose.pose.position.x``, ``msg.twist.twist.angular.z``, ...),
-which is all :class:`~motion_model_ros.ros.handling.MessageHandler` reads.
+``ROS_PYTHON_CHECK_FIELDS=1``, against 10 us here (measured in-process, 2-core machine).
+:func:`read_odometry` reads the stamp, the pose and the twist straight from the bytes into an
+object with the same attribute paths (``msg.header.stamp.sec``, ``msg.pose.pose.position.x``,
+``msg.twist.twist.angular.z``, ...), which is all
+:class:`~motion_model_ros.ros.handling.MessageHandler` reads.
 
 It only takes messages that rclpy surely reads to the same values: plain CDR (XCDR1), little
 endian, both strings with their terminating NUL and no other, valid UTF-8, the

@@ -86,9 +86,10 @@ class MessageHandler:
 
         Fewer than :attr:`coalesce_backlog` (or any number if it is 0) are handled one by one,
         as :meth:`odometry`, so a node that keeps up makes the offline mode's clouds. A backlog
-        of at least that many becomes one update: each message is checked and taken, but only the newest one triggers the
-        update (the engine's ``update=False``), so it costs one sampler call and one cloud,
-        with all of the motion (odometry is cumulative). Counted in :attr:`coalesced`.
+        of at least that many becomes one update: each message is checked and taken, but only
+        the newest one triggers the update (the engine's ``update=False``), so it costs one
+        sampler call and one cloud, with all of the motion (odometry is cumulative). Counted in
+        :attr:`coalesced`.
         """
         self._coalesce(self._odometries, msgs)
 

@@ -60,7 +60,7 @@ def test_read_odometry_reads_what_rclpy_reads(frames):
 
 
 def _with_string(size_field, content):
-    """An Odometry whose frame_id has the given CDR length field and content."""
+    """Return an Odometry whose frame_id has the given CDR length field and content."""
     data = bytearray(serialization.serialize_message(Odometry()))  # frame_id '': size 1
     body = data[:12] + struct.pack('<I', size_field) + content
     rest = data[17:]  # after the empty frame_id's NUL: child_frame_id, aligned
