@@ -242,6 +242,13 @@ def _small_figures(scenario: Scenario, runs: Dict[str, List[Dict[str, float]]]
                                    f'odometry callback) {lifecycle:.3g} ms: node '
                                    f'{lifecycle_ratio:.2f}x it, it {lifecycle / floor:.2f}x '
                                    'the floor'))
+        # the floor that keeps the node from the target if it is not met: the same rounds
+        figures.append(Figure(SMALL, f'{label}: node {what} vs the lifecycle floor', value,
+                              'ms', baseline='lifecycle floor', baseline_value=lifecycle,
+                              ratio_label='x lifecycle floor', ratio=lifecycle_ratio,
+                              note=f'the lifecycle floor is {lifecycle / floor:.2f}x the '
+                                   'pass-through floor (the executor and entities of a '
+                                   'lifecycle node of this shape)'))
     return figures
 
 
