@@ -30,7 +30,8 @@ def _spin_until(executor, condition, timeout=10.0):
 
 
 @pytest.mark.parametrize('model, coalesce_backlog', [('odometry', None), ('omni', None),
-                                                     ('odometry', 0), ('odometry', BURST + 1)])
+                                                     ('odometry', 0), ('odometry', BURST + 1),
+                                                     ('odometry', 'set to 0 when active')])
 def test_a_queued_odometry_burst_is_one_update_with_all_its_motion(model, coalesce_backlog):
     import rclpy
     from nav_msgs.msg import Odometry
@@ -45,7 +46,7 @@ def test_a_queued_odometry_burst_is_one_update_with_all_its_motion(model, coales
               'update_min_a': 0.0, 'initial_cov.xx': 0.0, 'initial_cov.yy': 0.0,
               'initial_cov.aa': 0.0, 'max_publish_rate': 0.0,
               **{f'{model}.alpha{i}': 0.0 for i in range(1, 6 if model == 'omni' else 5)}}
-    if coalesce_backlog is not None:
+    if isinstance(coalesce_backlog, int):
         values['coalesce_backlog'] = coalesce_backlog
     context = Context()
     rclpy.init(context=context)
@@ -54,6 +55,9 @@ def test_a_queued_odometry_burst_is_one_update_with_all_its_motion(model, coales
                                parameter_overrides=[Parameter(k, value=v)
                                                     for k, v in values.items()])
         assert node.autostart_transitions(), node.configure_error
+        if isinstance(coalesce_backlog, str):  # a parameter change takes effect at once
+            result, = node.set_parameters([Parameter('coalesce_backlog', value=0)])
+            assert result.successful, result.reason
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         driver = rclpy.create_node(f'coalescing_driver_{os.getpid()}', context=context)
