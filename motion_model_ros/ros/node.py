@@ -68,6 +68,7 @@ from ..cli import StopSignals
 from ..engine.config import PredictorConfig
 from ..engine.predictor import MotionPredictor
 from . import amcl
+from .cdr_odometry import read_odometry
 from .handling import encode_cloud, encode_estimate, MessageHandler
 from .interface import (CLOUD, CMD_VEL, CMD_VEL_STAMPED, DIAGNOSTICS, INITIALPOSE, NODE_NAME,
                         ODOM, PARTICLES_IN, POSE_ESTIMATE, qos_profile, RESET_SERVICE)
@@ -243,7 +244,8 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         self._handler = MessageHandler(
             self._engine, self._frame_id, lambda: self._now(),  # noqa: PLW0108
             lambda stamp: self._request_publish(stamp),  # noqa: PLW0108
-            warn=self._warnings.warn, info=lambda text: self.get_logger().info(text))
+            warn=self._warnings.warn, info=lambda text: self.get_logger().info(text),
+            coalesce_backlog=values['coalesce_backlog'])
         self._cloud_pub = self.create_lifecycle_publisher(
             PoseArray, CLOUD.name, qos_profile(CLOUD),
             event_callbacks=PublisherEventCallbacks(matched=self._on_cloud_matched))
@@ -379,6 +381,8 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         self._engine.reconfigure(config)
         self._max_poses = values['max_published_poses']
         self._max_rate = values['max_publish_rate']
+        if self._handler is not None:
+            self._handler.coalesce_backlog = values['coalesce_backlog']
         if self._active and (config.update_rate != old.update_rate
                              or config.motion.on_time_grid != old.motion.on_time_grid):
             self._start_timer(config)
@@ -413,16 +417,20 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
 
         ``deserialize=False``: ``handler`` gets the bytes (it reads and checks them itself).
         ``coalesce``: ``handler`` gets a list, the message and every one queued behind it
-        (taken from the subscription at once, so a backlog is one call, not one per message).
+        (taken from the subscription at once, so a backlog is one call, not one per message;
+        with ``coalesce_backlog`` 0 only the message, as rclpy delivers it).
         """
         self._received.setdefault(topic, 0)
         subscription: List[Any] = []
+        # odometry straight from the bytes (rclpy's message objects cost 85-135 us), what
+        # the direct reader does not surely read as rclpy does by rclpy (cdr_odometry)
+        read = read_odometry if msg_type is Odometry else lambda data: None
         received = self._received
 
         def on_bytes(data: bytes) -> None:
             receipt = time.perf_counter()
             batch = [data]
-            if coalesce:
+            if coalesce and self._handler is not None and self._handler.coalesce_backlog:
                 handle = subscription[0].handle
                 with handle:  # as rclpy's executor takes
                     while len(batch) < qos.depth:
@@ -434,7 +442,8 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
             msgs = []
             for data in batch:
                 try:
-                    msgs.append(deserialize_message(data, msg_type) if deserialize else data)
+                    msgs.append((read(data) or deserialize_message(data, msg_type))
+                                if deserialize else data)
                 except Exception as error:  # RMWError for truncated or garbage CDR
                     self._warnings.warn('malformed_message', f"on '{topic}', {len(data)} "
                                         f'bytes: {str(error).split(", at ")[0]}')
