@@ -29,7 +29,10 @@ from motion_model_ros.ros.diagnostics import QUIET_PERIOD
 
 pytestmark = pytest.mark.ros
 
+# one update per message (coalesce_backlog 0): the counts below are exact even when a loaded
+# machine delays the node by a few messages
 EXACT = {'num_particles': 400, 'random_seed': 6, 'update_min_d': 0.0, 'update_min_a': 0.0,
+         'coalesce_backlog': 0,
          'initial_cov.xx': 0.0, 'initial_cov.yy': 0.0, 'initial_cov.aa': 0.0,
          **{f'odometry.alpha{i}': 0.0 for i in range(1, 5)},
          **{f'velocity.alpha{i}': 0.0 for i in range(1, 7)}}
