@@ -226,8 +226,10 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
                   'Messages queued together on odom or cmd_vel (the node fell behind) at which '
                   'they are handled as one update and one cloud, with all of their motion; '
                   '2 = any backlog, so the latency stays bounded; 0 = never, one update per '
-                  'message (the offline mode, which handles every message, byte for byte). '
-                  'Ignored offline.', 0, 1000),
+                  'message (the offline mode, which handles every message, byte for byte); '
+                  '1 is the same as 2; at most the odom queue depth (20). A coalesced update is '
+                  'one step of the model over the whole backlog: its noise is drawn once, as '
+                  'for an update gated by update_min_d. Ignored offline.', 0, 20),
     ParameterSpec('fast_trig', _DEFAULT.fast_trig,
                   "Evaluate the cloud encoder's and the samplers' trigonometry in float32 "
                   '(SIMD): about 5 % faster cloud encoding, samplers unchanged (measured); '

@@ -258,7 +258,9 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
     dof = student_t_dof(chosen.distribution)
     if write_settings:
         values.update(settings)
-        values['noise.distribution'] = chosen.distribution if dof is None else STUDENT_T
+    # always: the alphas hold for this distribution only, so a file loaded over another
+    # configuration (an earlier student_t) must not leave the node drawing a different one
+    values['noise.distribution'] = chosen.distribution if dof is None else STUDENT_T
     if dof is not None:  # the alphas are the t's: the node must draw it (one per node)
         low, high = STUDENT_T_DOF_RANGE
         values['noise.distribution'] = STUDENT_T

@@ -142,6 +142,27 @@ def command_pieces(commands: Sequence[Command], start: float, end: float,
     return pieces
 
 
+def merge_repeats(pieces: List[Piece]) -> List[Piece]:
+    """
+    Merge consecutive pieces of one control into one piece of their summed duration (s).
+
+    A command repeated at a high rate (a 1 kHz teleop burst) is one constant-velocity arc over
+    the interval, not one sampling step per message: arcs of one ``(v, omega)`` compose into
+    the arc of their summed duration exactly (also across a timeout gap, where the robot
+    stands), so the noise-free motion is unchanged and the interval costs one sampler call per
+    change of command. The noise is one draw per merged piece, so the spread of a constant
+    command does not depend on how often it is repeated; the calibration cuts its intervals
+    the same way (:func:`merge_repeated_pieces`, on whole streams).
+    """
+    merged: List[Piece] = []
+    for control, dt in pieces:
+        if merged and merged[-1][0] == control:
+            merged[-1] = (control, merged[-1][1] + dt)
+        else:
+            merged.append((control, dt))
+    return merged
+
+
 @dataclass
 class VelocityGrid:
     """
@@ -217,4 +238,34 @@ def velocity_grid_intervals(stamps: npt.ArrayLike, velocities: npt.ArrayLike,
     controls = np.where(duration[..., None] > 0.0, controls, 0.0)
     dt = b - a
     mean = np.sum(controls * duration[..., None], axis=1) / dt[:, None]
+    controls, duration = merge_repeated_pieces(controls, duration)
     return VelocityGrid(a, b, mean, controls, duration)
+
+
+def merge_repeated_pieces(controls: npt.NDArray[np.float64], durations: npt.NDArray[np.float64]
+                          ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """
+    Merge each interval's consecutive pieces of one control, as the predictor samples them.
+
+    ``controls`` ``(n, P, 2)`` and ``durations`` ``(n, P)`` (s; 0: no piece). A piece whose
+    control equals the interval's previous nonzero piece is added to that piece's duration
+    (summed in order, as :func:`merge_repeats`) and zeroed: arcs of one
+    ``(v, omega)`` compose exactly, and the predictor draws one noise sample for them. Loops
+    over the ``P`` piece columns, each step over all intervals at once.
+    """
+    count, width = durations.shape
+    if width < 2:
+        return controls, durations
+    controls = controls.copy()
+    durations = durations.copy()
+    rows = np.arange(count)
+    last = np.full(count, -1)  # column of each interval's last kept piece
+    for column in range(width):
+        present = durations[:, column] > 0.0
+        previous = controls[rows, np.maximum(last, 0)]
+        repeat = present & (last >= 0) & np.all(previous == controls[:, column], axis=1)
+        durations[rows[repeat], last[repeat]] += durations[repeat, column]
+        durations[repeat, column] = 0.0
+        controls[repeat, column] = 0.0
+        last = np.where(present & ~repeat, column, last)
+    return controls, durations

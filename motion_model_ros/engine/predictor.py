@@ -25,7 +25,7 @@ from ..core.velocity_model import sample_motion_model_velocity, velocity_varianc
 from .blocks import BlockSampler
 from .config import MAX_INPUT_MAGNITUDE, OMNI, PredictorConfig
 from .gates import (Command, command_pieces, first_grid_index, gate_passed, is_odometry_jump,
-                    last_grid_index)
+                    last_grid_index, merge_repeats)
 from .history import AppliedMotion, HistoryExceeded, MotionHistory
 
 FloatArray = npt.NDArray[np.float64]
@@ -52,26 +52,6 @@ class Outcome:
 
 def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
-
-
-def _merge_repeats(pieces: List[Tuple[Tuple[float, float], float]]
-                   ) -> List[Tuple[Tuple[float, float], float]]:
-    """
-    Merge consecutive pieces of one control into one piece of their summed duration (s).
-
-    A command repeated at a high rate (a 1 kHz teleop burst) is one constant-velocity arc over
-    the interval, not one sampling step per message: arcs of one ``(v, omega)`` compose into
-    the arc of their summed duration exactly (also across a timeout gap, where the robot
-    stands), so the motion is unchanged and the interval costs one sampler call per change of
-    command.
-    """
-    merged: List[Tuple[Tuple[float, float], float]] = []
-    for control, dt in pieces:
-        if merged and merged[-1][0] == control:
-            merged[-1] = (control, merged[-1][1] + dt)
-        else:
-            merged.append((control, dt))
-    return merged
 
 
 class MotionPredictor:
@@ -549,7 +529,7 @@ class MotionPredictor:
             return  # standing still: nothing moved, so there is no new cloud
         applied = []  # the corrected controls: what a set that comes back late gets too
         corrections = self.config.input_corrections
-        for raw, dt in _merge_repeats(pieces):
+        for raw, dt in merge_repeats(pieces):
             control = corrections.velocity(*raw)
             if not self._control_ok(*control):  # recorded before an alpha change
                 outcome.rejected = 'control_too_large'

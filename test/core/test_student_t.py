@@ -85,13 +85,18 @@ def test_sampler_moments_and_shape():
 
 
 def test_models_share_one_mixing_variable_per_particle():
-    dof = 8.0
+    dof = 12.0  # > 8: e1^2 e2^2 has a finite variance, so its sample mean has a standard error
     block = noise.standard_noise(np.random.default_rng(3), noise.student_t(dof), (3, N))
     squares = block * block
-    # Cov(e1^2, e2^2) = E[(dof - 2)^2 / w^2] - 1 = 2 / (dof - 4) with w ~ chi2(dof)
+    # Cov(e1^2, e2^2) = E[(dof - 2)^2 / w^2] - 1 = 2 / (dof - 4) with w ~ chi2(dof); 0 for
+    # independent errors
     covariance = np.mean(squares[0] * squares[1]) - np.mean(squares[0]) * np.mean(squares[1])
-    fourth = np.mean((squares[0] * squares[1]) ** 2)  # for the estimate's spread
-    assert abs(covariance - 2.0 / (dof - 4.0)) < 5.0 * math.sqrt(fourth / N) + 0.05
+    # the estimate's standard error by the delta method (its influence function's spread)
+    influence = squares[0] * squares[1] - squares[0] * np.mean(squares[1]) \
+        - squares[1] * np.mean(squares[0])
+    standard_error = math.sqrt(np.var(influence) / N)
+    assert abs(covariance - 2.0 / (dof - 4.0)) < 5.0 * standard_error
+    assert 2.0 / (dof - 4.0) > 10.0 * standard_error  # and distinguishable from independence
     prepared = draw_sampler_noise(np.random.default_rng(4), noise.student_t(dof), 40_000)
     drawn = sample_motion_model_velocity([0.5, 0.2], np.zeros((40_000, 3)), 0.1,
                                          [0.1] * 6, np.random.default_rng(4),
