@@ -100,6 +100,15 @@ def _wait_for(condition, timeout: float, spin=None) -> bool:
     return True
 
 
+def finish_driver(path: str, node, status: str, sent: list, published: int) -> None:
+    """Write a driver's record (its status and what it sent) to ``path``; close its node."""
+    import rclpy
+    with open(path, 'w') as out:
+        json.dump({'status': status, 'sent': sent, 'published': published}, out)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
 def _sleep_until(due: float) -> None:
     """Sleep until ``time.monotonic()`` reaches ``due``: coarse first, the last 2 ms finely."""
     while True:
@@ -155,10 +164,7 @@ def driver_main(args: argparse.Namespace) -> int:
                 sent.append((stamp_ns, published_at))
         time.sleep(args.settle)
     finally:
-        with open(args.out, 'w') as out:
-            json.dump({'status': status, 'sent': sent, 'published': published}, out)
-        node.destroy_node()
-        rclpy.try_shutdown()
+        finish_driver(args.out, node, status, sent, published)
     return 0 if status == 'ok' else 1
 
 

@@ -34,7 +34,6 @@ Usage: ``python benchmarks/bench_node_path.py [--quick] [--duration S]
 """
 
 import argparse
-import json
 import math
 import os
 import signal
@@ -174,10 +173,7 @@ def cmd_driver_main(args: argparse.Namespace) -> int:
             sent.append((stamp_ns, stamp_ns - offset))
         time.sleep(args.settle)
     finally:
-        with open(args.out, 'w') as out:
-            json.dump({'status': status, 'sent': sent, 'published': published}, out)
-        node.destroy_node()
-        rclpy.try_shutdown()
+        bench_e2e.finish_driver(args.out, node, status, sent, published)
     return 0 if status == 'ok' else 1
 
 

@@ -50,24 +50,30 @@ LOGS = (('ACES', 'carmen_corrected/aces-corrected.log.gz'),
         ('Freiburg 079', 'carmen_corrected/freiburg-079-corrected.log.gz'))
 
 
-def lateral_problem(problem: PoseProblem, u: np.ndarray, settings) -> PoseProblem:
-    """Return ``problem`` with the lateral term as a fifth alpha (before the noise terms)."""
-    rot1, _, rot2 = odometry_deltas(u[:, 0], u[:, 1], settings.min_translation)
+def lateral_basis(u: np.ndarray, settings):
+    """
+    Return the pose covariance of a unit lateral error per interval, and its translations.
+
+    ``(rot1^2 + rot2^2) n n^T`` with ``n`` the unit vector across the direction of travel
+    (the rotation magnitudes as the book's model folds them); the translations (m).
+    """
+    rot1, trans, rot2 = odometry_deltas(u[:, 0], u[:, 1], settings.min_translation)
     size = (np.square(rotation_noise_magnitude(rot1, settings.fold_reverse))
             + np.square(rotation_noise_magnitude(rot2, settings.fold_reverse)))
     normal = np.stack([-np.sin(rot1), np.cos(rot1), np.zeros_like(rot1)], axis=1)
-    term = size[:, None, None] * normal[:, :, None] * normal[:, None, :]
+    return size[:, None, None] * normal[:, :, None] * normal[:, None, :], trans
+
+
+def lateral_problem(problem: PoseProblem, u: np.ndarray, settings) -> PoseProblem:
+    """Return ``problem`` with the lateral term as a fifth alpha (before the noise terms)."""
+    term, _ = lateral_basis(u, settings)
     basis = np.concatenate([problem.basis[:, :4], term[:, None], problem.basis[:, 4:]], axis=1)
     return PoseProblem('odometry', problem.observed, problem.mean, basis)
 
 
 def isotropic_problem(problem: PoseProblem, u: np.ndarray, settings) -> PoseProblem:
     """Return ``problem`` with the in-place translation error of alpha4 also across (no alpha)."""
-    rot1, trans, rot2 = odometry_deltas(u[:, 0], u[:, 1], settings.min_translation)
-    size = (np.square(rotation_noise_magnitude(rot1, settings.fold_reverse))
-            + np.square(rotation_noise_magnitude(rot2, settings.fold_reverse)))
-    normal = np.stack([-np.sin(rot1), np.cos(rot1), np.zeros_like(rot1)], axis=1)
-    across = size[:, None, None] * normal[:, :, None] * normal[:, None, :]
+    across, trans = lateral_basis(u, settings)
     basis = problem.basis.copy()
     in_place = trans < settings.min_translation
     basis[in_place, 3] += across[in_place]

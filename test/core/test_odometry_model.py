@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+from odometry_scenes import random_scene
 import pytest
 from scipy import stats
 
@@ -23,16 +24,6 @@ wrap = reference.wrap
 book_deltas = reference.odometry_deltas
 book_variances = reference.odometry_variances
 book_table_5_5 = reference.motion_model_odometry
-
-
-def random_scene(rng):
-    odom_prev = (rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-math.pi, math.pi))
-    heading = odom_prev[2] + rng.uniform(-math.pi, math.pi)
-    length = rng.uniform(0.05, 2.0)
-    odom_now = (odom_prev[0] + length * math.cos(heading),
-                odom_prev[1] + length * math.sin(heading), rng.uniform(-math.pi, math.pi))
-    x_prev = (rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-math.pi, math.pi))
-    return (odom_prev, odom_now), x_prev
 
 
 def test_deltas_known_geometry():

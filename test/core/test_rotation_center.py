@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+from odometry_scenes import random_scene
 import pytest
 from scipy import stats
 
@@ -18,15 +19,10 @@ BOOK = {'min_translation': 0.0, 'fold_reverse': False}
 def scenes(count, seed):
     rng = np.random.default_rng(seed)
     for _ in range(count):
-        odom_prev = (rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-math.pi, math.pi))
-        heading = odom_prev[2] + rng.uniform(-math.pi, math.pi)
-        length = rng.uniform(0.05, 2.0)
-        odom_now = (odom_prev[0] + length * math.cos(heading),
-                    odom_prev[1] + length * math.sin(heading), rng.uniform(-math.pi, math.pi))
-        x_prev = (rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-math.pi, math.pi))
+        u_t, x_prev = random_scene(rng)
         x_t = (x_prev[0] + rng.normal(0, 1), x_prev[1] + rng.normal(0, 1),
                rng.uniform(-math.pi, math.pi))
-        yield (odom_prev, odom_now), x_prev, x_t
+        yield u_t, x_prev, x_t
 
 
 def test_offset_zero_is_the_book_bit_for_bit():
