@@ -68,15 +68,21 @@ def test_diagnostics_carry_the_figures(node, client):
         time.sleep(0.05)
         stamps.append(client.move((0.05, 0.0, 0.0)))
     assert client.wait_for_stamp(mark, stamps[-1]) is not None
-    status = client.wait_for_status(lambda s: status_values(s)['updates'] == '20', 5.0)
-    assert status is not None, client.statuses[-1:]
+    # odom is best effort, so a loaded machine may drop a message before the node sees it: the
+    # figures must be what the client observed (the cloud is reliable), one cloud and estimate
+    # per message received, one update per message after the anchoring first one
+    clouds = len(client.clouds_since(mark))
+    status = client.wait_for_status(
+        lambda s: status_values(s)['clouds published'] == str(clouds), 5.0)
+    assert status is not None, [status_values(s) for s in client.statuses[-1:]]
     values = status_values(status)
     assert status.name == 'diag/motion_model: motion model'
     assert status.level == b'\x00', status.message  # OK
     assert values['lifecycle state'] == 'active' and values['model'] == 'odometry'
     assert values['particles'] == '400' and values['cloud anchored'] == 'true'
-    assert values['odom received'] == '21'
-    assert values['clouds published'] == '21' and values['estimates published'] == '21'
+    assert clouds <= len(stamps), values
+    assert values['odom received'] == str(clouds) == values['estimates published'], values
+    assert values['updates'] == str(clouds - 1), values
     assert float(values['last update latency (ms)']) > 0.0
     assert values['input messages lost'] == '0' and values['input messages rejected'] == '0'
     assert values['updates coalesced'] == '0' and values['active warnings'] == 'none'
