@@ -36,7 +36,6 @@ Usage: ``python benchmarks/bench_node_path.py [--quick] [--duration S]
 import argparse
 import math
 import os
-import signal
 import sys
 import tempfile
 import time
@@ -79,8 +78,9 @@ def floor_main(args: argparse.Namespace) -> int:
     import rclpy
     from geometry_msgs.msg import PoseArray, PoseWithCovarianceStamped
     from nav_msgs.msg import Odometry
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+    from motion_model_ros.ros.executor import make_executor
     from motion_model_ros.ros.cdr import (encode_pose_array,
                                           encode_pose_with_covariance_stamped)
     from motion_model_ros.ros.interface import CLOUD, ODOM, POSE_ESTIMATE, qos_profile
@@ -114,12 +114,13 @@ def floor_main(args: argparse.Namespace) -> int:
         node._inputs[0].callback = on_odometry  # the raw odom subscription (node._open_inputs)
     else:
         node.create_subscription(Odometry, ODOM.name, on_odometry, qos_profile(ODOM), raw=True)
-    stop = []
-    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
-    executor = SingleThreadedExecutor()  # as rclpy.spin(node), the node's executor
-    executor.add_node(node)
-    while not stop:
-        executor.spin_once(timeout_sec=0.1)
+    # spun as the node's main() spins it (rclpy's SIGINT handler ends the spin): the plain
+    # floor with rclpy's executor, the lifecycle floor with the node's (ros.executor)
+    executor = make_executor() if args.lifecycle else SingleThreadedExecutor()
+    try:
+        rclpy.spin(node, executor)
+    except ExternalShutdownException:
+        pass
     print(f'updates={count[0]}', flush=True)
     executor.shutdown()
     if args.lifecycle:

@@ -259,7 +259,10 @@ def divide_by_jacobian(log_density: npt.ArrayLike, jacobian: npt.ArrayLike) -> F
 def check_variances(*variances: npt.ArrayLike) -> None:
     """Reject controls so large that their noise variance overflows (it would give NaN)."""
     for variance in variances:
-        if not np.all(np.isfinite(variance)):
+        if isinstance(variance, float):  # one control's: no numpy call
+            if not math.isfinite(variance):
+                raise ValueError('control too large: its noise variance overflows float64')
+        elif not np.all(np.isfinite(variance)):
             raise ValueError('control too large: its noise variance overflows float64')
 
 

@@ -55,7 +55,7 @@ def wrap_angle(angle: npt.ArrayLike, out: Optional[FloatArray] = None,
     :param scratch: optional float64 array of the same shape for the intermediate turns.
     :return: the wrapped angles; a Python float for a scalar input without ``out``.
     """
-    if out is None and np.ndim(angle) == 0:
+    if out is None and (isinstance(angle, float) or np.ndim(angle) == 0):
         value = float(angle)  # type: ignore[arg-type]
         if not math.isfinite(value):
             return math.nan

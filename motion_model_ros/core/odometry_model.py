@@ -64,10 +64,14 @@ def odometry_deltas(pose_prev: npt.ArrayLike, pose_now: npt.ArrayLike,
     Rotations are wrapped into ``[-pi, pi)``; a translation below ``min_translation`` metres
     counts as rotation in place (``rot1 = 0``).
 
-    :return: ``(delta_rot1, delta_trans, delta_rot2)`` as float arrays (rad, m, rad).
+    :return: ``(delta_rot1, delta_trans, delta_rot2)`` as float arrays (rad, m, rad); for two
+        single poses as 0-d arrays.
     """
     before = np.asarray(pose_prev, dtype=np.float64)
     after = np.asarray(pose_now, dtype=np.float64)
+    if before.shape == after.shape == (3,):
+        return tuple(np.asarray(delta) for delta in _deltas_of_one(
+            before.tolist(), after.tolist(), min_translation))  # type: ignore[return-value]
     dx = after[..., 0] - before[..., 0]
     dy = after[..., 1] - before[..., 1]
     delta_trans = np.hypot(dx, dy)
@@ -75,6 +79,18 @@ def odometry_deltas(pose_prev: npt.ArrayLike, pose_now: npt.ArrayLike,
                           wrap_angle(np.arctan2(dy, dx) - before[..., 2]))
     delta_rot2 = wrap_angle(after[..., 2] - before[..., 2] - delta_rot1)
     return np.asarray(delta_rot1), np.asarray(delta_trans), np.asarray(delta_rot2)
+
+
+def _deltas_of_one(before: Sequence[float], after: Sequence[float], min_translation: float
+                   ) -> Tuple[float, float, float]:
+    """:func:`odometry_deltas` of one pose pair as Python floats (the samplers' control)."""
+    dx = after[0] - before[0]
+    dy = after[1] - before[1]
+    # numpy's hypot and arctan2 (not math's): the bits of the array path on every CPU
+    delta_trans = float(np.hypot(dx, dy))
+    delta_rot1 = (0.0 if delta_trans < min_translation
+                  else wrap_angle(float(np.arctan2(dy, dx)) - before[2]))
+    return delta_rot1, delta_trans, wrap_angle(after[2] - before[2] - delta_rot1)
 
 
 def check_rotation_center_offset(offset: float) -> float:
@@ -93,6 +109,9 @@ def rotation_noise_magnitude(delta_rot: npt.ArrayLike, fold_reverse: bool = True
     ``|delta_rot|`` as in the book, or with ``fold_reverse`` AMCL's
     ``min(|delta_rot|, pi - |delta_rot|)``, so that driving backwards is as noisy as forwards.
     """
+    if isinstance(delta_rot, float):  # one control: Python floats are cheaper than numpy's
+        scalar = abs(wrap_angle(delta_rot))
+        return min(scalar, math.pi - scalar) if fold_reverse else scalar
     magnitude = np.abs(np.asarray(wrap_angle(delta_rot)))
     if fold_reverse:
         magnitude = np.minimum(magnitude, math.pi - magnitude)
@@ -111,9 +130,11 @@ def odometry_variances(delta_rot1: npt.ArrayLike, delta_trans: npt.ArrayLike,
     a1, a2, a3, a4 = alphas.alpha1, alphas.alpha2, alphas.alpha3, alphas.alpha4
     rot1 = rotation_noise_magnitude(delta_rot1, fold_reverse)
     rot2 = rotation_noise_magnitude(delta_rot2, fold_reverse)
-    trans2 = np.square(delta_trans)
-    rot1_2 = np.square(rot1)
-    rot2_2 = np.square(rot2)
+    # x * x is np.square's value; on floats it overflows to inf (checked by the caller)
+    trans2 = delta_trans * delta_trans if isinstance(delta_trans, float) else np.square(
+        delta_trans)
+    rot1_2 = rot1 * rot1 if isinstance(rot1, float) else np.square(rot1)
+    rot2_2 = rot2 * rot2 if isinstance(rot2, float) else np.square(rot2)
     return (a1 * rot1_2 + a2 * trans2,
             a3 * trans2 + a4 * rot1_2 + a4 * rot2_2,
             a1 * rot2_2 + a2 * trans2)
@@ -168,16 +189,20 @@ def sample_motion_model_odometry(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alph
     scale_rot1: Any
     scale_trans: Any
     scale_rot2: Any
-    rot1, trans, rot2 = odometry_deltas(odom_prev, odom_now, min_translation)
+    per_particle = odom_prev.ndim > 1
+    if per_particle:
+        rot1, trans, rot2 = odometry_deltas(odom_prev, odom_now, min_translation)
+    else:  # one control for all: Python floats are the cheapest operands
+        rot1, trans, rot2 = _deltas_of_one(odom_prev.tolist(), odom_now.tolist(),
+                                           min_translation)
     var_rot1, var_trans, var_rot2 = odometry_variances(rot1, trans, rot2, alphas, fold_reverse)
     check_variances(var_rot1, var_trans, var_rot2)
-    scale_rot1, scale_trans, scale_rot2 = (-np.sqrt(var_rot1), -np.sqrt(var_trans),
-                                           -np.sqrt(var_rot2))
-    per_particle = any(np.ndim(value) for value in (scale_rot1, scale_trans, scale_rot2,
-                                                    rot1, trans, rot2))
-    if not per_particle:  # one control for all: Python floats are the cheapest operands
-        scale_rot1, scale_trans, scale_rot2, rot1, trans, rot2 = (
-            float(value) for value in (scale_rot1, scale_trans, scale_rot2, rot1, trans, rot2))
+    if per_particle:
+        scale_rot1, scale_trans, scale_rot2 = (-np.sqrt(var_rot1), -np.sqrt(var_trans),
+                                               -np.sqrt(var_rot2))
+    else:
+        scale_rot1, scale_trans, scale_rot2 = (-math.sqrt(var_rot1), -math.sqrt(var_trans),
+                                               -math.sqrt(var_rot2))
     for block in blocks(n):
         noise = block_noise(rng, distribution, block, prepared_noise)
         rot1_hat, trans_hat, rot2_hat = noise  # views, filled in place below

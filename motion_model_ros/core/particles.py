@@ -78,6 +78,21 @@ def block_sums(values: npt.NDArray[Any]) -> npt.NDArray[Any]:
     return sums
 
 
+#: Below this many particles a block's covariance products are formed in one call (their
+#: 72 bytes per particle then stay in the cache; larger blocks take them one at a time).
+_ONE_CALL_PRODUCTS = 4096
+#: dx dx, dx dy, dx dtheta, dy dy, dy dtheta, dtheta dtheta in the row-major 3x3 products.
+_UPPER_TRIANGLE = np.array([0, 1, 2, 4, 5, 8])
+
+
+def _visit(visit: 'BlockMap', body: Callable[[int, slice], None], count: int) -> None:
+    """Run ``visit(body, count)``; one block directly on this thread (the same sums)."""
+    if count <= BLOCK_SIZE:
+        body(0, slice(0, count))
+    else:
+        visit(body, count)
+
+
 RunSums = Tuple[Callable[[npt.NDArray[Any]], Any], Union[int, slice]]
 
 
@@ -173,7 +188,7 @@ class ParticleSet:
                 trig_sums[0, at] = sums(one_plus_cos)
                 trig_sums[1, at] = sums(np.multiply(tangent, one_plus_cos,
                                                     out=tangent))  # sin h
-        visit(body, count)
+        _visit(visit, body, count)
         with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud gives inf/NaN
             offset = complex(np.add.reduce(xy_sums)) / count
             one_plus_cos_sum, sin_sum = np.add.reduce(trig_sums, axis=1).tolist()
@@ -216,6 +231,14 @@ class ParticleSet:
                 np.subtract(poses[rows].T, center, out=deviations)  # contiguous rows
                 dx, dy, dtheta = deviations
                 wrap_into(dtheta, dtheta)  # wrap_angle, bit for bit
+                if isinstance(at, int) and size <= _ONE_CALL_PRODUCTS:
+                    # a small block: the nine products in one call and their sums in another
+                    # (each row's pairwise sum, the bits of the six one by one below)
+                    products = scratch('estimate_products', (3, 3, size))
+                    np.multiply(deviations[:, None, :], deviations[None, :, :], out=products)
+                    partial[:, at] = np.add.reduce(products.reshape(9, size),
+                                                   axis=1)[_UPPER_TRIANGLE]
+                    return
                 # one product at a time into one buffer: fewer bytes through the cache than
                 # all six at once, which measured slower
                 product = scratch('estimate_product', size)
@@ -225,7 +248,7 @@ class ParticleSet:
                 partial[3, at] = sums(np.square(dy, out=product))
                 partial[4, at] = sums(np.multiply(dy, dtheta, out=product))
                 partial[5, at] = sums(np.square(dtheta, out=product))
-        visit(body, count)
+        _visit(visit, body, count)
         with np.errstate(over='ignore', invalid='ignore'):
             total = np.add.reduce(partial, axis=1)
             total /= count

@@ -16,6 +16,10 @@ subscribers) and lengthen the odometry-to-cloud latency. A request that is never
 that a newer one replaces (several sampler calls in one update), costs nothing: its call draws
 inline, and no random number was drawn for it.
 
+Small clouds draw inline: below :data:`MIN_PREFETCH_COUNT` particles the worker's wake-up,
+hand-over and the GIL passed back and forth cost more CPU (and as much latency) as the draw
+they would save (``benchmarks/bench_node_path.py``, small clouds), so no request is started.
+
 Determinism: the prefetcher owns its generator and draws strictly one block per sampler call,
 in call order, with the particle count and distribution of the call before. When the next call
 needs something else (the count or distribution changed), the prefetched block is dropped and
@@ -31,6 +35,10 @@ import numpy as np
 import numpy.typing as npt
 
 from ._kernels import draw_sampler_noise
+
+#: Particles below which the noise is drawn inline (3 normals each: about 0.1 ms at this count
+#: on one core, what a thread wake-up and hand-over cost).
+MIN_PREFETCH_COUNT = 4_000
 
 
 class NoisePrefetcher:
@@ -71,7 +79,7 @@ class NoisePrefetcher:
 
     def start(self, count: int, distribution: str) -> None:
         """Begin drawing the noise of the next call, assumed like this one, in the background."""
-        if not self.enabled:
+        if not self.enabled or count < MIN_PREFETCH_COUNT:
             return
         if self._pending is not None:  # never two draws at once: the order must be exact
             self.take(-1, '')

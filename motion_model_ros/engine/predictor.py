@@ -420,7 +420,7 @@ class MotionPredictor:
         # the gate saw the raw odometry; the sampler gets it corrected (identity by default),
         # and so does a set that comes back late (the history keeps the corrected pair)
         corrected = self.config.input_corrections.odometry_pose(reference, pose)
-        odometry = np.stack([reference, corrected])
+        odometry = np.array((reference, corrected))  # (2, 3), as np.stack but cheaper
         self._sample_odometry(odometry)
         self._odom_reference = pose
         self._applied(stamp, outcome, AppliedMotion(stamp, odometry=odometry))

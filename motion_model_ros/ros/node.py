@@ -69,6 +69,7 @@ from ..engine.config import PredictorConfig
 from ..engine.predictor import MotionPredictor
 from . import amcl
 from .cdr_odometry import read_odometry
+from .executor import make_executor
 from .handling import encode_cloud, encode_estimate, MessageHandler
 from .interface import (CLOUD, CMD_VEL, CMD_VEL_STAMPED, DIAGNOSTICS, INITIALPOSE, NODE_NAME,
                         ODOM, PARTICLES_IN, POSE_ESTIMATE, qos_profile, RESET_SERVICE)
@@ -666,7 +667,7 @@ def main(args: Optional[Sequence[str]] = None) -> int:
                 node.configure_error or f'autostart failed in state {node.state_label}')
             code = 1
         if code == 0 and not stop.requested:
-            rclpy.spin(node)
+            rclpy.spin(node, make_executor())
     except ExternalShutdownException:
         pass
     except RuntimeError:  # RCLError: a wait set on a context SIGTERM just shut down

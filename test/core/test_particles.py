@@ -327,3 +327,20 @@ def test_block_sums_are_one_reduce_per_block():
         complex_values = values * (1.0 - 0.5j)
         assert block_sums(complex_values).tolist() == [
             np.add.reduce(complex_values[start:start + BLOCK]) for start in range(0, size, BLOCK)]
+
+
+@pytest.mark.parametrize('count', [1, 2, 7, 500, 4095, 4096, 4097, BLOCK])
+def test_small_blocks_covariance_has_the_bits_of_the_products_one_by_one(count):
+    """Up to 4096 particles the nine products go in one call: each sum is still its row's."""
+    rng = np.random.default_rng(49 + count)
+    particles = ParticleSet(np.column_stack([rng.normal(-3.0, 2.0, (count, 2)),
+                                             rng.uniform(-math.pi, math.pi, count)]))
+    mean = particles.mean()
+    deviations = particles.poses.T - mean.reshape(3, 1)
+    deviations[2] = wrap_angle(deviations[2])
+    dx, dy, dtheta = deviations
+    sums = [np.add.reduce(a * b) / count for a, b in
+            ((dx, dx), (dx, dy), (dx, dtheta), (dy, dy), (dy, dtheta), (dtheta, dtheta))]
+    xx, xy, xt, yy, yt, tt = sums
+    expected = np.array([[xx, xy, xt], [xy, yy, yt], [xt, yt, tt]])
+    assert np.array_equal(particles.covariance(mean), expected)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from motion_model_ros.ros.handling import clock_reading, MessageHandler
+from motion_model_ros.core.prefetch import MIN_PREFETCH_COUNT
 from motion_model_ros.engine import MotionPredictor, PredictorConfig
 
 BASE = PredictorConfig(num_particles=20000, random_seed=5, update_min_d=0.05)
@@ -252,3 +253,20 @@ def test_a_failing_prefetch_start_does_not_hide_the_publish_error(monkeypatch):
             handler.odometry(_odometry(0.0, 0.0, 0.0))
     finally:
         engine.close()
+
+
+@pytest.mark.parametrize('count, drawn_ahead', [(MIN_PREFETCH_COUNT - 1, False),
+                                                (MIN_PREFETCH_COUNT, True)])
+def test_small_clouds_draw_their_noise_inline(count, drawn_ahead):
+    """Below MIN_PREFETCH_COUNT no thread is started: the same clouds, nothing drawn ahead."""
+    config = dataclasses.replace(BASE, num_particles=count, update_min_d=0.0)
+    inline = MotionPredictor(dataclasses.replace(config, prefetch_noise=False))
+    engine = MotionPredictor(config)
+    for k in range(5):
+        for predictor in (inline, engine):
+            predictor.handle_odometry(0.1 * k, 0.1 * k, 0.0, 0.02 * k)
+    np.testing.assert_array_equal(engine.particles.poses, inline.particles.poses)
+    assert engine._noise.hits == (3 if drawn_ahead else 0)
+    assert (engine._noise._executor is not None) == drawn_ahead  # the thread only if used
+    engine.close()
+    inline.close()
