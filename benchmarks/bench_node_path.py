@@ -18,7 +18,12 @@ Processes and records as in :mod:`bench_e2e` (its driver, raw cloud subscriber a
   rounds, the *lifecycle floor* (``--role floor --lifecycle``): the node itself, configured
   and active with the same parameters, its odometry callback replaced by the pass-through;
   so it has the node's services, parameters, subscriptions and event handlers, and measures
-  what rclpy's executor costs any lifecycle node of this shape (the node's ratio to both).
+  what the executor costs any lifecycle node of this shape (the node's ratio to both). Each
+  process spins as the node's ``main()`` does (``rclpy.spin``, no timeout timer): the plain
+  floor with rclpy's ``SingleThreadedExecutor``, the lifecycle floor with the node's
+  (:mod:`motion_model_ros.ros.executor`).
+* **Stages**: where the node's CPU per update goes, stage by stage, in-process
+  (:mod:`bench_node_stages`), at the small-cloud sizes and the first rate.
 * **Overload**: N = 10^5 at 50 Hz, ``OVERLOAD_RUNS`` runs: p90 / median latency per run
   (target <= 2 in every run: the node coalesces queued odometry instead of building a
   backlog), with the odometry messages coalesced.
@@ -30,7 +35,7 @@ Processes and records as in :mod:`bench_e2e` (its driver, raw cloud subscriber a
   exact values with zero noise); here the figures are that nothing queues up.
 
 Usage: ``python benchmarks/bench_node_path.py [--quick] [--duration S]
-[--only small|overload|cmd_vel] [--sizes N ...] [--rates HZ ...]``.
+[--only small|stages|overload|cmd_vel] [--sizes N ...] [--rates HZ ...]``.
 """
 
 import argparse
@@ -293,7 +298,7 @@ def _spread_figure(label: str, results: List[Dict[str, float]], coalesced: str) 
 
 
 def run(quick: bool = False, duration: Optional[float] = None,
-        only: Sequence[str] = ('small', 'overload', 'cmd_vel'),
+        only: Sequence[str] = ('small', 'stages', 'overload', 'cmd_vel'),
         sizes: Sequence[int] = SMALL_SIZES, rates: Sequence[float] = SMALL_RATES
         ) -> Tuple[List[Figure], Dict[str, object]]:
     """Run the chosen parts; return the table's figures and the raw results."""
@@ -304,6 +309,9 @@ def run(quick: bool = False, duration: Optional[float] = None,
         if 'small' in only:
             part, raw['small'] = run_small(duration, 1 if quick else 2, directory, sizes, rates)
             figures += part
+        if 'stages' in only:  # where the CPU per update goes (bench_node_stages)
+            import bench_node_stages
+            figures += bench_node_stages.run(sizes, rates[0], 100 if quick else 200)
         if 'overload' in only:
             part, raw['overload'] = run_overload(duration, 3 if quick else OVERLOAD_RUNS,
                                                  directory)
@@ -319,7 +327,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--quick', action='store_true')
     parser.add_argument('--duration', type=float, default=None)
-    parser.add_argument('--only', action='append', choices=('small', 'overload', 'cmd_vel'))
+    parser.add_argument('--only', action='append',
+                        choices=('small', 'stages', 'overload', 'cmd_vel'))
     parser.add_argument('--sizes', type=int, nargs='+', default=list(SMALL_SIZES),
                         help='small clouds: the particle counts')
     parser.add_argument('--rates', type=float, nargs='+', default=list(SMALL_RATES),
@@ -336,7 +345,8 @@ def main(argv=None) -> int:
         return floor_main(args)
     if args.role == 'cmd_driver':
         return cmd_driver_main(args)
-    figures, _ = run(args.quick, args.duration, args.only or ('small', 'overload', 'cmd_vel'),
+    figures, _ = run(args.quick, args.duration,
+                     args.only or ('small', 'stages', 'overload', 'cmd_vel'),
                      args.sizes, args.rates)
     print_table(figures)
     return 0

@@ -18,7 +18,8 @@ against its baseline in the same run:
   with Fast DDS's default transports and with ``config/fastdds_single_host.xml`` (large
   shared-memory segments);
 * ``node_path`` (issue 18): the node's own path over DDS: small clouds (N = 500 to 5 000 at 50
-  and 100 Hz) against a pass-through rclpy floor node run alternately, and overload
+  and 100 Hz) against a pass-through rclpy floor node run alternately, their CPU per update
+  by stage (in-process, ``bench_node_stages``), and overload
   (N = 10^5 at 50 Hz odometry, 10 runs; 1 kHz ``cmd_vel``), p90 / median latency per run;
 * ``offline``: ``motion_model_ros.bags.offline`` over the sample bag, on one core; and with
   ``--threads`` 1 and 2 at N = 1e5 and 1e6 (the speed-up against the one-thread run and against
