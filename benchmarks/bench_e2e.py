@@ -15,8 +15,9 @@ with its stamp (median, p90, max), odometry messages sent vs updates made vs clo
 received, how far behind the node is at the end (messages not yet answered when the last
 odometry message went out, and how long after it its cloud arrived), the node process's CPU
 use (user + sys seconds per second, from /proc/PID/stat) and its peak memory (VmHWM from
-/proc/PID/status) per particle. The node sustains the rate if every odometry message made an
-update, at least 99% of the clouds arrived and the latency did not grow by more than two
+/proc/PID/status) per particle. The node sustains the rate if every odometry message went into
+an update (its own, or the next one when it queued behind another: ``coalesce_backlog``),
+at least 99% of the clouds arrived and the latency did not grow by more than two
 periods from the first fifth of the run to the last. "DDS alone" scenarios publish the same
 clouds (encoded once) without a node: the transport's share of the latency.
 
@@ -482,11 +483,14 @@ def scenario_figures(scenario: Scenario, r: Dict[str, float],
                        note=f'p90 {r["latency_p90_ms"]:.1f} ms, received {received:.0f} of '
                             f'{sent:.0f}, publisher CPU {r["cpu_per_s"]:.2f} s/s')]
     updates, expected = r['node_updates'], r['updates_expected']
-    # the node keeps up if it updated on every odometry message, (nearly) every cloud
-    # arrived, and the latency did not grow by more than two periods from the first fifth
-    # of the run to the last (a constant backlog of a message or two is latency, not lag)
+    coalesced = r.get('odometry_coalesced', 0.0)
+    # the node keeps up if every odometry message went into an update (its own, or one it
+    # was coalesced into after a hiccup: no motion is lost, but it gets no cloud of its own,
+    # so the next condition bounds how often), (nearly) every cloud arrived, and the latency
+    # did not grow by more than two periods from the first fifth of the run to the last (a
+    # constant backlog of a message or two is latency, not lag)
     period_ms = 1e3 / scenario.rate
-    keeps_up = (updates == expected and received >= 0.99 * sent
+    keeps_up = (updates + coalesced == expected and received >= 0.99 * sent
                 and r['latency_drift_ms'] <= 2 * period_ms)
     figures = [
         Figure(SECTION, f'{label}: odom -> cloud latency, median', r['latency_median_ms'],
@@ -497,7 +501,8 @@ def scenario_figures(scenario: Scenario, r: Dict[str, float],
         Figure(SECTION, f'{label}: node updates / odom messages', updates, 'updates',
                baseline='odom messages - 1', baseline_value=expected, ratio_label='of them',
                ratio=updates / expected if expected else math.nan,
-               note=f'clouds received {received:.0f} of {sent:.0f} measured; latency grew '
+               note=f'{coalesced:.0f} coalesced into the next update; clouds received '
+                    f'{received:.0f} of {sent:.0f} measured; latency grew '
                     f'{r["latency_drift_ms"]:.0f} ms from the first fifth to the last; behind '
                     f'at the end {r["behind_at_end_msgs"]:.0f} msgs, last cloud '
                     f'{r["last_cloud_after_ms"]:.0f} ms after the last odom',

@@ -28,6 +28,7 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Indices of x, y and yaw (rotation about Z) in a ROS 6x6 pose covariance.
 POSE_COVARIANCE_XYT = (0, 1, 5)
+_XYT_ROWS, _XYT_COLUMNS = np.ix_(POSE_COVARIANCE_XYT, POSE_COVARIANCE_XYT)
 
 
 class InvalidOrientation(ValueError):
@@ -140,8 +141,7 @@ def initial_pose_event(msg: Any) -> Tuple[str, FloatArray, FloatArray]:
 def pose_covariance_6x6(cov_xyt: npt.ArrayLike) -> FloatArray:
     """Embed a 3x3 covariance of ``(x, y, yaw)`` in a ROS 6x6 pose covariance (zeros elsewhere)."""
     full = np.zeros((6, 6))
-    index = np.array(POSE_COVARIANCE_XYT)
-    full[np.ix_(index, index)] = cov_xyt
+    full[_XYT_ROWS, _XYT_COLUMNS] = cov_xyt  # the 3x3 block at rows and columns x, y, yaw
     return full
 
 
