@@ -50,8 +50,18 @@ def _corrected(poses, corrections):
     return correct_poses(poses, corrections.get('heading_offset', 0.0), lever)
 
 
-def _outcome(result, problem, kinds, subset, excluded, fit_total, total) -> dict:
-    """Judge a held-out pose-space problem with the fit's alphas and reference noise."""
+def _outcome(result, problem, kinds, subset, excluded, fit_total, total,
+             reference_noise: str = 'fit') -> dict:
+    """
+    Judge a held-out pose-space problem with the fit's alphas and reference noise.
+
+    ``reference_noise``: ``'fit'`` convolves with the reference noise the fit estimated on the
+    first half (scaled with the t, see :class:`~motion_model_ros.calibration.pose.PoseStage`);
+    ``'judged'`` estimates it on the judged half by maximum likelihood, for each prediction
+    (fitted, Nav2's, the normal) with its alphas and distribution fixed
+    (:func:`~motion_model_ros.calibration.judge.estimate_reference_noise`): the noise of the
+    reference where it judges, which the calibration does not deliver to the node.
+    """
     alphas = result.alphas
     nav2 = np.full(alphas.shape, NAV2)
     dof = None
@@ -62,23 +72,30 @@ def _outcome(result, problem, kinds, subset, excluded, fit_total, total) -> dict
         noise = ev.ReferenceNoise(0.0, 0.0, 'none')
         gaussian = (alphas, noise)
     judged = {}
+    noises = {}
     for name, values, base, tails in (('fitted', alphas, noise, dof),
                                       ('nav2', nav2, gaussian[1], None),
                                       ('normal', gaussian[0], gaussian[1], None)):
+        if reference_noise == 'judged':
+            base = ev.estimate_reference_noise(problem.observed, problem.mean,
+                                               problem.covariance(values, None), dof=tails)
+        noises[name] = base
         judged[name] = {
             'alone': ev.judge(problem.observed, problem.mean, problem.covariance(values, None),
                               kinds, None, dof=tails),
             'convolved': ev.judge(problem.observed, problem.mean,
                                   problem.covariance(values, base), kinds, None, dof=tails)}
-    return dict(result=result, noise=noise, excluded=excluded, judged=len(problem), total=total,
+    return dict(result=result, noise=noises['fitted'], noises=noises, excluded=excluded,
+                judged=len(problem), total=total,
                 fit_total=fit_total, fitted=judged['fitted'], nav2=judged['nav2'],
                 normal=judged['normal'], dof=dof,
                 subset=ev.judge(problem.observed, problem.mean,
-                                problem.covariance(alphas, noise), kinds, None, mask=subset,
-                                dof=dof))
+                                problem.covariance(alphas, noises['fitted']), kinds, None,
+                                mask=subset, dof=dof))
 
 
-def evaluate_carmen(path: Path, settings: cal.CalibrationSettings) -> dict:
+def evaluate_carmen(path: Path, settings: cal.CalibrationSettings,
+                    reference_noise: str = 'fit') -> dict:
     """Fit on the first half of the keyframe intervals, judge the second half."""
     log = read_carmen(path)
     half = len(log) // 2
@@ -97,10 +114,12 @@ def evaluate_carmen(path: Path, settings: cal.CalibrationSettings) -> dict:
     kinds = ev.odometry_kinds(u, durations, settings.still_speed, settings.still_turn_rate,
                               settings.turn_radius)
     subset = np.ones(len(judge_part), bool)  # a keyframe log uses every interval
-    return _outcome(result, problem, kinds, subset, {}, len(fit_part), len(judge_part))
+    return _outcome(result, problem, kinds, subset, {}, len(fit_part), len(judge_part),
+                    reference_noise)
 
 
-def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filter=None) -> dict:
+def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filter=None,
+                    reference_noise: str = 'fit') -> dict:
     """
     Fit on the first half of the overlap of commands and Vicon, judge the second half.
 
@@ -147,7 +166,7 @@ def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filt
     subset = grid.moving[ok] & ~((chord > 0) &
                                  (chord < 10.0 * math.sqrt(2.0) * result.reference_jitter))
     return _outcome(result, problem, kinds, subset, excluded, result.intervals_cut +
-                    result.dropped.get('standing_still', 0), code.size)
+                    result.dropped.get('standing_still', 0), code.size, reference_noise)
 
 
 def _percent(value: float) -> str:
@@ -178,7 +197,8 @@ def print_tables(name: str, model: str, outcome: dict, out) -> None:
         print(f'- {result.pose.choice}', file=out)
     if result.rotation_center is not None:
         print(f'- {result.rotation_center.reason}', file=out)
-    print(f'- reference noise: {outcome["noise"]}; judged {outcome["judged"]} of '
+    print('- reference noise: ' + '; '.join(f'{k} {v}' for k, v in outcome['noises'].items())
+          + f'; judged {outcome["judged"]} of '
           f'{outcome["total"]} held-out intervals (excluded: '
           + (', '.join(f'{k} {v}' for k, v in outcome['excluded'].items()) or 'none') + ')',
           file=out)
@@ -239,6 +259,10 @@ def main(argv=None) -> int:
     parser.add_argument('--rotation-center', choices=('auto', 'off'), default='off',
                         help="as motion_model_calibrate's flag (auto: fit the rotation centre "
                              'offset of the odometry model)')
+    parser.add_argument('--reference-noise', choices=('fit', 'judged'), default='fit',
+                        help='the reference noise the judged models are convolved with: fit = '
+                             'estimated by the calibration on the first half (default); judged '
+                             '= estimated on the judged half, each model with its alphas fixed')
     args = parser.parse_args(argv)
     # motion_model_calibrate's defaults
     settings = cal.CalibrationSettings(rotation_center=args.rotation_center)
@@ -258,7 +282,8 @@ def main(argv=None) -> int:
             continue
         began = time.perf_counter()
         try:
-            outcome = (evaluate_carmen if kind == 'carmen' else evaluate_mrclam)(path, settings)
+            outcome = (evaluate_carmen if kind == 'carmen' else evaluate_mrclam)(
+                path, settings, reference_noise=args.reference_noise)
         except cal.CalibrationError as exc:
             print(f'\n### {name}\n\ncalibration failed: {exc}')
             continue

@@ -200,20 +200,22 @@ def region_limit(level: float, dof: Optional[float] = None) -> float:
     return float(3.0 * (dof - 2.0) / dof * stats.f.ppf(level, 3, dof))
 
 
-def estimate_reference_noise(observed, mean, covariance, *, floor: float = 1e-6
-                             ) -> ReferenceNoise:
+def estimate_reference_noise(observed, mean, covariance, *, floor: float = 1e-6,
+                             dof: Optional[float] = None) -> ReferenceNoise:
     """
     Maximum-likelihood reference noise given the model's prediction (alphas fixed).
 
-    Maximises ``sum log N(r; mu, P + R(sigma_p, sigma_theta))`` over ``log sigma`` (Nelder-Mead
-    from the residuals' scale); ``floor`` (m, rad) bounds both from below.
+    Maximises ``sum log p(r; mu, P + R(sigma_p, sigma_theta))`` over ``log sigma``
+    (Nelder-Mead from the residuals' scale), ``p`` the normal or, with ``dof``, the node's
+    Student-t of :func:`student_judge`; ``floor`` (m, rad) bounds both from below.
     """
     observed = np.asarray(observed, dtype=np.float64)
 
     def negative(log_sigma: np.ndarray) -> float:
         noise = ReferenceNoise(*np.exp(log_sigma))
-        _, log_p = gaussian_judge(observed, mean, covariance +
-                                  reference_covariance(observed, noise))
+        total = covariance + reference_covariance(observed, noise)
+        _, log_p = gaussian_judge(observed, mean, total) if dof is None else \
+            student_judge(observed, mean, total, dof)
         value = -float(np.sum(log_p))
         return value if math.isfinite(value) else 1e300
 

@@ -355,15 +355,31 @@ def _student_log_density(d2: np.ndarray, logdet: np.ndarray, dof: float,
 
 
 def _fit_student(d2: np.ndarray, logdet: np.ndarray) -> Tuple[float, float]:
-    """Return the ML ``(dof, scale)`` of a Student-t given the Gaussian ``d2`` and ``logdet``."""
-    def negative(x: np.ndarray) -> float:
-        value = -float(np.sum(_student_log_density(d2, logdet, 2.0 + math.exp(x[0]),
-                                                   math.exp(x[1]))))
+    """
+    Return the ML ``(dof, scale)`` of a Student-t given the Gaussian ``d2`` and ``logdet``.
+
+    Profile likelihood: for each ``dof`` the best ``scale`` (bounded Brent in ``log scale``
+    around ``median(d2) / 3``), then the best ``dof`` (bounded Brent in ``log(dof - 2)``,
+    ``dof`` in 2.01 to 10^4). Both searches are bounded and start from the data's scale, so
+    the fit is the same for a covariance ``c`` times larger (``scale / c``, same ``dof``).
+    """
+    centre = math.log(max(float(np.median(d2)) / 3.0, 1e-300))
+
+    def best_scale(dof: float) -> Tuple[float, float]:
+        found = optimize.minimize_scalar(
+            lambda log_s: -float(np.sum(_student_log_density(d2, logdet, dof, math.exp(log_s)))),
+            bounds=(centre - 12.0, centre + 12.0), method='bounded',
+            options={'xatol': 1e-7})
+        return float(found.fun), math.exp(found.x)
+
+    def profile(log_excess: float) -> float:
+        value = best_scale(2.0 + math.exp(log_excess))[0]
         return value if math.isfinite(value) else 1e300
 
-    result = optimize.minimize(negative, [math.log(3.0), 0.0], method='Nelder-Mead',
-                               options={'xatol': 1e-4, 'fatol': 1e-8, 'maxiter': 400})
-    return 2.0 + math.exp(result.x[0]), math.exp(result.x[1])
+    found = optimize.minimize_scalar(profile, bounds=(math.log(0.01), math.log(1e4)),
+                                     method='bounded', options={'xatol': 1e-6})
+    dof = 2.0 + math.exp(found.x)
+    return dof, best_scale(dof)[1]
 
 
 def _heavy_tails(problem: PoseProblem, covariance: np.ndarray, train_covariance: List,
@@ -397,24 +413,30 @@ def _heavy_tails(problem: PoseProblem, covariance: np.ndarray, train_covariance:
                       coverage)
 
 
-def choose_distribution(problem: PoseProblem, fit: PoseFit, heldout: Judgement,
-                        tails: HeavyTails) -> Tuple[str, float, str]:
+def choose_distribution(problem: PoseProblem, heldout_covariance: np.ndarray,
+                        heldout: Judgement, tails: HeavyTails) -> Tuple[str, float, str]:
     """
     Choose the node's distribution, normal or Student-t, by held-out log-likelihood.
 
-    The t's ``(nu, s)`` are fitted by maximum likelihood on every interval with the full fit's
-    covariance ``C`` fixed (scale matrix ``s C``, ``nu`` clipped into the node's
-    :data:`~motion_model_ros.params.STUDENT_T_DOF_RANGE`, ``s`` refitted if clipped). The node's
+    The t's ``(nu, s)`` are fitted by maximum likelihood on the **held-out** residuals: each
+    interval's Gaussian ``d2`` and ``log det`` in ``heldout_covariance``, the covariance of the
+    fold that did not see it (scale matrix ``s C``, ``nu`` clipped into the node's
+    :data:`~motion_model_ros.params.STUDENT_T_DOF_RANGE`, ``s`` refitted if clipped). The
+    residuals of the intervals a covariance was fitted on are smaller than those of new
+    intervals (the fit adapts to them, by about the parameters per interval); fitted on them,
+    ``s`` would be too small for the data the node will see, while on the held-out residuals
+    ``(nu, s)`` describe how the fit's procedure predicts intervals it did not see. The node's
     t is variance-matched (:mod:`motion_model_ros.core.noise`): its covariance
-    ``s nu / (nu - 2) C`` is linear in the alphas, so the alphas written are the Gaussian fit's
-    times ``k = s nu / (nu - 2)`` (and the reference noise is judged scaled alike). The t is
-    chosen iff its held-out log-likelihood (per fold, :class:`HeavyTails`) beats the normal's.
+    ``s nu / (nu - 2) C`` is linear in the alphas, so the alphas written are the full Gaussian
+    fit's times ``k = s nu / (nu - 2)`` (and the reference noise is judged scaled alike). The
+    t is chosen iff its held-out log-likelihood (per fold, :class:`HeavyTails`) beats the
+    normal's.
 
     :return: ``(distribution, k, reason)``.
     """
     low, high = STUDENT_T_DOF_RANGE
     gain = tails.mean_log_density['all'] - heldout.mean_log_density['all']
-    d2, logdet = _mahalanobis(problem.residual, problem.covariance(fit.alphas, fit.noise))
+    d2, logdet = _mahalanobis(problem.residual, heldout_covariance)
     dof, scale = _fit_student(d2, logdet)
     if not low <= dof <= high:
         dof = min(max(dof, low), high)
@@ -427,7 +449,7 @@ def choose_distribution(problem: PoseProblem, fit: PoseFit, heldout: Judgement,
         scale = math.exp(found.x)
     factor = scale * dof / (dof - 2.0)
     figures = (f'held-out log-likelihood {gain:+.3f} per interval against the normal; '
-               f'nu {dof:.3g} fitted on every interval')
+               f'nu {dof:.3g} fitted on the held-out residuals')
     if math.isfinite(gain) and gain > 0.0 and dof < high:
         reason = (f'student_t chosen ({figures}; alphas x {factor:.3g}, the t of the same '
                   'variance)')
@@ -478,7 +500,7 @@ def pose_stage(problem: PoseProblem, kinds: np.ndarray, subset_mask: np.ndarray,
     heldout = judge(observed, mean, covariance, kinds, None, levels)
     tails = _heavy_tails(problem, covariance, train_covariance, assignment, np.asarray(kinds),
                          levels)
-    distribution, factor, choice = choose_distribution(problem, fit, heldout, tails)
+    distribution, factor, choice = choose_distribution(problem, covariance, heldout, tails)
     return PoseStage(fit=fit, heldout=heldout,
                      nav2=judge(observed, mean, nav2_covariance, kinds, None, levels),
                      subset=judge(observed, mean, covariance, kinds, None, levels,

@@ -277,16 +277,91 @@ def test_a_fitted_nu_outside_the_node_range_is_clipped_and_the_scale_refitted(mo
                           robust=False, folds=3)
     monkeypatch.setattr(cp, '_fit_student', lambda d2, logdet: (1.5, 1.0))
     stage.heavy_tails.mean_log_density['all'] = stage.heldout.mean_log_density['all'] + 1.0
-    distribution, factor, reason = cp.choose_distribution(problem, stage.fit, stage.heldout,
+    covariance = problem.covariance(stage.fit.alphas, stage.fit.noise)
+    distribution, factor, reason = cp.choose_distribution(problem, covariance, stage.heldout,
                                                           stage.heavy_tails)
     low = cp.STUDENT_T_DOF_RANGE[0]
     assert distribution == f'student_t:{low!r}' and 'nu 2.1 ' in reason
     # the refitted scale maximises the likelihood at the clipped nu
     residual = problem.residual
-    d2, logdet = cp._mahalanobis(residual, problem.covariance(stage.fit.alphas, stage.fit.noise))
+    d2, logdet = cp._mahalanobis(residual, covariance)
     scale = factor * (low - 2.0) / low
 
     def total(s):
         return float(np.sum(cp._student_log_density(d2, logdet, low, s)))
 
     assert total(scale) >= max(total(scale * 1.01), total(scale / 1.01))
+
+
+def test_the_nodes_t_is_fitted_on_the_held_out_residuals(monkeypatch):
+    """(nu, s) come from each interval's residual under the fold that did not see it."""
+    alphas = (0.02, 0.005, 0.01, 0.002)
+    n = 600
+    rng = np.random.default_rng(8)
+    u, x_prev, _ = odometry_data(6, n, alphas, ev.ReferenceNoise(0.0, 0.0))
+    x_t = _noisy(rng, sample_motion_model_odometry(u, x_prev, alphas, rng, 'student_t:4'),
+                 ev.ReferenceNoise(0.002, 0.001))
+    problem = cp.odometry_pose_problem(u, x_prev, x_t, 0.01, True)
+    seen = []
+    choose = cp.choose_distribution
+
+    def spy(problem, covariance, heldout, tails):
+        seen.append(covariance)
+        return choose(problem, covariance, heldout, tails)
+
+    monkeypatch.setattr(cp, 'choose_distribution', spy)
+    stage = cp.pose_stage(problem, ev.odometry_kinds(u, np.ones(n)), np.ones(n, bool), {},
+                          robust=False, folds=3)
+    # the covariance handed over is the held-out judgement's (same d2 for every interval)
+    d2, _ = cp._mahalanobis(problem.residual, seen[0])
+    np.testing.assert_allclose(d2, stage.heldout.d2, rtol=1e-10)
+    # in-sample residuals would be another covariance: the full fit's
+    in_sample, _ = cp._mahalanobis(problem.residual,
+                                   problem.covariance(stage.fit.alphas, stage.fit.noise))
+    assert not np.allclose(in_sample, d2, rtol=1e-3)
+    # a covariance c times larger gives the same nu and a factor c times smaller (exact but
+    # for the Nelder-Mead tolerance of 1e-4 in log nu and log s)
+    _, factor, _ = choose(problem, seen[0], stage.heldout, stage.heavy_tails)
+    distribution, doubled, _ = choose(problem, 2.0 * seen[0], stage.heldout, stage.heavy_tails)
+    assert distribution.startswith('student_t')
+    assert abs(math.log(doubled * 2.0 / factor)) < 1e-3
+
+
+def test_reference_noise_estimate_is_exact_at_rest_and_finds_a_t_reference():
+    """At rest (no model spread) the Gaussian ML noise is closed-form; under the t, nu known."""
+    rng = np.random.default_rng(12)
+    n = 4000
+    noise = ev.ReferenceNoise(0.004, 0.002)
+    # at rest both poses' noise adds: sd sqrt(2) sp per axis and sqrt(2) st
+    observed = rng.standard_normal((n, 3)) * math.sqrt(2.0) * np.array(
+        [noise.position, noise.position, noise.heading])
+    mean, model = np.zeros((n, 3)), np.zeros((n, 3, 3))
+    found = ev.estimate_reference_noise(observed, mean, model)
+    # Gaussian at rest: the covariance is diag(2 sp^2, 2 sp^2, 2 st^2), but the start heading
+    # error turns the (zero) motion by nothing: sp^2 = mean(x^2 + y^2) / 4, st^2 = mean(t^2) / 2
+    # (Nelder-Mead: 1e-3 in log sigma)
+    assert abs(math.log(found.position / math.sqrt(np.mean(observed[:, :2] ** 2) / 2.0))) < 2e-3
+    assert abs(math.log(found.heading / math.sqrt(np.mean(observed[:, 2] ** 2) / 2.0))) < 2e-3
+    # the node's variance-matched t with 4 degrees of freedom (one mixing variable)
+    dof = 4.0
+    mixing = np.sqrt((dof - 2.0) / rng.chisquare(dof, n))[:, None]
+    heavy = observed * mixing
+    found = ev.estimate_reference_noise(heavy, mean, model, dof=dof)
+
+    def negative(log_sigma):
+        total = ev.reference_covariance(heavy, ev.ReferenceNoise(*np.exp(log_sigma)))
+        return -float(np.sum(ev.student_judge(heavy, mean, total, dof)[1]))
+
+    # standard errors of log sigma from the observed information at the truth
+    x0, h = np.log([noise.position, noise.heading]), 1e-3
+    hessian = np.empty((2, 2))
+    for i in range(2):
+        for j in range(2):
+            e_i, e_j = np.eye(2)[i] * h, np.eye(2)[j] * h
+            hessian[i, j] = (negative(x0 + e_i + e_j) - negative(x0 + e_i - e_j)
+                             - negative(x0 - e_i + e_j) + negative(x0 - e_i - e_j)) / (4 * h * h)
+    se = np.sqrt(np.diag(np.linalg.inv(hessian)))
+    assert abs(math.log(found.position / noise.position)) < Z4 * se[0] + 1e-3
+    assert abs(math.log(found.heading / noise.heading)) < Z4 * se[1] + 1e-3
+    # the Gaussian estimate of the same heavy-tailed data is another (the tails inflate it)
+    assert ev.estimate_reference_noise(heavy, mean, model).position > found.position
