@@ -22,9 +22,12 @@ def test_parameter_yaml_has_the_node_names():
     assert parameters['model'] == 'odometry'
     odometry = dict(parameters['odometry'])
     assert odometry.pop('min_translation') == 0.01 and odometry.pop('fold_reverse') is True
+    noise = parameters['noise']  # the normal or the t, whichever the held-out fit chose
     config = PredictorConfig(update_min_d=parameters['update_min_d'],
                              update_min_a=parameters['update_min_a'],
-                             distribution=parameters['noise']['distribution'],
+                             distribution=params.engine_distribution(
+                                 noise['distribution'], 'exact',
+                                 noise.get('student_t_dof', 5.0)),
                              odometry_alphas=OdometryAlphas(**odometry))
     config.validate()
 
