@@ -15,7 +15,11 @@ with the reference noise (estimated on the first half, see
 Usage (from the repository; the data is read from ``../shared/data`` or ``--data``)::
 
     PYTHONPATH=$PWD python3 scripts/evaluate_real_logs.py [--data DIR] [--only NAME] \
-        [--rotation-center auto]
+        [--rotation-center auto] [--reference-noise judged]
+
+``--reference-noise judged`` convolves each model with the reference noise estimated on the
+judged half (its alphas and distribution fixed) instead of the first half's: a diagnostic of
+how much of a miss is the reference's noise changing between the halves.
 """
 
 import argparse
