@@ -123,7 +123,8 @@ def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filt
     part = cal.VelocityStream(commands.stamps[keep], commands.velocities[keep])
     corrections = result.corrections
     tau = corrections.get('time_offset', 0.0)
-    grid = cal.velocity_grid_intervals(part, settings.update_rate, settings.cmd_vel_timeout,
+    timeout = result.settings.cmd_vel_timeout  # as the fit derived it, written for the node
+    grid = cal.velocity_grid_intervals(part, settings.update_rate, timeout,
                                        until=min(end + 1.0, reference.stamps[-1] - tau))
     corrected = cal.PoseStream(reference.stamps, _corrected(reference.poses, corrections))
     gap = result.settings.max_reference_gap  # as the fit derived it
@@ -146,8 +147,12 @@ def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filt
     chord = np.hypot(observed[:, 0], observed[:, 1])
     subset = grid.moving[ok] & ~((chord > 0) &
                                  (chord < 10.0 * math.sqrt(2.0) * result.reference_jitter))
-    return _outcome(result, problem, kinds, subset, excluded, result.intervals_cut +
-                    result.dropped.get('standing_still', 0), code.size)
+    outcome = _outcome(result, problem, kinds, subset, excluded, result.intervals_cut +
+                       result.dropped.get('standing_still', 0), code.size)
+    # what a diagnosis of the judged intervals needs (scripts/measure_rest.py)
+    outcome.update(problem=problem, kinds=kinds, start=grid.start[ok], pieces=pieces,
+                   durations=durations, commands=part, reference=corrected, middle=middle)
+    return outcome
 
 
 def _percent(value: float) -> str:
@@ -178,6 +183,8 @@ def print_tables(name: str, model: str, outcome: dict, out) -> None:
         print(f'- {result.pose.choice}', file=out)
     if result.rotation_center is not None:
         print(f'- {result.rotation_center.reason}', file=out)
+    if 'cmd_vel_timeout' in result.derived:
+        print(f'- cmd_vel_timeout: {result.derived["cmd_vel_timeout"]}', file=out)
     print(f'- reference noise: {outcome["noise"]}; judged {outcome["judged"]} of '
           f'{outcome["total"]} held-out intervals (excluded: '
           + (', '.join(f'{k} {v}' for k, v in outcome['excluded'].items()) or 'none') + ')',

@@ -78,7 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
     gates.add_argument('--min-translation', type=float, default=0.01, help='m')
     gates.add_argument('--no-fold-reverse', action='store_true')
     gates.add_argument('--update-rate', type=float, default=10.0, help='Hz (velocity model)')
-    gates.add_argument('--cmd-vel-timeout', type=float, default=0.5, help='s')
+    gates.add_argument('--cmd-vel-timeout', default='auto',
+                       help="s, or auto (the default): the node's 0.5 s unless the robot holds "
+                            'its commands across longer gaps of the command stream (then '
+                            'derived, printed and written for the node)')
     data = parser.add_argument_group('alignment and robustness')
     data.add_argument('--max-reference-gap', type=float, default=None,
                       help='longest reference gap to interpolate across, s (default: 3 median '
@@ -135,11 +138,19 @@ def _settings(args: argparse.Namespace, distribution: str) -> CalibrationSetting
         except ValueError:
             raise InputError(f'--time-offset must be a number of seconds or "auto", got '
                              f'{args.time_offset!r}') from None
+    if args.cmd_vel_timeout == 'auto':
+        timeout = None
+    else:
+        try:
+            timeout = float(args.cmd_vel_timeout)
+        except ValueError:
+            raise InputError(f'--cmd-vel-timeout must be a number of seconds or "auto", got '
+                             f'{args.cmd_vel_timeout!r}') from None
     return CalibrationSettings(
         distribution=distribution, update_min_d=args.update_min_d,
         update_min_a=args.update_min_a, min_translation=args.min_translation,
         fold_reverse=not args.no_fold_reverse, update_rate=args.update_rate,
-        cmd_vel_timeout=args.cmd_vel_timeout, max_reference_gap=args.max_reference_gap,
+        cmd_vel_timeout=timeout, max_reference_gap=args.max_reference_gap,
         max_odom_jump_distance=args.max_odom_jump_distance,
         max_odom_jump_angle=args.max_odom_jump_angle,
         time_offset=time_offset, reference_correction=args.reference_correction,
@@ -153,6 +164,7 @@ def _settings(args: argparse.Namespace, distribution: str) -> CalibrationSetting
 def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
     """Run the calibration for parsed arguments; return the exit status."""
     out = sys.stdout if out is None else out
+    _settings(args, 'normal')  # a bad flag is refused before any data is read
     models = ['odometry', 'velocity'] if args.model == 'both' else [args.model]
     need_cmd = 'velocity' in models and args.velocity_source == 'cmd_vel'
     if args.bag:

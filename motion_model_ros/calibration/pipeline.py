@@ -6,7 +6,7 @@ Align the streams, cut intervals like the node, drop and count what cannot be us
 """
 
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 import time
 from typing import Any, Dict, List, Optional, Tuple
@@ -22,7 +22,7 @@ from .problem import (interval_log_likelihood, NoiseProblem, odometry_problem, o
                       velocity_problem)
 from .report import format_report
 from .se2 import se2_compose, se2_relative, sin_over
-from .settings import CalibrationSettings
+from .settings import CalibrationSettings, NODE_CMD_VEL_TIMEOUT
 from .streams import (estimate_reference_jitter, interpolate_poses, INTERPOLATION_REASONS,
                       PoseStream, VelocityStream)
 from .systematic import (correct_reference, Estimate, estimate_systematic_errors,
@@ -425,7 +425,8 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
 
     ``commands`` are ``cmd_vel`` commands or measured velocities (the node's
     ``velocity_source``). Intervals are the node's update grid ``k / update_rate`` with the
-    commands in force (``cmd_vel_timeout``); the reference is interpolated at the grid times
+    commands in force (``cmd_vel_timeout``, derived from the command gaps when ``None``:
+    :mod:`.command_gaps`); the reference is interpolated at the grid times
     plus the time offset. Intervals without a nonzero command (the node applies no update) are
     not fitted; they measure the reference's motion at rest.
     """
@@ -443,6 +444,13 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
     if tau is None:
         period = float(np.median(np.diff(commands.stamps))) if len(commands) > 1 else 0.0
         tau = _auto_time_offset(tau_estimate, period, settings)
+    timeout_text = None
+    if settings.cmd_vel_timeout is None:  # the node's default unless the robot holds commands
+        from .command_gaps import derive_cmd_vel_timeout
+        timeout, timeout_text = derive_cmd_vel_timeout(
+            commands, reference, NODE_CMD_VEL_TIMEOUT, tau, settings.max_reference_gap,
+            settings.update_rate, settings.still_speed, settings.still_turn_rate)
+        settings = replace(settings, cmd_vel_timeout=timeout)
     grid = velocity_grid_intervals(commands, settings.update_rate, settings.cmd_vel_timeout,
                                    until=min(reference.stamps[-1] - tau,
                                              commands.stamps[-1] + settings.cmd_vel_timeout))
@@ -527,6 +535,8 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
                      reference_jitter=float(jitter), rest=rest, timing=timing,
                      hints=_drop_hints(settings, reference, commands.stamps, jitter))
     result.derived['max_reference_gap'] = gap_text
+    if timeout_text is not None:
+        result.derived['cmd_vel_timeout'] = timeout_text
     _time_offset_warning(result, dt)
     result.robot_corrections, result.robot_estimates = robot, robot_estimates
     if settings.fit_space == 'pose' and result.fit.distribution == 'normal':

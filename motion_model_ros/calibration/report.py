@@ -14,6 +14,7 @@ from .errors import CalibrationError, InputError
 from .fit import ALPHA_MIN, AlphaFit, NAV2_DEFAULT_ALPHA
 from .intervals import KINDS
 from .problem import ALPHA_UNITS, ERROR_NAMES
+from .settings import NODE_CMD_VEL_TIMEOUT
 from .systematic import Estimate, ROTATION_MIN_INTERVALS, SYSTEMATIC_MIN_INTERVALS
 
 if TYPE_CHECKING:  # the pipeline imports this module
@@ -208,7 +209,8 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
     (``odometry.translation_scale``, ``odometry.rotation_scale``, ``velocity.v_scale``,
     ``velocity.v_offset``, ``velocity.omega_scale``, ``velocity.omega_offset``);
     ``model`` defaults to the first result's. The interval settings the alphas belong to are
-    in the comments, or with ``write_settings`` also parameters (``update_min_d``,
+    in the comments, or with ``write_settings`` also parameters (a ``cmd_vel_timeout`` derived
+    from the data other than the node's default always: ``update_min_d``,
     ``update_min_a``, ``update_rate``, ``cmd_vel_timeout``, ``odometry.min_translation``,
     ``odometry.fold_reverse``, ``velocity.source``, ``noise.distribution``).
     """
@@ -219,6 +221,7 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
     if source:
         comments.append(f'Data: {source}')
     settings: Dict[str, Any] = {}
+    derived_timeout: Optional[float] = None
     extra: Dict[str, Dict[str, Any]] = {'odometry': {}, 'velocity': {}, 'omni': {}}
     for result in results:
         s = result.settings
@@ -252,12 +255,21 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
                              'cmd_vel_timeout': float(s.cmd_vel_timeout)})
             if velocity_source:
                 extra['velocity'] = {'velocity.source': velocity_source}
+            if 'cmd_vel_timeout' in result.derived and \
+                    s.cmd_vel_timeout != NODE_CMD_VEL_TIMEOUT:
+                # derived from the data (:mod:`.command_gaps`): the node must cut its intervals
+                # so, or it counts the gaps the robot drove through as stops
+                derived_timeout = float(s.cmd_vel_timeout)
     comments.append('The noise is not rate-invariant: use these alphas with these settings.')
     values: Dict[str, Any] = {'model': model}
     chosen = next((r for r in results if r.model == model), results[0])
     dof = student_t_dof(chosen.distribution)
     if write_settings:
         values.update(settings)
+    if derived_timeout is not None:
+        values['cmd_vel_timeout'] = derived_timeout
+        comments.append(f'velocity: cmd_vel_timeout {derived_timeout:g} s, derived: the robot '
+                        'held its commands across longer gaps of the command stream.')
     # always: the alphas hold for this distribution only, so a file loaded over another
     # configuration (an earlier student_t) must not leave the node drawing a different one
     values['noise.distribution'] = chosen.distribution if dof is None else STUDENT_T

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..core.noise import check_distribution
 from ..core.odometry_model import DEFAULT_MIN_TRANSLATION
+from ..engine.config import PredictorConfig
 from .errors import CalibrationError
 
 #: The derived reference gap: this many median sample periods of the reference, at least
@@ -24,6 +25,10 @@ def derived_reference_gap(stamps: np.ndarray) -> Tuple[float, float]:
     return max(REFERENCE_GAP_MIN, REFERENCE_GAP_PERIODS * period), period
 
 
+#: The node's default ``cmd_vel_timeout`` (s): kept unless the data show the robot holding its
+#: commands across longer gaps (:mod:`.command_gaps`).
+NODE_CMD_VEL_TIMEOUT = PredictorConfig().cmd_vel_timeout
+
 #: Levels of the predicted cloud's regions whose coverage is reported.
 LEVELS = (0.5, 0.9, 0.99)
 
@@ -36,7 +41,9 @@ class CalibrationSettings:
     Odometry model: ``update_min_d`` (m), ``update_min_a`` (rad), ``min_translation`` (m),
     ``fold_reverse``, ``max_odom_jump_distance`` (m), ``max_odom_jump_angle`` (rad),
     ``reference_min_translation`` (m, see :func:`odometry_problem`). Velocity
-    model: ``update_rate`` (Hz), ``cmd_vel_timeout`` (s). Alignment: ``max_reference_gap`` (s;
+    model: ``update_rate`` (Hz), ``cmd_vel_timeout`` (s; ``None``, the default, keeps the node's
+    default unless the robot holds its commands across longer gaps of the command stream, see
+    :mod:`.command_gaps`; a derived value is written for the node). Alignment: ``max_reference_gap`` (s;
     ``None``, the default, derives it from the reference, :func:`derived_reference_gap`),
     ``time_offset`` (s added to the control's stamps to query the reference; ``None``, the
     default, estimates it and applies it under ``reference_correction``).
@@ -72,7 +79,7 @@ class CalibrationSettings:
     max_odom_jump_distance: float = 1.0
     max_odom_jump_angle: float = math.pi / 2
     update_rate: float = 10.0
-    cmd_vel_timeout: float = 0.5
+    cmd_vel_timeout: Optional[float] = None
     max_reference_gap: Optional[float] = None
     time_offset: Optional[float] = None
     reference_correction: str = 'auto'
@@ -106,7 +113,10 @@ class CalibrationSettings:
         if self.ill_conditioned not in ('drop', 'floor'):
             raise CalibrationError("ill_conditioned must be 'drop' or 'floor'")
         for name in ('update_min_d', 'update_min_a', 'min_translation', 'cmd_vel_timeout'):
-            if not getattr(self, name) >= 0.0:
+            value = getattr(self, name)
+            if name == 'cmd_vel_timeout' and value is None:
+                continue
+            if not value >= 0.0:
                 raise CalibrationError(f'{name} must be >= 0')
         for name in ('update_rate', 'max_odom_jump_distance', 'max_odom_jump_angle'):
             if not getattr(self, name) > 0.0:

@@ -184,8 +184,11 @@ def test_cli_bad_arguments_exit_2(tmp_path, capsys):
     assert exit_info.value.code == 2
     path = tmp_path / 'ok.csv'
     path.write_text('t,ref_x,ref_y,ref_yaw\n0,0,0,0\n')
+    capsys.readouterr()
     assert calibration_cli.main(['--csv', str(path), '--time-offset', 'soon']) == 2
-    assert 'time-offset' in capsys.readouterr().err
+    assert '--time-offset must be a number of seconds or "auto"' in capsys.readouterr().err
+    assert calibration_cli.main(['--csv', str(path), '--cmd-vel-timeout', 'long']) == 2
+    assert '--cmd-vel-timeout must be a number of seconds or "auto"' in capsys.readouterr().err
 
 
 def test_cli_velocity_model_from_the_odometry_twist(bag, tmp_path, capsys):

@@ -1,0 +1,100 @@
+"""cmd_vel_timeout from the data: does the robot hold its last command across command gaps?"""
+
+import numpy as np
+import pytest
+
+from motion_model_ros import calibration as cal
+from motion_model_ros.calibration.command_gaps import (derive_cmd_vel_timeout,
+                                                       gap_motion_ratios)
+from motion_model_ros.calibration.report import parameter_values
+from motion_model_ros.core.velocity_model import sample_motion_model_velocity
+
+from .synthetic import VELOCITY_SETTINGS
+
+#: Command gaps (s) after which the rows resume; a robot driving straight at 0.2 m/s.
+GAPS = (0.8, 0.9, 1.0, 0.7)
+SPEED = 0.2
+
+
+def straight_log(holds: bool, gaps=GAPS):
+    """100 Hz commands with ``gaps``; a 60 Hz reference that holds the command or stops."""
+    stamps, t = [], 0.0
+    for gap in gaps:
+        stamps.extend(t + 0.01 * np.arange(200))
+        t = stamps[-1] + gap
+    stamps.extend(t + 0.01 * np.arange(200))
+    stamps = np.asarray(stamps)
+    commands = cal.VelocityStream(stamps, np.tile([SPEED, 0.0], (stamps.size, 1)))
+    times = np.arange(0.0, stamps[-1] + 0.5, 1.0 / 60.0)
+    # exactly piecewise linear: the stops and restarts are reference samples too
+    after = np.flatnonzero(np.diff(stamps) > 0.5)
+    stop, restart = stamps[after] + 0.5, stamps[after + 1]
+    times = np.unique(np.concatenate([times, stop, restart]))
+    stopped = 0.0 if holds else np.sum(np.clip(times[:, None] - stop, 0.0, restart - stop),
+                                       axis=1)
+    x = SPEED * (times - stopped)
+    reference = cal.PoseStream(times, np.column_stack([x, np.zeros_like(x), np.zeros_like(x)]))
+    return commands, reference
+
+
+def test_a_robot_that_holds_its_commands_gets_the_longest_gap_plus_one_period():
+    commands, reference = straight_log(holds=True)
+    gaps, rho = gap_motion_ratios(commands, reference, 0.5, 0.0, 0.5)
+    np.testing.assert_allclose(gaps, GAPS, atol=1e-9)
+    np.testing.assert_allclose(rho, 1.0, atol=1e-9)
+    timeout, how = derive_cmd_vel_timeout(commands, reference, 0.5, 0.0, 0.5, 10.0)
+    assert timeout == pytest.approx(1.1)  # the longest gap 1 s, on the grid, plus 0.1
+    assert 'holds its commands' in how and 'the longest such gap is 1 s' in how
+
+
+def test_a_robot_that_stops_keeps_the_default():
+    commands, reference = straight_log(holds=False)
+    _, rho = gap_motion_ratios(commands, reference, 0.5, 0.0, 0.5)
+    np.testing.assert_allclose(rho, 0.0, atol=1e-9)
+    timeout, how = derive_cmd_vel_timeout(commands, reference, 0.5, 0.0, 0.5, 10.0)
+    assert timeout == 0.5 and 'it stops' in how
+
+
+def test_too_few_gaps_keep_the_default():
+    commands, reference = straight_log(holds=True, gaps=(0.8, 0.3))
+    timeout, how = derive_cmd_vel_timeout(commands, reference, 0.5, 0.0, 0.5, 10.0)
+    assert timeout == 0.5 and '1 command gaps' in how
+
+
+def test_the_calibration_derives_it_says_how_and_writes_it_for_the_node():
+    """A log whose command rows drop out while the robot drives on, as MRCLAM's."""
+    rng = np.random.default_rng(4)
+    blocks, per_block = 60, 20  # commands constant for 2 s, the robot's steps of 0.1 s
+    commands = np.column_stack([rng.uniform(0.1, 0.4, blocks), rng.uniform(-0.5, 0.5, blocks)])
+    steps = np.repeat(commands, per_block, axis=0)
+    poses = np.zeros((steps.shape[0] + 1, 3))
+    for k, command in enumerate(steps):
+        poses[k + 1] = sample_motion_model_velocity(command, poses[k:k + 1], 0.1,
+                                                    VELOCITY_SETTINGS[0], rng)[0]
+    reference = cal.PoseStream(0.1 * np.arange(poses.shape[0]), poses)
+    stamps = 0.01 * np.arange(10 * steps.shape[0])
+    rows = np.ones(stamps.size, bool)
+    for block in range(1, blocks, 3):  # 0.8 s without rows inside a command
+        rows[200 * block + 30:200 * block + 110] = False
+    stream = cal.VelocityStream(stamps[rows], np.repeat(steps, 10, axis=0)[rows])
+    settings = cal.CalibrationSettings(folds=2, reference_correction='off',
+                                       robot_correction='off')
+    result = cal.calibrate_velocity(stream, reference, settings)
+    assert result.settings.cmd_vel_timeout == pytest.approx(1.0)  # 0.81 s -> 0.9 + 0.1
+    assert 'cmd_vel_timeout: 1 s (derived' in result.summary()
+    values, _ = parameter_values([result])
+    assert values['cmd_vel_timeout'] == pytest.approx(1.0)
+    fixed = cal.calibrate_velocity(stream, reference,
+                                   cal.CalibrationSettings(folds=2, reference_correction='off',
+                                                           robot_correction='off',
+                                                           cmd_vel_timeout=0.5))
+    assert fixed.settings.cmd_vel_timeout == 0.5 and 'cmd_vel_timeout' not in fixed.derived
+    assert 'cmd_vel_timeout' not in parameter_values([fixed])[0]
+    # the held commands are intervals in motion, not standing still
+    assert fixed.dropped.get('standing_still', 0) > result.dropped.get('standing_still', 0)
+
+
+def test_settings_accept_none_and_refuse_a_negative_timeout():
+    assert cal.CalibrationSettings().validate().cmd_vel_timeout is None
+    with pytest.raises(cal.CalibrationError, match='cmd_vel_timeout'):
+        cal.CalibrationSettings(cmd_vel_timeout=-1.0).validate()
