@@ -100,32 +100,21 @@ def evaluate_carmen(path: Path, settings: cal.CalibrationSettings) -> dict:
     return _outcome(result, problem, kinds, subset, {}, len(fit_part), len(judge_part))
 
 
-def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filter=None) -> dict:
+def velocity_half(part, reference, result, settings: cal.CalibrationSettings,
+                  until: float) -> dict:
     """
-    Fit on the first half of the overlap of commands and Vicon, judge the second half.
+    Cut the command stream ``part`` like the node the fit describes and build its pose problem.
 
-    ``commands_filter``: a function of the command stream applied before both halves (see
-    ``scripts/measure_coasting.py``).
+    The fit's derived settings (``cmd_vel_timeout``, reference gap), its reference corrections
+    and its robot-side corrections are applied, as the node would. Returns ``problem``,
+    ``kinds``, ``start`` (s), ``pieces``, ``durations``, ``moving``, ``excluded`` and ``total``.
     """
-    commands, reference, _ = read_mrclam(path)
-    if commands_filter is not None:
-        commands = commands_filter(commands)
-    begin = max(commands.stamps[0], reference.stamps[0])
-    end = min(commands.stamps[-1], reference.stamps[-1])
-    middle = 0.5 * (begin + end)
-    first = commands.stamps < middle
-    early = reference.stamps < middle + 1.0
-    result = cal.calibrate_velocity(
-        cal.VelocityStream(commands.stamps[first], commands.velocities[first]),
-        cal.PoseStream(reference.stamps[early], reference.poses[early]), settings)
     dt = 1.0 / settings.update_rate
-    keep = commands.stamps >= middle
-    part = cal.VelocityStream(commands.stamps[keep], commands.velocities[keep])
     corrections = result.corrections
     tau = corrections.get('time_offset', 0.0)
     timeout = result.settings.cmd_vel_timeout  # as the fit derived it, written for the node
     grid = cal.velocity_grid_intervals(part, settings.update_rate, timeout,
-                                       until=min(end + 1.0, reference.stamps[-1] - tau))
+                                       until=min(until, reference.stamps[-1] - tau))
     corrected = cal.PoseStream(reference.stamps, _corrected(reference.poses, corrections))
     gap = result.settings.max_reference_gap  # as the fit derived it
     x_prev, code0 = cal.interpolate_poses(corrected, grid.start + tau, gap)
@@ -142,16 +131,44 @@ def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filt
     problem = velocity_pose_problem(pieces, durations, dt, x_prev[ok], x_t[ok])
     kinds = ev.velocity_kinds(pieces, durations, dt, settings.still_speed,
                               settings.still_turn_rate, settings.turn_radius)
+    return dict(problem=problem, kinds=kinds, start=grid.start[ok], pieces=pieces,
+                durations=durations, moving=grid.moving[ok], excluded=excluded,
+                total=code.size)
+
+
+def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filter=None) -> dict:
+    """
+    Fit on the first half of the overlap of commands and Vicon, judge the second half.
+
+    ``commands_filter``: a function of the command stream applied before both halves (see
+    ``scripts/measure_coasting.py``). The outcome also holds the judged half's intervals
+    (:func:`velocity_half`) and the fit half's (``fit_half``), for ``scripts/measure_rest.py``.
+    """
+    commands, reference, _ = read_mrclam(path)
+    if commands_filter is not None:
+        commands = commands_filter(commands)
+    begin = max(commands.stamps[0], reference.stamps[0])
+    end = min(commands.stamps[-1], reference.stamps[-1])
+    middle = 0.5 * (begin + end)
+    first = commands.stamps < middle
+    early = reference.stamps < middle + 1.0
+    fit_commands = cal.VelocityStream(commands.stamps[first], commands.velocities[first])
+    fit_reference = cal.PoseStream(reference.stamps[early], reference.poses[early])
+    result = cal.calibrate_velocity(fit_commands, fit_reference, settings)
+    keep = commands.stamps >= middle
+    part = cal.VelocityStream(commands.stamps[keep], commands.velocities[keep])
+    half = velocity_half(part, reference, result, settings, end + 1.0)
+    problem, kinds = half['problem'], half['kinds']
     # the noise-space fit's own filter on the held-out half: moving, well-conditioned
     observed = problem.observed
     chord = np.hypot(observed[:, 0], observed[:, 1])
-    subset = grid.moving[ok] & ~((chord > 0) &
-                                 (chord < 10.0 * math.sqrt(2.0) * result.reference_jitter))
-    outcome = _outcome(result, problem, kinds, subset, excluded, result.intervals_cut +
-                       result.dropped.get('standing_still', 0), code.size)
-    # what a diagnosis of the judged intervals needs (scripts/measure_rest.py)
-    outcome.update(problem=problem, kinds=kinds, start=grid.start[ok], pieces=pieces,
-                   durations=durations, commands=part, reference=corrected, middle=middle)
+    subset = half['moving'] & ~((chord > 0) &
+                                (chord < 10.0 * math.sqrt(2.0) * result.reference_jitter))
+    outcome = _outcome(result, problem, kinds, subset, half['excluded'], result.intervals_cut +
+                       result.dropped.get('standing_still', 0), half['total'])
+    outcome.update(half, commands=commands, reference=reference, middle=middle,
+                   fit_half=lambda: velocity_half(fit_commands, fit_reference, result, settings,
+                                                  middle))
     return outcome
 
 

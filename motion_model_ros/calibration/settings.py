@@ -43,8 +43,9 @@ class CalibrationSettings:
     ``reference_min_translation`` (m, see :func:`odometry_problem`). Velocity
     model: ``update_rate`` (Hz), ``cmd_vel_timeout`` (s; ``None``, the default, keeps the node's
     default unless the robot holds its commands across longer gaps of the command stream, see
-    :mod:`.command_gaps`; a derived value is written for the node). Alignment: ``max_reference_gap`` (s;
-    ``None``, the default, derives it from the reference, :func:`derived_reference_gap`),
+    :mod:`.command_gaps`; a derived value is written for the node). Alignment:
+    ``max_reference_gap`` (s; ``None``, the default, derives it from the reference,
+    :func:`derived_reference_gap`),
     ``time_offset`` (s added to the control's stamps to query the reference; ``None``, the
     default, estimates it and applies it under ``reference_correction``).
     ``reference_correction``: the reference-side errors (time offset, heading offset, lever arm

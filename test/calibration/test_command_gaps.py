@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from motion_model_ros import calibration as cal
+from motion_model_ros import calibration as cal, params
 from motion_model_ros.calibration.command_gaps import (derive_cmd_vel_timeout,
                                                        gap_motion_ratios)
 from motion_model_ros.calibration.report import parameter_values
@@ -61,7 +61,7 @@ def test_too_few_gaps_keep_the_default():
     assert timeout == 0.5 and '1 command gaps' in how
 
 
-def test_the_calibration_derives_it_says_how_and_writes_it_for_the_node():
+def test_the_calibration_derives_it_says_how_and_writes_it_for_the_node(tmp_path):
     """A log whose command rows drop out while the robot drives on, as MRCLAM's."""
     rng = np.random.default_rng(4)
     blocks, per_block = 60, 20  # commands constant for 2 s, the robot's steps of 0.1 s
@@ -82,8 +82,12 @@ def test_the_calibration_derives_it_says_how_and_writes_it_for_the_node():
     result = cal.calibrate_velocity(stream, reference, settings)
     assert result.settings.cmd_vel_timeout == pytest.approx(1.0)  # 0.81 s -> 0.9 + 0.1
     assert 'cmd_vel_timeout: 1 s (derived' in result.summary()
-    values, _ = parameter_values([result])
+    values, comments = parameter_values([result])
     assert values['cmd_vel_timeout'] == pytest.approx(1.0)
+    path = tmp_path / 'velocity.yaml'  # the node loads it and cuts its updates so
+    params.write_parameter_file(str(path), values, comments=comments)
+    resolved = params.resolve_parameters(params.parameters_from_sources([('file', str(path))]))
+    assert params.config_from_parameters(resolved).cmd_vel_timeout == pytest.approx(1.0)
     fixed = cal.calibrate_velocity(stream, reference,
                                    cal.CalibrationSettings(folds=2, reference_correction='off',
                                                            robot_correction='off',
