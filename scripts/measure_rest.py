@@ -213,11 +213,13 @@ def diagnose(robot: int, path: Path, stopping: float, plot_axes=None) -> None:
           f'{sp * 1000:.3f} mm per axis, {sh * 1000:.3f} mrad per interval (robust spread)')
     print(f"- derived cmd_vel_timeout {timeout:g} s: {new['result'].derived['cmd_vel_timeout']}")
     print('\n| timeout | cause | n | chord median / p90 (mm) | turn median / p90 (mrad) | '
-          '50/90/99 % covered |')
-    print('|---|---|---|---|---|---|')
+          '50/90/99 % covered | log-lik. fitted / Nav2 |')
+    print('|---|---|---|---|---|---|---|')
     for label, outcome in (('0.5 s', old), (f'{timeout:g} s', new)):
         cause = still_causes(outcome, commands, stopping, default, dt)
         d2 = outcome['fitted']['convolved'].d2
+        log_fitted = outcome['fitted']['convolved'].log_density
+        log_nav2 = outcome['nav2']['convolved'].log_density
         limits = [ev.region_limit(lv, outcome['dof']) for lv in ev.JUDGE_LEVELS]
         observed = outcome['problem'].observed
         chord = np.hypot(observed[:, 0], observed[:, 1]) * 1000
@@ -231,7 +233,8 @@ def diagnose(robot: int, path: Path, stopping: float, plot_axes=None) -> None:
             print(f'| {label} | {name} | {np.count_nonzero(chosen)} | '
                   f'{np.median(chord[chosen]):.2f} / {np.percentile(chord[chosen], 90):.2f} | '
                   f'{np.median(turn[chosen]):.2f} / {np.percentile(turn[chosen], 90):.2f} | '
-                  f'{covered} |')
+                  f'{covered} | {np.mean(log_fitted[chosen]):.2f} / '
+                  f'{np.mean(log_nav2[chosen]):.2f} |')
         if plot_axes is not None and label == '0.5 s':
             since = time_since_motion(commands, default, outcome['start'] + 0.5 * dt)
             for ax, values, level, vicon, unit in (
