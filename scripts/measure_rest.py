@@ -27,7 +27,11 @@ command stopped being in force at the interval's middle; ``constant``: ``q`` and
 (a diffusion at rest, like the stationary model's); ``decay``: ``q(s) = q0 exp(-s / T)`` (the
 robot settles after a stop). Their parameters are fitted by maximum likelihood on the fit
 half's intervals with a rest part, the node's distribution, alphas and reference noise fixed;
-the held-out half is judged with them.
+the held-out half is judged with them. A third variant replaces the fitted reference noise
+(which, 17-30 times the Vicon's at rest, stands for the model's misfit while moving) by the
+Vicon's at rest and gives the node that misfit as a diffusion while moving (two more variances,
+per update in proportion to its moving part, fitted with the alphas on the fully moving
+intervals), plus the decay at rest (:func:`diffusion_model`).
 
 Usage: ``PYTHONPATH=$PWD python3 scripts/measure_rest.py [--data DIR] [--figure PNG]``
 """
