@@ -86,8 +86,8 @@ def derive_cmd_vel_timeout(commands: VelocityStream, reference: PoseStream, defa
                          f"than it the robot moved {median:.2f} times the held command's motion "
                          'in the median: it stops)')
     longest = float(np.max(gaps[rho > HOLD_RATIO]))
-    period = 1.0 / update_rate
-    timeout = (math.ceil(longest / period - 1e-9) + 1) * period
+    # whole update periods (k / rate, not k * (1 / rate): 1.2, not 1.2000000000000002)
+    timeout = (math.ceil(longest * update_rate - 1e-9) + 1) / update_rate
     return timeout, (f'{timeout:.3g} s (derived: across {gaps.size} command gaps longer than '
                      f"the default {default:g} s the robot moved {median:.2f} times the held "
                      f"command's motion in the median, so it holds its commands; the longest "

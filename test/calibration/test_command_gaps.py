@@ -43,7 +43,7 @@ def test_a_robot_that_holds_its_commands_gets_the_longest_gap_plus_one_period():
     np.testing.assert_allclose(gaps, GAPS, atol=1e-9)
     np.testing.assert_allclose(rho, 1.0, atol=1e-9)
     timeout, how = derive_cmd_vel_timeout(commands, reference, 0.5, 0.0, 0.5, 10.0)
-    assert timeout == pytest.approx(1.1)  # the longest gap 1 s, on the grid, plus 0.1
+    assert timeout == 1.1  # the longest gap 1 s, on the grid, plus 0.1 (exactly: it is written)
     assert 'holds its commands' in how and 'the longest such gap is 1 s' in how
 
 
@@ -80,7 +80,7 @@ def test_the_calibration_derives_it_says_how_and_writes_it_for_the_node(tmp_path
     settings = cal.CalibrationSettings(folds=2, reference_correction='off',
                                        robot_correction='off')
     result = cal.calibrate_velocity(stream, reference, settings)
-    assert result.settings.cmd_vel_timeout == pytest.approx(1.0)  # 0.81 s -> 0.9 + 0.1
+    assert result.settings.cmd_vel_timeout == 1.0  # 0.81 s -> 0.9 + 0.1
     assert 'cmd_vel_timeout: 1 s (derived' in result.summary()
     values, comments = parameter_values([result])
     assert values['cmd_vel_timeout'] == pytest.approx(1.0)
