@@ -15,11 +15,15 @@ with the reference noise (estimated on the first half, see
 Usage (from the repository; the data is read from ``../shared/data`` or ``--data``)::
 
     PYTHONPATH=$PWD python3 scripts/evaluate_real_logs.py [--data DIR] [--only NAME] \
-        [--rotation-center auto] [--reference-noise judged]
+        [--rotation-center auto] [--reference-noise independent|judged]
 
-``--reference-noise judged`` convolves each model with the reference noise estimated on the
-judged half (its alphas and distribution fixed) instead of the first half's: a diagnostic of
-how much of a miss is the reference's noise changing between the halves.
+``--reference-noise independent`` convolves every model with one reference noise of the judged
+half, estimated once by the judge's own joint fit of alphas and reference noise there (its
+alphas discarded; :mod:`motion_model_ros.calibration.judge_noise`), independent of the models
+judged, so that a model's too-small alphas cannot hide in it. ``--reference-noise judged``
+convolves each model with the reference noise estimated on the judged half with *its* alphas
+and distribution fixed: only a diagnostic of how much of a miss is the reference's noise
+changing between the halves.
 """
 
 import argparse
@@ -33,6 +37,7 @@ import numpy as np
 
 from motion_model_ros import calibration as cal
 from motion_model_ros.calibration import judge as ev
+from motion_model_ros.calibration.judge_noise import judge_reference_noise
 from motion_model_ros.calibration import robot
 from motion_model_ros.calibration.keyframes import calibrate_keyframes, correct_poses
 from motion_model_ros.calibration.logs import read_carmen, read_mrclam
@@ -55,7 +60,7 @@ def _corrected(poses, corrections):
 
 
 def _outcome(result, problem, kinds, subset, excluded, fit_total, total,
-             reference_noise: str = 'fit') -> dict:
+             reference_noise: str = 'fit', settings=None) -> dict:
     """
     Judge a held-out pose-space problem with the fit's alphas and reference noise.
 
@@ -64,7 +69,10 @@ def _outcome(result, problem, kinds, subset, excluded, fit_total, total,
     ``'judged'`` estimates it on the judged half by maximum likelihood, for each prediction
     (fitted, Nav2's, the normal) with its alphas and distribution fixed
     (:func:`~motion_model_ros.calibration.judge.estimate_reference_noise`): the noise of the
-    reference where it judges, which the calibration does not deliver to the node.
+    reference where it judges, which the calibration does not deliver to the node;
+    ``'independent'`` estimates it once on the judged half by the judge's own joint fit
+    (:func:`~motion_model_ros.calibration.judge_noise.judge_reference_noise`, ``settings``'
+    outlier component) and convolves every prediction with it (the t's scaled version for a t).
     """
     alphas = result.alphas
     nav2 = np.full(alphas.shape, NAV2)
@@ -77,12 +85,20 @@ def _outcome(result, problem, kinds, subset, excluded, fit_total, total,
         gaussian = (alphas, noise)
     judged = {}
     noises = {}
+    first_half = {'fitted': noise, 'nav2': gaussian[1], 'normal': gaussian[1]}
+    judge_noise = None
+    if reference_noise == 'independent':
+        settings = settings if settings is not None else cal.CalibrationSettings()
+        judge_noise = judge_reference_noise(problem, robust=settings.robust,
+                                            max_outlier_fraction=settings.max_outlier_fraction)
     for name, values, base, tails in (('fitted', alphas, noise, dof),
                                       ('nav2', nav2, gaussian[1], None),
                                       ('normal', gaussian[0], gaussian[1], None)):
         if reference_noise == 'judged':
             base = ev.estimate_reference_noise(problem.observed, problem.mean,
                                                problem.covariance(values, None), dof=tails)
+        elif judge_noise is not None:
+            base = judge_noise.for_distribution(tails)
         noises[name] = base
         judged[name] = {
             'alone': ev.judge(problem.observed, problem.mean, problem.covariance(values, None),
@@ -90,6 +106,7 @@ def _outcome(result, problem, kinds, subset, excluded, fit_total, total,
             'convolved': ev.judge(problem.observed, problem.mean,
                                   problem.covariance(values, base), kinds, None, dof=tails)}
     return dict(result=result, noise=noises['fitted'], noises=noises, excluded=excluded,
+                first_half=first_half, judge_noise=judge_noise,
                 judged=len(problem), total=total,
                 fit_total=fit_total, fitted=judged['fitted'], nav2=judged['nav2'],
                 normal=judged['normal'], dof=dof,
@@ -119,7 +136,7 @@ def evaluate_carmen(path: Path, settings: cal.CalibrationSettings,
                               settings.turn_radius)
     subset = np.ones(len(judge_part), bool)  # a keyframe log uses every interval
     return _outcome(result, problem, kinds, subset, {}, len(fit_part), len(judge_part),
-                    reference_noise)
+                    reference_noise, settings)
 
 
 def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filter=None,
@@ -170,7 +187,8 @@ def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filt
     subset = grid.moving[ok] & ~((chord > 0) &
                                  (chord < 10.0 * math.sqrt(2.0) * result.reference_jitter))
     return _outcome(result, problem, kinds, subset, excluded, result.intervals_cut +
-                    result.dropped.get('standing_still', 0), code.size, reference_noise)
+                    result.dropped.get('standing_still', 0), code.size, reference_noise,
+                    settings)
 
 
 def _percent(value: float) -> str:
@@ -206,6 +224,21 @@ def print_tables(name: str, model: str, outcome: dict, out) -> None:
           f'{outcome["total"]} held-out intervals (excluded: '
           + (', '.join(f'{k} {v}' for k, v in outcome['excluded'].items()) or 'none') + ')',
           file=out)
+    judge_noise = outcome.get('judge_noise')
+    if judge_noise is not None:
+        se = judge_noise.standard_error()
+        fit = judge_noise.fit
+        first = outcome['first_half']['normal']
+        errors = [f'+- {1000 * e:.2g}' if math.isfinite(e) else 'at its bound'
+                  for e in (se.position, se.heading)]
+        print(f'- reference noise of the judged half (the judge\'s joint fit, {fit.n_intervals} '
+              f'intervals, {fit.agreeing_starts}/{fit.starts} starts agree): '
+              f'{judge_noise.normal.position * 1000:.3g} mm {errors[0]}, '
+              f'{judge_noise.normal.heading * 1000:.3g} mrad {errors[1]} '
+              f'(first half: {first.position * 1000:.3g} mm, {first.heading * 1000:.3g} mrad); '
+              f"for the t: x {math.sqrt(judge_noise.factor):.3g} (the judge's nu "
+              f'{judge_noise.dof:.3g}); its alphas, discarded: '
+              + ', '.join(f'{a:.3g}' for a in fit.alphas), file=out)
     print('\n| kind | n | coverage 50/90/99 % fitted (model alone) | Nav2 (alone) | '
           "fit's subset: n, fitted | log-lik. fitted vs Nav2 (alone) | normal: coverage, "
           'log-lik. |', file=out)
@@ -263,10 +296,13 @@ def main(argv=None) -> int:
     parser.add_argument('--rotation-center', choices=('auto', 'off'), default='off',
                         help="as motion_model_calibrate's flag (auto: fit the rotation centre "
                              'offset of the odometry model)')
-    parser.add_argument('--reference-noise', choices=('fit', 'judged'), default='fit',
+    parser.add_argument('--reference-noise', choices=('fit', 'independent', 'judged'),
+                        default='fit',
                         help='the reference noise the judged models are convolved with: fit = '
-                             'estimated by the calibration on the first half (default); judged '
-                             '= estimated on the judged half, each model with its alphas fixed')
+                             'estimated by the calibration on the first half (default); '
+                             "independent = estimated once on the judged half by the judge's "
+                             'own joint fit, the same for every model; judged = estimated on '
+                             'the judged half, each model with its alphas fixed (a diagnostic)')
     args = parser.parse_args(argv)
     # motion_model_calibrate's defaults
     settings = cal.CalibrationSettings(rotation_center=args.rotation_center)
