@@ -224,20 +224,21 @@ def print_tables(name: str, model: str, outcome: dict, out) -> None:
           f'{outcome["total"]} held-out intervals (excluded: '
           + (', '.join(f'{k} {v}' for k, v in outcome['excluded'].items()) or 'none') + ')',
           file=out)
-    judge_noise = outcome.get('judge_noise')
+    judge_noise, dof = outcome.get('judge_noise'), outcome['dof']
     if judge_noise is not None:
         se = judge_noise.standard_error()
         fit = judge_noise.fit
         first = outcome['first_half']['normal']
         errors = [f'+- {1000 * e:.2g}' if math.isfinite(e) else 'at its bound'
                   for e in (se.position, se.heading)]
-        print(f'- reference noise of the judged half (the judge\'s joint fit, {fit.n_intervals} '
+        print(f"- reference noise of the judged half (the judge's joint fit, {fit.n_intervals} "
               f'intervals, {fit.agreeing_starts}/{fit.starts} starts agree): '
               f'{judge_noise.normal.position * 1000:.3g} mm {errors[0]}, '
               f'{judge_noise.normal.heading * 1000:.3g} mrad {errors[1]} '
               f'(first half: {first.position * 1000:.3g} mm, {first.heading * 1000:.3g} mrad); '
-              f"for the t: x {math.sqrt(judge_noise.factor):.3g} (the judge's nu "
-              f'{judge_noise.dof:.3g}); its alphas, discarded: '
+              + ('the fitted model is normal' if dof is None else
+                 f'for the fitted t: x {math.sqrt(judge_noise.factor(dof)):.3g}')
+              + f"; the judge's own nu {judge_noise.dof:.3g}; its alphas, discarded: "
               + ', '.join(f'{a:.3g}' for a in fit.alphas), file=out)
     print('\n| kind | n | coverage 50/90/99 % fitted (model alone) | Nav2 (alone) | '
           "fit's subset: n, fitted | log-lik. fitted vs Nav2 (alone) | normal: coverage, "

@@ -9,20 +9,20 @@ component, alphas and reference noise jointly by maximum likelihood) --, keeps t
 noise and discards its alphas. Every model is then judged with that one noise, so a model's
 alphas cannot change it.
 
-For a model judged with the node's variance-matched Student-t, the noise is scaled as the
-calibration scales its own (:class:`.pose.PoseStage`): by the variance factor
-``k = s nu / (nu - 2)`` of the t fitted by maximum likelihood (:func:`.pose._fit_student`) to
-the judge's own residuals, ``nu`` clipped into the node's range (the t's ``s`` then refitted).
+For a model judged with the node's variance-matched Student-t of ``nu`` degrees of freedom the
+noise is scaled as the calibration scales its own (:class:`.pose.PoseStage`): by the variance
+factor ``k = s nu / (nu - 2)``, ``s`` the t's scale fitted by maximum likelihood to the judge's
+own residuals with ``nu`` that of the model judged (the t of that ``nu`` whose core matches the
+judge's). ``k`` depends on the judged distribution's ``nu``, never on its alphas.
 """
 
 from dataclasses import dataclass
 import math
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 from scipy import optimize
 
-from ..params import STUDENT_T_DOF_RANGE
 from .judge import ReferenceNoise
 from .pose import _fit_student, _mahalanobis, _student_log_density, fit_pose, PoseFit, \
     PoseProblem
@@ -33,22 +33,36 @@ class JudgeNoise:
     """
     The judge's reference noise on the judged intervals.
 
-    ``normal``: the joint fit's noise (to judge a normal prediction); ``student``: scaled by
-    the t's variance factor ``factor`` (``dof`` its degrees of freedom), to judge a Student-t
-    prediction; ``se_log``: standard errors of ``log sigma_p^2`` and ``log sigma_theta^2``
-    (NaN at a bound); ``fit``: the judge's joint fit (its alphas are not used).
+    ``normal``: the joint fit's noise (to judge a normal prediction); ``se_log``: standard
+    errors of ``log sigma_p^2`` and ``log sigma_theta^2`` (NaN at a bound); ``fit``: the
+    judge's joint fit (its alphas are not used); ``d2``, ``logdet``: the judge's squared
+    Mahalanobis distances and log-determinants, per interval; ``dof``: the nu of the t fitted
+    to them (the judge's own, reported only).
     """
 
     normal: ReferenceNoise
-    student: ReferenceNoise
     se_log: np.ndarray
-    dof: float
-    factor: float
     fit: PoseFit
+    d2: np.ndarray
+    logdet: np.ndarray
+    dof: float
 
-    def for_distribution(self, dof) -> ReferenceNoise:
-        """Return the noise to convolve a model with: ``dof`` None (normal) or the t's."""
-        return self.normal if dof is None else self.student
+    def factor(self, dof: float) -> float:
+        """Return ``k = s nu / (nu - 2)``: ``s`` the ML scale of a t of ``dof`` to the judge's."""
+        centre = math.log(max(float(np.median(self.d2)) / 3.0, 1e-300))
+        found = optimize.minimize_scalar(
+            lambda log_s: -float(np.sum(_student_log_density(self.d2, self.logdet, dof,
+                                                             math.exp(log_s)))),
+            bounds=(centre - 12.0, centre + 12.0), method='bounded', options={'xatol': 1e-7})
+        return math.exp(found.x) * dof / (dof - 2.0)
+
+    def for_distribution(self, dof: Optional[float]) -> ReferenceNoise:
+        """Return the noise to convolve a model with: ``dof`` None (normal) or the t's nu."""
+        if dof is None:
+            return self.normal
+        root = math.sqrt(self.factor(dof))
+        return ReferenceNoise(self.normal.position * root, self.normal.heading * root,
+                              self.normal.method + f', x {root:.3g} for the t of nu {dof:.3g}')
 
     def standard_error(self) -> ReferenceNoise:
         """Return the standard errors of ``sigma_p`` (m) and ``sigma_theta`` (rad), normal."""
@@ -72,24 +86,9 @@ def judge_reference_noise(problem: PoseProblem, *, robust: bool = True,
                    max_outlier_fraction=max_outlier_fraction)
     p = problem.n_alphas
     d2, logdet = _mahalanobis(problem.residual, problem.covariance(fit.alphas, fit.noise))
-    dof, scale = _fit_student(d2, logdet)
-    low, high = STUDENT_T_DOF_RANGE
-    if not low <= dof <= high:  # as the calibration: clip nu, refit the scale
-        dof = min(max(dof, low), high)
-        clipped = dof
-        found = optimize.minimize_scalar(
-            lambda log_s: -float(np.sum(_student_log_density(d2, logdet, clipped,
-                                                             math.exp(log_s)))),
-            bounds=(-10.0, 10.0), method='bounded')
-        scale = math.exp(found.x)
-    factor = scale * dof / (dof - 2.0)
     method = "the judge's joint fit on the judged half, its alphas discarded"
-    normal = ReferenceNoise(fit.noise.position, fit.noise.heading, method)
-    root = math.sqrt(factor)
-    student = ReferenceNoise(fit.noise.position * root, fit.noise.heading * root,
-                             method + f', x {root:.3g} for the t')
-    return JudgeNoise(normal, student, np.asarray(fit.se_log[p:p + 2], dtype=np.float64),
-                      float(dof), float(factor), fit)
-
+    return JudgeNoise(ReferenceNoise(fit.noise.position, fit.noise.heading, method),
+                      np.asarray(fit.se_log[p:p + 2], dtype=np.float64), fit, d2, logdet,
+                      _fit_student(d2, logdet)[0])
 
 __all__ = ['JudgeNoise', 'judge_reference_noise']
