@@ -4,6 +4,8 @@ Whole-array kernels the two motion models share (private): blocks, scratch, step
 Applying a model to the particle array is kept here, apart from the models' formulas.
 """
 
+import decimal
+import functools
 import math
 import threading
 from typing import Any, Iterator, Optional, Sequence, Tuple, Union
@@ -122,54 +124,110 @@ def xy_view(poses: FloatArray) -> Optional[npt.NDArray[np.complex128]]:
     return poses[:, :2].view(np.complex128)[:, 0]
 
 
-def half_angle_tangent(heading: FloatArray, fast_trig: bool = False) -> FloatArray:
+#: The unit vectors' table grid ``g`` (rad): a power of two, so that a heading minus its
+#: nearest multiple of ``g`` is exact in float64 (no Cody-Waite constants, no rounding).
+_GRID_BITS = 7
+#: Table entries on each side of 0: headings within 16 rad (a wrapped heading plus any
+#: plausible turn) take the table; a block beyond it (or NaN, inf) takes libm.
+_TABLE_HALF = 16 << _GRID_BITS
+#: ``fl(h + 1.5 2^45)`` is ``1.5 2^45 + k g`` with ``k`` the integer nearest ``h / g`` (ties to
+#: even) for ``|h| < 2^44``: the sum's last mantissa bit weighs ``g = 2^-7``, and its bits read
+#: as an int64 are ``_ROUNDING_BITS + k``.
+_ROUNDING = 1.5 * 2.0 ** (52 - _GRID_BITS)
+_ROUNDING_BITS = int(np.array(_ROUNDING).view(np.int64))
+#: Taylor coefficients of ``1 - cos r`` and ``-sin r / r`` for ``|r| <= g / 2 = 2^-8``: the
+#: first terms left out, ``r^6 / 720 < 4.9e-18`` and ``|r|^7 / 5040 < 2.8e-21``, bound the
+#: truncation.
+_VERSINE_2, _VERSINE_4 = 0.5, -1.0 / 24.0
+_SINE_0, _SINE_2, _SINE_4 = -1.0, 1.0 / 6.0, -1.0 / 120.0
+
+
+@functools.lru_cache(maxsize=None)
+def unit_table() -> npt.NDArray[np.complex128]:
     """
-    Return ``tan(heading / 2)`` in the scratch array ``'temporary_a'``.
+    Return ``exp(i k g)`` for ``k = -K..K`` (``K = _TABLE_HALF``), each part correctly rounded.
 
-    Accuracy, and ``fast_trig`` (the tangent taken in float32): :func:`half_angle_step`.
+    Computed once (7 ms) in 40-digit decimal arithmetic: the Taylor series of ``exp(i g)``,
+    then ``K`` products (their rounding errors add up to under 1e-36), each rounded to float64
+    once. Read-only.
     """
-    size = heading.shape[0]
-    tangent = scratch('temporary_a', size)
-    if fast_trig:
-        half32 = scratch('half32', size, np.float32)
-        np.multiply(heading, 0.5, out=half32, casting='same_kind')
-        np.tan(half32, out=half32)
-        np.copyto(tangent, half32)
-    else:
-        np.multiply(heading, 0.5, out=tangent)
-        np.tan(tangent, out=tangent)
-    return tangent
+    with decimal.localcontext(decimal.Context(prec=40)):
+        grid = decimal.Decimal(2) ** -_GRID_BITS
+        parts = [decimal.Decimal(0), decimal.Decimal(0)]  # cos g, sin g
+        term, order = decimal.Decimal(1), 0
+        while term > decimal.Decimal(10) ** -45:
+            parts[order % 2] += term if order % 4 < 2 else -term  # i^order
+            order += 1
+            term = term * grid / order
+        cos_g, sin_g = parts
+        re, im = decimal.Decimal(1), decimal.Decimal(0)
+        half = [complex(1.0, -0.0)]  # -0: exp(i h) keeps the sign of a zero h (unit_vectors)
+        for _ in range(_TABLE_HALF):
+            re, im = re * cos_g - im * sin_g, re * sin_g + im * cos_g
+            half.append(complex(float(re), float(im)))  # float(Decimal): correctly rounded
+    positive = np.array(half)
+    table = np.concatenate([np.conj(positive[:0:-1]), positive])
+    table.flags.writeable = False
+    return table
 
 
-def half_angle_step(heading: FloatArray, length: Union[float, FloatArray],
-                    fast_trig: bool = False) -> Tuple[FloatArray, FloatArray]:
+def unit_vectors(heading: FloatArray, fast_trig: bool = False) -> npt.NDArray[np.complex128]:
     """
-    Return ``(t, b)``: ``t = tan(h / 2)`` and ``b = length / (1/2 + t^2 / 2)``, in scratch.
+    Return ``exp(i h) = cos h + i sin h`` of each heading ``h`` (rad) in the scratch ``'unit'``.
 
-    Then ``length cos h = b - length`` and ``length sin h = t b``, because
-    ``cos h = 2 / (1 + t^2) - 1`` and ``sin h = 2 t / (1 + t^2)``. numpy evaluates float64
-    ``tan`` with SIMD (about 1.5 ns) but ``sin`` and ``cos`` with scalar libm calls (8 to 18 ns
-    each); the two agree with ``length * (cos h, sin h)`` to within ``6e-16 |length|``
-    (a few float64 roundings) for every finite heading (radians), and ``t`` never overflows
-    (no double is closer to an odd multiple of ``pi`` than about ``1e-19``).
+    numpy's float64 ``sin``, ``cos`` and ``tan`` are scalar libm calls on AVX2 machines (18 to
+    22 ns each; SIMD only with AVX512), so this is Tang's table method in whole-array float64
+    steps: ``h = k g + r`` with ``g = 2^-7``, ``k`` the integer nearest ``h / g`` and
+    ``|r| <= 2^-8``, both exact (``g`` is a power of two); then
+    ``exp(i h) = T_k - T_k D`` with ``T_k = exp(i k g)`` from :func:`unit_table` and
+    ``D = 1 - exp(i r) = r^2 (1/2 - r^2 / 24) - i r (1 - r^2 / 6 + r^4 / 120)`` (Taylor).
+    Each part errs from the exact value by at most ``2^-53 + 1e-17`` (1.2e-16): half a float64
+    spacing below 1 for the table entry and for the final difference, plus the truncation
+    (``r^6 / 720 < 4.9e-18``) and roundings of the small ``T_k D`` (below 2e-18); a zero
+    heading's sign survives in the sine. A block with a heading beyond 16 rad (or not finite)
+    is computed with libm's ``cos`` and ``sin`` (about 40 ns a heading instead of 8).
 
-    ``fast_trig`` evaluates the tangent in float32 (SIMD) instead: errors below
-    ``1e-6 |length|`` (float32 rounding of a heading up to 2 pi and of the trigonometry),
-    orders of magnitude below any motion noise (what it buys: :mod:`motion_model_ros.ros.cdr`).
+    ``fast_trig`` evaluates ``cos`` and ``sin`` in float32 (numpy's SIMD kernels) instead:
+    errors below ``1e-6`` (float32 rounding of a heading up to 2 pi and of the trigonometry),
+    orders of magnitude below any motion noise.
 
     :param heading: a 1-D float64 array of headings in radians (may be a strided column).
-    :param length: a scalar or an array like ``heading`` (metres for the samplers; 1 for a
-        unit vector).
-    :return: two contiguous scratch arrays (``'temporary_a'`` and ``'temporary_b'``), valid
-        until the next call that uses those names on this thread.
+    :return: a contiguous complex128 scratch array, valid until the next call on this thread.
     """
     size = heading.shape[0]
-    tangent = half_angle_tangent(heading, fast_trig)
-    scaled = np.square(tangent, out=scratch('temporary_b', size))
-    scaled *= 0.5
-    scaled += 0.5
-    np.divide(length, scaled, out=scaled)  # b = 2 length / (1 + t^2)
-    return tangent, scaled
+    unit = scratch('unit', size, np.complex128)
+    if fast_trig:
+        heading32 = scratch('heading32', size, np.float32)
+        np.copyto(heading32, heading, casting='same_kind')
+        part = scratch('trig32', size, np.float32)
+        np.copyto(unit.real, np.cos(heading32, out=part))
+        np.copyto(unit.imag, np.sin(heading32, out=part))
+        return unit
+    rounded = np.add(heading, _ROUNDING, out=scratch('trig_rounded', size))
+    index = rounded.view(np.int64)  # _ROUNDING_BITS + k, for |h| < 2^44
+    offset = np.subtract(rounded, _ROUNDING, out=scratch('trig_offset', size))  # k g
+    np.subtract(index, _ROUNDING_BITS - _TABLE_HALF, out=index)  # k + K
+    # One unsigned maximum checks -K <= k <= K (a negative k wraps to a huge value); NaN,
+    # inf and |h| >= 2^44 land outside too. Checked before take, which must stay in range.
+    if size and int(np.maximum.reduce(index.view(np.uint64))) > 2 * _TABLE_HALF:
+        np.cos(heading, out=unit.real)
+        np.sin(heading, out=unit.imag)
+        return unit
+    np.subtract(heading, offset, out=offset)  # r = h - k g, exact
+    table = np.take(unit_table(), index, out=scratch('trig_table', size, np.complex128),
+                    mode='wrap')  # in range: 'wrap' skips the bounds check
+    square = np.square(offset, out=scratch('trig_square', size))
+    poly = np.multiply(square, _VERSINE_4, out=scratch('trig_poly', size))
+    poly += _VERSINE_2
+    np.multiply(poly, square, out=unit.real)  # 1 - cos r
+    np.multiply(square, _SINE_4, out=poly)
+    poly += _SINE_2
+    poly *= square
+    poly += _SINE_0
+    np.multiply(poly, offset, out=unit.imag)  # -sin r, a product: -0 stays -0
+    np.multiply(table, unit, out=unit)
+    np.subtract(table, unit, out=unit)  # T - T (1 - exp(i r))
+    return unit
 
 
 def advance_positions(x_prev: FloatArray, out: FloatArray, heading: FloatArray,
@@ -177,27 +235,19 @@ def advance_positions(x_prev: FloatArray, out: FloatArray, heading: FloatArray,
     """
     Set ``out[:, :2] = x_prev[:, :2] + length * (cos(heading), sin(heading))``.
 
-    The step is ``(b - length, t b)`` from :func:`half_angle_step` (accuracy and
-    ``fast_trig`` there).
+    The step is ``length exp(i h)`` of :func:`unit_vectors` (accuracy and ``fast_trig``
+    there), rounded once more: within ``(2^-52 + 1e-17) |length|`` (2.3e-16) of the exact step.
 
     ``(x, y)`` are written as one complex128 per pose (one strided pass instead of two).
     """
-    size = heading.shape[0]
+    step = unit_vectors(heading, fast_trig)
+    np.multiply(step, length, out=step)
     xy_prev, xy_out = xy_view(x_prev), xy_view(out)
-    complex_rows = xy_prev is not None and xy_out is not None
-    if complex_rows:
-        step = scratch('step', size, np.complex128)
-        step_x, step_y = step.real, step.imag
-    else:
-        step_x, step_y = scratch('step_x', size), scratch('step_y', size)
-    tangent, scaled = half_angle_step(heading, length, fast_trig)
-    np.multiply(tangent, scaled, out=step_y)  # length sin h
-    np.subtract(scaled, length, out=step_x)  # length cos h
     if xy_prev is not None and xy_out is not None:
         np.add(xy_prev, step, out=xy_out)
     else:
-        np.add(x_prev[:, 0], step_x, out=out[:, 0])
-        np.add(x_prev[:, 1], step_y, out=out[:, 1])
+        np.add(x_prev[:, 0], step.real, out=out[:, 0])
+        np.add(x_prev[:, 1], step.imag, out=out[:, 1])
 
 
 def wrap_into(angle: FloatArray, out: FloatArray) -> None:

@@ -144,7 +144,7 @@ def sample_motion_model_odometry(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alph
     :param rng: the random generator (seed it for reproducible runs).
     :param distribution: ``'normal'``, ``'normal_12'`` or ``'triangular'``.
     :param out: ``(N, 3)`` float64 array for the result; may be ``x_prev`` itself (in place).
-    :param fast_trig: the heading's trigonometry in float32 (:func:`~._kernels.half_angle_step`).
+    :param fast_trig: the heading's trigonometry in float32 (:func:`~._kernels.unit_vectors`).
     :param prepared_noise: this call's standardised noise, drawn ahead by
         :func:`~._kernels.draw_sampler_noise` (see :mod:`~.prefetch`); consumed.
     :param check_finite: reject non-finite particles (the node's particles are always finite).

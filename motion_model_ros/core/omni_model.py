@@ -54,9 +54,9 @@ from typing import Any, Callable, Optional, Sequence, Tuple, Union
 import numpy as np
 import numpy.typing as npt
 
-from ._kernels import (block_noise, block_of, blocks, check_variances, half_angle_tangent,
-                       joint_log_density, odometry_control, output_array, particle_array,
-                       scratch, wrap_into, xy_view)
+from ._kernels import (block_noise, block_of, blocks, check_variances, joint_log_density,
+                       odometry_control, output_array, particle_array, scratch, unit_vectors,
+                       wrap_into, xy_view)
 from .alphas import OmniAlphas
 from .angles import wrap_angle
 from .noise import check_distribution
@@ -135,65 +135,26 @@ def _check_min_translation(min_translation: float) -> float:
     return value
 
 
-def _half_angle(heading: FloatArray, fast_trig: bool) -> Tuple[FloatArray, FloatArray]:
-    """
-    Return ``(t, s)`` with ``t = tan(h / 2)``, ``s = 2 / (1 + t^2)``; ``heading`` is lost.
-
-    Then ``cos h = s - 1`` and ``sin h = t s``: one SIMD tangent instead of libm's scalar
-    ``sin`` and ``cos`` (as ``half_angle_step`` of the kernels; ``fast_trig`` takes the tangent in
-    float32). Both are scratch (``'temporary_a'``, ``'temporary_b'``).
-    """
-    size = heading.shape[0]
-    tangent = half_angle_tangent(heading, fast_trig)
-    scaled = np.square(tangent, out=scratch('temporary_b', size))
-    scaled += 1.0
-    np.divide(2.0, scaled, out=scaled)
-    return tangent, scaled
-
-
-StepBuffers = Tuple[Optional[npt.NDArray[np.complex128]], FloatArray, FloatArray]
-
-
-def _step_buffers(previous: FloatArray, target: FloatArray, size: int) -> StepBuffers:
-    """Return ``(step, step_x, step_y)``: one complex128 step where the poses allow it."""
-    if xy_view(previous) is not None and xy_view(target) is not None:
-        step = scratch('step', size, np.complex128)
-        return step, step.real, step.imag
-    return None, scratch('step_x', size), scratch('step_y', size)
-
-
-def _add_step(previous: FloatArray, target: FloatArray, buffers: StepBuffers) -> None:
-    step, step_x, step_y = buffers
-    xy_previous, xy_target = xy_view(previous), xy_view(target)
-    if step is not None and xy_previous is not None and xy_target is not None:
-        np.add(xy_previous, step, out=xy_target)
-    else:
-        np.add(previous[:, 0], step_x, out=target[:, 0])
-        np.add(previous[:, 1], step_y, out=target[:, 1])
-
-
 def _rotate_step(previous: FloatArray, target: FloatArray, heading: FloatArray,
                  along: FloatArray, across: FloatArray, fast_trig: bool) -> None:
     """
-    Set ``target[:, :2] = previous[:, :2] + R(heading) (along, across)``; ``heading`` is lost.
+    Set ``target[:, :2] = previous[:, :2] + R(heading) (along, across)``.
 
-    With ``(t, s)`` of :func:`_half_angle`:
-    ``along cos h - across sin h = s (along - t across) - along`` and
-    ``along sin h + across cos h = s (t along + across) - across``.
+    As complex numbers the step is ``exp(i h) (along + i across)``: :func:`~._kernels.unit_vectors`
+    (accuracy and ``fast_trig`` there), then one complex product.
     """
     size = heading.shape[0]
-    tangent, scaled = _half_angle(heading, fast_trig)
-    buffers = _step_buffers(previous, target, size)
-    _, step_x, step_y = buffers
-    product = np.multiply(tangent, across, out=heading)  # heading's buffer is free now
-    np.subtract(along, product, out=product)
-    product *= scaled
-    np.subtract(product, along, out=step_x)
-    np.multiply(tangent, along, out=product)
-    product += across
-    product *= scaled
-    np.subtract(product, across, out=step_y)
-    _add_step(previous, target, buffers)
+    unit = unit_vectors(heading, fast_trig)
+    offset = scratch('omni_offset', size, np.complex128)
+    np.copyto(offset.real, along)
+    np.copyto(offset.imag, across)
+    step = np.multiply(unit, offset, out=unit)
+    xy_previous, xy_target = xy_view(previous), xy_view(target)
+    if xy_previous is not None and xy_target is not None:
+        np.add(xy_previous, step, out=xy_target)
+    else:
+        np.add(previous[:, 0], step.real, out=target[:, 0])
+        np.add(previous[:, 1], step.imag, out=target[:, 1])
 
 
 def _constant(value: Any, block: slice) -> Any:
@@ -228,8 +189,8 @@ def sample_motion_model_omni(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alphas: 
         (meaningless) bearing; Nav2's form has isotropic rotation noise and ignores it.
     :param out: ``(N, 3)`` float64 array for the result; may be ``x_prev`` itself (in place).
     :param check_finite: reject non-finite particles.
-    :param fast_trig: evaluate the heading's tangent in float32: step error below 1e-6 of
-        the step length.
+    :param fast_trig: evaluate the heading's cosine and sine in float32: step error below
+        1e-6 of the step length (:func:`~._kernels.unit_vectors`).
     :param prepared_noise: the standardised noise for this call from
         :func:`motion_model_ros.draw_sampler_noise`; consumed, same result as drawing here.
     :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.

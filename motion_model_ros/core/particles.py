@@ -6,7 +6,7 @@ from typing import Any, Callable, Optional, Tuple, Union
 import numpy as np
 import numpy.typing as npt
 
-from ._kernels import BLOCK_SIZE, blocks, half_angle_step, scratch, wrap_into, xy_view
+from ._kernels import BLOCK_SIZE, blocks, scratch, unit_vectors, wrap_into, xy_view
 from .angles import wrap_angle
 
 FloatArray = npt.NDArray[np.float64]
@@ -147,8 +147,8 @@ class ParticleSet:
         exactly (no preferred direction) theta is 0.
 
         One pass over the cloud in blocks of ``BLOCK_SIZE`` particles (cache-sized scratch,
-        float64 sums, pairwise within a block and across blocks). Sine and cosine come from one
-        SIMD tangent of the half angle (``half_angle_step``, within ``6e-16`` of libm's);
+        float64 sums, pairwise within a block and across blocks). Sine and cosine come from
+        :func:`~._kernels.unit_vectors` (within ``1.2e-16`` of the exact values);
         ``(x, y)`` are summed as offsets from the first particle, so a cloud far from the origin
         keeps its digits. ``visit``: how the blocks are visited (:data:`BlockMap`; the same bits).
         """
@@ -159,8 +159,7 @@ class ParticleSet:
         origin = complex(xy[0])
         block_count = _block_count(count)
         xy_sums = np.empty(block_count, dtype=np.complex128)
-        # per block: the sums of 1 + cos h and of sin h
-        trig_sums = np.empty((2, block_count))
+        unit_sums = np.empty(block_count, dtype=np.complex128)  # per block: sum of exp(i h)
 
         def body(index: int, rows: slice) -> None:
             with np.errstate(over='ignore', invalid='ignore'):  # per thread; overflow: inf/NaN
@@ -169,16 +168,13 @@ class ParticleSet:
                 offsets = scratch('estimate_offsets', size, np.complex128)
                 np.subtract(xy[rows], origin, out=offsets)
                 xy_sums[at] = sums(offsets)
-                tangent, one_plus_cos = half_angle_step(poses[rows, 2], 1.0)
-                trig_sums[0, at] = sums(one_plus_cos)
-                trig_sums[1, at] = sums(np.multiply(tangent, one_plus_cos,
-                                                    out=tangent))  # sin h
+                unit_sums[at] = sums(unit_vectors(poses[rows, 2]))
         visit(body, count)
         with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud gives inf/NaN
             offset = complex(np.add.reduce(xy_sums)) / count
-            one_plus_cos_sum, sin_sum = np.add.reduce(trig_sums, axis=1).tolist()
-        sin_mean = sin_sum / count
-        cos_mean = (one_plus_cos_sum - count) / count
+            unit_sum = complex(np.add.reduce(unit_sums))
+        sin_mean = unit_sum.imag / count
+        cos_mean = unit_sum.real / count
         theta = math.atan2(sin_mean, cos_mean) if (sin_mean or cos_mean) else 0.0
         return np.array([origin.real + offset.real, origin.imag + offset.imag, theta])
 

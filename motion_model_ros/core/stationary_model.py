@@ -79,7 +79,8 @@ def sample_motion_model_stationary(dt: float, x_prev: npt.ArrayLike, diffusion: 
     :param distribution: ``'normal'``, ``'normal_12'`` or ``'triangular'``.
     :param out: ``(N, 3)`` float64 array for the result; may be ``x_prev`` itself (in place).
     :param check_finite: reject non-finite particles.
-    :param fast_trig: evaluate the heading's tangent in float32 (error below 1e-6 of the step).
+    :param fast_trig: evaluate the heading's cosine and sine in float32 (error below 1e-6 of
+        the step; :func:`~._kernels.unit_vectors`).
     :param prepared_noise: the standardised noise for this call from
         :func:`motion_model_ros.draw_sampler_noise`; consumed, same result as drawing here.
     :return: the new particles, shape ``(N, 3)``, theta wrapped into ``[-pi, pi)``.

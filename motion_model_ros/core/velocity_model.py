@@ -24,7 +24,7 @@ import numpy.typing as npt
 
 from ._kernels import (advance_positions, block_noise, block_of, blocks, check_variances,
                        divide_by_jacobian, joint_log_density, output_array, particle_array,
-                       scratch, unmoved, wrap_into)
+                       scratch, unit_vectors, unmoved, wrap_into)
 from .alphas import VelocityAlphas
 from .angles import wrap_angle
 from .noise import check_distribution
@@ -82,10 +82,10 @@ def _half_chord(half_turn: FloatArray, fast_trig: bool) -> FloatArray:
     A particle's half turn ``h = omega_hat dt / 2`` is small in practice, so the block is
     evaluated as the shortest Taylor polynomial in ``h^2`` that is exact to ``2^-53`` for
     the block's largest ``|h|`` (4 terms for ``|h| < 0.048``, 9 up to ``|h| < 1.13``): a few
-    float64 roundings, no division, no ``0 / 0``. Beyond that, float64 uses
-    ``sin(h) = 2 t / (1 + t^2)``, ``t = tan(h / 2)`` (numpy's SIMD tangent instead of a scalar
-    libm sine) and ``fast_trig`` a float32 sine; there the series ``1 - h^2 / 6`` (error
-    below ``h^4 / 120 < 1e-18`` for ``|h| < 1e-4``) avoids ``0 / 0`` and underflow.
+    float64 roundings, no division, no ``0 / 0``. Beyond that, ``sin h`` comes from
+    :func:`~._kernels.unit_vectors` (float64, or float32 with ``fast_trig``); there the series
+    ``1 - h^2 / 6`` (error below ``h^4 / 120 < 1e-18`` for ``|h| < 1e-4``) avoids ``0 / 0``
+    and underflow.
     """
     size = half_turn.shape[0]
     ratio = scratch('chord', size)
@@ -103,19 +103,8 @@ def _half_chord(half_turn: FloatArray, fast_trig: bool) -> FloatArray:
                 ratio += coefficient
             return ratio
     with np.errstate(invalid='ignore', divide='ignore'):  # 0 / 0 at h = 0: series below
-        if fast_trig:
-            sine = scratch('sine32', size, np.float32)
-            np.copyto(sine, half_turn, casting='same_kind')
-            np.sin(sine, out=sine)
-            np.divide(sine, half_turn, out=ratio)
-            ratio *= 0.5
-        else:
-            tangent = np.multiply(half_turn, 0.5, out=scratch('quarter', size))
-            np.tan(tangent, out=tangent)
-            np.multiply(tangent, tangent, out=ratio)
-            ratio += 1.0
-            ratio *= half_turn
-            np.divide(tangent, ratio, out=ratio)
+        np.divide(unit_vectors(half_turn, fast_trig).imag, half_turn, out=ratio)
+        ratio *= 0.5
     small = np.less(np.abs(half_turn, out=square), 1e-4, out=scratch('small', size, np.bool_))
     if small.any():
         where = np.flatnonzero(small)
@@ -166,7 +155,7 @@ def sample_motion_model_velocity(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, dt: 
     :param rng: the random generator.
     :param distribution: ``'normal'``, ``'normal_12'`` or ``'triangular'``.
     :param out: ``(N, 3)`` float64 array for the result; may be ``x_prev`` itself (in place).
-    :param fast_trig: the heading's trigonometry in float32 (:func:`~._kernels.half_angle_step`).
+    :param fast_trig: the heading's trigonometry in float32 (:func:`~._kernels.unit_vectors`).
     :param prepared_noise: this call's standardised noise, drawn ahead by
         :func:`~._kernels.draw_sampler_noise` (see :mod:`~.prefetch`); consumed.
     :param check_finite: reject non-finite particles.

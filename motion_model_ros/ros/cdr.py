@@ -15,14 +15,14 @@ the start of the body, i.e. from just after the 4-byte encapsulation header.  A 
 uint32 length that counts the terminating NUL, then the bytes, then the NUL.
 
 ``fast_trig`` (the node parameter; here the quaternions, in the samplers the heading step,
-:func:`motion_model_ros.core._kernels.half_angle_step`) evaluates the trigonometry in float32
+:func:`motion_model_ros.core._kernels.unit_vectors`) evaluates the trigonometry in float32
 with SIMD instead of float64: quaternion components change by at most 1.2e-7, position steps by
-less than 1e-6 of their length. Measured (``benchmarks/results.md``): cloud encoding about 5 %
-faster (11.7 against 11.1 ns/pose at 10^5 poses), the samplers unchanged (44.3 against
-44.2 ns/particle): the float64 paths already use one SIMD tangent instead of libm's sine and
-cosine. This is the one place that says so.
+less than 1e-6 of their length. The float64 paths already avoid libm's scalar sine and cosine
+(a table and a short series, about 8 ns a heading against numpy's float32 SIMD sine and cosine
+at about 5), so ``fast_trig`` saves little (``benchmarks/results.md``). This is the one place
+that says so.
 
-This module is ROS-free: it needs only numpy and the standard library.
+This module is ROS-free: it needs only numpy, the standard library and ``motion_model_ros.core``.
 """
 
 import math
@@ -33,6 +33,8 @@ import threading
 from typing import Any, Callable, Optional, Tuple
 
 import numpy as np
+
+from ..core._kernels import unit_vectors
 
 __all__ = [
     'decode_pose_array',
@@ -379,13 +381,12 @@ def yaw_quaternions(theta: np.ndarray, fast_trig: bool = False) -> Tuple[np.ndar
     Return the z and w components of the planar yaw quaternions, ``(sin(theta/2), cos(theta/2))``.
 
     This is what :func:`encode_pose_array` writes into every pose's orientation (x and y are
-    zero). float64 takes both from one tangent, ``t = tan(theta / 4)``: ``sin(theta/2) =
-    t w`` and ``cos(theta/2) = w - 1`` with ``w = 2 / (1 + t^2)``. numpy evaluates float64
-    ``tan`` with SIMD (about 1.5 ns) but ``sin`` and ``cos`` with scalar libm calls (8 to 18 ns
-    each); the components differ from the correctly rounded values by at most 4e-16 (a
-    yaw error below 6e-16 rad, about one float64 spacing at pi) for every finite yaw, and never
-    overflow (no double is closer to an odd multiple of ``pi`` than about ``1e-19``, so
-    ``|t| < 1e20``). ``fast_trig`` evaluates ``sin`` and ``cos`` in float32 (SIMD) instead:
+    zero). float64 takes both from :func:`motion_model_ros.core._kernels.unit_vectors` of
+    ``theta / 2`` (a table and a short series in whole-array float64 steps: numpy's float64
+    ``sin`` and ``cos`` are scalar libm calls on AVX2 machines): each component within
+    ``2^-53 + 1e-17`` (1.2e-16) of the exact value for yaws within 32 rad, libm's beyond,
+    so within 4e-16 for every finite yaw (a yaw error below 6e-16 rad, about one float64
+    spacing at pi). ``fast_trig`` evaluates ``sin`` and ``cos`` in float32 (SIMD) instead:
     for yaws in ``[-pi, pi)`` (the engine's) the components then differ by at most 1.2e-7;
     a block with a yaw beyond float32's range (3.4e38 rad) is computed in float64.
 
@@ -412,14 +413,9 @@ def _yaw_quaternions_into(theta: np.ndarray, qz: np.ndarray, qw: np.ndarray, fas
             np.sin(half32, out=qz, casting='unsafe')
             np.cos(half32, out=qw, casting='unsafe')
             return
-    # Contiguous scratch first: qz and qw may be strided columns, each written once.
-    tangent, scale = np.multiply(theta, 0.25, out=work[0]), work[1]
-    np.tan(tangent, out=tangent)
-    np.multiply(tangent, tangent, out=scale)
-    scale += 1.0
-    np.divide(2.0, scale, out=scale)  # w = 2 / (1 + t^2) = 1 + cos(theta / 2)
-    np.multiply(tangent, scale, out=qz)
-    np.subtract(scale, 1.0, out=qw)
+    unit = unit_vectors(np.multiply(theta, 0.5, out=work[0]))  # exact: a power of two
+    np.copyto(qz, unit.imag)
+    np.copyto(qw, unit.real)
 
 
 def _encode_poses(poses: np.ndarray, out: np.ndarray, fast_trig: bool) -> None:

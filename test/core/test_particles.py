@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from motion_model_ros.core._kernels import half_angle_step
 from motion_model_ros.core.angles import wrap_angle
 from motion_model_ros.core.particles import block_sums, MAX_PARTICLES, ParticleSet
 
@@ -137,8 +136,10 @@ def test_constructor_wraps_heading_and_copies_to_float64():
 # final division one: 42 U, rounded up to 48 U = 5.3e-15.
 U = 2.0 ** -53
 SUM_BOUND = 48 * U
-#: tan(h / 2)-based sine and cosine against libm's, per heading (test_half_angle_step_...)
-TRIG_BOUND = 6e-16
+#: the estimate's cosine and sine (``_kernels.unit_vectors``) against the exact ones, and
+#: libm's (the reference's) against the exact ones: test_unit_vectors.py derives both
+UNIT_BOUND = U + 1e-17
+LIBM_BOUND = U
 BLOCK = 16384
 
 
@@ -168,10 +169,10 @@ def assert_mean_matches_reference(particles: ParticleSet) -> None:
 
     x and y are ``x0 + sum(x - x0) / N``: a rounding of the result, of each offset and of the
     division, plus SUM_BOUND of the mean |offset|; the reference adds one rounding of the
-    result. theta: the mean sine and cosine each err by TRIG_BOUND per term plus SUM_BOUND of
-    the sum of |terms| (|sin| <= 1, 1 + cos <= 2); the same holds for the reference with libm;
-    atan2 turns an error e of both into at most 2 e / R (R the mean resultant length), plus
-    one rounding of each atan2.
+    result. theta: the mean sine and cosine each err from the exact mean by UNIT_BOUND per term
+    plus SUM_BOUND of the mean |term| (at most 1), the reference's by LIBM_BOUND per term plus
+    two roundings (fsum's result and the division); atan2 turns an error e of both into at
+    most 2 e / R (R the mean resultant length), plus one rounding of each atan2.
     """
     poses = particles.poses
     mean = particles.mean()
@@ -181,7 +182,7 @@ def assert_mean_matches_reference(particles: ParticleSet) -> None:
         tolerance = 3 * U * abs(expected[k]) + (SUM_BOUND + 2 * U) * spread
         assert abs(mean[k] - expected[k]) <= tolerance, (k, mean[k] - expected[k], tolerance)
     resultant = math.hypot(np.mean(np.sin(poses[:, 2])), np.mean(np.cos(poses[:, 2])))
-    per_component = TRIG_BOUND + 2 * SUM_BOUND + 4 * U
+    per_component = UNIT_BOUND + LIBM_BOUND + SUM_BOUND + 2 * U
     tolerance = 2 * per_component / resultant + 2 * U * math.pi
     assert abs(mean[2] - expected[2]) <= tolerance, (mean[2] - expected[2], tolerance)
 
@@ -198,19 +199,6 @@ def assert_covariance_matches_reference(particles: ParticleSet, mean=None) -> No
     # the bound, relative: below SUM_BOUND + 2 U = 5.6e-15 of sqrt(C_ii C_jj) (Cauchy-Schwarz)
     scale = np.sqrt(np.outer(np.diag(expected), np.diag(expected)))
     assert np.all(np.abs(covariance - expected) <= (SUM_BOUND + 2 * U) * scale)
-
-
-def test_half_angle_step_matches_libm_for_every_heading():
-    """The tangent-based unit vector is within TRIG_BOUND of np.cos / np.sin, edges included."""
-    rng = np.random.default_rng(44)
-    edges = [-math.pi, math.nextafter(math.pi, 0.0), math.pi / 2, -math.pi / 2, 0.0, -0.0,
-             1e-300, 5e-324, math.nextafter(-math.pi, 0.0)]
-    heading = np.concatenate([rng.uniform(-math.pi, math.pi, 200_000), edges,
-                              rng.uniform(-100.0, 100.0, 20_000)])  # unwrapped, too
-    tangent, one_plus_cos = half_angle_step(heading, 1.0)
-    assert np.all(np.isfinite(tangent))
-    assert np.max(np.abs(one_plus_cos - 1.0 - np.cos(heading))) <= TRIG_BOUND
-    assert np.max(np.abs(tangent * one_plus_cos - np.sin(heading))) <= TRIG_BOUND
 
 
 @pytest.mark.parametrize('count', [1, 2, 7, BLOCK - 1, BLOCK, BLOCK + 1, 3 * BLOCK + 5,
@@ -230,10 +218,10 @@ def test_single_particle():
     particles = ParticleSet(pose)
     mean = particles.mean()
     assert mean[0] == 12.5 and mean[1] == -3.25  # x0 + 0 / 1: exact
-    assert abs(mean[2] - 3.0) <= 2 * TRIG_BOUND + 4 * U * math.pi
+    assert abs(mean[2] - 3.0) <= 2 * UNIT_BOUND + 4 * U * math.pi
     covariance = particles.covariance()
     assert np.all(covariance[:2, :] == 0.0) and np.all(covariance[:, :2] == 0.0)
-    assert 0.0 <= covariance[2, 2] <= (2 * TRIG_BOUND + 4 * U * math.pi) ** 2
+    assert 0.0 <= covariance[2, 2] <= (2 * UNIT_BOUND + 4 * U * math.pi) ** 2
 
 
 def test_far_from_origin_keeps_covariance_accurate():
