@@ -8,8 +8,8 @@ built from Python message objects and serialised with ``rclpy.serialization
 .serialize_message``. The encoder's steady state in a node rewrites the previous (dropped)
 message in place; ``result kept`` holds every result, so each call fills fresh memory. Checks
 that the encoding equals ``serialize_message`` outside the alignment padding, and measures
-floors in the same run: the yaw quaternions alone (a SIMD tangent of yaw/4, and libm's
-``sin`` and ``cos`` of yaw/2 for comparison), and writing 56 bytes a pose once, into fresh
+floors in the same run: the yaw quaternions alone (``core._kernels.unit_vectors`` of yaw/2,
+and libm's ``sin`` and ``cos`` of yaw/2 for comparison), and writing 56 bytes a pose once, into fresh
 memory (page faults) and into a reused buffer. Nothing is published and rclpy.init is never
 called, but the environment is pinned to localhost DDS.
 
@@ -120,7 +120,7 @@ def measure(sizes: Sequence[int], quick: bool, baseline_max: int
             'encode float64': lambda: encode_pose_array(poses, 'map', 1, 2),
             'encode fast_trig': lambda: encode_pose_array(poses, 'map', 1, 2, fast_trig=True),
             'decode': lambda: decode_pose_array(encoded),
-            'floor: yaw quaternions (SIMD tan of yaw/4)': lambda: cdr._yaw_quaternions_into(
+            'floor: yaw quaternions (float64 table kernel)': lambda: cdr._yaw_quaternions_into(
                 poses[:, 2], quaternion[0], quaternion[1], False, work),
             'libm sin+cos of yaw/2 (for comparison)': libm_trig,
             'floor: fresh bytes, written once': fresh_message,
@@ -161,7 +161,7 @@ def run(quick: bool = False, sizes: Sequence[int] = (1_000, 10_000, 100_000, 1_0
                 target=f'<= {TARGET_NS:g} ns/pose, >= {TARGET_SPEEDUP:g}x',
                 met=value <= TARGET_NS and base / value >= TARGET_SPEEDUP))
         for floor in ('encode float64, result kept',
-                      'floor: yaw quaternions (SIMD tan of yaw/4)',
+                      'floor: yaw quaternions (float64 table kernel)',
                       'libm sin+cos of yaw/2 (for comparison)',
                       'floor: fresh bytes, written once', 'floor: reused bytes, written once'):
             figures.append(Figure(SECTION, f'{floor}, {at}', series[floor][n], 'ns/pose'))

@@ -34,6 +34,7 @@ import numpy as np
 
 from motion_model_ros import (draw_sampler_noise, sample_motion_model_odometry,  # noqa: I100
                               sample_motion_model_velocity)
+from motion_model_ros.core._kernels import blocks, unit_steps
 from motion_model_ros.core.omni_model import sample_motion_model_omni
 
 SECTION = 'samplers'
@@ -259,11 +260,16 @@ def measure_sweep(n: int, quick: bool) -> Dict[str, float]:
     def restore():
         np.copyto(particles, start)
 
-    half_headings = start[:, 2] * 0.5  # the trigonometry's argument: tan(h / 2)
-    tangents = np.empty(n)
+    headings = start[:, 2] + rng.uniform(-0.5, 0.5, n)  # theta + a turn
+    lengths = rng.uniform(0.1, 0.3, n)
+
+    def trigonometry():  # the samplers' one heading step per particle, block by block
+        for block in blocks(n):
+            unit_steps(headings[block], lengths[block])
+
     functions = {'floor': lambda: rng.standard_normal(out=noise),
                  'floor float32': lambda: rng.standard_normal(dtype=np.float32, out=noise32),
-                 'tangent': lambda: np.tan(half_headings, out=tangents)}
+                 'trigonometry': trigonometry}
     setups = {}
     for label, control in ODOMETRY_SWEEP:
         functions[f'odometry {label}'] = lambda control=np.array(control): (
@@ -290,13 +296,14 @@ def sweep_figures(n: int, quick: bool) -> List[Figure]:
                       baseline_value=floor, ratio_label='x floor',
                       ratio=best['floor float32'] / best['floor'],
                       note='PCG64 standard_normal(dtype=float32); not used by the samplers')]
-    tangent = best['tangent'] * 1e9 / n
-    bound = floor + tangent
+    trigonometry = best['trigonometry'] * 1e9 / n
+    bound = floor + trigonometry
     figures.append(Figure(
-        SECTION, f'sweep bound: floor + one float64 tangent per particle, {at}', bound,
+        SECTION, f'sweep bound: floor + one float64 heading step per particle, {at}', bound,
         'ns/particle', baseline='sweep floor', baseline_value=floor, ratio_label='x floor',
-        ratio=bound / floor, note=f'np.tan of N half-headings in [-1.5, 1.5): {tangent:.1f} '
-        f'ns{_common._cpu_details()}; every sampler takes one per particle'))
+        ratio=bound / floor, note=f'_kernels.unit_steps (length exp(i h)) of N headings in '
+        f'[-3.5, 3.5), in blocks: {trigonometry:.1f} ns{_common._cpu_details()}; every '
+        f'sampler takes one per particle'))
     for model, sweep in (('odometry', ODOMETRY_SWEEP), ('velocity', VELOCITY_SWEEP)):
         for label, control in sweep:
             value = best[f'{model} {label}'] * 1e9 / n
@@ -307,7 +314,7 @@ def sweep_figures(n: int, quick: bool) -> List[Figure]:
                 met=value <= TARGET_FLOOR * floor,
                 note=(f'u_t={np.asarray(control).tolist()}' +
                       (f', dt={DT} s' if model == 'velocity' else '') +
-                      f'; {value / bound:.2f} x the floor + tangent bound')))
+                      f'; {value / bound:.2f} x the floor + heading step bound')))
     return figures
 
 
@@ -328,7 +335,7 @@ def run(quick: bool = False, sizes: Sequence[int] = (1_000, 10_000, 100_000, 1_0
     floor = series['normal floor'][n]
     figures.append(Figure(SECTION, f'floor: 3 normal draws / particle, {at}', floor,
                           'ns/particle', note='numpy PCG64, draw_sampler_noise'))
-    loop_n = max(loop_sizes)
+    loop_n = max(loop_sizes, default=None)  # none with --sizes 1000000 alone
     for model in ('odometry', 'velocity'):
         cpp_key = f'C++ {model}_polar'
         for label in ('float64', 'float32'):
@@ -348,11 +355,12 @@ def run(quick: bool = False, sizes: Sequence[int] = (1_000, 10_000, 100_000, 1_0
                     ratio=base / value, target=target,
                     met=base / value >= TARGET_CPP if target else None))
         value = series[f'{model} float64'][n]
-        base = series[f'{model} Python loop'][loop_n]
-        figures.append(Figure(
-            SECTION, f'{model} float64 vs Python loop', value, 'ns/particle',
-            baseline=f'per-particle Python loop (N={loop_n})', baseline_value=base,
-            ratio_label='x faster', ratio=base / value))
+        if loop_n is not None:
+            base = series[f'{model} Python loop'][loop_n]
+            figures.append(Figure(
+                SECTION, f'{model} float64 vs Python loop', value, 'ns/particle',
+                baseline=f'per-particle Python loop (N={loop_n})', baseline_value=base,
+                ratio_label='x faster', ratio=base / value))
         for label in ('float64', 'float32'):
             value = series[f'{model} {label} noise drawn ahead'][n]
             figures.append(Figure(

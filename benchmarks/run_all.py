@@ -11,7 +11,7 @@ against its baseline in the same run:
   loop (compiled with g++ into a temporary directory, if g++ exists); and a sweep of controls
   (straight, small and large turns, turning in place, standing still) at N = 1e6 against one
   ``standard_normal`` call for 3N float64 numbers (PCG64) and that floor plus one float64
-  tangent per particle;
+  heading step (``length exp(i h)``) per particle;
 * ``cdr``: PoseArray CDR encoding vs Python message objects + ``serialize_message``;
 * ``prefetch``: the engine's update latency with and without the noise prefetch thread;
 * ``e2e``: over DDS on localhost, node + odometry driver + raw cloud subscriber processes,

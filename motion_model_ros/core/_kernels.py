@@ -124,22 +124,22 @@ def xy_view(poses: FloatArray) -> Optional[npt.NDArray[np.complex128]]:
     return poses[:, :2].view(np.complex128)[:, 0]
 
 
-#: The unit vectors' table grid ``g`` (rad): a power of two, so that a heading minus its
+#: The unit vectors' table grid ``g = 2^-9`` rad: a power of two, so that a heading minus its
 #: nearest multiple of ``g`` is exact in float64 (no Cody-Waite constants, no rounding).
-_GRID_BITS = 7
+_GRID_BITS = 9
 #: Table entries on each side of 0: headings within 16 rad (a wrapped heading plus any
 #: plausible turn) take the table; a block beyond it (or NaN, inf) takes libm.
 _TABLE_HALF = 16 << _GRID_BITS
-#: ``fl(h + 1.5 2^45)`` is ``1.5 2^45 + k g`` with ``k`` the integer nearest ``h / g`` (ties to
-#: even) for ``|h| < 2^44``: the sum's last mantissa bit weighs ``g = 2^-7``, and its bits read
-#: as an int64 are ``_ROUNDING_BITS + k``.
+#: ``fl(h + 1.5 2^43)`` is ``1.5 2^43 + k g`` with ``k`` the integer nearest ``h / g`` (ties to
+#: even) for ``|h| < 2^42``: the sum's last mantissa bit weighs ``g``, and its bits read as an
+#: int64 are ``_ROUNDING_BITS + k``.
 _ROUNDING = 1.5 * 2.0 ** (52 - _GRID_BITS)
 _ROUNDING_BITS = int(np.array(_ROUNDING).view(np.int64))
-#: Taylor coefficients of ``1 - cos r`` and ``-sin r / r`` for ``|r| <= g / 2 = 2^-8``: the
-#: first terms left out, ``r^6 / 720 < 4.9e-18`` and ``|r|^7 / 5040 < 2.8e-21``, bound the
+#: Taylor coefficients of ``1 - cos r`` and ``sin r / r`` for ``|r| <= g / 2 = 2^-10``: the
+#: first terms left out, ``r^6 / 720 < 1.3e-21`` and ``|r|^5 / 120 < 7.4e-18``, bound the
 #: truncation.
 _VERSINE_2, _VERSINE_4 = 0.5, -1.0 / 24.0
-_SINE_0, _SINE_2, _SINE_4 = -1.0, 1.0 / 6.0, -1.0 / 120.0
+_SINE_0, _SINE_2 = 1.0, -1.0 / 6.0
 
 
 @functools.lru_cache(maxsize=None)
@@ -147,9 +147,9 @@ def unit_table() -> npt.NDArray[np.complex128]:
     """
     Return ``exp(i k g)`` for ``k = -K..K`` (``K = _TABLE_HALF``), each part correctly rounded.
 
-    Computed once (7 ms) in 40-digit decimal arithmetic: the Taylor series of ``exp(i g)``,
-    then ``K`` products (their rounding errors add up to under 1e-36), each rounded to float64
-    once. Read-only.
+    Computed once (30 ms) in 40-digit decimal arithmetic: the Taylor series of ``exp(i g)``,
+    then ``K`` products (their rounding errors add up to under 1e-35), each rounded to float64
+    once. Read-only; 256 KiB, of which a cloud's headings use a fraction.
     """
     with decimal.localcontext(decimal.Context(prec=40)):
         grid = decimal.Decimal(2) ** -_GRID_BITS
@@ -171,21 +171,59 @@ def unit_table() -> npt.NDArray[np.complex128]:
     return table
 
 
+def _reduce(heading: FloatArray) -> Optional[Tuple[npt.NDArray[np.complex128], FloatArray,
+                                                   FloatArray]]:
+    """
+    Return ``(T_k, r, r^2)`` of ``h = k g + r`` (scratch), or None for a block beyond the table.
+
+    ``k`` is the integer nearest ``h / g``, ``|r| <= g / 2`` (exact), ``T_k = exp(i k g)``.
+    """
+    size = heading.shape[0]
+    rounded = np.add(heading, _ROUNDING, out=scratch('trig_rounded', size))
+    index = rounded.view(np.int64)  # _ROUNDING_BITS + k, for |h| < 2^42
+    offset = np.subtract(rounded, _ROUNDING, out=scratch('trig_offset', size))  # k g
+    np.subtract(index, _ROUNDING_BITS - _TABLE_HALF, out=index)  # k + K
+    # One unsigned maximum checks -K <= k <= K (a negative k wraps to a huge value); NaN,
+    # inf and |h| >= 2^42 land outside too. Checked before take, which must stay in range.
+    if size and int(np.maximum.reduce(index.view(np.uint64))) > 2 * _TABLE_HALF:
+        return None
+    np.subtract(heading, offset, out=offset)  # r = h - k g, exact
+    table = np.take(unit_table(), index, out=scratch('trig_table', size, np.complex128),
+                    mode='wrap')  # in range: 'wrap' skips the bounds check
+    return table, offset, np.square(offset, out=scratch('trig_square', size))
+
+
+def _float32_or_libm(heading: FloatArray, unit: npt.NDArray[np.complex128],
+                     fast_trig: bool) -> npt.NDArray[np.complex128]:
+    """Write ``exp(i h)`` into ``unit`` with numpy's float32 (SIMD) or float64 (libm) cos, sin."""
+    if fast_trig:
+        size = heading.shape[0]
+        heading32 = scratch('heading32', size, np.float32)
+        np.copyto(heading32, heading, casting='same_kind')
+        part = scratch('trig32', size, np.float32)
+        np.copyto(unit.real, np.cos(heading32, out=part))
+        np.copyto(unit.imag, np.sin(heading32, out=part))
+    else:
+        np.cos(heading, out=unit.real)
+        np.sin(heading, out=unit.imag)
+    return unit
+
+
 def unit_vectors(heading: FloatArray, fast_trig: bool = False) -> npt.NDArray[np.complex128]:
     """
     Return ``exp(i h) = cos h + i sin h`` of each heading ``h`` (rad) in the scratch ``'unit'``.
 
     numpy's float64 ``sin``, ``cos`` and ``tan`` are scalar libm calls on AVX2 machines (18 to
     22 ns each; SIMD only with AVX512), so this is Tang's table method in whole-array float64
-    steps: ``h = k g + r`` with ``g = 2^-7``, ``k`` the integer nearest ``h / g`` and
-    ``|r| <= 2^-8``, both exact (``g`` is a power of two); then
+    steps: ``h = k g + r`` with ``g = 2^-9``, ``k`` the integer nearest ``h / g`` and
+    ``|r| <= 2^-10``, both exact (``g`` is a power of two); then
     ``exp(i h) = T_k - T_k D`` with ``T_k = exp(i k g)`` from :func:`unit_table` and
-    ``D = 1 - exp(i r) = r^2 (1/2 - r^2 / 24) - i r (1 - r^2 / 6 + r^4 / 120)`` (Taylor).
+    ``D = 1 - exp(i r) = r^2 (1/2 - r^2 / 24) - i r (1 - r^2 / 6)`` (Taylor).
     Each part errs from the exact value by at most ``2^-53 + 1e-17`` (1.2e-16): half a float64
     spacing below 1 for the table entry and for the final difference, plus the truncation
-    (``r^6 / 720 < 4.9e-18``) and roundings of the small ``T_k D`` (below 2e-18); a zero
+    (``|r|^5 / 120 < 7.4e-18``) and roundings of the small ``T_k D`` (below 1e-18); a zero
     heading's sign survives in the sine. A block with a heading beyond 16 rad (or not finite)
-    is computed with libm's ``cos`` and ``sin`` (about 40 ns a heading instead of 8).
+    is computed with libm's ``cos`` and ``sin`` instead (five times slower).
 
     ``fast_trig`` evaluates ``cos`` and ``sin`` in float32 (numpy's SIMD kernels) instead:
     errors below ``1e-6`` (float32 rounding of a heading up to 2 pi and of the trigonometry),
@@ -194,39 +232,54 @@ def unit_vectors(heading: FloatArray, fast_trig: bool = False) -> npt.NDArray[np
     :param heading: a 1-D float64 array of headings in radians (may be a strided column).
     :return: a contiguous complex128 scratch array, valid until the next call on this thread.
     """
-    size = heading.shape[0]
-    unit = scratch('unit', size, np.complex128)
-    if fast_trig:
-        heading32 = scratch('heading32', size, np.float32)
-        np.copyto(heading32, heading, casting='same_kind')
-        part = scratch('trig32', size, np.float32)
-        np.copyto(unit.real, np.cos(heading32, out=part))
-        np.copyto(unit.imag, np.sin(heading32, out=part))
-        return unit
-    rounded = np.add(heading, _ROUNDING, out=scratch('trig_rounded', size))
-    index = rounded.view(np.int64)  # _ROUNDING_BITS + k, for |h| < 2^44
-    offset = np.subtract(rounded, _ROUNDING, out=scratch('trig_offset', size))  # k g
-    np.subtract(index, _ROUNDING_BITS - _TABLE_HALF, out=index)  # k + K
-    # One unsigned maximum checks -K <= k <= K (a negative k wraps to a huge value); NaN,
-    # inf and |h| >= 2^44 land outside too. Checked before take, which must stay in range.
-    if size and int(np.maximum.reduce(index.view(np.uint64))) > 2 * _TABLE_HALF:
-        np.cos(heading, out=unit.real)
-        np.sin(heading, out=unit.imag)
-        return unit
-    np.subtract(heading, offset, out=offset)  # r = h - k g, exact
-    table = np.take(unit_table(), index, out=scratch('trig_table', size, np.complex128),
-                    mode='wrap')  # in range: 'wrap' skips the bounds check
-    square = np.square(offset, out=scratch('trig_square', size))
-    poly = np.multiply(square, _VERSINE_4, out=scratch('trig_poly', size))
+    unit = scratch('unit', heading.shape[0], np.complex128)
+    reduced = None if fast_trig else _reduce(heading)
+    if reduced is None:
+        return _float32_or_libm(heading, unit, fast_trig)
+    table, offset, square = reduced
+    poly = np.multiply(square, _VERSINE_4, out=scratch('trig_poly', heading.shape[0]))
     poly += _VERSINE_2
     np.multiply(poly, square, out=unit.real)  # 1 - cos r
-    np.multiply(square, _SINE_4, out=poly)
-    poly += _SINE_2
-    poly *= square
-    poly += _SINE_0
+    np.multiply(square, -_SINE_2, out=poly)
+    poly -= _SINE_0
     np.multiply(poly, offset, out=unit.imag)  # -sin r, a product: -0 stays -0
     np.multiply(table, unit, out=unit)
     np.subtract(table, unit, out=unit)  # T - T (1 - exp(i r))
+    return unit
+
+
+def unit_steps(heading: FloatArray, length: Union[float, FloatArray],
+               fast_trig: bool = False) -> npt.NDArray[np.complex128]:
+    """
+    Return ``length exp(i h)`` (m) of each heading, in the scratch ``'unit'``.
+
+    :func:`unit_vectors`' table, with the length folded in before the table's product:
+    ``T_k (L cos r + i L sin r)``, ``L cos r = L - L r^2 (1/2 - r^2 / 24)``. Each part errs from
+    the exact step by at most ``(3.5 2^-53 + 1e-17) |L|`` (3.9e-16 ``|L|``): a rounding of
+    ``L cos r``, of the two products and of their difference (each at most ``2^-53`` of
+    ``|L|``) and half a spacing of the table entry, besides the truncation. ``fast_trig`` and
+    headings beyond the table: :func:`unit_vectors`, times ``L``.
+
+    :param heading: a 1-D float64 array of headings in radians (may be a strided column).
+    :param length: a scalar or an array like ``heading``.
+    """
+    size = heading.shape[0]
+    unit = scratch('unit', size, np.complex128)
+    reduced = None if fast_trig else _reduce(heading)
+    if reduced is None:
+        np.multiply(_float32_or_libm(heading, unit, fast_trig), length, out=unit)
+        return unit
+    table, offset, square = reduced
+    poly = np.multiply(square, _VERSINE_4, out=scratch('trig_poly', size))
+    poly += _VERSINE_2
+    poly *= square
+    poly *= length
+    np.subtract(length, poly, out=unit.real)  # L cos r
+    np.multiply(square, _SINE_2, out=poly)
+    poly += _SINE_0
+    poly *= offset
+    np.multiply(poly, length, out=unit.imag)  # L sin r
+    np.multiply(table, unit, out=unit)
     return unit
 
 
@@ -235,13 +288,10 @@ def advance_positions(x_prev: FloatArray, out: FloatArray, heading: FloatArray,
     """
     Set ``out[:, :2] = x_prev[:, :2] + length * (cos(heading), sin(heading))``.
 
-    The step is ``length exp(i h)`` of :func:`unit_vectors` (accuracy and ``fast_trig``
-    there), rounded once more: within ``(2^-52 + 1e-17) |length|`` (2.3e-16) of the exact step.
-
-    ``(x, y)`` are written as one complex128 per pose (one strided pass instead of two).
+    The step is :func:`unit_steps` (accuracy and ``fast_trig`` there). ``(x, y)`` are written
+    as one complex128 per pose (one strided pass instead of two).
     """
-    step = unit_vectors(heading, fast_trig)
-    np.multiply(step, length, out=step)
+    step = unit_steps(heading, length, fast_trig)
     xy_prev, xy_out = xy_view(x_prev), xy_view(out)
     if xy_prev is not None and xy_out is not None:
         np.add(xy_prev, step, out=xy_out)

@@ -1,14 +1,14 @@
 """
-The heading trigonometry of every sampler and estimate: ``_kernels.unit_vectors``.
+The heading trigonometry of every sampler and estimate: ``_kernels.unit_vectors``, ``unit_steps``.
 
-Bounds, from its docstring (U = 2^-53, so half a float64 spacing below 1 is U / 2): each of
+Bounds, from their docstrings (U = 2^-53, so half a float64 spacing below 1 is U / 2): each of
 cos h and sin h errs from the exact value by at most U / 2 (the table entry, correctly rounded)
-+ U / 2 (the final difference T - T D) + 1e-17 (the Taylor truncation r^6 / 720 < 4.9e-18 for
-|r| <= 2^-8 and the roundings of the small T D, |D| < 0.004: below 2e-18): UNIT_BOUND. glibc's
-cos and sin err by under one float64 spacing (U below 1; checked here against 60-digit sums),
-so ours and libm's differ by at most UNIT_BOUND + LIBM_BOUND. A step ``length exp(i h)`` is one
-rounding more: (2 U + 1e-17) |length| from the exact step.
-"""
++ U / 2 (the final difference T - T D) + 1e-17 (the Taylor truncation |r|^5 / 120 < 7.4e-18
+for |r| <= 2^-10 and the roundings of the small T D, |D| < 0.001: below 1e-18): UNIT_BOUND.
+glibc's cos and sin err by under one float64 spacing (U below 1; checked here against 60-digit
+sums), so ours and libm's differ by at most UNIT_BOUND + LIBM_BOUND. A step ``L exp(i h)`` with
+the length folded in before the table's product errs by at most STEP_BOUND |L|: U |L| each for
+the rounding of L cos r, of the larger product and of the sum, U |L| / 2 for the table entry."""
 
 from decimal import Context, Decimal, localcontext
 import math
@@ -16,11 +16,13 @@ import math
 import numpy as np
 
 from motion_model_ros.core import _kernels
-from motion_model_ros.core._kernels import advance_positions, BLOCK_SIZE, unit_table, unit_vectors
+from motion_model_ros.core._kernels import (advance_positions, BLOCK_SIZE, unit_steps, unit_table,
+                                           unit_vectors)
 
 U = 2.0 ** -53
 UNIT_BOUND = U + 1e-17
 LIBM_BOUND = U
+STEP_BOUND = 3.5 * U + 1e-17
 GRID = 2.0 ** -_kernels._GRID_BITS
 LIMIT = _kernels._TABLE_HALF * GRID  # 16 rad: the table's last entry
 
@@ -82,16 +84,19 @@ def test_unit_vectors_within_bound_of_exact():
     assert largest_error(np.cos(heading), exact_cos) <= LIBM_BOUND
     assert largest_error(np.sin(heading), exact_sin) <= LIBM_BOUND
     assert unit_vectors(np.array([-0.0, 5e-324, 1e-300]))[1:].imag.tolist() == [5e-324, 1e-300]
-    # the step, one rounding more (from the origin, so the position is the step itself)
+    # the step (from the origin, so the position is the step itself), and a scalar length
     length = rng.uniform(-3.0, 3.0, heading.shape[0])
     poses = np.zeros((heading.shape[0], 3))
     advance_positions(poses, poses, heading, length, fast_trig=False)
+    scalar = unit_steps(heading, -0.7).copy()
     with localcontext(Context(prec=60)):
-        for k, exact in ((0, exact_cos), (1, exact_sin)):
-            relative = max(abs(Decimal(float(step)) - Decimal(float(scale)) * reference)
-                           / abs(Decimal(float(scale)))
-                           for step, scale, reference in zip(poses[:, k], length, exact))
-            assert float(relative) <= 2 * U + 1e-17
+        for steps, lengths in ((poses[:, 0] + 1j * poses[:, 1], length),
+                               (scalar, np.full(heading.shape[0], -0.7))):
+            for part, exact in ((steps.real, exact_cos), (steps.imag, exact_sin)):
+                relative = max(abs(Decimal(float(step)) - Decimal(float(scale)) * reference)
+                               / abs(Decimal(float(scale)))
+                               for step, scale, reference in zip(part, lengths, exact))
+                assert float(relative) <= STEP_BOUND
 
 
 def test_unit_vectors_match_libm_on_dense_grids():
