@@ -135,11 +135,15 @@ _TABLE_HALF = 16 << _GRID_BITS
 #: int64 are ``_ROUNDING_BITS + k``.
 _ROUNDING = 1.5 * 2.0 ** (52 - _GRID_BITS)
 _ROUNDING_BITS = int(np.array(_ROUNDING).view(np.int64))
-#: Taylor coefficients of ``1 - cos r`` and ``sin r / r`` for ``|r| <= g / 2 = 2^-10``: the
-#: first terms left out, ``r^6 / 720 < 1.3e-21`` and ``|r|^5 / 120 < 7.4e-18``, bound the
-#: truncation.
-_VERSINE_2, _VERSINE_4 = 0.5, -1.0 / 24.0
-_SINE_0, _SINE_2 = 1.0, -1.0 / 6.0
+#: Taylor coefficients of ``1 - cos r = r^2 (1/2 - r^2 / 24)`` and
+#: ``sin r = r (1 - r^2 / 6)`` for ``|r| <= g / 2 = 2^-10``, as the columns of the rows
+#: ``(1 - cos r, sin r)`` (both polynomials in one pass each): the first terms left out,
+#: ``r^6 / 720 < 1.3e-21`` and ``|r|^5 / 120 < 7.4e-18``, bound the truncation.
+_STEP_HIGH = np.array([[-1.0 / 24.0], [-1.0 / 6.0]])
+_STEP_LOW = np.array([[0.5], [1.0]])
+#: The same rows for ``(1 - cos r, -sin r)`` (:func:`unit_vectors`).
+_UNIT_HIGH = np.array([[-1.0 / 24.0], [1.0 / 6.0]])
+_UNIT_LOW = np.array([[0.5], [-1.0]])
 
 
 @functools.lru_cache(maxsize=None)
@@ -171,17 +175,18 @@ def unit_table() -> npt.NDArray[np.complex128]:
     return table
 
 
-def _reduce(heading: FloatArray) -> Optional[Tuple[npt.NDArray[np.complex128], FloatArray,
-                                                   FloatArray]]:
+def _reduce(heading: FloatArray) -> Optional[Tuple[npt.NDArray[np.complex128], FloatArray]]:
     """
-    Return ``(T_k, r, r^2)`` of ``h = k g + r`` (scratch), or None for a block beyond the table.
+    Return ``(T_k, (r, r^2))`` of ``h = k g + r`` (scratch), or None for a block beyond the table.
 
-    ``k`` is the integer nearest ``h / g``, ``|r| <= g / 2`` (exact), ``T_k = exp(i k g)``.
+    ``k`` is the integer nearest ``h / g``, ``|r| <= g / 2`` (exact), ``T_k = exp(i k g)``;
+    the second is a ``(2, size)`` array.
     """
     size = heading.shape[0]
-    rounded = np.add(heading, _ROUNDING, out=scratch('trig_rounded', size))
+    work = scratch('trig_work', (3, size))
+    rounded = np.add(heading, _ROUNDING, out=work[0])
     index = rounded.view(np.int64)  # _ROUNDING_BITS + k, for |h| < 2^42
-    offset = np.subtract(rounded, _ROUNDING, out=scratch('trig_offset', size))  # k g
+    offset = np.subtract(rounded, _ROUNDING, out=work[1])  # k g
     np.subtract(index, _ROUNDING_BITS - _TABLE_HALF, out=index)  # k + K
     # One unsigned maximum checks -K <= k <= K (a negative k wraps to a huge value); NaN,
     # inf and |h| >= 2^42 land outside too. Checked before take, which must stay in range.
@@ -190,7 +195,23 @@ def _reduce(heading: FloatArray) -> Optional[Tuple[npt.NDArray[np.complex128], F
     np.subtract(heading, offset, out=offset)  # r = h - k g, exact
     table = np.take(unit_table(), index, out=scratch('trig_table', size, np.complex128),
                     mode='wrap')  # in range: 'wrap' skips the bounds check
-    return table, offset, np.square(offset, out=scratch('trig_square', size))
+    np.square(offset, out=work[2])
+    return table, work[1:]
+
+
+def _series(powers: FloatArray, high: FloatArray, low: FloatArray,
+            out: Optional[FloatArray] = None) -> FloatArray:
+    """Return the rows ``(r^2 (low_0 + high_0 r^2), r (low_1 + high_1 r^2))`` (in ``out``)."""
+    series = np.multiply(powers[1], high, out=scratch('trig_series', powers.shape))
+    series += low
+    result = series if out is None else out
+    np.multiply(series, powers[::-1], out=result)  # (r^2, r)
+    return result
+
+
+def _parts(unit: npt.NDArray[np.complex128]) -> FloatArray:
+    """Return the ``(2, size)`` float64 view ``(real, imag)`` of a complex array."""
+    return unit.view(np.float64).reshape(unit.shape[0], 2).T
 
 
 def _float32_or_libm(heading: FloatArray, unit: npt.NDArray[np.complex128],
@@ -213,10 +234,11 @@ def unit_vectors(heading: FloatArray, fast_trig: bool = False) -> npt.NDArray[np
     """
     Return ``exp(i h) = cos h + i sin h`` of each heading ``h`` (rad) in the scratch ``'unit'``.
 
-    numpy's float64 ``sin``, ``cos`` and ``tan`` are scalar libm calls on AVX2 machines (18 to
-    22 ns each; SIMD only with AVX512), so this is Tang's table method in whole-array float64
-    steps: ``h = k g + r`` with ``g = 2^-9``, ``k`` the integer nearest ``h / g`` and
-    ``|r| <= 2^-10``, both exact (``g`` is a power of two); then
+    numpy's float64 ``sin``, ``cos`` and ``tan`` are scalar libm calls without AVX512 (17 to
+    24 ns each on an AVX2 EPYC; its SIMD versions need AVX512), so this is Tang's table method
+    in whole-array float64 steps (about 7 ns a heading there): ``h = k g + r`` with
+    ``g = 2^-9``, ``k`` the integer nearest ``h / g`` and ``|r| <= 2^-10``, both exact (``g``
+    is a power of two); then
     ``exp(i h) = T_k - T_k D`` with ``T_k = exp(i k g)`` from :func:`unit_table` and
     ``D = 1 - exp(i r) = r^2 (1/2 - r^2 / 24) - i r (1 - r^2 / 6)`` (Taylor).
     Each part errs from the exact value by at most ``2^-53 + 1e-17`` (1.2e-16): half a float64
@@ -236,15 +258,10 @@ def unit_vectors(heading: FloatArray, fast_trig: bool = False) -> npt.NDArray[np
     reduced = None if fast_trig else _reduce(heading)
     if reduced is None:
         return _float32_or_libm(heading, unit, fast_trig)
-    table, offset, square = reduced
-    poly = np.multiply(square, _VERSINE_4, out=scratch('trig_poly', heading.shape[0]))
-    poly += _VERSINE_2
-    np.multiply(poly, square, out=unit.real)  # 1 - cos r
-    np.multiply(square, -_SINE_2, out=poly)
-    poly -= _SINE_0
-    np.multiply(poly, offset, out=unit.imag)  # -sin r, a product: -0 stays -0
+    table, powers = reduced
+    _series(powers, _UNIT_HIGH, _UNIT_LOW, out=_parts(unit))  # 1 - cos r, -sin r
     np.multiply(table, unit, out=unit)
-    np.subtract(table, unit, out=unit)  # T - T (1 - exp(i r))
+    np.subtract(table, unit, out=unit)  # T - T (1 - exp(i r)); -sin r of -0 is -0
     return unit
 
 
@@ -263,22 +280,14 @@ def unit_steps(heading: FloatArray, length: Union[float, FloatArray],
     :param heading: a 1-D float64 array of headings in radians (may be a strided column).
     :param length: a scalar or an array like ``heading``.
     """
-    size = heading.shape[0]
-    unit = scratch('unit', size, np.complex128)
+    unit = scratch('unit', heading.shape[0], np.complex128)
     reduced = None if fast_trig else _reduce(heading)
     if reduced is None:
         np.multiply(_float32_or_libm(heading, unit, fast_trig), length, out=unit)
         return unit
-    table, offset, square = reduced
-    poly = np.multiply(square, _VERSINE_4, out=scratch('trig_poly', size))
-    poly += _VERSINE_2
-    poly *= square
-    poly *= length
-    np.subtract(length, poly, out=unit.real)  # L cos r
-    np.multiply(square, _SINE_2, out=poly)
-    poly += _SINE_0
-    poly *= offset
-    np.multiply(poly, length, out=unit.imag)  # L sin r
+    table, powers = reduced
+    parts = np.multiply(_series(powers, _STEP_HIGH, _STEP_LOW), length, out=_parts(unit))
+    np.subtract(length, parts[0], out=parts[0])  # L cos r; the imaginary part is L sin r
     np.multiply(table, unit, out=unit)
     return unit
 
