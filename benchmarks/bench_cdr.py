@@ -9,9 +9,9 @@ built from Python message objects and serialised with ``rclpy.serialization
 message in place; ``result kept`` holds every result, so each call fills fresh memory. Checks
 that the encoding equals ``serialize_message`` outside the alignment padding, and measures
 floors in the same run: the yaw quaternions alone (``core._kernels.unit_vectors`` of yaw/2,
-and libm's ``sin`` and ``cos`` of yaw/2 for comparison), and writing 56 bytes a pose once, into fresh
-memory (page faults) and into a reused buffer. Nothing is published and rclpy.init is never
-called, but the environment is pinned to localhost DDS.
+and libm's ``sin`` and ``cos`` of yaw/2 for comparison), and writing 56 bytes a pose once,
+into fresh memory (page faults) and into a reused buffer. Nothing is published and
+rclpy.init is never called, but the environment is pinned to localhost DDS.
 
 Usage: ``python benchmarks/bench_cdr.py [--quick]``.
 """

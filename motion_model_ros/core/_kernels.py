@@ -254,15 +254,27 @@ def unit_vectors(heading: FloatArray, fast_trig: bool = False) -> npt.NDArray[np
     :param heading: a 1-D float64 array of headings in radians (may be a strided column).
     :return: a contiguous complex128 scratch array, valid until the next call on this thread.
     """
-    unit = scratch('unit', heading.shape[0], np.complex128)
+    size = heading.shape[0]
+    unit = scratch('unit', size, np.complex128)
+    if size <= BLOCK_SIZE:
+        _unit_vectors_into(heading, unit, fast_trig)
+    else:
+        for block in blocks(size):  # block by block: the passes stay in the cache
+            _unit_vectors_into(heading[block], unit[block], fast_trig)
+    return unit
+
+
+def _unit_vectors_into(heading: FloatArray, unit: npt.NDArray[np.complex128],
+                       fast_trig: bool) -> None:
+    """Write :func:`unit_vectors` of at most ``BLOCK_SIZE`` headings into ``unit``."""
     reduced = None if fast_trig else _reduce(heading)
     if reduced is None:
-        return _float32_or_libm(heading, unit, fast_trig)
+        _float32_or_libm(heading, unit, fast_trig)
+        return
     table, powers = reduced
     _series(powers, _UNIT_HIGH, _UNIT_LOW, out=_parts(unit))  # 1 - cos r, -sin r
     np.multiply(table, unit, out=unit)
     np.subtract(table, unit, out=unit)  # T - T (1 - exp(i r)); -sin r of -0 is -0
-    return unit
 
 
 def unit_steps(heading: FloatArray, length: Union[float, FloatArray],
@@ -278,18 +290,29 @@ def unit_steps(heading: FloatArray, length: Union[float, FloatArray],
     headings beyond the table: :func:`unit_vectors`, times ``L``.
 
     :param heading: a 1-D float64 array of headings in radians (may be a strided column).
-    :param length: a scalar or an array like ``heading``.
+    :param length: a scalar or an array like ``heading`` (one per heading).
     """
-    unit = scratch('unit', heading.shape[0], np.complex128)
+    size = heading.shape[0]
+    unit = scratch('unit', size, np.complex128)
+    if size <= BLOCK_SIZE:
+        _unit_steps_into(heading, length, unit, fast_trig)
+    else:
+        for block in blocks(size):  # block by block: the passes stay in the cache
+            _unit_steps_into(heading[block], block_of(length, block), unit[block], fast_trig)
+    return unit
+
+
+def _unit_steps_into(heading: FloatArray, length: Union[float, FloatArray],
+                     unit: npt.NDArray[np.complex128], fast_trig: bool) -> None:
+    """Write :func:`unit_steps` of at most ``BLOCK_SIZE`` headings into ``unit``."""
     reduced = None if fast_trig else _reduce(heading)
     if reduced is None:
         np.multiply(_float32_or_libm(heading, unit, fast_trig), length, out=unit)
-        return unit
+        return
     table, powers = reduced
     parts = np.multiply(_series(powers, _STEP_HIGH, _STEP_LOW), length, out=_parts(unit))
     np.subtract(length, parts[0], out=parts[0])  # L cos r; the imaginary part is L sin r
     np.multiply(table, unit, out=unit)
-    return unit
 
 
 def advance_positions(x_prev: FloatArray, out: FloatArray, heading: FloatArray,

@@ -8,7 +8,8 @@ for |r| <= 2^-10 and the roundings of the small T D, |D| < 0.001: below 1e-18): 
 glibc's cos and sin err by under one float64 spacing (U below 1; checked here against 60-digit
 sums), so ours and libm's differ by at most UNIT_BOUND + LIBM_BOUND. A step ``L exp(i h)`` with
 the length folded in before the table's product errs by at most STEP_BOUND |L|: U |L| each for
-the rounding of L cos r, of the larger product and of the sum, U |L| / 2 for the table entry."""
+the rounding of L cos r, of the larger product and of the sum, U |L| / 2 for the table entry.
+"""
 
 from decimal import Context, Decimal, localcontext
 import math
@@ -16,8 +17,8 @@ import math
 import numpy as np
 
 from motion_model_ros.core import _kernels
-from motion_model_ros.core._kernels import (advance_positions, BLOCK_SIZE, unit_steps, unit_table,
-                                           unit_vectors)
+from motion_model_ros.core._kernels import (advance_positions, BLOCK_SIZE, unit_steps,
+                                            unit_table, unit_vectors)
 
 U = 2.0 ** -53
 UNIT_BOUND = U + 1e-17
@@ -139,3 +140,22 @@ def test_fast_trig_within_documented_error():
     unit = unit_vectors(heading, fast_trig=True)
     assert np.max(np.abs(unit.real - np.cos(heading))) < 1e-6
     assert np.max(np.abs(unit.imag - np.sin(heading))) < 1e-6
+
+
+def test_long_arrays_are_computed_block_by_block_with_the_same_bits():
+    """More than BLOCK_SIZE headings: each block as on its own, the last one partial."""
+    rng = np.random.default_rng(62)
+    count = 2 * BLOCK_SIZE + 5
+    heading = rng.uniform(-math.pi, math.pi, count)
+    heading[BLOCK_SIZE + 7] = 40.0  # this block alone takes libm
+    length = rng.uniform(0.1, 0.3, count)
+    whole = unit_vectors(heading).copy()
+    steps = unit_steps(heading, length).copy()
+    scalar_steps = unit_steps(heading, 0.25).copy()
+    for start in range(0, count, BLOCK_SIZE):
+        rows = slice(start, min(start + BLOCK_SIZE, count))
+        assert np.array_equal(whole[rows], unit_vectors(heading[rows]))
+        assert np.array_equal(steps[rows], unit_steps(heading[rows], length[rows]))
+        assert np.array_equal(scalar_steps[rows], unit_steps(heading[rows], 0.25))
+    middle = slice(BLOCK_SIZE, 2 * BLOCK_SIZE)
+    assert np.array_equal(whole[middle].real, np.cos(heading[middle]))
