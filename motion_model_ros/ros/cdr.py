@@ -18,9 +18,9 @@ uint32 length that counts the terminating NUL, then the bytes, then the NUL.
 :func:`motion_model_ros.core._kernels.unit_vectors`) evaluates the trigonometry in float32
 with SIMD instead of float64: quaternion components change by at most 1.2e-7, position steps by
 less than 1e-6 of their length. The float64 paths already avoid libm's scalar sine and cosine
-(a table and a short series, about 8 ns a heading against numpy's float32 SIMD sine and cosine
-at about 5), so ``fast_trig`` saves little (``benchmarks/results.md``). This is the one place
-that says so.
+(a table and a short series: about 7 ns a heading on an AVX2 EPYC, against about 6 for numpy's
+float32 SIMD sine and cosine with their casts), so ``fast_trig`` saves little
+(``benchmarks/results.md``). This is the one place that says so.
 
 This module is ROS-free: it needs only numpy, the standard library and ``motion_model_ros.core``.
 """
