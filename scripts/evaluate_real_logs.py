@@ -15,7 +15,15 @@ with the reference noise (estimated on the first half, see
 Usage (from the repository; the data is read from ``../shared/data`` or ``--data``)::
 
     PYTHONPATH=$PWD python3 scripts/evaluate_real_logs.py [--data DIR] [--only NAME] \
-        [--rotation-center auto]
+        [--rotation-center auto] [--reference-noise independent|judged]
+
+``--reference-noise independent`` convolves every model with one reference noise of the judged
+half, estimated once by the judge's own joint fit of alphas and reference noise there (its
+alphas discarded; :mod:`motion_model_ros.calibration.judge_noise`), independent of the models
+judged, so that a model's too-small alphas cannot hide in it. ``--reference-noise judged``
+convolves each model with the reference noise estimated on the judged half with *its* alphas
+and distribution fixed: only a diagnostic of how much of a miss is the reference's noise
+changing between the halves.
 """
 
 import argparse
@@ -29,6 +37,7 @@ import numpy as np
 
 from motion_model_ros import calibration as cal
 from motion_model_ros.calibration import judge as ev
+from motion_model_ros.calibration.judge_noise import judge_reference_noise
 from motion_model_ros.calibration import robot
 from motion_model_ros.calibration.keyframes import calibrate_keyframes, correct_poses
 from motion_model_ros.calibration.logs import read_carmen, read_mrclam
@@ -50,8 +59,21 @@ def _corrected(poses, corrections):
     return correct_poses(poses, corrections.get('heading_offset', 0.0), lever)
 
 
-def _outcome(result, problem, kinds, subset, excluded, fit_total, total) -> dict:
-    """Judge a held-out pose-space problem with the fit's alphas and reference noise."""
+def _outcome(result, problem, kinds, subset, excluded, fit_total, total,
+             reference_noise: str = 'fit', settings=None) -> dict:
+    """
+    Judge a held-out pose-space problem with the fit's alphas and reference noise.
+
+    ``reference_noise``: ``'fit'`` convolves with the reference noise the fit estimated on the
+    first half (scaled with the t, see :class:`~motion_model_ros.calibration.pose.PoseStage`);
+    ``'judged'`` estimates it on the judged half by maximum likelihood, for each prediction
+    (fitted, Nav2's, the normal) with its alphas and distribution fixed
+    (:func:`~motion_model_ros.calibration.judge.estimate_reference_noise`): the noise of the
+    reference where it judges, which the calibration does not deliver to the node;
+    ``'independent'`` estimates it once on the judged half by the judge's own joint fit
+    (:func:`~motion_model_ros.calibration.judge_noise.judge_reference_noise`, ``settings``'
+    outlier component) and convolves every prediction with it (the t's scaled version for a t).
+    """
     alphas = result.alphas
     nav2 = np.full(alphas.shape, NAV2)
     dof = None
@@ -62,23 +84,39 @@ def _outcome(result, problem, kinds, subset, excluded, fit_total, total) -> dict
         noise = ev.ReferenceNoise(0.0, 0.0, 'none')
         gaussian = (alphas, noise)
     judged = {}
+    noises = {}
+    first_half = {'fitted': noise, 'nav2': gaussian[1], 'normal': gaussian[1]}
+    judge_noise = None
+    if reference_noise == 'independent':
+        settings = settings if settings is not None else cal.CalibrationSettings()
+        judge_noise = judge_reference_noise(problem, robust=settings.robust,
+                                            max_outlier_fraction=settings.max_outlier_fraction)
     for name, values, base, tails in (('fitted', alphas, noise, dof),
                                       ('nav2', nav2, gaussian[1], None),
                                       ('normal', gaussian[0], gaussian[1], None)):
+        if reference_noise == 'judged':
+            base = ev.estimate_reference_noise(problem.observed, problem.mean,
+                                               problem.covariance(values, None), dof=tails)
+        elif judge_noise is not None:
+            base = judge_noise.for_distribution(tails)
+        noises[name] = base
         judged[name] = {
             'alone': ev.judge(problem.observed, problem.mean, problem.covariance(values, None),
                               kinds, None, dof=tails),
             'convolved': ev.judge(problem.observed, problem.mean,
                                   problem.covariance(values, base), kinds, None, dof=tails)}
-    return dict(result=result, noise=noise, excluded=excluded, judged=len(problem), total=total,
+    return dict(result=result, noise=noises['fitted'], noises=noises, excluded=excluded,
+                first_half=first_half, judge_noise=judge_noise,
+                judged=len(problem), total=total,
                 fit_total=fit_total, fitted=judged['fitted'], nav2=judged['nav2'],
                 normal=judged['normal'], dof=dof,
                 subset=ev.judge(problem.observed, problem.mean,
-                                problem.covariance(alphas, noise), kinds, None, mask=subset,
-                                dof=dof))
+                                problem.covariance(alphas, noises['fitted']), kinds, None,
+                                mask=subset, dof=dof))
 
 
-def evaluate_carmen(path: Path, settings: cal.CalibrationSettings) -> dict:
+def evaluate_carmen(path: Path, settings: cal.CalibrationSettings,
+                    reference_noise: str = 'fit') -> dict:
     """Fit on the first half of the keyframe intervals, judge the second half."""
     log = read_carmen(path)
     half = len(log) // 2
@@ -97,34 +135,25 @@ def evaluate_carmen(path: Path, settings: cal.CalibrationSettings) -> dict:
     kinds = ev.odometry_kinds(u, durations, settings.still_speed, settings.still_turn_rate,
                               settings.turn_radius)
     subset = np.ones(len(judge_part), bool)  # a keyframe log uses every interval
-    return _outcome(result, problem, kinds, subset, {}, len(fit_part), len(judge_part))
+    return _outcome(result, problem, kinds, subset, {}, len(fit_part), len(judge_part),
+                    reference_noise, settings)
 
 
-def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filter=None) -> dict:
+def velocity_half(part, reference, result, settings: cal.CalibrationSettings,
+                  until: float) -> dict:
     """
-    Fit on the first half of the overlap of commands and Vicon, judge the second half.
+    Cut the command stream ``part`` like the node the fit describes and build its pose problem.
 
-    ``commands_filter``: a function of the command stream applied before both halves (see
-    ``scripts/measure_coasting.py``).
+    The fit's derived settings (``cmd_vel_timeout``, reference gap), its reference corrections
+    and its robot-side corrections are applied, as the node would. Returns ``problem``,
+    ``kinds``, ``start`` (s), ``pieces``, ``durations``, ``moving``, ``excluded`` and ``total``.
     """
-    commands, reference, _ = read_mrclam(path)
-    if commands_filter is not None:
-        commands = commands_filter(commands)
-    begin = max(commands.stamps[0], reference.stamps[0])
-    end = min(commands.stamps[-1], reference.stamps[-1])
-    middle = 0.5 * (begin + end)
-    first = commands.stamps < middle
-    early = reference.stamps < middle + 1.0
-    result = cal.calibrate_velocity(
-        cal.VelocityStream(commands.stamps[first], commands.velocities[first]),
-        cal.PoseStream(reference.stamps[early], reference.poses[early]), settings)
     dt = 1.0 / settings.update_rate
-    keep = commands.stamps >= middle
-    part = cal.VelocityStream(commands.stamps[keep], commands.velocities[keep])
     corrections = result.corrections
     tau = corrections.get('time_offset', 0.0)
-    grid = cal.velocity_grid_intervals(part, settings.update_rate, settings.cmd_vel_timeout,
-                                       until=min(end + 1.0, reference.stamps[-1] - tau))
+    timeout = result.settings.cmd_vel_timeout  # as the fit derived it, written for the node
+    grid = cal.velocity_grid_intervals(part, settings.update_rate, timeout,
+                                       until=min(until, reference.stamps[-1] - tau))
     corrected = cal.PoseStream(reference.stamps, _corrected(reference.poses, corrections))
     gap = result.settings.max_reference_gap  # as the fit derived it
     x_prev, code0 = cal.interpolate_poses(corrected, grid.start + tau, gap)
@@ -141,13 +170,47 @@ def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filt
     problem = velocity_pose_problem(pieces, durations, dt, x_prev[ok], x_t[ok])
     kinds = ev.velocity_kinds(pieces, durations, dt, settings.still_speed,
                               settings.still_turn_rate, settings.turn_radius)
+    return dict(problem=problem, kinds=kinds, start=grid.start[ok], pieces=pieces,
+                durations=durations, moving=grid.moving[ok], excluded=excluded,
+                total=code.size)
+
+
+def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filter=None,
+                    reference_noise: str = 'fit') -> dict:
+    """
+    Fit on the first half of the overlap of commands and Vicon, judge the second half.
+
+    ``commands_filter``: a function of the command stream applied before both halves (see
+    ``scripts/measure_coasting.py``). The outcome also holds the judged half's intervals
+    (:func:`velocity_half`) and the fit half's (``fit_half``), for ``scripts/measure_rest.py``.
+    """
+    commands, reference, _ = read_mrclam(path)
+    if commands_filter is not None:
+        commands = commands_filter(commands)
+    begin = max(commands.stamps[0], reference.stamps[0])
+    end = min(commands.stamps[-1], reference.stamps[-1])
+    middle = 0.5 * (begin + end)
+    first = commands.stamps < middle
+    early = reference.stamps < middle + 1.0
+    fit_commands = cal.VelocityStream(commands.stamps[first], commands.velocities[first])
+    fit_reference = cal.PoseStream(reference.stamps[early], reference.poses[early])
+    result = cal.calibrate_velocity(fit_commands, fit_reference, settings)
+    keep = commands.stamps >= middle
+    part = cal.VelocityStream(commands.stamps[keep], commands.velocities[keep])
+    half = velocity_half(part, reference, result, settings, end + 1.0)
+    problem, kinds = half['problem'], half['kinds']
     # the noise-space fit's own filter on the held-out half: moving, well-conditioned
     observed = problem.observed
     chord = np.hypot(observed[:, 0], observed[:, 1])
-    subset = grid.moving[ok] & ~((chord > 0) &
-                                 (chord < 10.0 * math.sqrt(2.0) * result.reference_jitter))
-    return _outcome(result, problem, kinds, subset, excluded, result.intervals_cut +
-                    result.dropped.get('standing_still', 0), code.size)
+    subset = half['moving'] & ~((chord > 0) &
+                                (chord < 10.0 * math.sqrt(2.0) * result.reference_jitter))
+    outcome = _outcome(result, problem, kinds, subset, half['excluded'], result.intervals_cut +
+                       result.dropped.get('standing_still', 0), half['total'], reference_noise,
+                       settings)
+    outcome.update(half, commands=commands, reference=reference, middle=middle,
+                   fit_half=lambda: velocity_half(fit_commands, fit_reference, result, settings,
+                                                  middle))
+    return outcome
 
 
 def _percent(value: float) -> str:
@@ -178,10 +241,29 @@ def print_tables(name: str, model: str, outcome: dict, out) -> None:
         print(f'- {result.pose.choice}', file=out)
     if result.rotation_center is not None:
         print(f'- {result.rotation_center.reason}', file=out)
-    print(f'- reference noise: {outcome["noise"]}; judged {outcome["judged"]} of '
+    if 'cmd_vel_timeout' in result.derived:
+        print(f'- cmd_vel_timeout: {result.derived["cmd_vel_timeout"]}', file=out)
+    print('- reference noise: ' + '; '.join(f'{k} {v}' for k, v in outcome['noises'].items())
+          + f'; judged {outcome["judged"]} of '
           f'{outcome["total"]} held-out intervals (excluded: '
           + (', '.join(f'{k} {v}' for k, v in outcome['excluded'].items()) or 'none') + ')',
           file=out)
+    judge_noise, dof = outcome.get('judge_noise'), outcome['dof']
+    if judge_noise is not None:
+        se = judge_noise.standard_error()
+        fit = judge_noise.fit
+        first = outcome['first_half']['normal']
+        errors = [f'+- {1000 * e:.2g}' if math.isfinite(e) else 'at its bound'
+                  for e in (se.position, se.heading)]
+        print(f"- reference noise of the judged half (the judge's joint fit, {fit.n_intervals} "
+              f'intervals, {fit.agreeing_starts}/{fit.starts} starts agree): '
+              f'{judge_noise.normal.position * 1000:.3g} mm {errors[0]}, '
+              f'{judge_noise.normal.heading * 1000:.3g} mrad {errors[1]} '
+              f'(first half: {first.position * 1000:.3g} mm, {first.heading * 1000:.3g} mrad); '
+              + ('the fitted model is normal' if dof is None else
+                 f'for the fitted t: x {math.sqrt(judge_noise.factor(dof)):.3g}')
+              + f"; the judge's own nu {judge_noise.dof:.3g}; its alphas, discarded: "
+              + ', '.join(f'{a:.3g}' for a in fit.alphas), file=out)
     print('\n| kind | n | coverage 50/90/99 % fitted (model alone) | Nav2 (alone) | '
           "fit's subset: n, fitted | log-lik. fitted vs Nav2 (alone) | normal: coverage, "
           'log-lik. |', file=out)
@@ -239,6 +321,13 @@ def main(argv=None) -> int:
     parser.add_argument('--rotation-center', choices=('auto', 'off'), default='off',
                         help="as motion_model_calibrate's flag (auto: fit the rotation centre "
                              'offset of the odometry model)')
+    parser.add_argument('--reference-noise', choices=('fit', 'independent', 'judged'),
+                        default='fit',
+                        help='the reference noise the judged models are convolved with: fit = '
+                             'estimated by the calibration on the first half (default); '
+                             "independent = estimated once on the judged half by the judge's "
+                             'own joint fit, the same for every model; judged = estimated on '
+                             'the judged half, each model with its alphas fixed (a diagnostic)')
     args = parser.parse_args(argv)
     # motion_model_calibrate's defaults
     settings = cal.CalibrationSettings(rotation_center=args.rotation_center)
@@ -258,7 +347,8 @@ def main(argv=None) -> int:
             continue
         began = time.perf_counter()
         try:
-            outcome = (evaluate_carmen if kind == 'carmen' else evaluate_mrclam)(path, settings)
+            outcome = (evaluate_carmen if kind == 'carmen' else evaluate_mrclam)(
+                path, settings, reference_noise=args.reference_noise)
         except cal.CalibrationError as exc:
             print(f'\n### {name}\n\ncalibration failed: {exc}')
             continue
