@@ -4,6 +4,8 @@ Whole-array kernels the two motion models share (private): blocks, scratch, step
 Applying a model to the particle array is kept here, apart from the models' formulas.
 """
 
+import decimal
+import functools
 import math
 import threading
 from typing import Any, Iterator, Optional, Sequence, Tuple, Union
@@ -122,54 +124,195 @@ def xy_view(poses: FloatArray) -> Optional[npt.NDArray[np.complex128]]:
     return poses[:, :2].view(np.complex128)[:, 0]
 
 
-def half_angle_tangent(heading: FloatArray, fast_trig: bool = False) -> FloatArray:
-    """
-    Return ``tan(heading / 2)`` in the scratch array ``'temporary_a'``.
+#: The unit vectors' table grid ``g = 2^-9`` rad: a power of two, so that a heading minus its
+#: nearest multiple of ``g`` is exact in float64 (no Cody-Waite constants, no rounding).
+_GRID_BITS = 9
+#: Table entries on each side of 0: headings within 16 rad (a wrapped heading plus any
+#: plausible turn) take the table; a block beyond it (or NaN, inf) takes libm.
+_TABLE_HALF = 16 << _GRID_BITS
+#: ``fl(h + 1.5 2^43)`` is ``1.5 2^43 + k g`` with ``k`` the integer nearest ``h / g`` (ties to
+#: even) for ``|h| < 2^42``: the sum's last mantissa bit weighs ``g``, and its bits read as an
+#: int64 are ``_ROUNDING_BITS + k``.
+_ROUNDING = 1.5 * 2.0 ** (52 - _GRID_BITS)
+_ROUNDING_BITS = int(np.array(_ROUNDING).view(np.int64))
+#: Taylor coefficients of ``1 - cos r = r^2 (1/2 - r^2 / 24)`` and
+#: ``sin r = r (1 - r^2 / 6)`` for ``|r| <= g / 2 = 2^-10``, as the columns of the rows
+#: ``(1 - cos r, sin r)`` (both polynomials in one pass each): the first terms left out,
+#: ``r^6 / 720 < 1.3e-21`` and ``|r|^5 / 120 < 7.4e-18``, bound the truncation.
+_STEP_HIGH = np.array([[-1.0 / 24.0], [-1.0 / 6.0]])
+_STEP_LOW = np.array([[0.5], [1.0]])
+#: The same rows for ``(1 - cos r, -sin r)`` (:func:`unit_vectors`).
+_UNIT_HIGH = np.array([[-1.0 / 24.0], [1.0 / 6.0]])
+_UNIT_LOW = np.array([[0.5], [-1.0]])
 
-    Accuracy, and ``fast_trig`` (the tangent taken in float32): :func:`half_angle_step`.
+
+@functools.lru_cache(maxsize=None)
+def unit_table() -> npt.NDArray[np.complex128]:
+    """
+    Return ``exp(i k g)`` for ``k = -K..K`` (``K = _TABLE_HALF``), each part correctly rounded.
+
+    Computed once (30 ms) in 40-digit decimal arithmetic: the Taylor series of ``exp(i g)``,
+    then ``K`` products (their rounding errors add up to under 1e-35), each rounded to float64
+    once. Read-only; 256 KiB, of which a cloud's headings use a fraction.
+    """
+    with decimal.localcontext(decimal.Context(prec=40)):
+        grid = decimal.Decimal(2) ** -_GRID_BITS
+        parts = [decimal.Decimal(0), decimal.Decimal(0)]  # cos g, sin g
+        term, order = decimal.Decimal(1), 0
+        while term > decimal.Decimal(10) ** -45:
+            parts[order % 2] += term if order % 4 < 2 else -term  # i^order
+            order += 1
+            term = term * grid / order
+        cos_g, sin_g = parts
+        re, im = decimal.Decimal(1), decimal.Decimal(0)
+        half = [complex(1.0, -0.0)]  # -0: exp(i h) keeps the sign of a zero h (unit_vectors)
+        for _ in range(_TABLE_HALF):
+            re, im = re * cos_g - im * sin_g, re * sin_g + im * cos_g
+            half.append(complex(float(re), float(im)))  # float(Decimal): correctly rounded
+    positive = np.array(half)
+    table = np.concatenate([np.conj(positive[:0:-1]), positive])
+    table.flags.writeable = False
+    return table
+
+
+def _reduce(heading: FloatArray) -> Optional[Tuple[npt.NDArray[np.complex128], FloatArray]]:
+    """
+    Return ``(T_k, (r, r^2))`` of ``h = k g + r`` (scratch), or None for a block beyond the table.
+
+    ``k`` is the integer nearest ``h / g``, ``|r| <= g / 2`` (exact), ``T_k = exp(i k g)``;
+    the second is a ``(2, size)`` array.
     """
     size = heading.shape[0]
-    tangent = scratch('temporary_a', size)
+    work = scratch('trig_work', (3, size))
+    rounded = np.add(heading, _ROUNDING, out=work[0])
+    index = rounded.view(np.int64)  # _ROUNDING_BITS + k, for |h| < 2^42
+    offset = np.subtract(rounded, _ROUNDING, out=work[1])  # k g
+    np.subtract(index, _ROUNDING_BITS - _TABLE_HALF, out=index)  # k + K
+    # One unsigned maximum checks -K <= k <= K (a negative k wraps to a huge value); NaN,
+    # inf and |h| >= 2^42 land outside too. Checked before take, which must stay in range.
+    if size and int(np.maximum.reduce(index.view(np.uint64))) > 2 * _TABLE_HALF:
+        return None
+    np.subtract(heading, offset, out=offset)  # r = h - k g, exact
+    table = np.take(unit_table(), index, out=scratch('trig_table', size, np.complex128),
+                    mode='wrap')  # in range: 'wrap' skips the bounds check
+    np.square(offset, out=work[2])
+    return table, work[1:]
+
+
+def _series(powers: FloatArray, high: FloatArray, low: FloatArray,
+            out: Optional[FloatArray] = None) -> FloatArray:
+    """Return the rows ``(r^2 (low_0 + high_0 r^2), r (low_1 + high_1 r^2))`` (in ``out``)."""
+    series = np.multiply(powers[1], high, out=scratch('trig_series', powers.shape))
+    series += low
+    result = series if out is None else out
+    np.multiply(series, powers[::-1], out=result)  # (r^2, r)
+    return result
+
+
+def _parts(unit: npt.NDArray[np.complex128]) -> FloatArray:
+    """Return the ``(2, size)`` float64 view ``(real, imag)`` of a complex array."""
+    return unit.view(np.float64).reshape(unit.shape[0], 2).T
+
+
+def _float32_or_libm(heading: FloatArray, unit: npt.NDArray[np.complex128],
+                     fast_trig: bool) -> npt.NDArray[np.complex128]:
+    """Write ``exp(i h)`` into ``unit`` with numpy's float32 (SIMD) or float64 (libm) cos, sin."""
     if fast_trig:
-        half32 = scratch('half32', size, np.float32)
-        np.multiply(heading, 0.5, out=half32, casting='same_kind')
-        np.tan(half32, out=half32)
-        np.copyto(tangent, half32)
+        size = heading.shape[0]
+        heading32 = scratch('heading32', size, np.float32)
+        np.copyto(heading32, heading, casting='same_kind')
+        part = scratch('trig32', size, np.float32)
+        np.copyto(unit.real, np.cos(heading32, out=part))
+        np.copyto(unit.imag, np.sin(heading32, out=part))
     else:
-        np.multiply(heading, 0.5, out=tangent)
-        np.tan(tangent, out=tangent)
-    return tangent
+        np.cos(heading, out=unit.real)
+        np.sin(heading, out=unit.imag)
+    return unit
 
 
-def half_angle_step(heading: FloatArray, length: Union[float, FloatArray],
-                    fast_trig: bool = False) -> Tuple[FloatArray, FloatArray]:
+def unit_vectors(heading: FloatArray, fast_trig: bool = False) -> npt.NDArray[np.complex128]:
     """
-    Return ``(t, b)``: ``t = tan(h / 2)`` and ``b = length / (1/2 + t^2 / 2)``, in scratch.
+    Return ``exp(i h) = cos h + i sin h`` of each heading ``h`` (rad) in the scratch ``'unit'``.
 
-    Then ``length cos h = b - length`` and ``length sin h = t b``, because
-    ``cos h = 2 / (1 + t^2) - 1`` and ``sin h = 2 t / (1 + t^2)``. numpy evaluates float64
-    ``tan`` with SIMD (about 1.5 ns) but ``sin`` and ``cos`` with scalar libm calls (8 to 18 ns
-    each); the two agree with ``length * (cos h, sin h)`` to within ``6e-16 |length|``
-    (a few float64 roundings) for every finite heading (radians), and ``t`` never overflows
-    (no double is closer to an odd multiple of ``pi`` than about ``1e-19``).
+    numpy's float64 ``sin``, ``cos`` and ``tan`` are scalar libm calls without AVX512 (17 to
+    24 ns each on an AVX2 EPYC; its SIMD versions need AVX512), so this is Tang's table method
+    in whole-array float64 steps (about 7 ns a heading there): ``h = k g + r`` with
+    ``g = 2^-9``, ``k`` the integer nearest ``h / g`` and ``|r| <= 2^-10``, both exact (``g``
+    is a power of two); then
+    ``exp(i h) = T_k - T_k D`` with ``T_k = exp(i k g)`` from :func:`unit_table` and
+    ``D = 1 - exp(i r) = r^2 (1/2 - r^2 / 24) - i r (1 - r^2 / 6)`` (Taylor).
+    Each part errs from the exact value by at most ``2^-53 + 1e-17`` (1.2e-16): half a float64
+    spacing below 1 for the table entry and for the final difference, plus the truncation
+    (``|r|^5 / 120 < 7.4e-18``) and roundings of the small ``T_k D`` (below 1e-18); a zero
+    heading's sign survives in the sine. A block with a heading beyond 16 rad (or not finite)
+    is computed with libm's ``cos`` and ``sin`` instead (five times slower).
 
-    ``fast_trig`` evaluates the tangent in float32 (SIMD) instead: errors below
-    ``1e-6 |length|`` (float32 rounding of a heading up to 2 pi and of the trigonometry),
-    orders of magnitude below any motion noise (what it buys: :mod:`motion_model_ros.ros.cdr`).
+    ``fast_trig`` evaluates ``cos`` and ``sin`` in float32 (numpy's SIMD kernels) instead:
+    errors below ``1e-6`` (float32 rounding of a heading up to 2 pi and of the trigonometry),
+    orders of magnitude below any motion noise.
 
     :param heading: a 1-D float64 array of headings in radians (may be a strided column).
-    :param length: a scalar or an array like ``heading`` (metres for the samplers; 1 for a
-        unit vector).
-    :return: two contiguous scratch arrays (``'temporary_a'`` and ``'temporary_b'``), valid
-        until the next call that uses those names on this thread.
+    :return: a contiguous complex128 scratch array, valid until the next call on this thread.
     """
     size = heading.shape[0]
-    tangent = half_angle_tangent(heading, fast_trig)
-    scaled = np.square(tangent, out=scratch('temporary_b', size))
-    scaled *= 0.5
-    scaled += 0.5
-    np.divide(length, scaled, out=scaled)  # b = 2 length / (1 + t^2)
-    return tangent, scaled
+    unit = scratch('unit', size, np.complex128)
+    if size <= BLOCK_SIZE:
+        _unit_vectors_into(heading, unit, fast_trig)
+    else:
+        for block in blocks(size):  # block by block: the passes stay in the cache
+            _unit_vectors_into(heading[block], unit[block], fast_trig)
+    return unit
+
+
+def _unit_vectors_into(heading: FloatArray, unit: npt.NDArray[np.complex128],
+                       fast_trig: bool) -> None:
+    """Write :func:`unit_vectors` of at most ``BLOCK_SIZE`` headings into ``unit``."""
+    reduced = None if fast_trig else _reduce(heading)
+    if reduced is None:
+        _float32_or_libm(heading, unit, fast_trig)
+        return
+    table, powers = reduced
+    _series(powers, _UNIT_HIGH, _UNIT_LOW, out=_parts(unit))  # 1 - cos r, -sin r
+    np.multiply(table, unit, out=unit)
+    np.subtract(table, unit, out=unit)  # T - T (1 - exp(i r)); -sin r of -0 is -0
+
+
+def unit_steps(heading: FloatArray, length: Union[float, FloatArray],
+               fast_trig: bool = False) -> npt.NDArray[np.complex128]:
+    """
+    Return ``length exp(i h)`` (m) of each heading, in the scratch ``'unit'``.
+
+    :func:`unit_vectors`' table, with the length folded in before the table's product:
+    ``T_k (L cos r + i L sin r)``, ``L cos r = L - L r^2 (1/2 - r^2 / 24)``. Each part errs from
+    the exact step by at most ``(3.5 2^-53 + 1e-17) |L|`` (3.9e-16 ``|L|``): a rounding of
+    ``L cos r``, of the two products and of their difference (each at most ``2^-53`` of
+    ``|L|``) and half a spacing of the table entry, besides the truncation. ``fast_trig`` and
+    headings beyond the table: :func:`unit_vectors`, times ``L``.
+
+    :param heading: a 1-D float64 array of headings in radians (may be a strided column).
+    :param length: a scalar or an array like ``heading`` (one per heading).
+    """
+    size = heading.shape[0]
+    unit = scratch('unit', size, np.complex128)
+    if size <= BLOCK_SIZE:
+        _unit_steps_into(heading, length, unit, fast_trig)
+    else:
+        for block in blocks(size):  # block by block: the passes stay in the cache
+            _unit_steps_into(heading[block], block_of(length, block), unit[block], fast_trig)
+    return unit
+
+
+def _unit_steps_into(heading: FloatArray, length: Union[float, FloatArray],
+                     unit: npt.NDArray[np.complex128], fast_trig: bool) -> None:
+    """Write :func:`unit_steps` of at most ``BLOCK_SIZE`` headings into ``unit``."""
+    reduced = None if fast_trig else _reduce(heading)
+    if reduced is None:
+        np.multiply(_float32_or_libm(heading, unit, fast_trig), length, out=unit)
+        return
+    table, powers = reduced
+    parts = np.multiply(_series(powers, _STEP_HIGH, _STEP_LOW), length, out=_parts(unit))
+    np.subtract(length, parts[0], out=parts[0])  # L cos r; the imaginary part is L sin r
+    np.multiply(table, unit, out=unit)
 
 
 def advance_positions(x_prev: FloatArray, out: FloatArray, heading: FloatArray,
@@ -177,27 +320,16 @@ def advance_positions(x_prev: FloatArray, out: FloatArray, heading: FloatArray,
     """
     Set ``out[:, :2] = x_prev[:, :2] + length * (cos(heading), sin(heading))``.
 
-    The step is ``(b - length, t b)`` from :func:`half_angle_step` (accuracy and
-    ``fast_trig`` there).
-
-    ``(x, y)`` are written as one complex128 per pose (one strided pass instead of two).
+    The step is :func:`unit_steps` (accuracy and ``fast_trig`` there). ``(x, y)`` are written
+    as one complex128 per pose (one strided pass instead of two).
     """
-    size = heading.shape[0]
+    step = unit_steps(heading, length, fast_trig)
     xy_prev, xy_out = xy_view(x_prev), xy_view(out)
-    complex_rows = xy_prev is not None and xy_out is not None
-    if complex_rows:
-        step = scratch('step', size, np.complex128)
-        step_x, step_y = step.real, step.imag
-    else:
-        step_x, step_y = scratch('step_x', size), scratch('step_y', size)
-    tangent, scaled = half_angle_step(heading, length, fast_trig)
-    np.multiply(tangent, scaled, out=step_y)  # length sin h
-    np.subtract(scaled, length, out=step_x)  # length cos h
     if xy_prev is not None and xy_out is not None:
         np.add(xy_prev, step, out=xy_out)
     else:
-        np.add(x_prev[:, 0], step_x, out=out[:, 0])
-        np.add(x_prev[:, 1], step_y, out=out[:, 1])
+        np.add(x_prev[:, 0], step.real, out=out[:, 0])
+        np.add(x_prev[:, 1], step.imag, out=out[:, 1])
 
 
 def wrap_into(angle: FloatArray, out: FloatArray) -> None:
