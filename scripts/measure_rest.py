@@ -104,7 +104,7 @@ def rest_terms(half: dict, commands, timeout: float, dt: float):
 
 
 def rest_covariance(fraction, since, form: str, x: np.ndarray) -> np.ndarray:
-    """The prototype's added covariance ``f q(s) diag(1, 1, k)`` (``x`` log-parameters)."""
+    """Return the prototype's added covariance ``f q(s) diag(1, 1, k)`` (``x`` log-parameters)."""
     q, k = math.exp(x[0]), math.exp(x[1])
     scale = fraction * (q if form == 'constant' else q * np.exp(-since / math.exp(x[2])))
     return scale[:, None, None] * np.diag([1.0, 1.0, k])
@@ -139,7 +139,7 @@ def fit_rest(half, alphas, noise, dof, fraction, since, form: str) -> np.ndarray
 
 def diffusion_problem(half: dict, fraction: np.ndarray) -> PoseProblem:
     """
-    The half's pose problem with two more "alphas": a diffusion while moving.
+    Return the half's pose problem with two more "alphas": a diffusion while moving.
 
     Covariance ``sum alpha_j M_j + (1 - f) (d_p diag(1, 1, 0) + d_theta diag(0, 0, 1)) + R``:
     a per-update noise the node would add in proportion to the update's moving part.
@@ -155,7 +155,7 @@ def diffusion_problem(half: dict, fraction: np.ndarray) -> PoseProblem:
 
 def diffusion_model(fit_half, held, commands, timeout, dt, vicon, alphas, t_chosen: bool):
     """
-    The node model "Vicon noise, diffusion while moving, decay at rest", fitted on the fit half.
+    Fit the node model "Vicon noise, diffusion while moving, decay at rest" on the fit half.
 
     1. alphas and the moving diffusion by maximum likelihood (normal) on the fully moving
        intervals, the reference noise fixed to the Vicon's at rest;

@@ -91,4 +91,5 @@ def judge_reference_noise(problem: PoseProblem, *, robust: bool = True,
                       np.asarray(fit.se_log[p:p + 2], dtype=np.float64), fit, d2, logdet,
                       _fit_student(d2, logdet)[0])
 
+
 __all__ = ['JudgeNoise', 'judge_reference_noise']

@@ -1,4 +1,4 @@
-"""cmd_vel_timeout from the data: does the robot hold its last command across command gaps?"""
+"""cmd_vel_timeout from the data: whether the robot holds its last command across command gaps."""
 
 import numpy as np
 import pytest
