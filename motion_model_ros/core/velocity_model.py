@@ -189,6 +189,7 @@ def sample_motion_model_velocity(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, dt: 
         scale_v, scale_omega, scale_gamma, v, omega = (
             float(value) for value in (scale_v, scale_omega, scale_gamma, v, omega))
         arc_scale, arc_offset = scale_v * 2.0 * dt, v * 2.0 * dt
+        turn_scale, turn_offset = scale_omega * 0.5 * dt, omega * 0.5 * dt
     for block in blocks(x_prev.shape[0]):
         noise = block_noise(rng, distribution, block, prepared_noise)
         v_hat, half_turn, turn = noise  # views, filled in place below
@@ -199,9 +200,13 @@ def sample_motion_model_velocity(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, dt: 
         else:  # (noise scale_v + v) 2 dt, folded
             v_hat *= arc_scale
             v_hat += arc_offset
-        half_turn *= block_of(scale_omega, block) if per_particle else scale_omega
-        half_turn += block_of(omega, block) if per_particle else omega
-        half_turn *= 0.5 * dt  # phi / 2 = omega_hat dt / 2
+        if per_particle:
+            half_turn *= block_of(scale_omega, block)
+            half_turn += block_of(omega, block)
+            half_turn *= 0.5 * dt  # phi / 2 = omega_hat dt / 2
+        else:  # (noise scale_omega + omega) dt / 2, folded
+            half_turn *= turn_scale
+            half_turn += turn_offset
         turn *= block_of(scale_gamma, block) if per_particle else scale_gamma
 
         # chord = v_hat dt S, with S = sin(phi/2) / (phi/2)
