@@ -232,7 +232,8 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
                   'for an update gated by update_min_d. Ignored offline.', 0, 20),
     ParameterSpec('fast_trig', _DEFAULT.fast_trig,
                   "Evaluate the cloud encoder's and the samplers' trigonometry in float32 "
-                  '(SIMD): about 5 % faster cloud encoding, samplers unchanged (measured); '
+                  '(SIMD cos and sin): cloud encoding 17-19 against 24-26 ns a pose, samplers '
+                  '4 % faster (measured); '
                   'position steps change by less than 1e-6 of their length, quaternions by '
                   'less than 1.2e-7.'),
     ParameterSpec('odom_jump.max_distance', _DEFAULT.max_odom_jump_distance,
