@@ -77,10 +77,14 @@ class NoisePrefetcher:
         self.rng.bit_generator.state = state_before  # as if it had never been drawn
         return None
 
-    def start(self, count: int, distribution: str) -> None:
-        """Begin drawing the noise of the next call, assumed like this one, in the background."""
+    def start(self, count: int, distribution: str) -> bool:
+        """
+        Begin drawing the noise of the next call, assumed like this one, in the background.
+
+        Return whether a draw began (not when off, nor below :data:`MIN_PREFETCH_COUNT`).
+        """
         if not self.enabled or count < MIN_PREFETCH_COUNT:
-            return
+            return False
         if self._pending is not None:  # never two draws at once: the order must be exact
             self.take(-1, '')
         buffer = self._buffers[self._next_buffer]
@@ -94,6 +98,7 @@ class NoisePrefetcher:
         future = self._executor.submit(draw_sampler_noise, self.rng, distribution, count,
                                        buffer)
         self._pending = ((count, distribution), future, state_before)
+        return True
 
     def request(self, count: int, distribution: str) -> None:
         """
@@ -109,8 +114,7 @@ class NoisePrefetcher:
             return False
         count, distribution = self._requested
         self._requested = None
-        self.start(count, distribution)
-        return True
+        return self.start(count, distribution)
 
     def close(self) -> None:
         """Stop the worker thread (pending noise and an unstarted request are dropped)."""

@@ -15,6 +15,7 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 import numpy as np
 import numpy.typing as npt
 
+from ..core._kernels import unit_table
 from ..core.angles import wrap_angle
 from ..core.odometry_model import sample_motion_model_odometry
 from ..core.omni_model import sample_motion_model_omni
@@ -108,6 +109,9 @@ class MotionPredictor:
         self._blocks: Optional[BlockSampler] = None
         self._use_threads(config)
         self._defer_prefetch = False
+        # the heading table (35 ms, once per process) now, not in the first update, and
+        # before sampler threads could build it side by side
+        unit_table()
         self.particles = self._initial_cloud(config.initial_pose)
         self.update_count = 0
         self.last_update_stamp: Optional[float] = None

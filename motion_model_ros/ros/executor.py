@@ -16,6 +16,7 @@ triggers. If this rclpy's executor does not have the hooks it overrides (another
 version), :func:`make_executor` returns rclpy's own ``SingleThreadedExecutor``.
 """
 
+import inspect
 from typing import Any, Callable, Optional
 
 from rclpy.executors import SingleThreadedExecutor
@@ -49,8 +50,9 @@ class SingleThreadExecutor(SingleThreadedExecutor):
 
 
 def make_executor(context: Optional[Any] = None) -> SingleThreadedExecutor:
-    """Return a :class:`SingleThreadExecutor`, or rclpy's own if its hooks are not there."""
-    if callable(getattr(SingleThreadedExecutor, '_make_handler', None)):
+    """Return a :class:`SingleThreadExecutor`, or rclpy's own if its hooks are not these."""
+    hook = getattr(SingleThreadedExecutor, '_make_handler', None)
+    if callable(hook) and list(inspect.signature(hook).parameters) == _HOOK_PARAMETERS:
         executor = SingleThreadExecutor(context=context)
         if all(hasattr(executor, name) for name in _STATE):
             return executor
@@ -58,5 +60,6 @@ def make_executor(context: Optional[Any] = None) -> SingleThreadedExecutor:
     return SingleThreadedExecutor(context=context)
 
 
-#: The executor state the handler uses (rclpy 4 to 7: Humble to Jazzy and later).
+#: The hook's signature and the executor state the handler uses, as in rclpy 7 (Jazzy).
+_HOOK_PARAMETERS = ['self', 'entity', 'node', 'take_from_wait_list']
 _STATE = ('_is_shutdown', '_work_tracker', '_tasks', '_tasks_lock')

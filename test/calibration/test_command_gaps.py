@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from motion_model_ros import calibration as cal, params
-from motion_model_ros.calibration.command_gaps import (derive_cmd_vel_timeout,
+from motion_model_ros.calibration.command_gaps import (derive_cmd_vel_timeout, MAX_TIMEOUT,
                                                        gap_motion_ratios)
 from motion_model_ros.calibration.report import parameter_values
 from motion_model_ros.core.velocity_model import sample_motion_model_velocity
@@ -102,3 +102,51 @@ def test_settings_accept_none_and_refuse_a_negative_timeout():
     assert cal.CalibrationSettings().validate().cmd_vel_timeout is None
     with pytest.raises(cal.CalibrationError, match='cmd_vel_timeout'):
         cal.CalibrationSettings(cmd_vel_timeout=-1.0).validate()
+
+
+def test_a_gap_longer_than_the_node_accepts_is_capped_at_its_limit():
+    """One broken stretch of the log must not give a timeout the node refuses."""
+    commands, reference = straight_log(holds=True, gaps=(0.8, 0.9, 75.0))
+    timeout, how = derive_cmd_vel_timeout(commands, reference, 0.5, 0.0, 0.5, 10.0)
+    assert timeout == MAX_TIMEOUT == params.PARAMETER_SPECS['cmd_vel_timeout'].high
+    assert "capped at the node's limit of 60 s" in how
+    params.parameter_file_text({'cmd_vel_timeout': timeout})  # the node's writer takes it
+
+
+def test_a_held_turn_beyond_pi_counts_whole():
+    """Turning in place at 2 rad/s across 3 s gaps: 5 rad in each timed-out part, held."""
+    omega, gaps = 2.0, (3.0, 3.0, 3.0)
+    stamps, t = [], 0.0
+    for gap in gaps:
+        stamps.extend(t + 0.01 * np.arange(200))
+        t = stamps[-1] + gap
+    stamps.extend(t + 0.01 * np.arange(200))
+    stamps = np.asarray(stamps)
+    commands = cal.VelocityStream(stamps, np.tile([0.0, omega], (stamps.size, 1)))
+    times = np.arange(0.0, stamps[-1] + 0.5, 1.0 / 60.0)
+    headings = (omega * times + np.pi) % (2.0 * np.pi) - np.pi  # as a reference reports it
+    reference = cal.PoseStream(times, np.column_stack([np.zeros_like(times),
+                                                       np.zeros_like(times), headings]))
+    gaps_found, rho = gap_motion_ratios(commands, reference, 0.5, 0.0, 0.5)
+    np.testing.assert_allclose(gaps_found, gaps, atol=1e-9)
+    np.testing.assert_allclose(rho, 1.0, atol=1e-6)  # linear interpolation of the headings
+    timeout, _ = derive_cmd_vel_timeout(commands, reference, 0.5, 0.0, 0.5, 10.0)
+    assert timeout == 3.1
+
+
+def test_a_held_arc_is_judged_by_its_chord():
+    """Driving a held arc (0.2 m/s, 1 rad/s) across 1.5 s gaps: rho 1, not the forward part."""
+    v, omega, gaps = 0.2, 1.0, (1.5, 1.5, 1.5)
+    stamps, t = [], 0.0
+    for gap in gaps:
+        stamps.extend(t + 0.01 * np.arange(200))
+        t = stamps[-1] + gap
+    stamps.extend(t + 0.01 * np.arange(200))
+    stamps = np.asarray(stamps)
+    commands = cal.VelocityStream(stamps, np.tile([v, omega], (stamps.size, 1)))
+    times = np.arange(0.0, stamps[-1] + 0.5, 1.0 / 200.0)
+    theta = omega * times
+    poses = np.column_stack([v / omega * np.sin(theta), v / omega * (1.0 - np.cos(theta)),
+                             (theta + np.pi) % (2.0 * np.pi) - np.pi])
+    _, rho = gap_motion_ratios(commands, cal.PoseStream(times, poses), 0.5, 0.0, 0.5)
+    np.testing.assert_allclose(rho, 1.0, atol=1e-4)  # linear interpolation of the poses
