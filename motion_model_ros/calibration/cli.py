@@ -129,23 +129,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _seconds_or_auto(value: str, flag: str) -> Optional[float]:
+    """Return ``value`` in seconds, or None for ``auto`` (derived from the data)."""
+    if value == 'auto':
+        return None
+    try:
+        return float(value)
+    except ValueError:
+        raise InputError(f'{flag} must be a number of seconds or "auto", got '
+                         f'{value!r}') from None
+
+
 def _settings(args: argparse.Namespace, distribution: str) -> CalibrationSettings:
-    if args.time_offset == 'auto':
-        time_offset = None
-    else:
-        try:
-            time_offset = float(args.time_offset)
-        except ValueError:
-            raise InputError(f'--time-offset must be a number of seconds or "auto", got '
-                             f'{args.time_offset!r}') from None
-    if args.cmd_vel_timeout == 'auto':
-        timeout = None
-    else:
-        try:
-            timeout = float(args.cmd_vel_timeout)
-        except ValueError:
-            raise InputError(f'--cmd-vel-timeout must be a number of seconds or "auto", got '
-                             f'{args.cmd_vel_timeout!r}') from None
+    time_offset = _seconds_or_auto(args.time_offset, '--time-offset')
+    timeout = _seconds_or_auto(args.cmd_vel_timeout, '--cmd-vel-timeout')
     return CalibrationSettings(
         distribution=distribution, update_min_d=args.update_min_d,
         update_min_a=args.update_min_a, min_translation=args.min_translation,

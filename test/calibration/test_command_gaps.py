@@ -16,14 +16,15 @@ GAPS = (0.8, 0.9, 1.0, 0.7)
 SPEED = 0.2
 
 
+def command_stamps(gaps) -> np.ndarray:
+    """Return 100 Hz command stamps: 2 s of rows, then each gap (s) before the next 2 s."""
+    starts = np.concatenate(([0.0], np.cumsum(1.99 + np.asarray(gaps, dtype=float))))
+    return (starts[:, None] + 0.01 * np.arange(200)).ravel()
+
+
 def straight_log(holds: bool, gaps=GAPS):
     """100 Hz commands with ``gaps``; a 60 Hz reference that holds the command or stops."""
-    stamps, t = [], 0.0
-    for gap in gaps:
-        stamps.extend(t + 0.01 * np.arange(200))
-        t = stamps[-1] + gap
-    stamps.extend(t + 0.01 * np.arange(200))
-    stamps = np.asarray(stamps)
+    stamps = command_stamps(gaps)
     commands = cal.VelocityStream(stamps, np.tile([SPEED, 0.0], (stamps.size, 1)))
     times = np.arange(0.0, stamps[-1] + 0.5, 1.0 / 60.0)
     # exactly piecewise linear: the stops and restarts are reference samples too
@@ -116,12 +117,7 @@ def test_a_gap_longer_than_the_node_accepts_is_capped_at_its_limit():
 def test_a_held_turn_beyond_pi_counts_whole():
     """Turning in place at 2 rad/s across 3 s gaps: 5 rad in each timed-out part, held."""
     omega, gaps = 2.0, (3.0, 3.0, 3.0)
-    stamps, t = [], 0.0
-    for gap in gaps:
-        stamps.extend(t + 0.01 * np.arange(200))
-        t = stamps[-1] + gap
-    stamps.extend(t + 0.01 * np.arange(200))
-    stamps = np.asarray(stamps)
+    stamps = command_stamps(gaps)
     commands = cal.VelocityStream(stamps, np.tile([0.0, omega], (stamps.size, 1)))
     times = np.arange(0.0, stamps[-1] + 0.5, 1.0 / 60.0)
     headings = (omega * times + np.pi) % (2.0 * np.pi) - np.pi  # as a reference reports it
@@ -137,12 +133,7 @@ def test_a_held_turn_beyond_pi_counts_whole():
 def test_a_held_arc_is_judged_by_its_chord():
     """Driving a held arc (0.2 m/s, 1 rad/s) across 1.5 s gaps: rho 1, not the forward part."""
     v, omega, gaps = 0.2, 1.0, (1.5, 1.5, 1.5)
-    stamps, t = [], 0.0
-    for gap in gaps:
-        stamps.extend(t + 0.01 * np.arange(200))
-        t = stamps[-1] + gap
-    stamps.extend(t + 0.01 * np.arange(200))
-    stamps = np.asarray(stamps)
+    stamps = command_stamps(gaps)
     commands = cal.VelocityStream(stamps, np.tile([v, omega], (stamps.size, 1)))
     times = np.arange(0.0, stamps[-1] + 0.5, 1.0 / 200.0)
     theta = omega * times

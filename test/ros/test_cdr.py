@@ -4,10 +4,10 @@ import math
 import os
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
+from ros_harness import spin_until
 
 from motion_model_ros.ros import cdr
 
@@ -383,16 +383,6 @@ def ros_context():
         yield context
     finally:
         context.try_shutdown()
-
-
-def spin_until(executor, condition, timeout: float) -> bool:
-    """Spin ``executor`` until ``condition()`` is true or ``timeout`` seconds pass."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        executor.spin_once(timeout_sec=0.05)
-    return True
 
 
 @pytest.mark.ros

@@ -8,20 +8,13 @@ rclpy's own executor in the same test (so the count shows what it claims to show
 """
 
 import os
-import time
 
 import pytest
+from ros_harness import spin_until
 
 pytestmark = pytest.mark.ros
 
 MESSAGES = 20
-
-
-def _spin_until(executor, condition, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while not condition() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
-    return condition()
 
 
 def _count_wait_sets(monkeypatch):
@@ -86,19 +79,19 @@ def test_every_callback_runs_and_a_message_costs_one_wait_set(kind, monkeypatch)
         publisher = driver.create_publisher(Int32, 'numbers', qos)
         client = driver.create_client(Trigger, 'trigger')
         executor.add_node(driver)  # its client's response
-        assert _spin_until(executor, lambda: publisher.get_subscription_count() >= 1
-                           and client.service_is_ready())
-        assert _spin_until(executor, lambda: len(ticks) >= 3)  # timers fire
+        assert spin_until(executor, lambda: publisher.get_subscription_count() >= 1
+                          and client.service_is_ready())
+        assert spin_until(executor, lambda: len(ticks) >= 3)  # timers fire
         future = client.call_async(Trigger.Request())
-        assert _spin_until(executor, lambda: bool(calls))
+        assert spin_until(executor, lambda: bool(calls))
         timer.cancel()
         built = _count_wait_sets(monkeypatch)
         for value in range(MESSAGES):  # one at a time, then idle, as a node between messages
             publisher.publish(Int32(data=value))
-            assert _spin_until(executor, lambda: len(received) == value + 1)
+            assert spin_until(executor, lambda: len(received) == value + 1)
             executor.spin_once(timeout_sec=0.02)  # nothing to do: one wait until the timeout
         assert received == list(range(MESSAGES))  # all, in order
-        assert _spin_until(executor, future.done)
+        assert spin_until(executor, future.done)
         assert future.result().success
         if kind == 'lean':
             # per message one wait set that takes it and one idle wait (a slow delivery may

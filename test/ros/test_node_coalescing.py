@@ -15,18 +15,11 @@ import time
 
 import numpy as np
 import pytest
-from ros_harness import compose
+from ros_harness import compose, spin_until
 
 pytestmark = pytest.mark.ros
 
 BURST = 12
-
-
-def _spin_until(executor, condition, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while not condition() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
-    return condition()
 
 
 @pytest.mark.parametrize('model, coalesce_backlog', [('odometry', None), ('omni', None),
@@ -63,7 +56,7 @@ def test_a_queued_odometry_burst_is_one_update_with_all_its_motion(model, coales
         driver = rclpy.create_node(f'coalescing_driver_{os.getpid()}', context=context)
         publisher = driver.create_publisher(
             Odometry, 'odom', QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
-        assert _spin_until(executor, lambda: publisher.get_subscription_count() >= 1)
+        assert spin_until(executor, lambda: publisher.get_subscription_count() >= 1)
         start = np.array([1.0, -0.5, 0.2])
         # the anchor alone, then a burst nobody takes until the executor spins again
         poses = [start] + [compose(start, (0.04 * k, 0.01 * k, 0.03 * k))
@@ -79,12 +72,12 @@ def test_a_queued_odometry_burst_is_one_update_with_all_its_motion(model, coales
             publisher.publish(message)
 
         send(0)
-        assert _spin_until(executor, lambda: node.engine.anchored)
+        assert spin_until(executor, lambda: node.engine.anchored)
         for index in range(1, BURST + 1):
             send(index)
         time.sleep(0.5)  # delivered into the subscription's queue (no spin meanwhile)
         handler = node._handler
-        assert _spin_until(executor, lambda: node._received['odom'] == BURST + 1)
+        assert spin_until(executor, lambda: node._received['odom'] == BURST + 1)
         if coalesce_backlog is None:
             assert 1 <= handler.updates < BURST  # coalesced: fewer updates than messages
             assert handler.coalesced['odometry'] == BURST - handler.updates
