@@ -12,14 +12,28 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-from ament_flake8.main import main_with_errors
+from pathlib import Path
+import subprocess
+import sys
+
 import pytest
+
+# ament_flake8 in a fresh interpreter: flake8 forks its worker pool, and workers forked from
+# this test process (rclpy, DDS and numpy threads of earlier tests) can crash in their garbage
+# collector and leave the pool waiting for ever.
+_RUN = '''
+import sys
+from ament_flake8.main import main_with_errors
+rc, errors = main_with_errors(argv=[])
+print('\\n'.join(errors))
+sys.exit(rc)
+'''
 
 
 @pytest.mark.flake8
 @pytest.mark.linter
 def test_flake8():
-    rc, errors = main_with_errors(argv=[])
-    assert rc == 0, \
-        'Found %d code style errors / warnings:\n' % len(errors) + \
-        '\n'.join(errors)
+    result = subprocess.run([sys.executable, '-c', _RUN], cwd=Path(__file__).resolve().parents[1],
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, \
+        'Found code style errors / warnings:\n' + result.stdout + result.stderr
