@@ -48,6 +48,13 @@
       v_offset: 0.0
       omega_scale: 1.0
       omega_offset: 0.0
+      # Noise after a stop (motion_model_calibrate fits it): a robot settles after its
+      # command stops, so the cloud diffuses at these rates (m^2/s along and across the
+      # heading, rad^2/s) times exp(-t / decay), t the time since the stop (s), for 14
+      # decay times. 0 = the book's model: at rest the cloud does not move.
+      stop_diffusion_position: 0.0
+      stop_diffusion_theta: 0.0
+      stop_diffusion_decay: 0.5
 
     omni:
       # Noise of the omni model (Nav2's alpha1..alpha5), each in [0, 1000]; t is the

@@ -127,6 +127,18 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
     ParameterSpec('stationary.diffusion_theta', _DEFAULT.stationary_diffusion.theta,
                   'Stationary model: variance of the heading added per second (rad^2/s).',
                   0.0, 100.0),
+    ParameterSpec('velocity.stop_diffusion_position', _DEFAULT.stop_diffusion.x,
+                  'Velocity model: variance added per second along and across the heading '
+                  'right after a command stops (m^2/s), decaying with time constant '
+                  'velocity.stop_diffusion_decay: a robot settling after a stop; 0 = the '
+                  "book's model (at rest the cloud does not move).", 0.0, 100.0),
+    ParameterSpec('velocity.stop_diffusion_theta', _DEFAULT.stop_diffusion.theta,
+                  'Velocity model: variance of the heading added per second right after a '
+                  'command stops (rad^2/s), decaying alike; 0 = none.', 0.0, 100.0),
+    ParameterSpec('velocity.stop_diffusion_decay', _DEFAULT.stop_diffusion_decay,
+                  'Velocity model: time constant (s) of the decay of the noise after a stop '
+                  '(all of it adds up to the rates times this); it ends 14 time constants '
+                  'after the stop.', 0.001, 60.0),
     ParameterSpec('noise.distribution', _NOISE_DEFAULTS[0],
                   'Error distribution of every model: normal or triangular (Table 5.4), or '
                   'student_t (heavy-tailed, of the variance the alphas give, with '
@@ -330,6 +342,10 @@ def config_from_parameters(values: Mapping[str, Any]) -> PredictorConfig:
         stationary_diffusion=StationaryDiffusion(v['stationary.diffusion_x'],
                                                  v['stationary.diffusion_y'],
                                                  v['stationary.diffusion_theta']),
+        stop_diffusion=StationaryDiffusion(v['velocity.stop_diffusion_position'],
+                                           v['velocity.stop_diffusion_position'],
+                                           v['velocity.stop_diffusion_theta']),
+        stop_diffusion_decay=v['velocity.stop_diffusion_decay'],
         distribution=engine_distribution(v['noise.distribution'], v['noise.normal_sampler'],
                                          v['noise.student_t_dof']),
         min_translation=v['odometry.min_translation'],

@@ -93,6 +93,12 @@ class PredictorConfig:
     stationary_diffusion: StationaryDiffusion = field(
         default_factory=lambda: StationaryDiffusion(1e-4, 1e-4, 1e-4))
     distribution: str = 'normal'
+    #: velocity model: the diffusion after a stop, rates at the stop (m^2/s along and across
+    #: the heading, rad^2/s), decaying with time constant ``stop_diffusion_decay`` (s;
+    #: :func:`~.gates.stop_settling`); zero rates (the default): the book's model
+    stop_diffusion: StationaryDiffusion = field(
+        default_factory=lambda: StationaryDiffusion(0.0, 0.0, 0.0))
+    stop_diffusion_decay: float = 0.5
     min_translation: float = 0.01
     fold_reverse: bool = True
     #: odometry model: the heading error turns about this point ahead (m; 0 = the book's form,
@@ -129,13 +135,15 @@ class PredictorConfig:
         VelocityAlphas.coerce(self.velocity_alphas)
         OmniAlphas.coerce(self.omni_alphas)
         StationaryDiffusion.coerce(self.stationary_diffusion)
+        StationaryDiffusion.coerce(self.stop_diffusion)
         nonnegative = ('min_translation', 'update_min_d', 'update_min_a', 'cmd_vel_timeout',
                        'omni_min_translation')
         for name in nonnegative:
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0.0:
                 raise ValueError(f'{name} must be finite and >= 0, got {value}')
-        for name in ('update_rate', 'max_odom_jump_distance', 'max_odom_jump_angle'):
+        for name in ('update_rate', 'max_odom_jump_distance', 'max_odom_jump_angle',
+                     'stop_diffusion_decay'):
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0.0:
                 raise ValueError(f'{name} must be finite and > 0, got {value}')

@@ -142,6 +142,61 @@ def command_pieces(commands: Sequence[Command], start: float, end: float,
     return pieces
 
 
+#: The noise after a stop ends this many decay times after it: what is left, ``exp(-14)``
+#: (8e-7) of the total, is not worth a new cloud per update of a robot at rest.
+STOP_DIFFUSION_HORIZON = 14.0
+
+
+def motion_spans(commands: Sequence[Command], start: float, end: float,
+                 timeout: float) -> List[Tuple[float, float]]:
+    """
+    Return the ``[a, b)`` (s) within ``[start, end)`` where a nonzero command is in force.
+
+    In force as for :func:`command_pieces`; adjacent spans are merged, in time order.
+    """
+    spans: List[Tuple[float, float]] = []
+    for index, (stamp, v, omega) in enumerate(commands):
+        span_start = max(stamp, start)
+        next_stamp = commands[index + 1][0] if index + 1 < len(commands) else math.inf
+        span_end = min(next_stamp, end, stamp + timeout)
+        if span_end > span_start and (v != 0.0 or omega != 0.0):
+            if spans and spans[-1][1] >= span_start:
+                spans[-1] = (spans[-1][0], max(spans[-1][1], span_end))
+            else:
+                spans.append((span_start, span_end))
+    return spans
+
+
+def stop_settling(spans: Sequence[Tuple[float, float]], start: float, end: float,
+                  motion_end: Optional[float], decay: float) -> float:
+    """
+    Return the weight (s) of the noise after a stop over ``[start, end)``.
+
+    After a nonzero command stops being in force (at ``m``), the robot settles: the velocity
+    model adds a diffusion whose rate decays as ``exp(-(t - m) / decay)``. Over the rest parts
+    of the interval (outside ``spans``, :func:`motion_spans`) this integrates to
+    ``sum decay (exp(-(a - m) / decay) - exp(-(b - m) / decay))`` seconds of the rate at the
+    stop, additive over any split of the interval; a variance rate ``q`` (m^2/s, rad^2/s)
+    gives the variance ``q`` times it. ``motion_end``: the end of the last span before
+    ``start`` (None: no motion yet). Rest more than :data:`STOP_DIFFUSION_HORIZON` decay times
+    after its stop counts 0.
+    """
+    if decay <= 0.0:
+        return 0.0
+    total = 0.0
+    cursor = start
+    last = motion_end
+    for a, b in [*spans, (end, end)]:
+        if a > cursor and last is not None:
+            near, far = cursor - last, a - last
+            if near < STOP_DIFFUSION_HORIZON * decay:
+                total += decay * (math.exp(-near / decay) - math.exp(-far / decay))
+        if b > a:
+            last = b
+        cursor = max(cursor, b)
+    return total
+
+
 def merge_repeats(pieces: List[Piece]) -> List[Piece]:
     """
     Merge consecutive pieces of one control into one piece of their summed duration (s).

@@ -44,12 +44,15 @@ class AppliedMotion:
     :param pieces: velocity model: ``((v, omega), dt)`` pieces (m/s, rad/s, s) of Table 5.3
         applied in this order.
     :param diffusion: stationary model: the seconds of diffusion applied.
+    :param settling: velocity model: the weight (s) of the noise after a stop applied after
+        the pieces (:func:`~.gates.stop_settling`).
     """
 
     stamp: float
     odometry: Optional[np.ndarray] = None
     pieces: Tuple[Tuple[Control, float], ...] = ()
     diffusion: float = 0.0
+    settling: float = 0.0
 
 
 class HistoryExceeded(ValueError):

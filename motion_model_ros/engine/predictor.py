@@ -26,7 +26,8 @@ from ..core.velocity_model import sample_motion_model_velocity, velocity_varianc
 from .blocks import BlockSampler
 from .config import MAX_INPUT_MAGNITUDE, OMNI, PredictorConfig
 from .gates import (Command, command_pieces, first_grid_index, gate_passed, is_odometry_jump,
-                    last_grid_index, merge_repeats)
+                    last_grid_index, merge_repeats, motion_spans, STOP_DIFFUSION_HORIZON,
+                    stop_settling)
 from .history import AppliedMotion, HistoryExceeded, MotionHistory
 
 FloatArray = npt.NDArray[np.float64]
@@ -123,6 +124,7 @@ class MotionPredictor:
         self._last_stamp: Optional[float] = None  # newest event time seen (all streams)
         self._stream_stamps: Dict[str, float] = {}  # newest event time per stream
         self._commands: List[Command] = []
+        self._motion_end: Optional[float] = None  # when the last nonzero command ended (s)
         self._next_tick: Optional[int] = None  # index k of the next grid time k / rate
         self._interval_start = 0.0
         # after a reconfiguration: the time up to which motion was already applied, so that
@@ -273,6 +275,7 @@ class MotionPredictor:
                 self._cloud_anchored = False  # wait for the first odometry pose
                 self.particles = self._initial_cloud(self.config.initial_pose)
                 self._commands = []  # nothing moves a cloud that waits
+                self._motion_end = None
                 self._next_tick = None
                 self.history.restart(self._last_stamp)
                 return
@@ -308,6 +311,7 @@ class MotionPredictor:
         self._odom_last_stamp = None
         self._odom_deferred = False
         self._commands = []
+        self._motion_end = None
         self._next_tick = None
         self._grid_from = None
         self.reset()
@@ -499,6 +503,8 @@ class MotionPredictor:
         commands = self._commands
         start = self._interval_start
         timeout = self.config.cmd_vel_timeout
+        if self._settling_until() > start:
+            return False  # the robot still settles after a stop
         upcoming = now
         for stamp, _, _ in commands:
             if stamp <= start < stamp + timeout:
@@ -519,17 +525,38 @@ class MotionPredictor:
         del commands[:keep_from]
         return self._next_tick / rate > now
 
+    def _settling_until(self) -> float:
+        """The time (s) up to which the noise after the last stop applies (-inf: none)."""
+        config = self.config
+        if self._motion_end is None or not any(config.stop_diffusion.as_tuple()):
+            return -math.inf
+        return self._motion_end + STOP_DIFFUSION_HORIZON * config.stop_diffusion_decay
+
     def _velocity_interval(self, start: float, end: float, outcome: Outcome) -> None:
-        """Apply the commands in force over ``[start, end)`` as constant-velocity pieces."""
+        """
+        Apply the commands in force over ``[start, end)`` as constant-velocity pieces.
+
+        Then, if ``stop_diffusion`` is set, the noise after a stop over the interval's rest
+        parts (:func:`~.gates.stop_settling`), isotropic in position so that its frame does
+        not matter, as one stationary-model diffusion.
+        """
         commands = self._commands
-        pieces = command_pieces(commands, start, end, self.config.cmd_vel_timeout)
+        timeout = self.config.cmd_vel_timeout
+        pieces = command_pieces(commands, start, end, timeout)
+        settling = 0.0
+        if any(self.config.stop_diffusion.as_tuple()):
+            spans = motion_spans(commands, start, end, timeout)
+            settling = stop_settling(spans, start, end, self._motion_end,
+                                     self.config.stop_diffusion_decay)
+            if spans:
+                self._motion_end = spans[-1][1]
         # drop the commands that ended before this interval's end (bounded memory)
         keep_from = 0
         for index, (stamp, _, _) in enumerate(commands):
             if stamp <= end:
                 keep_from = index
         del commands[:keep_from]
-        if not pieces:
+        if not pieces and settling <= 0.0:
             return  # standing still: nothing moved, so there is no new cloud
         applied = []  # the corrected controls: what a set that comes back late gets too
         corrections = self.config.input_corrections
@@ -541,12 +568,19 @@ class MotionPredictor:
                 continue
             applied.append((control, dt))
             self._sample_velocity(control, dt)
-        if applied:
-            self._applied(end, outcome, AppliedMotion(end, pieces=tuple(applied)))
+        if settling > 0.0:
+            self._sample_settling(settling)
+        if applied or settling > 0.0:
+            self._applied(end, outcome,
+                          AppliedMotion(end, pieces=tuple(applied), settling=settling))
 
     def _sample_velocity(self, control: Tuple[float, float], dt: float) -> None:
         """Move the cloud by ``control = (v, omega)`` for ``dt`` seconds (Table 5.3)."""
         self._sample(sample_motion_model_velocity, control, dt, self.config.velocity_alphas)
+
+    def _sample_settling(self, weight: float) -> None:
+        """Diffuse the cloud by ``weight`` s of the rates at a stop (``stop_diffusion``)."""
+        self._sample(sample_motion_model_stationary, weight, self.config.stop_diffusion)
 
     # --- stationary model ------------------------------------------------------------------
 
@@ -624,6 +658,8 @@ class MotionPredictor:
             for control, dt in motion.pieces:
                 if self._control_ok(*control):  # as when applied (alphas may have changed)
                     self._sample_velocity(control, dt)
+            if motion.settling > 0.0:
+                self._sample_settling(motion.settling)
             if motion.diffusion > 0.0:
                 self._sample_stationary(motion.diffusion)
         outcome.replaced = len(particles)

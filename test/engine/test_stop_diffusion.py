@@ -1,0 +1,118 @@
+"""The velocity model's noise after a stop (``velocity.stop_diffusion_*``)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from motion_model_ros.engine import MotionPredictor
+from motion_model_ros.engine.gates import motion_spans, STOP_DIFFUSION_HORIZON, stop_settling
+from motion_model_ros.params import config_from_parameters
+
+DECAY = 0.3
+RATES = (1e-3, 4e-3)  # m^2/s along and across the heading, rad^2/s
+
+
+def _engine(count=1, rates=RATES, decay=DECAY, **more):
+    values = {'model': 'velocity', 'velocity.stop_diffusion_position': rates[0],
+              'velocity.stop_diffusion_theta': rates[1], 'velocity.stop_diffusion_decay': decay,
+              'num_particles': count, 'initial_cov.xx': 0.0, 'initial_cov.yy': 0.0,
+              'initial_cov.aa': 0.0, 'initial_pose_from_odom': False, 'random_seed': 3,
+              **{f'velocity.alpha{i}': 0.0 for i in range(1, 7)}}
+    values.update(more)
+    return MotionPredictor(config_from_parameters(values))
+
+
+def test_motion_spans_merge_and_skip_stops():
+    commands = [(0.0, 0.5, 0.0), (0.2, 0.5, 0.1), (0.4, 0.0, 0.0), (0.6, 0.3, 0.0)]
+    assert motion_spans(commands, 0.0, 1.0, timeout=0.5) == [(0.0, 0.4), (0.6, 1.0)]
+    assert motion_spans(commands, 0.1, 0.5, timeout=0.5) == [(0.1, 0.4)]
+    # the timeout ends the last command's span
+    assert motion_spans(commands, 0.0, 2.0, timeout=0.5) == [(0.0, 0.4), (0.6, 1.1)]
+    assert motion_spans([(0.0, 0.0, 0.0)], 0.0, 1.0, 0.5) == []
+
+
+def test_stop_settling_integrates_the_decay_exactly():
+    t = DECAY
+    # stopped at 0.5 within the interval
+    assert stop_settling([(0.0, 0.5)], 0.0, 1.0, None, t) == pytest.approx(
+        t * (1.0 - math.exp(-0.5 / t)), rel=1e-15)
+    # the same rest split over two intervals adds up to the same weight
+    first = stop_settling([(0.0, 0.5)], 0.0, 0.7, None, t)
+    second = stop_settling([], 0.7, 1.0, 0.5, t)
+    assert first + second == pytest.approx(t * (1.0 - math.exp(-0.5 / t)), rel=1e-14)
+    # rest before a new motion, measured from the previous stop; none after it
+    assert stop_settling([(0.4, 1.0)], 0.0, 1.0, -0.2, t) == pytest.approx(
+        t * (math.exp(-0.2 / t) - math.exp(-0.6 / t)), rel=1e-15)
+    # no stop yet, no decay, all motion, or past the horizon: nothing
+    assert stop_settling([], 0.0, 1.0, None, t) == 0.0
+    assert stop_settling([(0.0, 0.5)], 0.0, 1.0, None, 0.0) == 0.0
+    assert stop_settling([(0.0, 1.0)], 0.0, 1.0, None, t) == 0.0
+    late = STOP_DIFFUSION_HORIZON * t
+    assert stop_settling([], late, late + 1.0, 0.0, t) == 0.0
+    assert stop_settling([], late - 0.1, late + 1.0, 0.0, t) > 0.0
+
+
+def test_the_cloud_spreads_after_a_stop_by_the_integrated_rates():
+    count = 200_000
+    engine = _engine(count)
+    engine.handle_command(0.0, 0.5, 0.0)  # in force until the 0.5 s timeout
+    engine.handle_command(1.0, 0.0, 0.0)
+    engine.advance(5.0)
+    weight = DECAY * (1.0 - math.exp(-4.5 / DECAY))
+    covariance = engine.particles.covariance()
+    # sample variances of normal noise: relative standard error sqrt(2 / N); 5 of them
+    tolerance = 5.0 * math.sqrt(2.0 / count)
+    assert covariance[0, 0] == pytest.approx(RATES[0] * weight, rel=tolerance)
+    assert covariance[1, 1] == pytest.approx(RATES[0] * weight, rel=tolerance)
+    assert covariance[2, 2] == pytest.approx(RATES[1] * weight, rel=tolerance)
+    # the motion itself is unchanged: 0.5 m/s for the 0.5 s the command was in force
+    mean = engine.particles.mean()
+    assert mean[0] == pytest.approx(0.25, abs=5.0 * math.sqrt(RATES[0] * weight / count))
+    engine.close()
+
+
+def test_updates_at_rest_end_at_the_horizon():
+    engine = _engine()
+    engine.handle_command(0.0, 0.5, 0.0)
+    engine.advance(100.0)
+    last = engine.last_update_stamp
+    horizon_end = 0.5 + STOP_DIFFUSION_HORIZON * DECAY  # 4.7 s
+    # grid times every 0.1 s: the last update's interval starts within the horizon (up to
+    # rounding at its exact end) and ends at or after it
+    assert last - 0.1 <= horizon_end + 1e-9 and last >= horizon_end - 1e-9
+    assert engine.update_count == round(last * 10.0)
+    engine.close()
+
+
+def test_without_rates_a_robot_at_rest_makes_no_update():
+    engine = _engine(rates=(0.0, 0.0))
+    engine.handle_command(0.0, 0.5, 0.0)
+    engine.advance(100.0)
+    assert engine.update_count == 5  # 0.1 ... 0.5: while the command is in force
+    assert np.all(engine.particles.covariance() == 0.0)
+    engine.close()
+
+
+def test_a_set_from_before_the_stop_gets_the_settling_again():
+    count = 100_000
+    engine = _engine(count)
+    engine.handle_command(0.0, 0.5, 0.0)
+    engine.advance(10.0)
+    weights = [motion.settling for motion in engine.history.since(1.0)]
+    assert sum(weights) == pytest.approx(
+        DECAY * (math.exp(-0.5 / DECAY) - math.exp(-STOP_DIFFUSION_HORIZON)), rel=1e-12)
+    outcome = engine.replace_particles(1.0, np.zeros((count, 3)), now=10.0)
+    assert outcome.reapplied == len(weights)
+    covariance = engine.particles.covariance()
+    tolerance = 5.0 * math.sqrt(2.0 / count)
+    assert covariance[0, 0] == pytest.approx(RATES[0] * sum(weights), rel=tolerance)
+    assert covariance[2, 2] == pytest.approx(RATES[1] * sum(weights), rel=tolerance)
+    engine.close()
+
+
+def test_the_decay_must_be_positive():
+    with pytest.raises(ValueError, match='stop_diffusion_decay'):
+        config_from_parameters({'velocity.stop_diffusion_decay': 0.0})
+    with pytest.raises(ValueError, match='stop_diffusion_position'):
+        config_from_parameters({'velocity.stop_diffusion_position': -1e-3})
