@@ -42,6 +42,7 @@ from motion_model_ros.calibration import robot
 from motion_model_ros.calibration.keyframes import calibrate_keyframes, correct_poses
 from motion_model_ros.calibration.logs import read_carmen, read_mrclam
 from motion_model_ros.calibration.pose import odometry_pose_problem, velocity_pose_problem
+from motion_model_ros.calibration.stop_noise import rest_segments
 from motion_model_ros.calibration.streams import INTERPOLATION_REASONS
 
 DATASETS = (
@@ -60,7 +61,7 @@ def _corrected(poses, corrections):
 
 
 def _outcome(result, problem, kinds, subset, excluded, fit_total, total,
-             reference_noise: str = 'fit', settings=None) -> dict:
+             reference_noise: str = 'fit', settings=None, extra=None) -> dict:
     """
     Judge a held-out pose-space problem with the fit's alphas and reference noise.
 
@@ -73,6 +74,9 @@ def _outcome(result, problem, kinds, subset, excluded, fit_total, total,
     ``'independent'`` estimates it once on the judged half by the judge's own joint fit
     (:func:`~motion_model_ros.calibration.judge_noise.judge_reference_noise`, ``settings``'
     outlier component) and convolves every prediction with it (the t's scaled version for a t).
+    ``extra``: the ``(n, 3, 3)`` covariance the node adds to the fitted model (its noise after
+    a stop, :mod:`motion_model_ros.calibration.stop_noise`); Nav2's and the normal column have
+    none.
     """
     alphas = result.alphas
     nav2 = np.full(alphas.shape, NAV2)
@@ -91,28 +95,29 @@ def _outcome(result, problem, kinds, subset, excluded, fit_total, total,
         settings = settings if settings is not None else cal.CalibrationSettings()
         judge_noise = judge_reference_noise(problem, robust=settings.robust,
                                             max_outlier_fraction=settings.max_outlier_fraction)
+    added = {'fitted': 0.0 if extra is None else extra, 'nav2': 0.0, 'normal': 0.0}
     for name, values, base, tails in (('fitted', alphas, noise, dof),
                                       ('nav2', nav2, gaussian[1], None),
                                       ('normal', gaussian[0], gaussian[1], None)):
+        model = problem.covariance(values, None) + added[name]
         if reference_noise == 'judged':
-            base = ev.estimate_reference_noise(problem.observed, problem.mean,
-                                               problem.covariance(values, None), dof=tails)
+            base = ev.estimate_reference_noise(problem.observed, problem.mean, model, dof=tails)
         elif judge_noise is not None:
             base = judge_noise.for_distribution(tails)
         noises[name] = base
         judged[name] = {
-            'alone': ev.judge(problem.observed, problem.mean, problem.covariance(values, None),
-                              kinds, None, dof=tails),
+            'alone': ev.judge(problem.observed, problem.mean, model, kinds, None, dof=tails),
             'convolved': ev.judge(problem.observed, problem.mean,
-                                  problem.covariance(values, base), kinds, None, dof=tails)}
+                                  problem.covariance(values, base) + added[name], kinds, None,
+                                  dof=tails)}
     return dict(result=result, noise=noises['fitted'], noises=noises, excluded=excluded,
                 first_half=first_half, judge_noise=judge_noise,
                 judged=len(problem), total=total,
                 fit_total=fit_total, fitted=judged['fitted'], nav2=judged['nav2'],
                 normal=judged['normal'], dof=dof,
                 subset=ev.judge(problem.observed, problem.mean,
-                                problem.covariance(alphas, noises['fitted']), kinds, None,
-                                mask=subset, dof=dof))
+                                problem.covariance(alphas, noises['fitted']) + added['fitted'],
+                                kinds, None, mask=subset, dof=dof))
 
 
 def evaluate_carmen(path: Path, settings: cal.CalibrationSettings,
@@ -204,9 +209,15 @@ def evaluate_mrclam(path: Path, settings: cal.CalibrationSettings, commands_filt
     chord = np.hypot(observed[:, 0], observed[:, 1])
     subset = half['moving'] & ~((chord > 0) &
                                 (chord < 10.0 * math.sqrt(2.0) * result.reference_jitter))
+    extra = None
+    if result.stop_noise is not None:  # the node's noise after a stop, as it cuts the rest
+        dt = 1.0 / settings.update_rate
+        segments = rest_segments(commands, half['start'], half['start'] + dt,
+                                 result.settings.cmd_vel_timeout)
+        extra = result.stop_noise.covariance(segments.weights(result.stop_noise.decay))
     outcome = _outcome(result, problem, kinds, subset, half['excluded'], result.intervals_cut +
                        result.dropped.get('standing_still', 0), half['total'], reference_noise,
-                       settings)
+                       settings, extra)
     outcome.update(half, commands=commands, reference=reference, middle=middle,
                    fit_half=lambda: velocity_half(fit_commands, fit_reference, result, settings,
                                                   middle))

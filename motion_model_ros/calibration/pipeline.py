@@ -64,6 +64,8 @@ class CalibrationResult:
     keyframes: bool = False
     #: the odometry model's rotation centre fit (:mod:`.rotation_center`), if it ran
     rotation_center: Optional[object] = None
+    #: the velocity model's noise after a stop (:class:`.stop_noise.StopNoise`), if fitted
+    stop_noise: Optional[object] = None
 
     @property
     def alphas(self) -> np.ndarray:
@@ -552,7 +554,16 @@ def calibrate_velocity(commands: VelocityStream, reference: PoseStream,
         subset = grid.moving[ok].copy()
         if settings.ill_conditioned == 'drop':
             subset[np.flatnonzero(subset)[ill]] = False
-        _pose_stage(result, velocity_pose_problem(all_pieces, grid.piece_durations[ok], dt,
-                                                  x_prev[ok], x_t[ok]),
-                    judge_kinds, subset, drops, settings)
+        pose_problem = velocity_pose_problem(all_pieces, grid.piece_durations[ok], dt,
+                                             x_prev[ok], x_t[ok])
+        _pose_stage(result, pose_problem, judge_kinds, subset, drops, settings)
+        if result.pose is not None:  # with the written alphas and distribution
+            from .stop_noise import fit_stop_noise, rest_segments
+            began = time.perf_counter()
+            segments = rest_segments(commands, grid.start[ok], grid.end[ok],
+                                     settings.cmd_vel_timeout)
+            pose = result.pose
+            result.stop_noise = fit_stop_noise(pose_problem, segments, pose.alphas, pose.noise,
+                                               pose.dof)
+            result.timing['stop_noise'] = time.perf_counter() - began
     return result

@@ -119,6 +119,8 @@ def format_report(result: CalibrationResult) -> str:
         lines.extend(format_pose_stage(result.pose, ALPHA_UNITS[result.model]))
     if result.rotation_center is not None:
         lines.append(f'rotation centre for the node: {result.rotation_center.reason}')
+    if result.stop_noise is not None:
+        lines.append(result.stop_noise.describe())
     for warning in result.warnings:
         lines.append(f'warning: {warning}')
     return '\n'.join(lines)
@@ -289,6 +291,10 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
             values[f'{prefix}.{name}'] = float(value)
         if write_settings:
             values.update(extra[result.model])
+        if result.model == 'velocity' and result.stop_noise is not None:
+            # always, like the distribution: a file loaded over an earlier fit sets them all
+            values.update(result.stop_noise.parameters())
+            comments.append(f'velocity: {result.stop_noise.describe()}.')
     return values, comments
 
 

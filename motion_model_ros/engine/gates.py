@@ -9,7 +9,7 @@ belong to the intervals the node samples over. Units: metres, radians, seconds, 
 
 from dataclasses import dataclass
 import math
-from typing import List, Optional, Sequence, Tuple, Union
+from typing import Any, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -167,34 +167,54 @@ def motion_spans(commands: Sequence[Command], start: float, end: float,
     return spans
 
 
-def stop_settling(spans: Sequence[Tuple[float, float]], start: float, end: float,
-                  motion_end: Optional[float], decay: float) -> float:
+def rest_parts(spans: Sequence[Tuple[float, float]], start: float, end: float,
+               motion_end: Optional[float]) -> List[Tuple[float, float]]:
     """
-    Return the weight (s) of the noise after a stop over ``[start, end)``.
+    Return the rest parts of ``[start, end)`` as ``(near, far)`` times (s) since their stop.
 
-    After a nonzero command stops being in force (at ``m``), the robot settles: the velocity
-    model adds a diffusion whose rate decays as ``exp(-(t - m) / decay)``. Over the rest parts
-    of the interval (outside ``spans``, :func:`motion_spans`) this integrates to
-    ``sum decay (exp(-(a - m) / decay) - exp(-(b - m) / decay))`` seconds of the rate at the
-    stop, additive over any split of the interval; a variance rate ``q`` (m^2/s, rad^2/s)
-    gives the variance ``q`` times it. ``motion_end``: the end of the last span before
-    ``start`` (None: no motion yet). Rest more than :data:`STOP_DIFFUSION_HORIZON` decay times
-    after its stop counts 0.
+    Rest is outside ``spans`` (:func:`motion_spans`); a part's stop is the end of the span
+    before it, or ``motion_end`` (the last one before ``start``; None: no motion yet, so the
+    rest before the first span has no stop and is left out).
     """
-    if decay <= 0.0:
-        return 0.0
-    total = 0.0
+    parts: List[Tuple[float, float]] = []
     cursor = start
     last = motion_end
     for a, b in [*spans, (end, end)]:
         if a > cursor and last is not None:
-            near, far = cursor - last, a - last
-            if near < STOP_DIFFUSION_HORIZON * decay:
-                total += decay * (math.exp(-near / decay) - math.exp(-far / decay))
+            parts.append((cursor - last, a - last))
         if b > a:
             last = b
         cursor = max(cursor, b)
-    return total
+    return parts
+
+
+def settling_weight(near: npt.ArrayLike, far: npt.ArrayLike, decay: float) -> npt.NDArray[Any]:
+    """
+    Return the weight (s) of the noise after a stop over rest from ``near`` to ``far`` s after it.
+
+    After a nonzero command stops being in force the robot settles: the velocity model adds a
+    diffusion whose rate decays as ``exp(-s / decay)``, ``s`` the time since the stop. Over a
+    rest part this integrates to ``decay (exp(-near / decay) - exp(-far / decay))`` seconds of
+    the rate at the stop, additive over any split of the rest; a variance rate ``q`` (m^2/s,
+    rad^2/s) gives the variance ``q`` times it. A part that begins more than
+    :data:`STOP_DIFFUSION_HORIZON` decay times after its stop weighs 0.
+    """
+    near = np.asarray(near, dtype=np.float64)
+    far = np.asarray(far, dtype=np.float64)
+    if decay <= 0.0:
+        return np.zeros(np.broadcast(near, far).shape)
+    weight = decay * (np.exp(-near / decay) - np.exp(-far / decay))
+    return np.where(near < STOP_DIFFUSION_HORIZON * decay, weight, 0.0)
+
+
+def stop_settling(spans: Sequence[Tuple[float, float]], start: float, end: float,
+                  motion_end: Optional[float], decay: float) -> float:
+    """Return the weight (s) of the noise after a stop over ``[start, end)`` (one update)."""
+    parts = rest_parts(spans, start, end, motion_end)
+    if not parts:
+        return 0.0
+    near, far = np.asarray(parts).T
+    return float(np.sum(settling_weight(near, far, decay)))
 
 
 def merge_repeats(pieces: List[Piece]) -> List[Piece]:

@@ -526,7 +526,7 @@ class MotionPredictor:
         return self._next_tick / rate > now
 
     def _settling_until(self) -> float:
-        """The time (s) up to which the noise after the last stop applies (-inf: none)."""
+        """Return the time (s) up to which the noise after the last stop applies (-inf: none)."""
         config = self.config
         if self._motion_end is None or not any(config.stop_diffusion.as_tuple()):
             return -math.inf

@@ -45,7 +45,9 @@ def check_parameter_file(path, models):
     params.config_from_parameters(resolved)
     for model in models:
         values = dict(parameters[model])
-        settings = {'min_translation', 'fold_reverse'} if model == 'odometry' else {'source'}
+        settings = ({'min_translation', 'fold_reverse'} if model == 'odometry' else
+                    {'source', 'stop_diffusion_position', 'stop_diffusion_theta',
+                     'stop_diffusion_decay'})
         for name in (settings | ROBOT_CORRECTIONS[model]) & set(values):
             values.pop(name)
         count = {'odometry': 4, 'omni': 5}.get(model, 6)
