@@ -26,7 +26,12 @@ Processes and records as in :mod:`bench_e2e` (its driver, raw cloud subscriber a
   (:mod:`bench_node_stages`), at the small-cloud sizes and the first rate.
 * **Overload**: N = 10^5 at 50 Hz, ``OVERLOAD_RUNS`` runs: p90 / median latency per run
   (target <= 2 in every run: the node coalesces queued odometry instead of building a
-  backlog), with the odometry messages coalesced.
+  backlog), with the odometry messages coalesced. Its floor, in alternating runs: the
+  transport alone (:mod:`bench_e2e`'s "DDS alone": the same 5.6 MB clouds published at the
+  same rate without a node), p90 / median of publish -> arrival per run; its spread is the
+  transport's, which no node can remove. Both with Fast DDS's default transports, then the
+  node's runs again with ``config/fastdds_single_host.xml`` (large shared-memory segments, the
+  package's profile for single-host stacks).
 * **cmd_vel bursts**: velocity model (no noise prefetch change: the defaults), N = 10^5,
   ``update_rate`` 10 Hz, a driver (``--role cmd_driver``) publishing ``geometry_msgs/Twist``
   at 1 kHz; latency from each grid time to its cloud (the node clock is the system clock),
@@ -254,13 +259,45 @@ def _small_figures(scenario: Scenario, runs: Dict[str, List[Dict[str, float]]]
     return figures
 
 
+SINGLE_HOST_PROFILE = os.path.join(os.path.dirname(HERE), '..', 'config',
+                                   'fastdds_single_host.xml')
+
+
 def run_overload(duration: float, runs: int, directory: str) -> Tuple[List[Figure], list]:
-    """N = 10^5 at 50 Hz, ``runs`` times: p90 / median latency of each run."""
+    """
+    N = 10^5 at 50 Hz, ``runs`` times: p90 / median latency of each run; its floor.
+
+    With the default transports, node and transport-alone runs alternate; then the node again
+    with the single-host profile.
+    """
     scenario = Scenario(OVERLOAD_N, OVERLOAD_RATE)
-    results = [bench_e2e.run_scenario(scenario, duration, directory, name=f'overload_{k}')
-               for k in range(runs)]
-    return [_spread_figure(f'{scenario.label}, odometry model', results,
-                           'odometry messages coalesced')], results
+    alone = Scenario(OVERLOAD_N, OVERLOAD_RATE, dds_only=True)
+    results, floors, single_host = [], [], []
+    previous = os.environ.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
+    try:
+        for k in range(runs):
+            results.append(bench_e2e.run_scenario(scenario, duration, directory,
+                                                  name=f'overload_{k}'))
+            floors.append(bench_e2e.run_scenario(alone, duration, directory,
+                                                 name=f'overload_dds_{k}'))
+        os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = os.path.abspath(SINGLE_HOST_PROFILE)
+        for k in range(runs):
+            single_host.append(bench_e2e.run_scenario(scenario, duration, directory,
+                                                      name=f'overload_shm_{k}'))
+    finally:
+        os.environ.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
+        if previous is not None:
+            os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = previous
+    label = f'{scenario.label}, odometry model'
+    floor = _spread_figure(f'{alone.label}, Fast DDS defaults', floors, '')
+    floor.target, floor.met = '', None
+    node = _spread_figure(f'{label}, Fast DDS defaults', results, 'odometry messages coalesced')
+    node.baseline, node.baseline_value = 'transport alone, worst run', floor.value
+    node.ratio_label, node.ratio = 'x its spread', node.value / floor.value
+    return [floor, node,
+            _spread_figure(f'{label}, config/fastdds_single_host.xml', single_host,
+                           'odometry messages coalesced')], {
+        'default': results, 'dds_alone': floors, 'single_host': single_host}
 
 
 def run_cmd_vel(duration: float, runs: int, directory: str) -> Tuple[List[Figure], list]:
@@ -286,9 +323,11 @@ def _spread_figure(label: str, results: List[Dict[str, float]], coalesced: str) 
     extra = ', '.join(f'{r.get("coalesced", math.nan):.0f}' for r in ok)
     received = sum(r['received'] for r in ok)
     sent = sum(r['sent'] for r in ok)
-    note = (f'p90/median per run: {per_run}; medians (ms): {medians}; {coalesced} per run: '
-            f'{extra}; clouds received {received:.0f} of {sent:.0f}')
-    if ok and 'inputs_received' in ok[0]:
+    note = f'p90/median per run: {per_run}; medians (ms): {medians}; '
+    if coalesced:
+        note += f'{coalesced} per run: {extra}; '
+    note += f'clouds received {received:.0f} of {sent:.0f}'
+    if coalesced and ok and 'inputs_received' in ok[0]:  # a node's runs
         note += '; input messages received / sent: ' + ', '.join(
             f'{r["inputs_received"]:.0f}/{r["inputs_sent"]:.0f}' for r in ok)
     worst = max(spreads) if spreads else math.nan
