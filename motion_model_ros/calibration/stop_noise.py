@@ -21,7 +21,7 @@ model).
 import bisect
 from dataclasses import dataclass
 import math
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy import optimize
@@ -35,7 +35,9 @@ from .streams import VelocityStream
 #: Log-likelihood gain (nats over the fitted intervals) the term must bring to be written: 3
 #: parameters, Akaike's 2 k / 2.
 MIN_GAIN = 3.0
-_RATE_MAX = float(PARAMETER_SPECS['velocity.stop_diffusion_position'].high)
+#: the node's ranges of the rates (position, theta) and of the decay: what is written loads
+_RATE_MAX = np.array([float(PARAMETER_SPECS[f'velocity.stop_diffusion_{name}'].high)
+                      for name in ('position', 'theta')])
 _DECAY_RANGE = (float(PARAMETER_SPECS['velocity.stop_diffusion_decay'].low),
                 float(PARAMETER_SPECS['velocity.stop_diffusion_decay'].high))
 
@@ -116,6 +118,14 @@ class StopNoise:
         return weights[:, None, None] * np.diag([self.position, self.position, self.theta])
 
 
+def _parameters(x: np.ndarray) -> Tuple[np.ndarray, float]:
+    """Return the rates (m^2/s, rad^2/s) and the decay (s) of the log-parameters ``x``."""
+    # clipped after exp: exp(log(100)) is 100.00000000000004, which the node would refuse
+    rates = np.clip(np.exp(np.clip(x[:2], -60.0, np.log(_RATE_MAX))), 0.0, _RATE_MAX)
+    decay = float(np.clip(np.exp(np.clip(x[2], *np.log(_DECAY_RANGE))), *_DECAY_RANGE))
+    return rates, decay
+
+
 def fit_stop_noise(problem: PoseProblem, segments: RestSegments, alphas: Sequence[float],
                    noise: Optional[ReferenceNoise], dof: Optional[float]) -> StopNoise:
     """
@@ -146,8 +156,7 @@ def fit_stop_noise(problem: PoseProblem, segments: RestSegments, alphas: Sequenc
         return float(np.sum(log_p))
 
     def negative(x: np.ndarray) -> float:
-        rates = np.exp(np.clip(x[:2], -60.0, math.log(_RATE_MAX)))
-        decay = float(np.exp(np.clip(x[2], *np.log(_DECAY_RANGE))))
+        rates, decay = _parameters(x)
         value = -log_likelihood(rates, decay)
         return value if math.isfinite(value) else 1e300
 
@@ -159,9 +168,7 @@ def fit_stop_noise(problem: PoseProblem, segments: RestSegments, alphas: Sequenc
               math.log(start_decay)]
     best = optimize.minimize(negative, starts, method='Nelder-Mead',
                              options={'xatol': 1e-4, 'fatol': 1e-6, 'maxiter': 3000})
-    x = best.x
-    rates = np.exp(np.clip(x[:2], -60.0, math.log(_RATE_MAX)))
-    decay = float(np.exp(np.clip(x[2], *np.log(_DECAY_RANGE))))
+    rates, decay = _parameters(best.x)
     gain = log_likelihood(rates, decay) - log_likelihood((0.0, 0.0), decay)
     return StopNoise(float(rates[0]), float(rates[1]), decay, float(gain), count,
                      bool(gain > MIN_GAIN))

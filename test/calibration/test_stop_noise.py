@@ -138,3 +138,25 @@ def test_the_written_noise_after_a_stop_loads_into_the_node(tmp_path):
     config = params.config_from_parameters(values)
     assert config.stop_diffusion.as_tuple() == (high, high, 3e-3)
     assert config.stop_diffusion_decay == decay_high
+
+
+def test_a_fit_at_the_limits_writes_values_the_node_takes():
+    """Rest motion beyond the largest rates: the fit stops at the limits, within the ranges."""
+    rng = np.random.default_rng(1)
+    n = 500
+    near = rng.uniform(0.0, 0.2, n)
+    segments = RestSegments(np.arange(n), near, near + 0.1, n)
+    base = np.zeros((n, 8, 3, 3))
+    base[:, 6] = np.diag([2.0, 2.0, 0.0])
+    base[:, 7] = np.diag([0.0, 0.0, 2.0])
+    # 30 m and 30 rad per 0.1 s at rest (a misaligned reference): W <= 0.1 s, rates <= 100
+    observed = rng.standard_normal((n, 3)) * 30.0
+    fit = fit_stop_noise(PoseProblem('velocity', observed, np.zeros((n, 3)), base), segments,
+                         np.zeros(6), ReferenceNoise(1e-3, 2e-3, 'given'), None)
+    assert fit.adopted
+    values = fit.parameters()
+    for name in ('position', 'theta'):  # at the upper limit, which exp(log(limit)) exceeds
+        assert values[f'velocity.stop_diffusion_{name}'] == \
+            params.PARAMETER_SPECS[f'velocity.stop_diffusion_{name}'].high
+    config = config_from_parameters(params.resolve_parameters(values))
+    assert config.stop_diffusion.as_tuple() == (100.0, 100.0, 100.0)
