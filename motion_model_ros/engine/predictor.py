@@ -543,13 +543,13 @@ class MotionPredictor:
         commands = self._commands
         timeout = self.config.cmd_vel_timeout
         pieces = command_pieces(commands, start, end, timeout)
+        spans = motion_spans(commands, start, end, timeout)
         settling = 0.0
         if any(self.config.stop_diffusion.as_tuple()):
-            spans = motion_spans(commands, start, end, timeout)
             settling = stop_settling(spans, start, end, self._motion_end,
                                      self.config.stop_diffusion_decay)
-            if spans:
-                self._motion_end = spans[-1][1]
+        if spans:  # tracked with the rates at 0 too: switched on later, they know the stop
+            self._motion_end = spans[-1][1]
         # drop the commands that ended before this interval's end (bounded memory)
         keep_from = 0
         for index, (stamp, _, _) in enumerate(commands):

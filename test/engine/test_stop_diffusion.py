@@ -116,3 +116,27 @@ def test_the_decay_must_be_positive():
         config_from_parameters({'velocity.stop_diffusion_decay': 0.0})
     with pytest.raises(ValueError, match='stop_diffusion_position'):
         config_from_parameters({'velocity.stop_diffusion_position': -1e-3})
+
+
+def test_rates_switched_on_after_a_stop_settle_from_that_stop():
+    """The stop is known with the rates at 0: switched on during the settling, it goes on."""
+    def config(rates):
+        return config_from_parameters({
+            'model': 'velocity', 'num_particles': 1, 'initial_pose_from_odom': False,
+            'cmd_vel_timeout': 30.0, 'velocity.stop_diffusion_position': rates[0],
+            'velocity.stop_diffusion_theta': rates[1], 'velocity.stop_diffusion_decay': 5.0})
+
+    engine = MotionPredictor(config(RATES))
+    engine.handle_command(0.0, 0.5, 0.0)
+    engine.handle_command(1.0, 0.0, 0.0)  # a first stop, with the rates on
+    engine.advance(2.0)
+    engine.reconfigure(config((0.0, 0.0)))
+    engine.handle_command(2.0, 0.5, 0.0)
+    engine.handle_command(20.0, 0.0, 0.0)  # the last stop, with the rates off
+    engine.advance(20.5)
+    engine.reconfigure(config(RATES))
+    engine.advance(21.0)
+    weight = sum(motion.settling for motion in engine.history.since(20.5))
+    assert weight == pytest.approx(5.0 * (math.exp(-0.5 / 5.0) - math.exp(-1.0 / 5.0)),
+                                   rel=1e-12)
+    engine.close()
