@@ -503,7 +503,7 @@ class MotionPredictor:
         commands = self._commands
         start = self._interval_start
         timeout = self.config.cmd_vel_timeout
-        if self._settling_until() > start:
+        if self._settles_at(start):
             return False  # the robot still settles after a stop
         upcoming = now
         for stamp, _, _ in commands:
@@ -525,12 +525,13 @@ class MotionPredictor:
         del commands[:keep_from]
         return self._next_tick / rate > now
 
-    def _settling_until(self) -> float:
-        """Return the time (s) up to which the noise after the last stop applies (-inf: none)."""
+    def _settles_at(self, start: float) -> bool:
+        """Whether an interval from ``start`` (s) gets noise after the last stop."""
         config = self.config
         if self._motion_end is None or not any(config.stop_diffusion.as_tuple()):
-            return -math.inf
-        return self._motion_end + STOP_DIFFUSION_HORIZON * config.stop_diffusion_decay
+            return False
+        # the test of gates.settling_weight, term for term: no rounding apart from it
+        return start - self._motion_end < STOP_DIFFUSION_HORIZON * config.stop_diffusion_decay
 
     def _velocity_interval(self, start: float, end: float, outcome: Outcome) -> None:
         """

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from motion_model_ros.engine import MotionPredictor
-from motion_model_ros.engine.gates import motion_spans, STOP_DIFFUSION_HORIZON, stop_settling
+from motion_model_ros.engine.gates import (motion_spans, settling_weight, STOP_DIFFUSION_HORIZON,
+                                           stop_settling)
 from motion_model_ros.params import config_from_parameters
 
 DECAY = 0.3
@@ -139,4 +140,19 @@ def test_rates_switched_on_after_a_stop_settle_from_that_stop():
     weight = sum(motion.settling for motion in engine.history.since(20.5))
     assert weight == pytest.approx(5.0 * (math.exp(-0.5 / 5.0) - math.exp(-1.0 / 5.0)),
                                    rel=1e-12)
+    engine.close()
+
+
+def test_the_grid_skips_no_interval_the_weight_counts():
+    """At the horizon the skip and the weight decide alike, also where rounding splits them."""
+    stop = 16379.800000000001  # 16384.0 - stop < 4.2, but stop + 4.2 == 16384.0
+    horizon = STOP_DIFFUSION_HORIZON * DECAY
+    assert 16384.0 - stop < horizon and stop + horizon == 16384.0
+    engine = _engine()
+    engine.handle_command(stop - 0.2, 0.5, 0.0)
+    engine.handle_command(stop, 0.0, 0.0)
+    engine.advance(stop + 10.0)
+    last = engine.history.since(engine.history.start)[-1]
+    assert last.stamp == 16384.1
+    assert last.settling == float(settling_weight(16384.0 - stop, 16384.1 - stop, DECAY)) > 0.0
     engine.close()
