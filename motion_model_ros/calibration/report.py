@@ -291,10 +291,15 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
             values[f'{prefix}.{name}'] = float(value)
         if write_settings:
             values.update(extra[result.model])
-        if result.model == 'velocity' and result.stop_noise is not None:
-            # always, like the distribution: a file loaded over an earlier fit sets them all
-            values.update(result.stop_noise.parameters())
-            comments.append(f'velocity: {result.stop_noise.describe()}.')
+        if result.model == 'velocity':
+            # always, like the distribution: a file loaded over an earlier fit sets them all;
+            # not fitted (the noise-space fit): the alphas are the book's model's, without it
+            if result.stop_noise is not None:
+                values.update(result.stop_noise.parameters())
+                comments.append(f'velocity: {result.stop_noise.describe()}.')
+            else:
+                values.update({'velocity.stop_diffusion_position': 0.0,
+                               'velocity.stop_diffusion_theta': 0.0})
     return values, comments
 
 

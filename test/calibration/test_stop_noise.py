@@ -160,3 +160,15 @@ def test_a_fit_at_the_limits_writes_values_the_node_takes():
             params.PARAMETER_SPECS[f'velocity.stop_diffusion_{name}'].high
     config = config_from_parameters(params.resolve_parameters(values))
     assert config.stop_diffusion.as_tuple() == (100.0, 100.0, 100.0)
+
+
+def test_a_fit_without_the_noise_after_a_stop_writes_zero_rates(tmp_path):
+    """The noise-space fit's alphas are the book's model's: a file over an earlier one is so."""
+    from .test_logs import synthetic_mrclam
+    commands, reference, _ = cal.read_mrclam(synthetic_mrclam(tmp_path))
+    result = cal.calibrate_velocity(commands, reference,
+                                    cal.CalibrationSettings(folds=3, fit_space='noise'))
+    assert result.stop_noise is None
+    values, _ = cal.parameter_values([result])
+    assert values['velocity.stop_diffusion_position'] == 0.0
+    assert values['velocity.stop_diffusion_theta'] == 0.0
