@@ -87,6 +87,8 @@ from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Seque
 
 from .. import cli, params
 from ..engine.blocks import available_cores
+from ..engine.config import PredictorConfig
+from ..engine.gates import STOP_DIFFUSION_HORIZON
 from ..engine.predictor import MotionPredictor
 from ..errors import one_line
 from ..ros import amcl
@@ -123,8 +125,9 @@ class TimerEmulation:
     it) counted from the clock at creation, which with ``use_sim_time`` is 0. Here each
     multiple the bag clock passes fires once (``fire`` gets the multiple). Where the clock
     jumps over more than ``max_fires`` multiples at once (a long gap), the first ones and the
-    last one fire: after ``cmd_vel_timeout`` no command is in force, the engine skips idle grid
-    times, and the particles are the same either way.
+    last one fire: after ``cmd_vel_timeout`` no command is in force (and after the noise after
+    a stop, :func:`timer_fires`), the engine skips idle grid times, and the particles are the
+    same either way.
 
     :param rate: ``update_rate`` (Hz).
     :param fire: called with the clock (ns) at each firing.
@@ -154,6 +157,21 @@ class TimerEmulation:
         for step in steps:
             self.fire(self.next_ns + step * self.period_ns)
         self.next_ns += count * self.period_ns
+
+
+def timer_fires(config: PredictorConfig) -> int:
+    """
+    Return the firings of one clock step after which the node publishes nothing new (at rest).
+
+    The last command holds for ``cmd_vel_timeout`` (s); then the noise after a stop (velocity
+    model, nonzero ``stop_diffusion`` rates) moves the cloud for
+    :data:`~motion_model_ros.engine.gates.STOP_DIFFUSION_HORIZON` decay times; then a few
+    periods of margin.
+    """
+    span = config.cmd_vel_timeout + 3.0 / config.update_rate
+    if any(config.stop_diffusion.as_tuple()):
+        span += STOP_DIFFUSION_HORIZON * config.stop_diffusion_decay
+    return math.ceil(span * config.update_rate) + 2
 
 
 # --------------------------------------------------------------------------------------------
@@ -372,9 +390,7 @@ class OfflinePredictor:
         handler = MessageHandler(engine, self.frame_id, now, publish, warn=self._warn)
         timer = None
         if self.config.motion.on_time_grid:
-            span = self.config.cmd_vel_timeout + 3.0 / self.config.update_rate
-            timer = TimerEmulation(self.config.update_rate, None,
-                                   math.ceil(span * self.config.update_rate) + 2)
+            timer = TimerEmulation(self.config.update_rate, None, timer_fires(self.config))
 
             def fire(clock_ns: int) -> None:
                 clock[0] = clock_ns + TIMER_READING_DELAYNS

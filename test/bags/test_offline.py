@@ -28,7 +28,7 @@ from bag_checks import (bag_messages, broken_mcap_record_copy, engine_reference,
 
 from motion_model_ros import params
 from motion_model_ros.bags.errors import BagError
-from motion_model_ros.bags.offline import run_offline, TimerEmulation
+from motion_model_ros.bags.offline import run_offline, timer_fires, TimerEmulation
 from motion_model_ros.bags.sample_bag import write_sample_bag
 from motion_model_ros.engine import MotionPredictor
 from motion_model_ros.params import (ParameterError, parameters_from_sources, resolve_parameters,
@@ -275,6 +275,35 @@ def test_timer_emulation_fires_on_the_grid():
     assert fired[1:] == [1_400_000_000, 1_500_000_000, 1_600_000_000, 2_000_000_000]
     timer.run_until(2_100_000_000)
     assert fired[-1] == 2_100_000_000
+
+
+@pytest.mark.parametrize('rates', [(0.0, 0.0), (1e-3, 1e-3)])
+def test_a_gap_after_a_stop_publishes_the_clouds_of_the_node(rates):
+    """A 20 s gap after one command: every cloud the node's timer would publish, also settling."""
+    def clouds(max_fires):
+        handler, clock, log = _handler(model='velocity', initial_pose_from_odom=False,
+                                       update_rate=10.0, cmd_vel_timeout=0.5,
+                                       **{'velocity.stop_diffusion_position': rates[0],
+                                          'velocity.stop_diffusion_theta': rates[1],
+                                          'velocity.stop_diffusion_decay': 0.5})
+        timer = TimerEmulation(10.0, lambda ns: (clock.__setitem__(0, ns + 1000),
+                                                 handler.timer(0.1)),
+                               timer_fires(handler.engine.config) if max_fires is None
+                               else max_fires)
+        twist = SimpleNamespace(linear=SimpleNamespace(x=0.5, y=0.0, z=0.0),
+                                angular=SimpleNamespace(x=0.0, y=0.0, z=0.0))
+        for ns in (100_000_000_000, 120_000_000_000):  # the messages' record times
+            timer.run_until(ns)
+            clock[0] = ns
+            if not log['published']:
+                handler.start()
+            handler.twist(twist)
+        return log['published']
+
+    every = clouds(10 ** 6)  # the node: its timer fires at every period
+    # the initial cloud, 0.5 s of motion; with the rates, 7 s (14 decay times) of settling
+    assert len(every) == 1 + 5 + (70 if rates[0] else 0)
+    assert clouds(None) == every
 
 
 def _ros_messages():
