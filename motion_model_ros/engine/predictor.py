@@ -491,7 +491,9 @@ class MotionPredictor:
 
     def _skip_idle_ticks(self, now: float) -> bool:
         """
-        Jump over the grid times up to ``now`` at which no command is in force.
+        Jump over the grid times up to ``now`` at which no command is in force (nor the noise
+        after a stop: within :data:`~.gates.STOP_DIFFUSION_HORIZON` decay times of the last
+        stop every grid time is stepped through, a bounded number).
 
         They would apply nothing (and draw no random numbers), so the result is the same as
         stepping through them; but a clock that jumps ahead (a /clock that starts at a bag's
