@@ -527,10 +527,15 @@ class MotionPredictor:
         del commands[:keep_from]
         return self._next_tick / rate > now
 
+    def _settling_on(self) -> bool:
+        """Whether the noise after a stop is on (a rate > 0; field reads: per grid time)."""
+        rates = self.config.stop_diffusion
+        return rates.x > 0.0 or rates.y > 0.0 or rates.theta > 0.0
+
     def _settles_at(self, start: float) -> bool:
         """Whether an interval from ``start`` (s) gets noise after the last stop."""
         config = self.config
-        if self._motion_end is None or not any(config.stop_diffusion.as_tuple()):
+        if self._motion_end is None or not self._settling_on():
             return False
         # the test of gates.settling_weight, term for term: no rounding apart from it
         return start - self._motion_end < STOP_DIFFUSION_HORIZON * config.stop_diffusion_decay
@@ -548,7 +553,7 @@ class MotionPredictor:
         pieces = command_pieces(commands, start, end, timeout)
         spans = motion_spans(commands, start, end, timeout)
         settling = 0.0
-        if any(self.config.stop_diffusion.as_tuple()):
+        if self._settling_on():
             settling = stop_settling(spans, start, end, self._motion_end,
                                      self.config.stop_diffusion_decay)
         if spans:  # tracked with the rates at 0 too: switched on later, they know the stop
