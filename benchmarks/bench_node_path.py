@@ -263,7 +263,8 @@ SINGLE_HOST_PROFILE = os.path.join(os.path.dirname(HERE), '..', 'config',
                                    'fastdds_single_host.xml')
 
 
-def run_overload(duration: float, runs: int, directory: str) -> Tuple[List[Figure], list]:
+def run_overload(duration: float, runs: int, directory: str
+                 ) -> Tuple[List[Figure], Dict[str, list]]:
     """
     N = 10^5 at 50 Hz, ``runs`` times: p90 / median latency of each run; its floor.
 

@@ -35,6 +35,8 @@ from .streams import VelocityStream
 #: Log-likelihood gain (nats over the fitted intervals) the term must bring to be written: 3
 #: parameters, Akaike's 2 k / 2.
 MIN_GAIN = 3.0
+#: Starting decays (s) of the fit; the best of the three fits is kept.
+START_DECAYS = (0.1, 1.0, 10.0)
 #: the node's ranges of the rates (position, theta) and of the decay: what is written loads
 _RATE_MAX = np.array([float(PARAMETER_SPECS[f'velocity.stop_diffusion_{name}'].high)
                       for name in ('position', 'theta')])
@@ -161,13 +163,23 @@ def fit_stop_noise(problem: PoseProblem, segments: RestSegments, alphas: Sequenc
         return value if math.isfinite(value) else 1e300
 
     residual = chosen.residual
-    start_decay = 0.5
-    mean_weight = max(float(np.mean(local.weights(start_decay))), 1e-9)
-    starts = [math.log(max(float(np.mean(residual[:, :2] ** 2)) / mean_weight, 1e-14)),
-              math.log(max(float(np.mean(residual[:, 2] ** 2)) / mean_weight, 1e-14)),
-              math.log(start_decay)]
-    best = optimize.minimize(negative, starts, method='Nelder-Mead',
-                             options={'xatol': 1e-4, 'fatol': 1e-6, 'maxiter': 3000})
+    best = None
+    for start_decay in START_DECAYS:  # a decay far from the start leaves a flat objective
+        weights = local.weights(start_decay)
+        weighted = weights > 0.0
+        if not np.any(weighted):
+            continue
+        # rates that would explain the residuals of the weighted intervals alone
+        mean_weight = float(np.mean(weights[weighted]))
+        start = [math.log(max(float(np.mean(residual[weighted, :2] ** 2)) / mean_weight, 1e-14)),
+                 math.log(max(float(np.mean(residual[weighted, 2] ** 2)) / mean_weight, 1e-14)),
+                 math.log(start_decay)]
+        found = optimize.minimize(negative, start, method='Nelder-Mead',
+                                  options={'xatol': 1e-4, 'fatol': 1e-6, 'maxiter': 3000})
+        if best is None or found.fun < best.fun:
+            best = found
+    if best is None:
+        return StopNoise(0.0, 0.0, 0.5, 0.0, count, False)
     rates, decay = _parameters(best.x)
     gain = log_likelihood(rates, decay) - log_likelihood((0.0, 0.0), decay)
     return StopNoise(float(rates[0]), float(rates[1]), decay, float(gain), count,

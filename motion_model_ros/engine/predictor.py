@@ -56,6 +56,11 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+#: A late timer or a clock jump that passes more than this many grid times of rest after a stop
+#: applies them in one draw (:meth:`MotionPredictor._fold_settling`); fewer are stepped through.
+MAX_SETTLING_STEPS = 100
+
+
 class MotionPredictor:
     """
     Particle prediction from odometry, velocity commands, or time alone.
@@ -484,6 +489,8 @@ class MotionPredictor:
             self._next_tick = first_grid_index(start, rate)
             self._interval_start = start
         while not self._skip_idle_ticks(now) and self._next_tick / rate <= now:
+            if self._fold_settling(now, outcome):
+                continue
             tick_time = self._next_tick / rate
             self._velocity_interval(self._interval_start, tick_time, outcome)
             self._interval_start = tick_time
@@ -520,12 +527,56 @@ class MotionPredictor:
             return False
         self._interval_start = last / rate
         self._next_tick = last + 1
-        keep_from = 0  # as _velocity_interval prunes: the commands that ended before are gone
-        for index, (stamp, _, _) in enumerate(commands):
-            if stamp <= self._interval_start:
-                keep_from = index
-        del commands[:keep_from]
+        self._prune_commands(self._interval_start)
         return self._next_tick / rate > now
+
+    def _prune_commands(self, until: float) -> None:
+        """Drop the commands superseded at ``until`` (s), as :meth:`_velocity_interval` does."""
+        keep_from = 0
+        for index, (stamp, _, _) in enumerate(self._commands):
+            if stamp <= until:
+                keep_from = index
+        del self._commands[:keep_from]
+
+    def _fold_settling(self, now: float, outcome: Outcome) -> bool:
+        """
+        Apply more than :data:`MAX_SETTLING_STEPS` grid times of rest after a stop as one.
+
+        A late timer or a clock jump right after a stop would otherwise step through every
+        grid time of the settling (up to 14 decay times at ``update_rate``: 840 000 sampler
+        calls for a 60 s decay at 1 kHz). Folded, the span up to ``now`` or the next command
+        gets the same weight (:func:`~.gates.settling_weight` is additive) in one draw and
+        one cloud: the same distribution for normal noise, the same variance for the others,
+        as the stationary model's late grid times. Return whether it folded.
+        """
+        start = self._interval_start
+        if not self._settles_at(start):
+            return False
+        timeout = self.config.cmd_vel_timeout
+        upcoming = now
+        for stamp, v, omega in self._commands:
+            if stamp <= start < stamp + timeout and (v != 0.0 or omega != 0.0):
+                return False  # a motion command may be in force
+            if start < stamp < upcoming:
+                upcoming = stamp
+        assert self._next_tick is not None and self._motion_end is not None  # settling
+        rate = self.config.update_rate
+        # up to the first grid time past the horizon: later ones are idle (_skip_idle_ticks)
+        settled = (self._motion_end + STOP_DIFFUSION_HORIZON * self.config.stop_diffusion_decay
+                   + 1.0 / rate)
+        last = last_grid_index(min(upcoming, settled), rate)
+        if last - self._next_tick < MAX_SETTLING_STEPS:
+            return False
+        end = last / rate
+        weight = stop_settling([], start, end, self._motion_end,
+                               self.config.stop_diffusion_decay)
+        self._interval_start = end
+        self._next_tick = last + 1
+        self._prune_commands(end)
+        if weight > 0.0:
+            self._sample_settling(weight)
+            self._applied(end, outcome, AppliedMotion(end, settling=weight))
+        return True
 
     def _settling_on(self) -> bool:
         """Whether the noise after a stop is on (a rate > 0; field reads: per grid time)."""
@@ -558,12 +609,7 @@ class MotionPredictor:
                                      self.config.stop_diffusion_decay)
         if spans:  # tracked with the rates at 0 too: switched on later, they know the stop
             self._motion_end = spans[-1][1]
-        # drop the commands that ended before this interval's end (bounded memory)
-        keep_from = 0
-        for index, (stamp, _, _) in enumerate(commands):
-            if stamp <= end:
-                keep_from = index
-        del commands[:keep_from]
+        self._prune_commands(end)  # the commands that ended before its end (bounded memory)
         if not pieces and settling <= 0.0:
             return  # standing still: nothing moved, so there is no new cloud
         applied = []  # the corrected controls: what a set that comes back late gets too

@@ -155,11 +155,17 @@ def test_a_fit_at_the_limits_writes_values_the_node_takes():
                          np.zeros(6), ReferenceNoise(1e-3, 2e-3, 'given'), None)
     assert fit.adopted
     values = fit.parameters()
-    for name in ('position', 'theta'):  # at the upper limit, which exp(log(limit)) exceeds
-        assert values[f'velocity.stop_diffusion_{name}'] == \
-            params.PARAMETER_SPECS[f'velocity.stop_diffusion_{name}'].high
+    # at least one rate at its upper limit, which exp(log(limit)) exceeds; none above
+    limits = {name: params.PARAMETER_SPECS[f'velocity.stop_diffusion_{name}'].high
+              for name in ('position', 'theta', 'decay')}
+    assert any(values[f'velocity.stop_diffusion_{name}'] == limits[name]
+               for name in ('position', 'theta'))
+    assert all(values[f'velocity.stop_diffusion_{name}'] <= limit
+               for name, limit in limits.items())
     config = config_from_parameters(params.resolve_parameters(values))
-    assert config.stop_diffusion.as_tuple() == (100.0, 100.0, 100.0)
+    assert config.stop_diffusion.as_tuple() == (values['velocity.stop_diffusion_position'],
+                                                values['velocity.stop_diffusion_position'],
+                                                values['velocity.stop_diffusion_theta'])
 
 
 def test_a_fit_without_the_noise_after_a_stop_writes_zero_rates(tmp_path):
@@ -172,3 +178,24 @@ def test_a_fit_without_the_noise_after_a_stop_writes_zero_rates(tmp_path):
     values, _ = cal.parameter_values([result])
     assert values['velocity.stop_diffusion_position'] == 0.0
     assert values['velocity.stop_diffusion_theta'] == 0.0
+
+
+def test_a_long_decay_is_found_from_rest_long_after_the_stops():
+    """Every rest part 7 to 40 s after its stop: the 10 s start finds the 8 s decay."""
+    rng = np.random.default_rng(11)
+    n, truth = 4000, (2e-4, 1e-3, 8.0)
+    near = rng.uniform(7.0, 40.0, n)
+    segments = RestSegments(np.arange(n), near, near + 0.1, n)
+    weights = segments.weights(truth[2])
+    noise = ReferenceNoise(1e-4, 2e-4, 'given')
+    base = np.zeros((n, 8, 3, 3))
+    base[:, 6] = np.diag([2.0, 2.0, 0.0])
+    base[:, 7] = np.diag([0.0, 0.0, 2.0])
+    cov = (weights[:, None, None] * np.diag([truth[0], truth[0], truth[1]])
+           + np.diag([2 * noise.position ** 2, 2 * noise.position ** 2, 2 * noise.heading ** 2]))
+    observed = np.einsum('nij,nj->ni', np.linalg.cholesky(cov), rng.standard_normal((n, 3)))
+    fit = fit_stop_noise(PoseProblem('velocity', observed, np.zeros((n, 3)), base), segments,
+                         np.zeros(6), noise, None)
+    assert fit.adopted
+    # the decay within a factor 1.5 (its information here is that of a few hundred intervals)
+    assert truth[2] / 1.5 < fit.decay < truth[2] * 1.5

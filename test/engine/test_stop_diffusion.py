@@ -156,3 +156,38 @@ def test_the_grid_skips_no_interval_the_weight_counts():
     assert last.stamp == 16384.1
     assert last.settling == float(settling_weight(16384.0 - stop, 16384.1 - stop, DECAY)) > 0.0
     engine.close()
+
+
+@pytest.mark.parametrize('decay', [2.0, 60.0])
+def test_a_clock_jump_after_a_stop_folds_the_settling_into_one_draw(decay):
+    """Bounded work, the same variance: more than MAX_SETTLING_STEPS grid times at once."""
+    from motion_model_ros.engine.predictor import MAX_SETTLING_STEPS
+    count = 100_000
+    timely, jumped = _engine(count, decay=decay), _engine(count, decay=decay)
+    for engine in (timely, jumped):
+        engine.handle_command(0.0, 0.5, 0.0)
+    # the timely engine: one grid time per call, as a 10 Hz timer gives
+    steps = round(10.0 * (0.5 + STOP_DIFFUSION_HORIZON * decay)) + 2
+    for k in range(1, min(steps, 400) + 1):
+        timely.advance(k / 10.0)
+    jumped.advance(0.5)
+    updates = jumped.update_count
+    jumped.advance(0.5 + STOP_DIFFUSION_HORIZON * decay + 1.0)  # one jump over the settling
+    assert jumped.update_count - updates == 1  # one draw, one cloud
+    horizon = 0.5 + STOP_DIFFUSION_HORIZON * decay
+    weight = decay * (1.0 - math.exp(-(math.floor(horizon * 10.0 + 1.0) / 10.0 - 0.5) / decay))
+    tolerance = 5.0 * math.sqrt(2.0 / count)
+    assert jumped.particles.covariance()[0, 0] == pytest.approx(RATES[0] * weight, rel=tolerance)
+    if steps <= 400:  # the timely engine stepped through it all: the same variance
+        assert timely.particles.covariance()[0, 0] == pytest.approx(RATES[0] * weight,
+                                                                    rel=tolerance)
+    # fewer grid times than the threshold are stepped through one by one
+    short = _engine(decay=decay)
+    short.handle_command(0.0, 0.5, 0.0)
+    short.advance(0.5)
+    before = short.update_count
+    short.advance(0.5 + MAX_SETTLING_STEPS / 10.0 - 0.05)  # grid times 0.6 ... 10.4
+    settling = [k for k in range(6, 105) if (k - 1) / 10.0 - 0.5 < STOP_DIFFUSION_HORIZON * decay]
+    assert short.update_count - before == len(settling)
+    for engine in (timely, jumped, short):
+        engine.close()

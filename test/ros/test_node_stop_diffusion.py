@@ -71,5 +71,6 @@ def test_the_cloud_spreads_after_the_stop_and_then_rests(settling):
     assert covariance[0, 0] == pytest.approx(RATES[0] * weight, rel=tolerance)
     assert covariance[1, 1] == pytest.approx(RATES[0] * weight, rel=tolerance)
     assert covariance[2, 2] == pytest.approx(RATES[1] * weight, rel=tolerance)
-    # the motion itself: 0.4 m/s for the timeout
-    assert float(np.mean(poses[:, 0])) == pytest.approx(0.4 * TIMEOUT, abs=0.01)
+    # the motion itself: 0.4 m/s for the timeout (the mean within 5 standard errors)
+    assert float(np.mean(poses[:, 0])) == pytest.approx(
+        0.4 * TIMEOUT, abs=5.0 * math.sqrt(RATES[0] * weight / COUNT))
