@@ -498,9 +498,11 @@ class MotionPredictor:
 
     def _skip_idle_ticks(self, now: float) -> bool:
         """
-        Jump over the grid times up to ``now`` at which no command is in force (nor the noise
-        after a stop: within :data:`~.gates.STOP_DIFFUSION_HORIZON` decay times of the last
-        stop every grid time is stepped through, a bounded number).
+        Jump over the grid times up to ``now`` at which nothing is in force.
+
+        Neither a command nor the noise after a stop: within
+        :data:`~.gates.STOP_DIFFUSION_HORIZON` decay times of the last stop every grid time is
+        stepped through (or folded, :meth:`_fold_settling`).
 
         They would apply nothing (and draw no random numbers), so the result is the same as
         stepping through them; but a clock that jumps ahead (a /clock that starts at a bag's
