@@ -6,7 +6,8 @@ from typing import Any, Callable, Optional, Tuple, Union
 import numpy as np
 import numpy.typing as npt
 
-from ._kernels import BLOCK_SIZE, blocks, scratch, unit_vectors, wrap_into, xy_view
+from ._kernels import (_unit_vectors_into, BLOCK_SIZE, blocks, scratch, unit_vectors, wrap_into,
+                       xy_view)
 from .angles import wrap_angle
 
 FloatArray = npt.NDArray[np.float64]
@@ -108,6 +109,26 @@ def _run_sums(index: int, size: int) -> RunSums:
     return block_sums, slice(index, index + _block_count(size))
 
 
+#: Headings below this magnitude (rad) are all in :func:`~._kernels.unit_vectors`' table.
+_IN_TABLE = 15.0
+
+
+def _run_unit_vectors(heading: FloatArray) -> npt.NDArray[np.complex128]:
+    """
+    Return :func:`~._kernels.unit_vectors` of a run of blocks, in one pass where it can.
+
+    One pass over the run (one numpy call per step instead of one per step and block: each
+    call takes the GIL back) if every heading is in the table, which each block would take
+    then: the same bits, element by element; else block by block.
+    """
+    size = heading.shape[0]
+    if size <= BLOCK_SIZE or not float(np.maximum.reduce(np.abs(heading))) < _IN_TABLE:
+        return unit_vectors(heading)
+    unit = scratch('estimate_units', size, np.complex128)
+    _unit_vectors_into(heading, unit, False)
+    return unit
+
+
 class ParticleSet:
     """
     ``N`` pose hypotheses, updated in place by the samplers of the motion models.
@@ -183,7 +204,7 @@ class ParticleSet:
                 offsets = scratch('estimate_offsets', size, np.complex128)
                 np.subtract(xy[rows], origin, out=offsets)
                 xy_sums[at] = sums(offsets)
-                unit_sums[at] = sums(unit_vectors(poses[rows, 2]))
+                unit_sums[at] = sums(_run_unit_vectors(poses[rows, 2]))
         _visit(visit, body, count)
         with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud gives inf/NaN
             offset = complex(np.add.reduce(xy_sums)) / count

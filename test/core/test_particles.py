@@ -305,6 +305,20 @@ def test_runs_of_blocks_give_the_bits_of_one_block_at_a_time(count):
         assert np.array_equal(particles.covariance(visit=visit), covariance)
 
 
+def test_a_run_with_a_heading_beyond_the_table_gives_the_bits_of_one_block_at_a_time():
+    """A run takes the unit vectors in one pass only if every block would take the table."""
+    rng = np.random.default_rng(49)
+    count = 4 * BLOCK + 3
+    particles = ParticleSet(np.column_stack([rng.normal(100.0, 1.0, (count, 2)),
+                                             rng.uniform(-math.pi, math.pi, count)]))
+    particles.poses[BLOCK + 7, 2] = 20.0  # unwrapped (set directly): libm for its block only
+    mean, covariance = particles.mean(), particles.covariance()
+    for blocks_per_run in (2, 3, 5):
+        visit = _runs_of(blocks_per_run)
+        assert np.array_equal(particles.mean(visit), mean)
+        assert np.array_equal(particles.covariance(visit=visit), covariance)
+
+
 def test_block_sums_are_one_reduce_per_block():
     rng = np.random.default_rng(48)
     for size in (1, BLOCK - 1, BLOCK, 2 * BLOCK, 3 * BLOCK + 7):
