@@ -90,11 +90,10 @@ from ..engine.blocks import available_cores
 from ..engine.predictor import MotionPredictor
 from ..errors import one_line
 from ..ros import amcl
-from ..ros.handling import clock_reading, MessageHandler
+from ..ros.handling import clock_reading, encode_cloud, encode_estimate, MessageHandler
 from ..ros.interface import (absolute_topic, CLOUD, CMD_VEL, CMD_VEL_STAMPED, INITIALPOSE, ODOM,
                              PARTICLES_IN, POSE_ESTIMATE)
 from ..ros.messages import NS, Stamp
-from .encoder import CloudEncoder, CloudOutput
 from .errors import BagError
 from .open import open_bag
 from .qos import endpoint_qos
@@ -204,6 +203,20 @@ class OfflineStats:
         return self.updates * self.particles / self.wall_time if self.wall_time > 0 else 0.0
 
 
+@dataclass
+class CloudOutput:
+    """One published cloud: header stamp, serialised PoseArray and PoseWithCovarianceStamped."""
+
+    stamp: Stamp
+    cloud: Optional[bytes]
+    estimate: Optional[bytes]
+
+    @property
+    def stamp_ns(self) -> int:
+        """Return the stamp in ns (the record timestamp of both messages)."""
+        return self.stamp[0] * NS + self.stamp[1]
+
+
 class OfflinePredictor:
     """
     The node's prediction over the messages of a bag, without DDS.
@@ -220,8 +233,6 @@ class OfflinePredictor:
     :param particles_in_topic: ``PoseArray`` topic of particle sets from a measurement step
         (the node's ``particles_in``); used if in the bag, each set at its record time.
     :param threads: threads each motion update runs on (``--threads``, module docstring).
-    :param encode_on_thread: encode each cloud and its estimate on a thread of their own
-        (:class:`~.encoder.CloudEncoder`; the same bytes); by default with ``threads > 1``.
     :raises BagError: bad parameters, unreadable bag, missing or mistyped topics.
     """
 
@@ -229,8 +240,7 @@ class OfflinePredictor:
                  odom_topic: str = '/odom', cmd_vel_topic: str = '/cmd_vel',
                  initialpose_topic: str = '/initialpose',
                  particles_in_topic: str = '/particles_in',
-                 warn: Optional[Callable[[str, str], None]] = None, threads: int = 1,
-                 encode_on_thread: Optional[bool] = None) -> None:
+                 warn: Optional[Callable[[str, str], None]] = None, threads: int = 1) -> None:
         self.values = params.resolve_parameters(parameters or {})
         try:
             self.config = dataclasses.replace(params.config_from_parameters(self.values),
@@ -239,8 +249,6 @@ class OfflinePredictor:
             raise BagError(str(error)) from None
         self.frame_id: str = self.values['global_frame_id']
         self.max_poses: int = self.values['max_published_poses']
-        self.encode_on_thread = (self.config.sampler_threads > 1 if encode_on_thread is None
-                                 else bool(encode_on_thread))
         self.path = Path(bag)
         self.stats = OfflineStats(particles=self.config.num_particles,
                                   threads=self.config.sampler_threads)
@@ -317,6 +325,18 @@ class OfflinePredictor:
             raise BagError(f'cannot read bag {str(self.path)!r} after '
                            f'{self.stats.messages} messages: {one_line(exc)}') from None
 
+    def _encode(self, engine: MotionPredictor, stamp: Stamp) -> CloudOutput:
+        cloud = estimate = None
+        try:
+            cloud = encode_cloud(engine, self.frame_id, self.max_poses, stamp)
+        except ValueError as error:  # as the node: never write a NaN cloud
+            self._warn('cloud_not_published', str(error))
+        try:
+            estimate = encode_estimate(engine, self.frame_id, stamp)
+        except ValueError as error:
+            self._warn('cloud_not_published', str(error))
+        return CloudOutput(stamp, cloud, estimate)
+
     def clouds(self, progress: Optional[Callable[['OfflineStats', int], None]] = None
                ) -> Iterator[CloudOutput]:
         """
@@ -329,27 +349,25 @@ class OfflinePredictor:
         :raises BagError: the bag cannot be read on.
         """
         engine = MotionPredictor(self.config)
-        encoder = CloudEncoder(self.frame_id, self.max_poses, self.encode_on_thread)
-        try:  # the engine's and the encoder's threads end with the iteration, however it ends
-            yield from self._clouds(engine, encoder, progress)
+        try:  # the engine's threads end with the iteration, however it ends
+            yield from self._clouds(engine, progress)
         finally:
-            encoder.close()
             engine.close()
 
-    def _clouds(self, engine: MotionPredictor, encoder: CloudEncoder,
+    def _clouds(self, engine: MotionPredictor,
                 progress: Optional[Callable[['OfflineStats', int], None]]
                 ) -> Iterator[CloudOutput]:
         stats = self.stats
+        pending: List[CloudOutput] = []
         clock = [0]
-        publishing = [0.0]  # s in publish, left out of the engine's time
 
         def now() -> Tuple[float, Stamp]:
             return clock_reading(clock[0])
 
         def publish(stamp: Stamp) -> None:
             tic = time.perf_counter()
-            encoder.submit(engine, stamp)
-            publishing[0] += time.perf_counter() - tic
+            pending.append(self._encode(engine, stamp))
+            stats.encode_time += time.perf_counter() - tic
 
         handler = MessageHandler(engine, self.frame_id, now, publish, warn=self._warn)
         timer = None
@@ -374,7 +392,7 @@ class OfflinePredictor:
             if msgtype is RAW:
                 msgtype, raw = None, bytes(data)
             # the clock reaches the message's record time (with /clock, just before it)
-            tic, published = time.perf_counter(), publishing[0]
+            tic, encoded = time.perf_counter(), stats.encode_time
             if timer is not None:
                 timer.run_until(timestamp)
             clock[0] = timestamp
@@ -391,33 +409,30 @@ class OfflinePredictor:
                 msg = None
             if msg is not None:
                 method(msg)
-            stats.engine_time += time.perf_counter() - tic - (publishing[0] - published)
+            stats.engine_time += time.perf_counter() - tic - (stats.encode_time - encoded)
             latest_ns = max(timestamp, latest_ns or timestamp)
             if msg is not None and method in stamped_methods:  # engine times may run ahead
                 stamp = msg.header.stamp
                 latest_ns = max(latest_ns, int(stamp.sec) * NS + int(stamp.nanosec))
             stats.updates = handler.updates
-            yield from self._drain(encoder)
+            yield from self._drain(pending)
             if progress is not None:
                 progress(stats, timestamp)
         if timer is not None and latest_ns is not None:
             # the clock runs on after the bag (the replay settles): the grid times at which a
             # command may still be in force are processed by the timer
-            tic, published = time.perf_counter(), publishing[0]
+            tic, encoded = time.perf_counter(), stats.encode_time
             timer.run_until(latest_ns + math.ceil(
                 (self.config.cmd_vel_timeout + 3.0 * timer.period) * NS))
-            stats.engine_time += time.perf_counter() - tic - (publishing[0] - published)
+            stats.engine_time += time.perf_counter() - tic - (stats.encode_time - encoded)
             stats.updates = handler.updates
-        yield from self._drain(encoder, wait=True)
+            yield from self._drain(pending)
         if first_ns is not None:
             stats.bag_time = (max(latest_ns, first_ns) - first_ns) / 1e9
 
-    def _drain(self, encoder: CloudEncoder, wait: bool = False) -> Iterator[CloudOutput]:
-        for encoded in encoder.done(wait):
-            self.stats.encode_time += encoded.seconds
-            for error in encoded.errors:  # as the node: never a NaN cloud
-                self._warn('cloud_not_published', error)
-            output = encoded.output
+    def _drain(self, pending: List[CloudOutput]) -> Iterator[CloudOutput]:
+        while pending:
+            output = pending.pop(0)
             self.stats.clouds += 1
             if self.stats.first_stamp is None:
                 self.stats.first_stamp = output.stamp

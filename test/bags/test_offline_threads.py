@@ -20,16 +20,7 @@ VALUES = {'random_seed': 9, 'num_particles': 2 * MIN_THREAD_PARTICLES + 1,
 
 
 def _block_threads():
-    return [t for t in threading.enumerate()
-            if t.name.startswith(('motion-block', 'offline-encoder'))]
-
-
-def _outputs(bag, threads, on_thread):
-    predictor = OfflinePredictor(bag, VALUES, threads=threads, encode_on_thread=on_thread)
-    try:
-        return [(out.stamp, out.cloud, out.estimate) for out in predictor.clouds()]
-    finally:
-        predictor.close()
+    return [t for t in threading.enumerate() if t.name.startswith('motion-block')]
 
 
 @pytest.fixture(scope='module')
@@ -50,23 +41,13 @@ def test_a_thread_count_gives_the_same_bag_and_one_thread_the_default(bag, tmp_p
     assert not _block_threads()
 
 
-@pytest.mark.parametrize('threads', [1, 2])
-def test_the_encoder_thread_writes_the_bytes_of_inline_encoding(bag, threads):
-    """A copy of each cloud encoded beside the next update: the same clouds and estimates."""
-    inline = _outputs(bag, threads, False)
-    assert len(inline) > 50 and all(cloud and estimate for _, cloud, estimate in inline)
-    assert _outputs(bag, threads, True) == inline
-    assert not _block_threads()
-
-
 def test_an_abandoned_iteration_stops_the_threads(bag):
     predictor = OfflinePredictor(bag, VALUES, threads=2)
     clouds = predictor.clouds()
     try:
         next(clouds)
         next(clouds)
-        names = {t.name.split('_')[0] for t in _block_threads()}
-        assert names == {'motion-block', 'offline-encoder'}
+        assert _block_threads()
     finally:
         clouds.close()
         predictor.close()
