@@ -15,7 +15,8 @@ and where the time went (engine, cloud and estimate encoding, the rest: reading 
 bags). If ``motion_model_ros.bags.offline`` is missing, the engine is driven directly with the
 bag's odometry (rosbags + ``ros.messages.odometry_event``).
 
-Usage: ``python benchmarks/bench_offline.py [--quick]``.
+Usage: ``python benchmarks/bench_offline.py [--quick] [--threads-only]`` (``--threads-only``:
+the ``--threads`` rows alone, with their bounds).
 """
 
 import argparse
@@ -335,8 +336,12 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
     return figures
 
 
-def run(quick: bool = False) -> Tuple[List[Figure], Dict[str, Dict[str, float]]]:
-    """Run every case; return the table's figures and the raw results by label."""
+def run(quick: bool = False, threads_only: bool = False
+        ) -> Tuple[List[Figure], Dict[str, Dict[str, float]]]:
+    """Run every case (or the thread rows alone); return the figures and raw results by label."""
+    if threads_only:
+        with tempfile.TemporaryDirectory(prefix='motion_model_offline_bench_') as directory:
+            return thread_figures(quick, directory), {}
     bound = floor_rate()
     figures: List[Figure] = [Figure(
         SECTION, 'bound: 3 normal draws / particle-update, one core', bound, 'updates/s',
@@ -356,6 +361,8 @@ def main(argv=None) -> int:
     """Run the benchmark (or one case, as the child process)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--quick', action='store_true')
+    parser.add_argument('--threads-only', action='store_true',
+                        help='only the --threads rows (1 and 2 threads, N = 1e5 and 1e6)')
     parser.add_argument('--child', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--bag', help=argparse.SUPPRESS)
     parser.add_argument('--out', help=argparse.SUPPRESS)
@@ -368,7 +375,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.child:
         return child_main(args)
-    figures, _ = run(args.quick)
+    figures, _ = run(args.quick, args.threads_only)
     print_table(figures)
     return 0
 

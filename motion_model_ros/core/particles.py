@@ -109,7 +109,8 @@ def _run_sums(index: int, size: int) -> RunSums:
     return block_sums, slice(index, index + _block_count(size))
 
 
-#: Headings below this magnitude (rad) are all in :func:`~._kernels.unit_vectors`' table.
+#: Headings below this magnitude (rad) are all in :func:`~._kernels.unit_vectors`' table (16 rad;
+#: a NaN fails the test).
 _IN_TABLE = 15.0
 
 
@@ -117,9 +118,12 @@ def _run_unit_vectors(heading: FloatArray) -> npt.NDArray[np.complex128]:
     """
     Return :func:`~._kernels.unit_vectors` of a run of blocks, in one pass where it can.
 
-    One pass over the run (one numpy call per step instead of one per step and block: each
-    call takes the GIL back) if every heading is in the table, which each block would take
-    then: the same bits, element by element; else block by block.
+    A run (a threaded visit's piece, :data:`BlockMap`) in one pass, one numpy call per step
+    instead of one per step and block, if every heading is in the table, which each block
+    would then take too: the same bits, element by element; else block by block. On two
+    threads each numpy call takes the GIL back, and one block's calls on one thread
+    (16384 headings, about 10 us each) wait for the other's: the mean of 10^5 particles then
+    ran hardly faster on two threads than on one (0.95x to 1.05x), in one pass 1.3x to 1.4x.
     """
     size = heading.shape[0]
     if size <= BLOCK_SIZE or not float(np.maximum.reduce(np.abs(heading))) < _IN_TABLE:

@@ -40,7 +40,8 @@ MIN_THREAD_BLOCKS = 3
 #: The estimate's element-wise work on up to this many blocks per numpy call (then one sum
 #: per block): its Python overhead, which holds the GIL and so does not run in parallel, was
 #: 30% of the covariance's time per block (46 of 151 us). 4 blocks of 24-byte poses and their
-#: scratch (2 MB per thread) stay in the shared L3 cache.
+#: scratch (at most 5.5 MB per thread: the mean's unit vectors of a run in one pass) stay in
+#: the shared L3 cache (16 MB).
 ESTIMATE_RUN_BLOCKS = 4
 #: ``sample(block, rng)``: move the ``(n, 3)`` rows ``block`` in place with ``rng``.
 BlockCall = Callable[[FloatArray, np.random.Generator], object]
