@@ -175,38 +175,76 @@ def unit_table() -> npt.NDArray[np.complex128]:
     return table
 
 
-def _reduce(heading: FloatArray) -> Optional[Tuple[npt.NDArray[np.complex128], FloatArray]]:
+class _TrigWork:
     """
-    Return ``(T_k, (r, r^2))`` of ``h = k g + r`` (scratch), or None for a block beyond the table.
+    One thread's buffers of the table method for ``size`` headings, as named views, made once.
 
-    ``k`` is the integer nearest ``h / g``, ``|r| <= g / 2`` (exact), ``T_k = exp(i k g)``;
-    the second is a ``(2, size)`` array.
+    ``rounded`` (read as the int64 ``index``, ``unsigned``), ``offset`` (``k g``, then ``r``)
+    and ``square`` (``r^2``) are the rows of the scratch ``'trig_work'``, ``reversed`` is
+    ``(r^2, r)``; ``unit`` is the scratch ``'unit'`` and ``parts`` its ``(real, imag)`` view. A small cloud's updates take the same size every time, so making
+    these views (eleven numpy calls) once saves them in every call (:func:`_trig_work`).
     """
-    size = heading.shape[0]
-    work = scratch('trig_work', (3, size))
-    rounded = np.add(heading, _ROUNDING, out=work[0])
-    index = rounded.view(np.int64)  # _ROUNDING_BITS + k, for |h| < 2^42
-    offset = np.subtract(rounded, _ROUNDING, out=work[1])  # k g
-    np.subtract(index, _ROUNDING_BITS - _TABLE_HALF, out=index)  # k + K
+
+    __slots__ = ('size', 'rounded', 'index', 'unsigned', 'offset', 'square', 'reversed',
+                 'table', 'series', 'unit', 'parts')
+
+    def __init__(self, size: int) -> None:
+        work = scratch('trig_work', (3, size))
+        self.size = size
+        self.rounded = work[0]
+        self.index = work[0].view(np.int64)
+        self.unsigned = work[0].view(np.uint64)
+        self.offset = work[1]
+        self.square = work[2]
+        self.reversed = work[:0:-1]
+        self.table = scratch('trig_table', size, np.complex128)
+        self.series = scratch('trig_series', (2, size))
+        self.unit = scratch('unit', size, np.complex128)
+        self.parts = _parts(self.unit)
+
+
+_trig_works = threading.local()
+
+
+def _trig_work(size: int) -> _TrigWork:
+    """
+    Return this thread's :class:`_TrigWork` for ``size`` headings (the last one, or a new one).
+
+    Only the last size is kept: its views are of the grow-only scratch buffers, so keeping it
+    costs no memory, and a size that changes every call costs what the views cost anyway.
+    """
+    work: Optional[_TrigWork] = getattr(_trig_works, 'work', None)
+    if work is None or work.size != size:
+        work = _trig_works.work = _TrigWork(size)
+    return work
+
+
+def _reduce(heading: FloatArray, work: _TrigWork) -> bool:
+    """
+    Fill ``work`` with ``T_k``, ``r`` and ``r^2`` of ``h = k g + r``; False beyond the table.
+
+    ``k`` is the integer nearest ``h / g``, ``|r| <= g / 2`` (exact), ``T_k = exp(i k g)``
+    (``work.table``, ``work.offset``, ``work.square``).
+    """
+    rounded = np.add(heading, _ROUNDING, out=work.rounded)
+    np.subtract(rounded, _ROUNDING, out=work.offset)  # k g
+    index = np.subtract(work.index, _ROUNDING_BITS - _TABLE_HALF, out=work.index)  # k + K
     # One unsigned maximum checks -K <= k <= K (a negative k wraps to a huge value); NaN,
     # inf and |h| >= 2^42 land outside too. Checked before take, which must stay in range.
-    if size and int(np.maximum.reduce(index.view(np.uint64))) > 2 * _TABLE_HALF:
-        return None
-    np.subtract(heading, offset, out=offset)  # r = h - k g, exact
-    table = np.take(unit_table(), index, out=scratch('trig_table', size, np.complex128),
-                    mode='wrap')  # in range: 'wrap' skips the bounds check
-    np.square(offset, out=work[2])
-    return table, work[1:]
+    if work.size and int(np.maximum.reduce(work.unsigned)) > 2 * _TABLE_HALF:
+        return False
+    np.subtract(heading, work.offset, out=work.offset)  # r = h - k g, exact
+    unit_table().take(index, out=work.table, mode='wrap')  # in range: 'wrap' skips the check
+    np.square(work.offset, out=work.square)
+    return True
 
 
-def _series(powers: FloatArray, high: FloatArray, low: FloatArray,
+def _series(work: _TrigWork, high: FloatArray, low: FloatArray,
             out: Optional[FloatArray] = None) -> FloatArray:
     """Return the rows ``(r^2 (low_0 + high_0 r^2), r (low_1 + high_1 r^2))`` (in ``out``)."""
-    series = np.multiply(powers[1], high, out=scratch('trig_series', powers.shape))
+    series = np.multiply(work.square, high, out=work.series)
     series += low
-    result = series if out is None else out
-    np.multiply(series, powers[::-1], out=result)  # (r^2, r)
-    return result
+    return np.multiply(series, work.reversed, out=series if out is None else out)
 
 
 def _parts(unit: npt.NDArray[np.complex128]) -> FloatArray:
@@ -255,24 +293,26 @@ def unit_vectors(heading: FloatArray, fast_trig: bool = False) -> npt.NDArray[np
     :return: a contiguous complex128 scratch array, valid until the next call on this thread.
     """
     size = heading.shape[0]
-    unit = scratch('unit', size, np.complex128)
     if size <= BLOCK_SIZE:
-        _unit_vectors_into(heading, unit, fast_trig)
-    else:
-        for block in blocks(size):  # block by block: the passes stay in the cache
-            _unit_vectors_into(heading[block], unit[block], fast_trig)
+        work = _trig_work(size)
+        _unit_vectors_into(heading, work.unit, fast_trig, work)
+        return work.unit
+    unit = scratch('unit', size, np.complex128)
+    for block in blocks(size):  # block by block: the passes stay in the cache
+        _unit_vectors_into(heading[block], unit[block], fast_trig,
+                           _trig_work(block.stop - block.start))
     return unit
 
 
 def _unit_vectors_into(heading: FloatArray, unit: npt.NDArray[np.complex128],
-                       fast_trig: bool) -> None:
+                       fast_trig: bool, work: _TrigWork) -> None:
     """Write :func:`unit_vectors` of at most ``BLOCK_SIZE`` headings into ``unit``."""
-    reduced = None if fast_trig else _reduce(heading)
-    if reduced is None:
+    if fast_trig or not _reduce(heading, work):
         _float32_or_libm(heading, unit, fast_trig)
         return
-    table, powers = reduced
-    _series(powers, _UNIT_HIGH, _UNIT_LOW, out=_parts(unit))  # 1 - cos r, -sin r
+    table = work.table
+    _series(work, _UNIT_HIGH, _UNIT_LOW,
+            out=work.parts if unit is work.unit else _parts(unit))  # 1 - cos r, -sin r
     np.multiply(table, unit, out=unit)
     np.subtract(table, unit, out=unit)  # T - T (1 - exp(i r)); -sin r of -0 is -0
 
@@ -293,26 +333,28 @@ def unit_steps(heading: FloatArray, length: Union[float, FloatArray],
     :param length: a scalar or an array like ``heading`` (one per heading).
     """
     size = heading.shape[0]
-    unit = scratch('unit', size, np.complex128)
     if size <= BLOCK_SIZE:
-        _unit_steps_into(heading, length, unit, fast_trig)
-    else:
-        for block in blocks(size):  # block by block: the passes stay in the cache
-            _unit_steps_into(heading[block], block_of(length, block), unit[block], fast_trig)
+        work = _trig_work(size)
+        _unit_steps_into(heading, length, work.unit, fast_trig, work)
+        return work.unit
+    unit = scratch('unit', size, np.complex128)
+    for block in blocks(size):  # block by block: the passes stay in the cache
+        _unit_steps_into(heading[block], block_of(length, block), unit[block], fast_trig,
+                         _trig_work(block.stop - block.start))
     return unit
 
 
 def _unit_steps_into(heading: FloatArray, length: Union[float, FloatArray],
-                     unit: npt.NDArray[np.complex128], fast_trig: bool) -> None:
+                     unit: npt.NDArray[np.complex128], fast_trig: bool,
+                     work: _TrigWork) -> None:
     """Write :func:`unit_steps` of at most ``BLOCK_SIZE`` headings into ``unit``."""
-    reduced = None if fast_trig else _reduce(heading)
-    if reduced is None:
+    if fast_trig or not _reduce(heading, work):
         np.multiply(_float32_or_libm(heading, unit, fast_trig), length, out=unit)
         return
-    table, powers = reduced
-    parts = np.multiply(_series(powers, _STEP_HIGH, _STEP_LOW), length, out=_parts(unit))
+    parts = np.multiply(_series(work, _STEP_HIGH, _STEP_LOW), length,
+                        out=work.parts if unit is work.unit else _parts(unit))
     np.subtract(length, parts[0], out=parts[0])  # L cos r; the imaginary part is L sin r
-    np.multiply(table, unit, out=unit)
+    np.multiply(work.table, unit, out=unit)
 
 
 def advance_positions(x_prev: FloatArray, out: FloatArray, heading: FloatArray,

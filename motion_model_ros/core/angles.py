@@ -20,15 +20,17 @@ def wrap_turns(angle: FloatArray, turns: FloatArray, result: FloatArray,
     Wrap ``angle`` into ``out``: ``a - 2 pi floor(a / (2 pi) + 1/2)``, clipped to ``[-pi, pi)``.
 
     The arithmetic of :func:`wrap_angle` on caller-given buffers: ``turns`` receives the whole
-    turns, ``result`` the unclipped difference (may be ``angle`` itself, which is then lost),
-    ``out`` the clipped angles (may be a strided column). No ``errstate``: the caller decides.
+    turns, ``result`` the difference (scratch: may be ``angle`` itself, which is then lost),
+    ``out`` the clipped angles (may be ``result``, or a strided column). No ``errstate``: the caller decides.
     """
     np.multiply(angle, _INV_TWO_PI, out=turns)
     turns += 0.5
     np.floor(turns, out=turns)
     turns *= TWO_PI
     np.subtract(angle, turns, out=result)
-    return np.clip(result, -math.pi, _BELOW_PI, out=out)
+    # np.clip's bits in two ufunc calls, without its four Python-level wrappers
+    np.maximum(result, -math.pi, out=result)
+    return np.minimum(result, _BELOW_PI, out=out)
 
 
 @overload

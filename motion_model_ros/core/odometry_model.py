@@ -38,11 +38,11 @@ from typing import Any, Optional, Sequence, Tuple, Union
 import numpy as np
 import numpy.typing as npt
 
-from ._kernels import (advance_positions, block_noise, block_of, blocks, check_variances,
-                       divide_by_jacobian, joint_log_density, odometry_control, output_array,
-                       particle_array, wrap_into)
+from ._kernels import (advance_positions, block_noise, block_of, BLOCK_SIZE, blocks,
+                       check_variances, divide_by_jacobian, joint_log_density, odometry_control,
+                       output_array, particle_array)
 from .alphas import OdometryAlphas
-from .angles import wrap_angle
+from .angles import wrap_angle, wrap_turns
 from .noise import check_distribution
 
 DEFAULT_MIN_TRANSLATION = 0.01
@@ -203,10 +203,21 @@ def sample_motion_model_odometry(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alph
     else:
         scale_rot1, scale_trans, scale_rot2 = (-math.sqrt(var_rot1), -math.sqrt(var_trans),
                                                -math.sqrt(var_rot2))
+    if not per_particle:
+        # one control: the three rows scaled, then shifted, in one call each (the same bits
+        # as row by row)
+        scales = np.array(((scale_rot1,), (scale_trans,), (scale_rot2,)))
+        deltas = np.array(((rot1,), (trans,), (rot2,)))
+        if 0 < n <= BLOCK_SIZE:  # one block: no slices
+            noise = block_noise(rng, distribution, slice(0, n), prepared_noise)
+            noise *= scales
+            noise += deltas
+            _move_block(x_prev, out, noise, fast_trig)
+            return out
     for block in blocks(n):
         noise = block_noise(rng, distribution, block, prepared_noise)
-        rot1_hat, trans_hat, rot2_hat = noise  # views, filled in place below
         if per_particle:
+            rot1_hat, trans_hat, rot2_hat = noise  # views, filled in place below
             rot1_hat *= block_of(scale_rot1, block)
             rot1_hat += block_of(rot1, block)
             trans_hat *= block_of(scale_trans, block)
@@ -214,20 +225,25 @@ def sample_motion_model_odometry(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alph
             rot2_hat *= block_of(scale_rot2, block)
             rot2_hat += block_of(rot2, block)
         else:
-            rot1_hat *= scale_rot1
-            rot1_hat += rot1
-            trans_hat *= scale_trans
-            trans_hat += trans
-            rot2_hat *= scale_rot2
-            rot2_hat += rot2
-        previous = x_prev[block]
-        heading = rot1_hat  # theta + rot1_hat, reusing the buffer
-        heading += previous[:, 2]
-        rot2_hat += heading  # final heading before wrapping
-        target = out[block]
-        advance_positions(previous, target, heading, trans_hat, fast_trig)
-        wrap_into(rot2_hat, target[:, 2])
+            noise *= scales
+            noise += deltas
+        _move_block(x_prev[block], out[block], noise, fast_trig)
     return out
+
+
+def _move_block(previous: FloatArray, target: FloatArray, noise: FloatArray,
+                fast_trig: bool) -> None:
+    """
+    Move one block: ``noise`` holds ``(rot1_hat, trans_hat, rot2_hat)`` (consumed).
+
+    ``target`` may be ``previous`` (in place).
+    """
+    heading, trans_hat, rot2_hat = noise  # views
+    heading += previous[:, 2]  # theta + rot1_hat
+    rot2_hat += heading  # final heading before wrapping
+    advance_positions(previous, target, heading, trans_hat, fast_trig)
+    # wrap_into's bits, with the heading row (done with) as its scratch
+    wrap_turns(rot2_hat, heading, rot2_hat, target[:, 2])
 
 
 def _sample_about_center(u_t: npt.ArrayLike, x_prev: npt.ArrayLike, alphas: AlphasLike,

@@ -169,6 +169,9 @@ class ParticleSet:
         """
         poses = np.ascontiguousarray(self.poses)  # a no-op for our own array; (x, y) as complex
         count = poses.shape[0]
+        if count <= BLOCK_SIZE:
+            with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud: inf/NaN
+                return _block_mean(poses)
         xy = xy_view(poses)
         assert xy is not None  # a C-contiguous (N, 3) array has complex-viewable rows
         origin = complex(xy[0])
@@ -216,6 +219,9 @@ class ParticleSet:
         center = np.asarray(mean, dtype=np.float64).reshape(3, 1)
         poses = self.poses
         count = poses.shape[0]
+        if count <= BLOCK_SIZE:
+            with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud: inf/NaN
+                return _block_covariance(poses, center)
         # per block: the sums of dx dx, dx dy, dx dtheta, dy dy, dy dtheta, dtheta dtheta
         partial = np.empty((6, _block_count(count)))
 
@@ -250,3 +256,66 @@ class ParticleSet:
             total /= count
         xx, xy, xt, yy, yt, tt = total.tolist()
         return np.array([[xx, xy, xt], [xy, yy, yt], [xt, yt, tt]])
+
+    def estimate(self, visit: BlockMap = each_block) -> Tuple[FloatArray, FloatArray]:
+        """
+        Return :meth:`mean` and :meth:`covariance` about it, bit for bit, in one call.
+
+        A cloud of one block takes both in one ``errstate`` (the calls and contexts of a small
+        cloud's estimate cost more than its arithmetic); larger ones as the two methods.
+        """
+        poses = self.poses
+        if poses.shape[0] <= BLOCK_SIZE and poses.flags.c_contiguous:
+            with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud: inf/NaN
+                mean = _block_mean(poses)
+                return mean, _block_covariance(poses, mean.reshape(3, 1))
+        mean = self.mean(visit)
+        return mean, self.covariance(mean, visit)
+
+
+def _block_mean(poses: FloatArray) -> FloatArray:
+    """
+    :meth:`ParticleSet.mean` of at most :data:`BLOCK_SIZE` C-contiguous poses, bit for bit.
+
+    The caller sets the ``errstate``. The block's sums are the method's; its reduction across
+    the one block's sums is ``0 + sum`` (numpy's pairwise sum starts from 0: a -0 becomes 0).
+    """
+    count = poses.shape[0]
+    xy = xy_view(poses)
+    assert xy is not None  # a C-contiguous (N, 3) array has complex-viewable rows
+    origin = complex(xy[0])
+    offsets = np.subtract(xy, origin, out=scratch('estimate_offsets', count, np.complex128))
+    offset = (complex(np.add.reduce(offsets)) + 0j) / count
+    unit_sum = complex(np.add.reduce(unit_vectors(poses[:, 2]))) + 0j
+    sin_mean = unit_sum.imag / count
+    cos_mean = unit_sum.real / count
+    theta = math.atan2(sin_mean, cos_mean) if (sin_mean or cos_mean) else 0.0
+    return np.array([origin.real + offset.real, origin.imag + offset.imag, theta])
+
+
+def _block_covariance(poses: FloatArray, center: FloatArray) -> FloatArray:
+    """
+    :meth:`ParticleSet.covariance` of at most :data:`BLOCK_SIZE` poses about ``center`` (3, 1).
+
+    Bit for bit (the caller sets the ``errstate``): the method's block sums, then ``0 + sum``
+    as its reduction across the one block, divided by ``N``.
+    """
+    size = poses.shape[0]
+    deviations = scratch('estimate_deviations', (3, size))
+    np.subtract(poses.T, center, out=deviations)  # contiguous rows
+    dx, dy, dtheta = deviations
+    wrap_into(dtheta, dtheta)  # wrap_angle, bit for bit
+    if size <= _ONE_CALL_PRODUCTS:
+        products = scratch('estimate_products', (3, 3, size))
+        np.multiply(deviations[:, None, :], deviations[None, :, :], out=products)
+        sums = np.add.reduce(products.reshape(9, size), axis=1)[_UPPER_TRIANGLE].tolist()
+    else:
+        product = scratch('estimate_product', size)
+        sums = [float(np.add.reduce(np.square(dx, out=product))),
+                float(np.add.reduce(np.multiply(dx, dy, out=product))),
+                float(np.add.reduce(np.multiply(dx, dtheta, out=product))),
+                float(np.add.reduce(np.square(dy, out=product))),
+                float(np.add.reduce(np.multiply(dy, dtheta, out=product))),
+                float(np.add.reduce(np.square(dtheta, out=product)))]
+    xx, xy, xt, yy, yt, tt = ((0.0 + value) / size for value in sums)
+    return np.array([[xx, xy, xt], [xy, yy, yt], [xt, yt, tt]])

@@ -187,8 +187,7 @@ class MotionPredictor:
         is bit-identical for every thread count (the sums are reduced in block order).
         """
         visit = each_block if self._blocks is None else self._blocks.each_block
-        mean = self.particles.mean(visit)
-        return mean, self.particles.covariance(mean, visit)
+        return self.particles.estimate(visit)
 
     def _sample(self, sampler: Callable[..., Any], control: Any, *arguments: Any,
                 **options: Any) -> None:
