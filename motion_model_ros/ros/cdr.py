@@ -25,6 +25,7 @@ float32 SIMD sine and cosine with their casts), so ``fast_trig`` saves little
 This module is ROS-free: it needs only numpy, the standard library and ``motion_model_ros.core``.
 """
 
+import functools
 import math
 import operator
 import struct
@@ -259,6 +260,50 @@ def _check_frame_id(frame_id: Any) -> bytes:
     return encoded
 
 
+def _checked_stamp(stamp_sec: Any, stamp_nanosec: Any) -> Tuple[int, int]:
+    """:func:`_check_stamp`, with plain ints in range (the node's stamps) taken at once."""
+    if (type(stamp_sec) is int and type(stamp_nanosec) is int
+            and _INT32_MIN <= stamp_sec <= _INT32_MAX and 0 <= stamp_nanosec <= _UINT32_MAX):
+        return stamp_sec, stamp_nanosec
+    return _check_stamp(stamp_sec, stamp_nanosec)
+
+
+_STAMP = struct.Struct('<iI')
+_STAMP_OFFSET = _ENCAPSULATION_SIZE
+
+
+@functools.lru_cache(maxsize=64)
+def _pose_array_head(frame_id: str, n_poses: int) -> Tuple[np.ndarray, int, int]:
+    """
+    Return ``(head, poses_offset, total)``: a PoseArray's bytes before its poses, stamp zero.
+
+    Encapsulation, header (the checked ``frame_id``), sequence length and all padding, as a
+    read-only uint8 array; the encoder copies it and packs the stamp over its zeros. Cached:
+    a node encodes the same frame and count every update.
+    """
+    frame = _check_frame_id(frame_id)
+    count_offset, poses_offset, total = pose_array_layout(len(frame), n_poses)
+    head = bytearray(poses_offset)
+    _pack_header(head, frame, 0, 0)
+    struct.pack_into('<I', head, count_offset, n_poses)
+    array = np.frombuffer(bytes(head), dtype=np.uint8)
+    return array, poses_offset, total
+
+
+@functools.lru_cache(maxsize=64)
+def _estimate_packer(frame_id: str) -> Tuple[struct.Struct, bytes]:
+    """
+    Return ``(packer, frame)`` of a PoseWithCovarianceStamped in the frame ``frame_id``.
+
+    ``packer`` writes everything before the covariance: encapsulation, stamp, the string
+    (``frame`` and its NUL), the padding (zero) and the seven pose doubles.
+    """
+    frame = _check_frame_id(frame_id)
+    pose_offset, _ = pose_with_covariance_stamped_layout(len(frame))
+    padding = pose_offset - (_ENCAPSULATION_SIZE + 12 + len(frame) + 1)
+    return struct.Struct(f'<4siII{len(frame) + 1}s{padding}x7d'), frame
+
+
 def _check_float_array(value: Any, name: str, shape: Tuple[int, ...],
                        check_finite: bool = True) -> np.ndarray:
     """
@@ -272,7 +317,7 @@ def _check_float_array(value: Any, name: str, shape: Tuple[int, ...],
             and value.flags.aligned and value.ndim == len(shape) and all(
                 size < 0 or got == size for got, size in zip(value.shape, shape))):
         array = value  # the common case (the engine's arrays): nothing to convert
-        if check_finite and not np.isfinite(array).all():
+        if check_finite and not np.logical_and.reduce(np.isfinite(array), axis=None):
             raise ValueError(f'{name} must be finite (no NaN or inf)')
         return array
     try:
@@ -363,18 +408,18 @@ def encode_pose_array(poses: np.ndarray, frame_id: str, stamp_sec: int,
         ``frame_id`` or a stamp that is not an integer in range
     """
     poses = _check_float_array(poses, 'poses', (-1, 3), check_finite=False)  # chunk by chunk
-    frame = _check_frame_id(frame_id)
-    stamp_sec, stamp_nanosec = _check_stamp(stamp_sec, stamp_nanosec)
     n_poses = poses.shape[0]
     if n_poses > _UINT32_MAX:
         raise ValueError(f'too many poses for a CDR sequence: {n_poses}')
-    count_offset, poses_offset, total = pose_array_layout(len(frame), n_poses)
+    if not isinstance(frame_id, str):
+        _check_frame_id(frame_id)  # raises (and an unhashable one must not reach the cache)
+    head, poses_offset, total = _pose_array_head(frame_id, n_poses)  # checks the frame
+    stamp_sec, stamp_nanosec = _checked_stamp(stamp_sec, stamp_nanosec)
     layout = (poses_offset, total)
     reused = _reused_message(layout) if total >= _REUSE_MIN_BYTES else None
     message, view = _new_message(total) if reused is None else reused
-    view[:poses_offset] = 0  # the header's padding (and a reused message's old frame_id)
-    _pack_header(view, frame, stamp_sec, stamp_nanosec)
-    struct.pack_into('<I', view, count_offset, n_poses)
+    view[:poses_offset] = head  # all of it: a reused message's old frame_id too
+    _STAMP.pack_into(view, _STAMP_OFFSET, stamp_sec, stamp_nanosec)
     if n_poses:
         _encode_poses(poses, view[poses_offset:], fast_trig)
     del view  # nothing may keep a view of the message once it is returned
@@ -435,26 +480,19 @@ def _encode_poses(poses: np.ndarray, out: np.ndarray, fast_trig: bool) -> None:
     numpy would otherwise write through slow buffered loops.
     """
     scratch = _scratch()
-    table = scratch.table
-    table_bytes = table.reshape(-1).view(np.uint8)
-    xy_table = table[:, :2].view(np.complex128)[:, 0]
     xy_poses = poses[:, :2].view(np.complex128)[:, 0]
     _advise_huge_pages(out)
     count = poses.shape[0]
-    with np.errstate(over='ignore'):  # a sum below may overflow: the exact test then decides
-        for start in range(0, count, _CHUNK_POSES):
-            stop = min(start + _CHUNK_POSES, count)
-            size = stop - start
-            chunk = poses[start:stop]
-            # One sum costs much less than isfinite, and any NaN or inf makes it non-finite.
-            if (not math.isfinite(np.add.reduce(chunk, axis=None))
-                    and not np.isfinite(chunk).all()):
-                raise ValueError('poses must be finite (no NaN or inf)')
-            np.copyto(xy_table[:size], xy_poses[start:stop])
-            _yaw_quaternions_into(chunk[:, 2], table[:size, 5], table[:size, 6], fast_trig,
-                                  scratch.work[:, :size])
-            np.copyto(out[_POSE_SIZE * start:_POSE_SIZE * stop],
-                      table_bytes[:_POSE_SIZE * size])
+    for start in range(0, count, _CHUNK_POSES):
+        stop = min(start + _CHUNK_POSES, count)
+        size = stop - start
+        finite, xy_table, qz, qw, work, table_bytes = scratch.views(size)
+        chunk = poses[start:stop]
+        if not np.logical_and.reduce(np.isfinite(chunk, out=finite), axis=None):
+            raise ValueError('poses must be finite (no NaN or inf)')
+        np.copyto(xy_table, xy_poses[start:stop])
+        _yaw_quaternions_into(chunk[:, 2], qz, qw, fast_trig, work)
+        np.copyto(out[_POSE_SIZE * start:_POSE_SIZE * stop], table_bytes)
 
 
 class _Scratch:
@@ -463,6 +501,25 @@ class _Scratch:
     def __init__(self) -> None:
         self.table = np.zeros((_CHUNK_POSES, _POSE_DOUBLES))
         self.work = np.empty((2, _CHUNK_POSES))
+        self.finite = np.empty((_CHUNK_POSES, 3), dtype=np.bool_)
+        self._size = -1
+        self._views: Tuple[np.ndarray, ...] = ()
+
+    def views(self, size: int) -> Tuple[np.ndarray, ...]:
+        """
+        Return the buffers of a chunk of ``size`` poses (kept for the last size).
+
+        ``(finite, xy, qz, qw, work, table_bytes)``: the finiteness flags, the table's
+        ``(x, y)`` as complex128, its quaternion z and w columns, the quaternions' scratch and
+        the table's first ``size`` rows as bytes.
+        """
+        if size != self._size:
+            table = self.table[:size]
+            self._views = (self.finite[:size], table[:, :2].view(np.complex128)[:, 0],
+                           table[:, 5], table[:, 6], self.work[:, :size],
+                           table.reshape(-1).view(np.uint8))
+            self._size = size
+        return self._views
 
 
 def _scratch() -> _Scratch:
@@ -530,18 +587,15 @@ def encode_pose_with_covariance_stamped(mean_xyt: np.ndarray, covariance_6x6: np
     """
     mean_xyt = _check_float_array(mean_xyt, 'mean_xyt', (3,))
     covariance = _check_float_array(covariance_6x6, 'covariance_6x6', (6, 6))
-    frame = _check_frame_id(frame_id)
-    stamp_sec, stamp_nanosec = _check_stamp(stamp_sec, stamp_nanosec)
-    pose_offset, total = pose_with_covariance_stamped_layout(len(frame))
-
-    message = bytearray(total)
-    _pack_header(message, frame, stamp_sec, stamp_nanosec)
-    x, y, theta = (float(value) for value in mean_xyt)
+    if not isinstance(frame_id, str):
+        _check_frame_id(frame_id)  # raises (and an unhashable one must not reach the cache)
+    packer, frame = _estimate_packer(frame_id)  # checks the frame
+    stamp_sec, stamp_nanosec = _checked_stamp(stamp_sec, stamp_nanosec)
+    x, y, theta = mean_xyt.tolist()
     # math.sin/cos match np.sin/np.cos bit for bit (both are libm) and are faster for 1 value.
-    struct.pack_into('<7d', message, pose_offset, x, y, 0.0, 0.0, 0.0,
-                     math.sin(theta / 2.0), math.cos(theta / 2.0))
-    message[pose_offset + _POSE_SIZE:] = covariance.astype('<f8', copy=False).tobytes()
-    return bytes(message)
+    return packer.pack(_ENCAPSULATION_LE, stamp_sec, stamp_nanosec, len(frame) + 1, frame,
+                       x, y, 0.0, 0.0, 0.0, math.sin(theta / 2.0), math.cos(theta / 2.0)
+                       ) + covariance.astype('<f8', copy=False).tobytes()
 
 
 def decode_pose_array_table(data: bytes) -> Tuple[int, int, str, np.ndarray]:

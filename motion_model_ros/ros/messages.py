@@ -28,7 +28,9 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Indices of x, y and yaw (rotation about Z) in a ROS 6x6 pose covariance.
 POSE_COVARIANCE_XYT = (0, 1, 5)
-_XYT_ROWS, _XYT_COLUMNS = np.ix_(POSE_COVARIANCE_XYT, POSE_COVARIANCE_XYT)
+#: Their 3x3 block's flat indices in the row-major 6x6 matrix.
+_XYT_FLAT = np.array([6 * row + column for row in POSE_COVARIANCE_XYT
+                      for column in POSE_COVARIANCE_XYT])
 
 
 class InvalidOrientation(ValueError):
@@ -140,9 +142,9 @@ def initial_pose_event(msg: Any) -> Tuple[str, FloatArray, FloatArray]:
 
 def pose_covariance_6x6(cov_xyt: npt.ArrayLike) -> FloatArray:
     """Embed a 3x3 covariance of ``(x, y, yaw)`` in a ROS 6x6 pose covariance (zeros elsewhere)."""
-    full = np.zeros((6, 6))
-    full[_XYT_ROWS, _XYT_COLUMNS] = cov_xyt  # the 3x3 block at rows and columns x, y, yaw
-    return full
+    full = np.zeros(36)
+    full[_XYT_FLAT] = np.reshape(cov_xyt, 9)  # the 3x3 block at rows and columns x, y, yaw
+    return full.reshape(6, 6)
 
 
 def decimation_indices(count: int, limit: int) -> Optional[npt.NDArray[np.int64]]:
