@@ -446,7 +446,7 @@ def odometry_control(u_t: npt.ArrayLike) -> Tuple[FloatArray, FloatArray]:
     if control.shape[-2:] != (2, 3):
         raise ValueError(f'u_t must have shape (..., 2, 3) = (odom_prev, odom_now), '
                          f'got {control.shape}')
-    if not np.all(np.isfinite(control)):
+    if not np.logical_and.reduce(np.isfinite(control), axis=None):
         raise ValueError('u_t (odometry poses) must be finite')
     return control[..., 0, :], control[..., 1, :]
 

@@ -442,7 +442,7 @@ class MotionPredictor:
 
     def _applied(self, stamp: float, outcome: Outcome, motion: AppliedMotion) -> None:
         self.history.append(motion)
-        if not np.isfinite(self.particles.poses).all():
+        if not np.logical_and.reduce(np.isfinite(self.particles.poses), axis=None):
             outcome.reset = 'non_finite_cloud'
             outcome.detail = 'the update overflowed: cloud re-drawn'
             self.reset()

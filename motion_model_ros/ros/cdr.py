@@ -313,9 +313,10 @@ def _check_float_array(value: Any, name: str, shape: Tuple[int, ...],
     e.g. an integer array of particle indices passed by mistake is not silently converted.
     ``check_finite=False`` leaves the finiteness check to the caller.
     """
-    if (type(value) is np.ndarray and value.dtype == np.float64 and value.flags.c_contiguous
-            and value.flags.aligned and value.ndim == len(shape) and all(
-                size < 0 or got == size for got, size in zip(value.shape, shape))):
+    flags = value.flags if type(value) is np.ndarray else None
+    if (flags is not None and value.dtype == np.float64 and flags.c_contiguous and flags.aligned
+            and (value.shape == shape or (value.ndim == len(shape) and all(
+                size < 0 or got == size for got, size in zip(value.shape, shape))))):
         array = value  # the common case (the engine's arrays): nothing to convert
         if check_finite and not np.logical_and.reduce(np.isfinite(array), axis=None):
             raise ValueError(f'{name} must be finite (no NaN or inf)')
