@@ -310,3 +310,20 @@ def test_fast_trig_error_below_documented_bound():
     error = np.hypot(*(fast[:, :2] - exact[:, :2]).T)
     assert np.all(error <= 1e-6 * step)
     np.testing.assert_array_equal(fast[:, 2], exact[:, 2])  # headings stay float64
+
+
+@pytest.mark.parametrize('n', [1, 700, 16384, 16385, 40000])
+def test_one_control_has_the_bits_of_the_same_control_per_particle(n):
+    """One control's rows scaled and shifted in one call each: the per-particle path's bits."""
+    rng = np.random.default_rng(n)
+    x_prev = rng.normal(0.0, 2.0, (n, 3))
+    u_t = np.array([[0.1, -0.2, 0.3], [0.35, -0.1, -0.2]])
+    alphas = (0.1, 0.05, 0.2, 0.01)
+    one = sample_motion_model_odometry(u_t, x_prev, alphas, np.random.default_rng(2))
+    each = sample_motion_model_odometry(np.broadcast_to(u_t, (n, 2, 3)), x_prev, alphas,
+                                        np.random.default_rng(2))
+    assert np.array_equal(one.view(np.int64), each.view(np.int64))
+    in_place = x_prev.copy()
+    sample_motion_model_odometry(u_t, in_place, alphas, np.random.default_rng(2), out=in_place)
+    assert np.array_equal(in_place.view(np.int64), one.view(np.int64))
+

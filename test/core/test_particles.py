@@ -332,3 +332,29 @@ def test_small_blocks_covariance_has_the_bits_of_the_products_one_by_one(count):
     xx, xy, xt, yy, yt, tt = sums
     expected = np.array([[xx, xy, xt], [xy, yy, yt], [xt, yt, tt]])
     assert np.array_equal(particles.covariance(mean), expected)
+
+
+def _bits(array):
+    return np.asarray(array, dtype=np.float64).view(np.int64)
+
+
+@pytest.mark.parametrize('count', [1, 2, 500, 4096, 4097, BLOCK, BLOCK + 1, 3 * BLOCK + 2])
+def test_estimate_is_mean_and_covariance_bit_for_bit(count):
+    """ParticleSet.estimate (one errstate for a one-block cloud) is the two methods' bits."""
+    rng = np.random.default_rng(50 + count)
+    particles = ParticleSet(np.column_stack([rng.normal(7.0, 3.0, (count, 2)),
+                                             rng.uniform(-math.pi, math.pi, count)]))
+    mean, covariance = particles.estimate()
+    assert np.array_equal(_bits(mean), _bits(particles.mean()))
+    assert np.array_equal(_bits(covariance), _bits(particles.covariance(particles.mean())))
+
+
+def test_estimate_of_a_line_has_no_negative_zero():
+    """x the same for all: the x products are -0 or 0; their sum over the blocks is 0 + sum."""
+    rng = np.random.default_rng(51)
+    for count in (5, BLOCK + 5):  # one block, and the blocks' reduction
+        poses = np.column_stack([np.full(count, 2.5), rng.normal(0.0, 1.0, count),
+                                 rng.uniform(-1.0, 1.0, count)])
+        mean, covariance = ParticleSet(poses).estimate()
+        assert mean[0] == 2.5
+        assert np.all(covariance[0] == 0.0) and not np.any(np.signbit(covariance[0]))
