@@ -181,12 +181,13 @@ class _TrigWork:
 
     ``rounded`` (read as the int64 ``index``, ``unsigned``), ``offset`` (``k g``, then ``r``)
     and ``square`` (``r^2``) are the rows of the scratch ``'trig_work'``, ``reversed`` is
-    ``(r^2, r)``; ``unit`` is the scratch ``'unit'`` and ``parts`` its ``(real, imag)`` view. A small cloud's updates take the same size every time, so making
-    these views (eleven numpy calls) once saves them in every call (:func:`_trig_work`).
+    ``(r^2, r)``; ``unit`` is the scratch ``'unit'`` and ``parts`` its ``(real, imag)`` view.
+    A small cloud's updates take the same size every time, so making these views (eleven
+    numpy calls) once saves them in every call (:func:`_trig_work`).
     """
 
-    __slots__ = ('size', 'rounded', 'index', 'unsigned', 'offset', 'square', 'reversed',
-                 'table', 'series', 'unit', 'parts')
+    __slots__ = ('index', 'offset', 'parts', 'reversed', 'rounded', 'series', 'size', 'square',
+                 'table', 'unit', 'unsigned')
 
     def __init__(self, size: int) -> None:
         work = scratch('trig_work', (3, size))
@@ -244,7 +245,8 @@ def _series(work: _TrigWork, high: FloatArray, low: FloatArray,
     """Return the rows ``(r^2 (low_0 + high_0 r^2), r (low_1 + high_1 r^2))`` (in ``out``)."""
     series = np.multiply(work.square, high, out=work.series)
     series += low
-    return np.multiply(series, work.reversed, out=series if out is None else out)
+    result: FloatArray = np.multiply(series, work.reversed, out=series if out is None else out)
+    return result
 
 
 def _parts(unit: npt.NDArray[np.complex128]) -> FloatArray:

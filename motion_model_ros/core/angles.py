@@ -20,8 +20,9 @@ def wrap_turns(angle: FloatArray, turns: FloatArray, result: FloatArray,
     Wrap ``angle`` into ``out``: ``a - 2 pi floor(a / (2 pi) + 1/2)``, clipped to ``[-pi, pi)``.
 
     The arithmetic of :func:`wrap_angle` on caller-given buffers: ``turns`` receives the whole
-    turns, ``result`` the difference (scratch: may be ``angle`` itself, which is then lost),
-    ``out`` the clipped angles (may be ``result``, or a strided column). No ``errstate``: the caller decides.
+    turns, ``result`` the difference (scratch: may be ``angle`` itself, then lost), ``out``
+    the clipped angles (may be ``result``, or a strided column). No ``errstate``: the caller
+    decides.
     """
     np.multiply(angle, _INV_TWO_PI, out=turns)
     turns += 0.5

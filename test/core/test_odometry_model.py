@@ -326,4 +326,3 @@ def test_one_control_has_the_bits_of_the_same_control_per_particle(n):
     in_place = x_prev.copy()
     sample_motion_model_odometry(u_t, in_place, alphas, np.random.default_rng(2), out=in_place)
     assert np.array_equal(in_place.view(np.int64), one.view(np.int64))
-

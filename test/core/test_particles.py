@@ -350,7 +350,7 @@ def test_estimate_is_mean_and_covariance_bit_for_bit(count):
 
 
 def test_estimate_of_a_line_has_no_negative_zero():
-    """x the same for all: the x products are -0 or 0; their sum over the blocks is 0 + sum."""
+    """All x the same: the x products are -0 or 0; their sum over the blocks is 0 + sum."""
     rng = np.random.default_rng(51)
     for count in (5, BLOCK + 5):  # one block, and the blocks' reduction
         poses = np.column_stack([np.full(count, 2.5), rng.normal(0.0, 1.0, count),
