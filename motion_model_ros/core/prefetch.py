@@ -16,9 +16,13 @@ subscribers) and lengthen the odometry-to-cloud latency. A request that is never
 that a newer one replaces (several sampler calls in one update), costs nothing: its call draws
 inline, and no random number was drawn for it.
 
-Small clouds draw inline: below :data:`MIN_PREFETCH_COUNT` particles the worker's wake-up,
-hand-over and the GIL passed back and forth cost more CPU (and as much latency) as the draw
-they would save (``benchmarks/bench_node_path.py``, small clouds), so no request is started.
+Small clouds draw on the caller's thread: below :data:`MIN_PREFETCH_COUNT` particles the
+worker's wake-up, hand-over and the GIL passed back and forth cost more CPU (and as much
+latency) as the draw they would save (``benchmarks/bench_node_path.py``, small clouds), so no
+thread is started. A caller that has published its cloud may still draw the requested noise
+ahead, on its own thread (``start_requested(inline=True)``, from :data:`MIN_INLINE_COUNT` on):
+the same draw and about the same CPU, but once the cloud is out instead of before the next
+one, so off the odometry-to-cloud latency. Without that call the sampler draws it.
 
 Determinism: the prefetcher owns its generator and draws strictly one block per sampler call,
 in call order, with the particle count and distribution of the call before. When the next call
@@ -29,7 +33,7 @@ prefetching is on, nor on whether, or when, a request was started.
 """
 
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Any, List, Mapping, Optional, Tuple
+from typing import Any, List, Mapping, Optional, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -39,6 +43,22 @@ from ._kernels import draw_sampler_noise
 #: Particles below which the noise is drawn inline (3 normals each: about 0.1 ms at this count
 #: on one core, what a thread wake-up and hand-over cost).
 MIN_PREFETCH_COUNT = 4_000
+#: Particles below which not even the caller draws ahead (``start_requested(inline=True)``):
+#: the draw (about 30 us) is then no more than the bookkeeping of a draw ahead.
+MIN_INLINE_COUNT = 1_000
+
+
+class _Drawn:
+    """Noise drawn on the caller's thread, held as a finished future holds its result."""
+
+    __slots__ = ('noise',)
+
+    def __init__(self, noise: npt.NDArray[np.float64]) -> None:
+        self.noise = noise
+
+    def result(self) -> npt.NDArray[np.float64]:
+        """Return the noise."""
+        return self.noise
 
 
 class NoisePrefetcher:
@@ -48,8 +68,9 @@ class NoisePrefetcher:
         self.rng = rng
         self.enabled = enabled
         self._executor: Optional[ThreadPoolExecutor] = None
-        self._pending: Optional[
-            Tuple[Tuple[int, str], 'Future[npt.NDArray[np.float64]]', Mapping[str, Any]]] = None
+        self._pending: Optional[Tuple[
+            Tuple[int, str], Union['Future[npt.NDArray[np.float64]]', _Drawn],
+            Mapping[str, Any]]] = None
         self._requested: Optional[Tuple[int, str]] = None  # (count, distribution) not started
         self._buffers: List[npt.NDArray[np.float64]] = [np.empty(0), np.empty(0)]
         self._next_buffer = 0
@@ -85,12 +106,7 @@ class NoisePrefetcher:
         """
         if not self.enabled or count < MIN_PREFETCH_COUNT:
             return False
-        if self._pending is not None:  # never two draws at once: the order must be exact
-            self.take(-1, '')
-        buffer = self._buffers[self._next_buffer]
-        if buffer.shape[0] != 3 * count:
-            buffer = self._buffers[self._next_buffer] = np.empty(3 * count)
-        self._next_buffer ^= 1  # the other buffer may still be in use by the caller
+        buffer = self._next(count)
         if self._executor is None:
             self._executor = ThreadPoolExecutor(max_workers=1,
                                                 thread_name_prefix='noise-prefetch')
@@ -100,6 +116,23 @@ class NoisePrefetcher:
         self._pending = ((count, distribution), future, state_before)
         return True
 
+    def _next(self, count: int) -> npt.NDArray[np.float64]:
+        """Drop what is pending (rewound) and return the buffer for the next draw of ``count``."""
+        if self._pending is not None:  # never two draws at once: the order must be exact
+            self.take(-1, '')
+        buffer = self._buffers[self._next_buffer]
+        if buffer.shape[0] != 3 * count:
+            buffer = self._buffers[self._next_buffer] = np.empty(3 * count)
+        self._next_buffer ^= 1  # the other buffer may still be in use by the caller
+        return buffer
+
+    def _draw_now(self, count: int, distribution: str) -> None:
+        """Draw the next call's noise on this thread, to be taken as a prefetched draw."""
+        buffer = self._next(count)
+        state_before = self.rng.bit_generator.state
+        noise = draw_sampler_noise(self.rng, distribution, count, buffer)
+        self._pending = ((count, distribution), _Drawn(noise), state_before)
+
     def request(self, count: int, distribution: str) -> None:
         """
         Note the noise of the next call, assumed like this one, for :meth:`start_requested`.
@@ -108,11 +141,23 @@ class NoisePrefetcher:
         """
         self._requested = (count, distribution)
 
-    def start_requested(self) -> bool:
-        """Begin drawing the requested noise (see :meth:`start`); return whether it began."""
+    def start_requested(self, inline: bool = False) -> bool:
+        """
+        Begin drawing the requested noise (see :meth:`start`); return whether it began.
+
+        Below :data:`MIN_PREFETCH_COUNT` a request is left waiting, unless ``inline``: then it
+        is drawn now, on this thread (module docstring), and True returned; below
+        :data:`MIN_INLINE_COUNT` it is left for the sampler.
+        """
         if self._requested is None or not self.enabled:
             return False
         count, distribution = self._requested
+        if count < MIN_PREFETCH_COUNT:
+            if not inline or count < MIN_INLINE_COUNT:
+                return False
+            self._requested = None
+            self._draw_now(count, distribution)
+            return True
         self._requested = None
         return self.start(count, distribution)
 

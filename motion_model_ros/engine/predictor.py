@@ -228,15 +228,17 @@ class MotionPredictor:
         if not self._defer_prefetch:
             self._noise.start_requested()  # whoever was to start it no longer will
 
-    def start_prefetch(self) -> bool:
+    def start_prefetch(self, inline: bool = False) -> bool:
         """
         Start drawing the next sampler call's noise on the worker thread, if it was deferred.
 
         Call it once the work that must not compete with the worker is done (publishing the
         cloud). Idempotent: a no-op when nothing waits (no update since, prefetch off, or not
-        deferred). Return whether a draw was started.
+        deferred). Return whether a draw was started. A small cloud's (below
+        :data:`~motion_model_ros.core.prefetch.MIN_PREFETCH_COUNT`) is drawn only with
+        ``inline``, then on this thread: call it so once the update's output is all out.
         """
-        return self._noise.start_requested()
+        return self._noise.start_requested(inline)
 
     def _prefetch_after_sampler(self, count: int, distribution: str) -> None:
         # the next call is assumed like this one (same count and distribution)

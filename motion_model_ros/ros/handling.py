@@ -268,7 +268,9 @@ class MessageHandler:
             with contextlib.suppress(Exception):
                 self.engine.start_prefetch()
             raise
-        self.engine.start_prefetch()
+        # all of this event's output is out: a small cloud's next noise is drawn here, off
+        # the odometry-to-cloud path (core.prefetch)
+        self.engine.start_prefetch(inline=True)
 
     def _report(self, outcome: Outcome, event_seconds: Optional[float],
                 event_stamp: Optional[Stamp]) -> Optional[Stamp]:

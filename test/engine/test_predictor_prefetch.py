@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from motion_model_ros.ros.handling import clock_reading, MessageHandler
-from motion_model_ros.core.prefetch import MIN_PREFETCH_COUNT
+from motion_model_ros.core.prefetch import MIN_INLINE_COUNT, MIN_PREFETCH_COUNT
 from motion_model_ros.engine import MotionPredictor, PredictorConfig
 
 BASE = PredictorConfig(num_particles=20000, random_seed=5, update_min_d=0.05)
@@ -270,3 +270,17 @@ def test_small_clouds_draw_their_noise_inline(count, drawn_ahead):
     assert (engine._noise._executor is not None) == drawn_ahead  # the thread only if used
     engine.close()
     inline.close()
+
+
+def test_a_small_cloud_draws_ahead_on_the_handlers_thread_after_publishing():
+    """From MIN_INLINE_COUNT to MIN_PREFETCH_COUNT the handler draws ahead: the same clouds."""
+    config = dataclasses.replace(BASE, num_particles=MIN_INLINE_COUNT,
+                                 initial_pose_from_odom=False)
+    off, _, _ = _handled(dataclasses.replace(config, prefetch_noise=False), True)
+    deferred, engine, order = _handled(config, True)
+    _assert_same_clouds(off, deferred)
+    assert engine._noise.hits > 5  # drawn ahead, taken by the next update
+    assert engine._noise._executor is None  # on the handler's thread: no worker
+    assert all(order)  # nothing drawn ahead while a cloud goes out
+    _, tiny, _ = _handled(dataclasses.replace(config, num_particles=MIN_INLINE_COUNT - 1), True)
+    assert tiny._noise.hits == 0  # below MIN_INLINE_COUNT the sampler draws it
