@@ -194,8 +194,7 @@ class MotionPredictor:
         is bit-identical for every thread count (the sums are reduced in block order).
         """
         visit = each_block if self._blocks is None else self._blocks.each_block
-        mean = self.particles.mean(visit)
-        return mean, self.particles.covariance(mean, visit)
+        return self.particles.estimate(visit)
 
     def _sample(self, sampler: Callable[..., Any], control: Any, *arguments: Any,
                 **options: Any) -> None:
@@ -236,15 +235,17 @@ class MotionPredictor:
         if not self._defer_prefetch:
             self._noise.start_requested()  # whoever was to start it no longer will
 
-    def start_prefetch(self) -> bool:
+    def start_prefetch(self, inline: bool = False) -> bool:
         """
         Start drawing the next sampler call's noise on the worker thread, if it was deferred.
 
         Call it once the work that must not compete with the worker is done (publishing the
         cloud). Idempotent: a no-op when nothing waits (no update since, prefetch off, or not
-        deferred). Return whether a draw was started.
+        deferred). Return whether a draw was started. A small cloud's (below
+        :data:`~motion_model_ros.core.prefetch.MIN_PREFETCH_COUNT`) is drawn only with
+        ``inline``, then on this thread: call it so once the update's output is all out.
         """
-        return self._noise.start_requested()
+        return self._noise.start_requested(inline)
 
     def _prefetch_after_sampler(self, count: int, distribution: str) -> None:
         # the next call is assumed like this one (same count and distribution)
@@ -452,7 +453,7 @@ class MotionPredictor:
 
     def _applied(self, stamp: float, outcome: Outcome, motion: AppliedMotion) -> None:
         self.history.append(motion)
-        if not np.isfinite(self.particles.poses).all():
+        if not np.logical_and.reduce(np.isfinite(self.particles.poses), axis=None):
             outcome.reset = 'non_finite_cloud'
             outcome.detail = 'the update overflowed: cloud re-drawn'
             self.reset()
