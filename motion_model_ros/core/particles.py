@@ -6,8 +6,8 @@ from typing import Any, Callable, Optional, Tuple, Union
 import numpy as np
 import numpy.typing as npt
 
-from ._kernels import (_unit_vectors_into, BLOCK_SIZE, blocks, scratch, unit_vectors, wrap_into,
-                       xy_view)
+from ._kernels import (_trig_work, _unit_vectors_into, BLOCK_SIZE, blocks, scratch, unit_vectors,
+                       wrap_into, xy_view)
 from .angles import wrap_angle
 
 FloatArray = npt.NDArray[np.float64]
@@ -129,7 +129,7 @@ def _run_unit_vectors(heading: FloatArray) -> npt.NDArray[np.complex128]:
     if size <= BLOCK_SIZE or not float(np.maximum.reduce(np.abs(heading))) < _IN_TABLE:
         return unit_vectors(heading)
     unit = scratch('estimate_units', size, np.complex128)
-    _unit_vectors_into(heading, unit, False)
+    _unit_vectors_into(heading, unit, False, _trig_work(size))
     return unit
 
 
