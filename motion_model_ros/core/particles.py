@@ -1,7 +1,7 @@
 """A particle set: ``N`` poses ``(x, y, theta)`` in one ``(N, 3)`` float64 array (numpy only)."""
 
 import math
-from typing import Any, Callable, Optional, Tuple, Union
+from typing import Any, Callable, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -206,20 +206,13 @@ class ParticleSet:
 
         def body(index: int, rows: slice) -> None:
             with np.errstate(over='ignore', invalid='ignore'):  # per thread; overflow: inf/NaN
-                size = rows.stop - rows.start
-                sums, at = _run_sums(index, size)
-                offsets = scratch('estimate_offsets', size, np.complex128)
-                np.subtract(xy[rows], origin, out=offsets)
-                xy_sums[at] = sums(offsets)
-                unit_sums[at] = sums(_run_unit_vectors(poses[rows, 2]))
+                sums, at = _run_sums(index, rows.stop - rows.start)
+                xy_sums[at], unit_sums[at] = _offset_and_unit_sums(xy[rows], origin,
+                                                                   poses[rows, 2], sums)
         _visit(visit, body, count)
         with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud gives inf/NaN
-            offset = complex(np.add.reduce(xy_sums)) / count
-            unit_sum = complex(np.add.reduce(unit_sums))
-        sin_mean = unit_sum.imag / count
-        cos_mean = unit_sum.real / count
-        theta = math.atan2(sin_mean, cos_mean) if (sin_mean or cos_mean) else 0.0
-        return np.array([origin.real + offset.real, origin.imag + offset.imag, theta])
+            return _mean_pose(origin, complex(np.add.reduce(xy_sums)),
+                              complex(np.add.reduce(unit_sums)), count)
 
     def covariance(self, mean: Optional[npt.ArrayLike] = None,
                    visit: BlockMap = each_block) -> FloatArray:
@@ -252,29 +245,9 @@ class ParticleSet:
 
         def body(index: int, rows: slice) -> None:
             with np.errstate(over='ignore', invalid='ignore'):  # an overflowed cloud: inf/NaN
-                size = rows.stop - rows.start
-                sums, at = _run_sums(index, size)
-                deviations = scratch('estimate_deviations', (3, size))
-                np.subtract(poses[rows].T, center, out=deviations)  # contiguous rows
-                dx, dy, dtheta = deviations
-                wrap_into(dtheta, dtheta)  # wrap_angle, bit for bit
-                if isinstance(at, int) and size <= _ONE_CALL_PRODUCTS:
-                    # a small block: the nine products in one call and their sums in another
-                    # (each row's pairwise sum, the bits of the six one by one below)
-                    products = scratch('estimate_products', (3, 3, size))
-                    np.multiply(deviations[:, None, :], deviations[None, :, :], out=products)
-                    partial[:, at] = np.add.reduce(products.reshape(9, size),
-                                                   axis=1)[_UPPER_TRIANGLE]
-                    return
-                # one product at a time into one buffer: fewer bytes through the cache than
-                # all six at once, which measured slower
-                product = scratch('estimate_product', size)
-                partial[0, at] = sums(np.square(dx, out=product))
-                partial[1, at] = sums(np.multiply(dx, dy, out=product))
-                partial[2, at] = sums(np.multiply(dx, dtheta, out=product))
-                partial[3, at] = sums(np.square(dy, out=product))
-                partial[4, at] = sums(np.multiply(dy, dtheta, out=product))
-                partial[5, at] = sums(np.square(dtheta, out=product))
+                sums, at = _run_sums(index, rows.stop - rows.start)
+                for row, value in enumerate(_product_sums(poses[rows], center, sums)):
+                    partial[row, at] = value
         _visit(visit, body, count)
         with np.errstate(over='ignore', invalid='ignore'):
             total = np.add.reduce(partial, axis=1)
@@ -298,6 +271,53 @@ class ParticleSet:
         return mean, self.covariance(mean, visit)
 
 
+def _offset_and_unit_sums(xy: npt.NDArray[np.complex128], origin: complex,
+                          heading: FloatArray, sums: Callable[[npt.NDArray[Any]], Any]
+                          ) -> Tuple[Any, Any]:
+    """Return ``sums`` of the ``(x, y)`` offsets from ``origin`` and of ``exp(i heading)``."""
+    offsets = np.subtract(xy, origin, out=scratch('estimate_offsets', xy.shape[0],
+                                                  np.complex128))
+    return sums(offsets), sums(_run_unit_vectors(heading))
+
+
+def _mean_pose(origin: complex, offset_sum: complex, unit_sum: complex,
+               count: int) -> FloatArray:
+    """Return the mean pose from the summed offsets and unit vectors of ``count`` poses."""
+    offset = offset_sum / count
+    sin_mean = unit_sum.imag / count
+    cos_mean = unit_sum.real / count
+    theta = math.atan2(sin_mean, cos_mean) if (sin_mean or cos_mean) else 0.0
+    return np.array([origin.real + offset.real, origin.imag + offset.imag, theta])
+
+
+def _product_sums(poses: FloatArray, center: FloatArray,
+                  sums: Callable[[npt.NDArray[Any]], Any]) -> Sequence[Any]:
+    """
+    Return ``sums`` of dx dx, dx dy, dx dtheta, dy dy, dy dtheta, dtheta dtheta about ``center``.
+
+    ``poses``: one run of rows; ``center`` (3, 1); the heading deviations wrapped.
+    """
+    size = poses.shape[0]
+    deviations = scratch('estimate_deviations', (3, size))
+    np.subtract(poses.T, center, out=deviations)  # contiguous rows
+    dx, dy, dtheta = deviations
+    wrap_into(dtheta, dtheta)  # wrap_angle, bit for bit
+    if sums is np.add.reduce and size <= _ONE_CALL_PRODUCTS:
+        # a small block: the nine products in one call and their sums in another (each row's
+        # pairwise sum, the bits of the six one by one below)
+        products = scratch('estimate_products', (3, 3, size))
+        np.multiply(deviations[:, None, :], deviations[None, :, :], out=products)
+        one_call: List[float] = np.add.reduce(products.reshape(9, size),
+                                              axis=1)[_UPPER_TRIANGLE].tolist()
+        return one_call
+    # one product at a time into one buffer: fewer bytes through the cache than all six at
+    # once, which measured slower
+    product = scratch('estimate_product', size)
+    return [sums(np.square(dx, out=product)), sums(np.multiply(dx, dy, out=product)),
+            sums(np.multiply(dx, dtheta, out=product)), sums(np.square(dy, out=product)),
+            sums(np.multiply(dy, dtheta, out=product)), sums(np.square(dtheta, out=product))]
+
+
 def _block_mean(poses: FloatArray) -> FloatArray:
     """
     :meth:`ParticleSet.mean` of at most :data:`BLOCK_SIZE` C-contiguous poses, bit for bit.
@@ -305,17 +325,11 @@ def _block_mean(poses: FloatArray) -> FloatArray:
     The caller sets the ``errstate``. The block's sums are the method's; its reduction across
     the one block's sums is ``0 + sum`` (numpy's pairwise sum starts from 0: a -0 becomes 0).
     """
-    count = poses.shape[0]
     xy = xy_view(poses)
     assert xy is not None  # a C-contiguous (N, 3) array has complex-viewable rows
     origin = complex(xy[0])
-    offsets = np.subtract(xy, origin, out=scratch('estimate_offsets', count, np.complex128))
-    offset = (complex(np.add.reduce(offsets)) + 0j) / count
-    unit_sum = complex(np.add.reduce(unit_vectors(poses[:, 2]))) + 0j
-    sin_mean = unit_sum.imag / count
-    cos_mean = unit_sum.real / count
-    theta = math.atan2(sin_mean, cos_mean) if (sin_mean or cos_mean) else 0.0
-    return np.array([origin.real + offset.real, origin.imag + offset.imag, theta])
+    offset_sum, unit_sum = _offset_and_unit_sums(xy, origin, poses[:, 2], np.add.reduce)
+    return _mean_pose(origin, complex(offset_sum) + 0j, complex(unit_sum) + 0j, poses.shape[0])
 
 
 def _block_covariance(poses: FloatArray, center: FloatArray) -> FloatArray:
@@ -326,21 +340,6 @@ def _block_covariance(poses: FloatArray, center: FloatArray) -> FloatArray:
     as its reduction across the one block, divided by ``N``.
     """
     size = poses.shape[0]
-    deviations = scratch('estimate_deviations', (3, size))
-    np.subtract(poses.T, center, out=deviations)  # contiguous rows
-    dx, dy, dtheta = deviations
-    wrap_into(dtheta, dtheta)  # wrap_angle, bit for bit
-    if size <= _ONE_CALL_PRODUCTS:
-        products = scratch('estimate_products', (3, 3, size))
-        np.multiply(deviations[:, None, :], deviations[None, :, :], out=products)
-        sums = np.add.reduce(products.reshape(9, size), axis=1)[_UPPER_TRIANGLE].tolist()
-    else:
-        product = scratch('estimate_product', size)
-        sums = [float(np.add.reduce(np.square(dx, out=product))),
-                float(np.add.reduce(np.multiply(dx, dy, out=product))),
-                float(np.add.reduce(np.multiply(dx, dtheta, out=product))),
-                float(np.add.reduce(np.square(dy, out=product))),
-                float(np.add.reduce(np.multiply(dy, dtheta, out=product))),
-                float(np.add.reduce(np.square(dtheta, out=product)))]
-    xx, xy, xt, yy, yt, tt = ((0.0 + value) / size for value in sums)
+    xx, xy, xt, yy, yt, tt = ((0.0 + float(value)) / size
+                              for value in _product_sums(poses, center, np.add.reduce))
     return np.array([[xx, xy, xt], [xy, yy, yt], [xt, yt, tt]])
