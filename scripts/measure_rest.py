@@ -48,7 +48,9 @@ from scipy import optimize
 import evaluate_real_logs as er  # beside this script (sys.path[0])
 from motion_model_ros import calibration as cal
 from motion_model_ros.calibration import judge as ev
-from motion_model_ros.calibration.pose import _fit_student, fit_pose, PoseProblem
+from motion_model_ros.calibration.pose import (
+    _fit_student, _mahalanobis, _student_scale, fit_pose, PoseProblem)
+from motion_model_ros.calibration.settings import NODE_CMD_VEL_TIMEOUT
 from motion_model_ros.calibration.se2 import se2_relative
 from motion_model_ros.params import STUDENT_T_DOF_RANGE
 
@@ -179,13 +181,13 @@ def diffusion_model(fit_half, held, commands, timeout, dt, vicon, alphas, t_chos
     factor, dof = 1.0, None
     if t_chosen:
         problem = train['problem']
-        residual = problem.residual
-        covariance = (problem.covariance(values, vicon) + ev.RIDGE * np.eye(3)
+        covariance = (problem.covariance(values, vicon)
                       + rest_covariance(f_fit, s_fit, 'decay', x))
-        d2 = np.einsum('ni,ni->n', residual,
-                       np.linalg.solve(covariance, residual[..., None])[..., 0])
-        dof, scale = _fit_student(d2, np.linalg.slogdet(covariance)[1])
-        dof = min(max(dof, STUDENT_T_DOF_RANGE[0]), STUDENT_T_DOF_RANGE[1])
+        d2, logdet = _mahalanobis(problem.residual, covariance)  # the ridge added there
+        dof, scale = _fit_student(d2, logdet)
+        if not STUDENT_T_DOF_RANGE[0] <= dof <= STUDENT_T_DOF_RANGE[1]:  # as choose_distribution
+            dof = min(max(dof, STUDENT_T_DOF_RANGE[0]), STUDENT_T_DOF_RANGE[1])
+            scale = _student_scale(d2, logdet, dof)[1]
         factor = scale * dof / (dof - 2.0)
     return (dict(held, problem=diffusion_problem(held, f_held)), values * factor, x, factor,
             dof, (f_held, s_held))
@@ -202,7 +204,7 @@ def diagnose(robot: int, path: Path, stopping: float, plot_axes=None) -> None:
     """Print one robot's tables (and draw its panels)."""
     settings = cal.CalibrationSettings()
     dt = 1.0 / settings.update_rate
-    default = 0.5  # the node's default timeout
+    default = NODE_CMD_VEL_TIMEOUT
     old = er.evaluate_mrclam(path, replace(settings, cmd_vel_timeout=default))
     new = er.evaluate_mrclam(path, settings)
     commands, reference = old['commands'], old['reference']

@@ -26,8 +26,9 @@ from typing import Tuple
 
 import numpy as np
 
+from ..core.angles import wrap_angle
 from ..params import PARAMETER_SPECS
-from .se2 import se2_relative
+from .se2 import se2_relative, sin_over
 from .streams import interpolate_poses, PoseStream, VelocityStream
 
 #: Fewest timed-out gaps with a reference that decide whether the robot holds its commands.
@@ -65,9 +66,9 @@ def gap_motion_ratios(commands: VelocityStream, reference: PoseStream, timeout: 
     moved = se2_relative(start_pose[ok], end_pose[ok])
     held = (end - begin)[ok]
     v, omega, drives = v[ok], omega[ok], drives[ok]
-    # the held command's chord in the start frame: v T sinc(phi / 2) (cos, sin)(phi / 2)
+    # the held command's chord in the start frame: v T sin(phi / 2) / (phi / 2) (cos, sin)(phi / 2)
     half = 0.5 * omega * held
-    chord = v * held * np.sinc(half / math.pi)
+    chord = v * held * sin_over(half)
     expected_x, expected_y = chord * np.cos(half), chord * np.sin(half)
     turned = _unwrapped_turns(reference, begin[ok], end[ok], start_pose[ok, 2],
                               end_pose[ok, 2])
@@ -87,7 +88,7 @@ def _unwrapped_turns(reference: PoseStream, begin: np.ndarray, end: np.ndarray,
         headings = np.concatenate(([start_heading[k]], reference.poses[inside, 2],
                                    [end_heading[k]]))
         steps = np.diff(headings)
-        turns[k] = float(np.sum((steps + math.pi) % (2.0 * math.pi) - math.pi))
+        turns[k] = float(np.sum(wrap_angle(steps)))
     return turns
 
 

@@ -21,11 +21,9 @@ import math
 from typing import Optional, Sequence
 
 import numpy as np
-from scipy import optimize
 
 from .judge import ReferenceNoise
-from .pose import _fit_student, _mahalanobis, _student_log_density, fit_pose, PoseFit, \
-    PoseProblem
+from .pose import _fit_student, _mahalanobis, _student_scale, fit_pose, PoseFit, PoseProblem
 
 
 @dataclass(frozen=True)
@@ -49,12 +47,7 @@ class JudgeNoise:
 
     def factor(self, dof: float) -> float:
         """Return ``k = s nu / (nu - 2)``: ``s`` the ML scale of a t of ``dof`` to the judge's."""
-        centre = math.log(max(float(np.median(self.d2)) / 3.0, 1e-300))
-        found = optimize.minimize_scalar(
-            lambda log_s: -float(np.sum(_student_log_density(self.d2, self.logdet, dof,
-                                                             math.exp(log_s)))),
-            bounds=(centre - 12.0, centre + 12.0), method='bounded', options={'xatol': 1e-7})
-        return math.exp(found.x) * dof / (dof - 2.0)
+        return _student_scale(self.d2, self.logdet, dof)[1] * dof / (dof - 2.0)
 
     def for_distribution(self, dof: Optional[float]) -> ReferenceNoise:
         """Return the noise to convolve a model with: ``dof`` None (normal) or the t's nu."""

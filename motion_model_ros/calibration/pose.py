@@ -354,6 +354,20 @@ def _student_log_density(d2: np.ndarray, logdet: np.ndarray, dof: float,
             - 0.5 * (dof + 3.0) * np.log1p(d2 / (scale * dof)))
 
 
+def _student_scale(d2: np.ndarray, logdet: np.ndarray, dof: float) -> Tuple[float, float]:
+    """
+    Return ``(negative log-likelihood, scale)`` of the ML scale of a t of ``dof``.
+
+    Bounded Brent in ``log scale`` within 12 of ``log(median(d2) / 3)``: the same fit for a
+    covariance ``c`` times larger (``scale / c``).
+    """
+    centre = math.log(max(float(np.median(d2)) / 3.0, 1e-300))
+    found = optimize.minimize_scalar(
+        lambda log_s: -float(np.sum(_student_log_density(d2, logdet, dof, math.exp(log_s)))),
+        bounds=(centre - 12.0, centre + 12.0), method='bounded', options={'xatol': 1e-7})
+    return float(found.fun), math.exp(found.x)
+
+
 def _fit_student(d2: np.ndarray, logdet: np.ndarray) -> Tuple[float, float]:
     """
     Return the ML ``(dof, scale)`` of a Student-t given the Gaussian ``d2`` and ``logdet``.
@@ -363,23 +377,14 @@ def _fit_student(d2: np.ndarray, logdet: np.ndarray) -> Tuple[float, float]:
     ``dof`` in 2.01 to 10^4). Both searches are bounded and start from the data's scale, so
     the fit is the same for a covariance ``c`` times larger (``scale / c``, same ``dof``).
     """
-    centre = math.log(max(float(np.median(d2)) / 3.0, 1e-300))
-
-    def best_scale(dof: float) -> Tuple[float, float]:
-        found = optimize.minimize_scalar(
-            lambda log_s: -float(np.sum(_student_log_density(d2, logdet, dof, math.exp(log_s)))),
-            bounds=(centre - 12.0, centre + 12.0), method='bounded',
-            options={'xatol': 1e-7})
-        return float(found.fun), math.exp(found.x)
-
     def profile(log_excess: float) -> float:
-        value = best_scale(2.0 + math.exp(log_excess))[0]
+        value = _student_scale(d2, logdet, 2.0 + math.exp(log_excess))[0]
         return value if math.isfinite(value) else 1e300
 
     found = optimize.minimize_scalar(profile, bounds=(math.log(0.01), math.log(1e4)),
                                      method='bounded', options={'xatol': 1e-6})
     dof = 2.0 + math.exp(found.x)
-    return dof, best_scale(dof)[1]
+    return dof, _student_scale(d2, logdet, dof)[1]
 
 
 def _heavy_tails(problem: PoseProblem, covariance: np.ndarray, train_covariance: List,
@@ -440,13 +445,7 @@ def choose_distribution(problem: PoseProblem, heldout_covariance: np.ndarray,
     dof, scale = _fit_student(d2, logdet)
     if not low <= dof <= high:
         dof = min(max(dof, low), high)
-        clipped = dof
-
-        def negative(log_s: float) -> float:
-            return -float(np.sum(_student_log_density(d2, logdet, clipped, math.exp(log_s))))
-
-        found = optimize.minimize_scalar(negative, bounds=(-10.0, 10.0), method='bounded')
-        scale = math.exp(found.x)
+        scale = _student_scale(d2, logdet, dof)[1]
     factor = scale * dof / (dof - 2.0)
     figures = (f'held-out log-likelihood {gain:+.3f} per interval against the normal; '
                f'nu {dof:.3g} fitted on the held-out residuals')

@@ -125,7 +125,9 @@ def test_a_held_turn_beyond_pi_counts_whole():
                                                        np.zeros_like(times), headings]))
     gaps_found, rho = gap_motion_ratios(commands, reference, 0.5, 0.0, 0.5)
     np.testing.assert_allclose(gaps_found, gaps, atol=1e-9)
-    np.testing.assert_allclose(rho, 1.0, atol=1e-6)  # linear interpolation of the headings
+    # interpolate_poses follows the SE(2) geodesic: exact for a constant-rate turn, up to
+    # float64 rounding of headings and stamps of a few units (1e-12 is thousands of ulps)
+    np.testing.assert_allclose(rho, 1.0, atol=1e-12)
     timeout, _ = derive_cmd_vel_timeout(commands, reference, 0.5, 0.0, 0.5, 10.0)
     assert timeout == 3.1
 
@@ -140,4 +142,4 @@ def test_a_held_arc_is_judged_by_its_chord():
     poses = np.column_stack([v / omega * np.sin(theta), v / omega * (1.0 - np.cos(theta)),
                              (theta + np.pi) % (2.0 * np.pi) - np.pi])
     _, rho = gap_motion_ratios(commands, cal.PoseStream(times, poses), 0.5, 0.0, 0.5)
-    np.testing.assert_allclose(rho, 1.0, atol=1e-4)  # linear interpolation of the poses
+    np.testing.assert_allclose(rho, 1.0, atol=1e-12)  # the geodesic is the arc: rounding only

@@ -320,11 +320,12 @@ def test_the_nodes_t_is_fitted_on_the_held_out_residuals(monkeypatch):
                                    problem.covariance(stage.fit.alphas, stage.fit.noise))
     assert not np.allclose(in_sample, d2, rtol=1e-3)
     # a covariance c times larger gives the same nu and a factor c times smaller (exact but
-    # for the Nelder-Mead tolerance of 1e-4 in log nu and log s)
+    # for the bounded searches' tolerances: 1e-7 in log s, 1e-6 in log(nu - 2), which moves
+    # log(nu / (nu - 2)) by at most as much; 1e-5 leaves room for Brent's stopping rule)
     _, factor, _ = choose(problem, seen[0], stage.heldout, stage.heavy_tails)
     distribution, doubled, _ = choose(problem, 2.0 * seen[0], stage.heldout, stage.heavy_tails)
     assert distribution.startswith('student_t')
-    assert abs(math.log(doubled * 2.0 / factor)) < 1e-3
+    assert abs(math.log(doubled * 2.0 / factor)) < 1e-5
 
 
 def test_reference_noise_estimate_is_exact_at_rest_and_finds_a_t_reference():

@@ -326,3 +326,20 @@ def test_one_control_has_the_bits_of_the_same_control_per_particle(n):
     in_place = x_prev.copy()
     sample_motion_model_odometry(u_t, in_place, alphas, np.random.default_rng(2), out=in_place)
     assert np.array_equal(in_place.view(np.int64), one.view(np.int64))
+
+
+def test_one_controls_deltas_are_the_arrays_bit_for_bit():
+    """The scalar path of one control (_deltas_of_one) against odometry_deltas, exactly."""
+    from motion_model_ros.core.odometry_model import _deltas_of_one, odometry_deltas
+    rng = np.random.default_rng(61)
+    n = 2000
+    start = np.column_stack([rng.uniform(-50, 50, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
+    step = np.column_stack([rng.normal(0.0, 0.5, (n, 2)), rng.uniform(-4.0, 4.0, n)])
+    step[:200, :2] *= 1e-3  # translations below min_translation: rotation in place
+    step[200:300, :2] = 0.0
+    step[300:400, 2] = np.pi - start[300:400, 2]  # headings landing on +-pi
+    end = start + step
+    arrays = odometry_deltas(start, end, 0.01)
+    for k in range(n):  # one control at a time: the scalar path's own calls
+        assert _deltas_of_one(start[k].tolist(), end[k].tolist(), 0.01) == tuple(
+            float(values[k]) for values in arrays), k
