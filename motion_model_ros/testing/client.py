@@ -277,14 +277,15 @@ class RosClient:
 
     # --- discovery -------------------------------------------------------------------------
 
-    def wait_for_node(self, timeout: float = 20.0, settle: float = 0.3,
+    def wait_for_node(self, timeout: float = 20.0, settle: float = 1.0,
                       publishers: Sequence[Any] = ()) -> None:
         """
         Wait until the node's topics and services matched this client's, then settle.
 
         ``settle`` seconds more let the node's side of each match complete too (a match is
-        seen by both ends at slightly different times; best-effort samples sent before that
-        are lost).
+        seen by both ends at different times, the node's side up to some tenths of a second
+        later on a loaded machine; best-effort samples sent before that are lost). Where a
+        test's first message must arrive, :meth:`odometry_until_cloud` re-sends it.
         """
         deadline = time.monotonic() + timeout
         pubs = list(publishers) or [self.odom_pub, self.odom_best_effort_pub, self.cmd_pub,
@@ -372,6 +373,27 @@ class RosClient:
             if cloud is not None:
                 return cloud
         raise TimeoutError(f'no cloud at {mean} after initialpose')
+
+    def odometry_until_cloud(self, pose: Sequence[float], attempts: int = 3,
+                             timeout: float = 5.0) -> Tuple[Stamp, Cloud]:
+        """
+        Publish one odometry message until a cloud with its stamp arrives; return both.
+
+        For a node's first odometry pose (it anchors the cloud and publishes it). The node
+        subscribes best effort, so a message sent before its side of the match is lost; the
+        same message again (same stamp, same pose) is no motion, so a copy that does arrive
+        after the first changes nothing.
+
+        :raises TimeoutError: no such cloud after ``attempts`` sends, ``timeout`` s in all.
+        """
+        stamp = now_stamp()
+        mark = self.mark()
+        for _ in range(attempts):
+            self.odometry(pose, stamp=stamp)
+            cloud = self.wait_for_stamp(mark, stamp, timeout / attempts)
+            if cloud is not None:
+                return stamp, cloud
+        raise TimeoutError(f'no cloud stamped {stamp} after {attempts} odometry messages')
 
     def particles(self, poses: np.ndarray, stamp: Optional[Stamp] = None,
                   frame_id: str = 'odom', best_effort: bool = False) -> Stamp:

@@ -199,10 +199,8 @@ def test_velocity_model_waits_for_its_anchor():
         assert client.clouds == [] and client.estimates == []
         assert node.count(r'\[waiting_for_anchor;') == 1, node.output
         # the first odometry pose anchors the cloud there exactly (no motion applied before)
-        mark = client.mark()
-        anchor = client.odometry((2.0, 3.0, 0.5))
-        cloud = client.wait_for_stamp(mark, anchor)
-        assert cloud is not None and pose_error(cloud.poses, (2.0, 3.0, 0.5)) < 1e-12
+        anchor, cloud = client.odometry_until_cloud((2.0, 3.0, 0.5))
+        assert pose_error(cloud.poses, (2.0, 3.0, 0.5)) < 1e-12
         # from then on the commands move it: 0.5 m/s straight on
         mark = client.mark()
         client.command(0.5, 0.0)

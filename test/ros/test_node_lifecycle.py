@@ -19,7 +19,7 @@ import time
 
 from lifecycle_msgs.msg import Transition
 import pytest
-from ros_harness import NodeProcess, pose_error, RosClient, status_values, wait_until
+from ros_harness import compose, NodeProcess, pose_error, RosClient, status_values, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -82,11 +82,9 @@ def test_every_transition_over_the_lifecycle_services():
         assert client.change_state(Transition.TRANSITION_ACTIVATE)
         assert client.get_state() == 'active'
         assert wait_until(lambda: client.odom_pub.get_subscription_count() > 0)
-        time.sleep(0.3)  # the node's side of the match
         mark = client.mark()
-        start = client.odometry((1.0, 2.0, 0.5))
-        first = client.wait_for_stamp(mark, start)
-        assert first is not None and pose_error(first.poses, (1.0, 2.0, 0.5)) < 1e-12
+        start, first = client.odometry_until_cloud((1.0, 2.0, 0.5))
+        assert pose_error(first.poses, (1.0, 2.0, 0.5)) < 1e-12
         moved = client.move((0.5, 0.0, 0.1))
         cloud = client.wait_for_stamp(mark, moved)
         assert cloud is not None and pose_error(cloud.poses, client.odom_pose) < 1e-9
@@ -113,11 +111,7 @@ def test_every_transition_over_the_lifecycle_services():
         assert kept is not None and kept.stamp == moved
         assert (kept.poses == cloud.poses).all()
         assert wait_until(lambda: client.odom_pub.get_subscription_count() > 0)
-        time.sleep(0.3)
-        mark = client.mark()
-        resumed = client.move((0.1, 0.0, 0.0))
-        cloud = client.wait_for_stamp(mark, resumed)
-        assert cloud is not None
+        resumed, cloud = client.odometry_until_cloud(compose(client.odom_pose, (0.1, 0.0, 0.0)))
         assert pose_error(cloud.poses, client.odom_pose) < 1e-9
 
         # deactivate, cleanup: outputs and ~/reset gone, parameters keep their values
@@ -135,11 +129,8 @@ def test_every_transition_over_the_lifecycle_services():
         status = _status(client, 'active')
         assert status_values(status)['cloud anchored'] == 'false'
         assert status.level == b'\x01' and 'waiting' in status.message
-        time.sleep(0.3)
-        mark = client.mark()
-        fresh = client.odometry((5.0, -5.0, 1.0))
-        cloud = client.wait_for_stamp(mark, fresh)
-        assert cloud is not None and pose_error(cloud.poses, (5.0, -5.0, 1.0)) < 1e-12
+        fresh, cloud = client.odometry_until_cloud((5.0, -5.0, 1.0))
+        assert pose_error(cloud.poses, (5.0, -5.0, 1.0)) < 1e-12
 
         # shutdown from active: finalized, outputs gone, the process still up
         assert client.change_state(Transition.TRANSITION_ACTIVE_SHUTDOWN)

@@ -67,9 +67,7 @@ def _cloud_stats(poses):
 
 def test_first_odometry_initialises_cloud(client):
     mark = client.mark()
-    stamp = client.odometry((1.5, -2.0, 0.7))
-    cloud = client.wait_for_stamp(mark, stamp)
-    assert cloud is not None, 'no cloud stamped with the first odometry message'
+    stamp, cloud = client.odometry_until_cloud((1.5, -2.0, 0.7))
     assert cloud.frame_id == 'odom'
     assert cloud.poses.shape == (N, 3)
     mean, cov = _cloud_stats(cloud.poses)
