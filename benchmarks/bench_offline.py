@@ -6,8 +6,9 @@ Writes the package's sample bag (``motion_model_ros.bags.sample_bag``: the Figur
 odometry at 50 Hz) into a temporary directory and runs ``motion_model_ros.bags.offline`` over
 it, in a child process pinned to one CPU (``os.sched_setaffinity``: the noise prefetch thread
 then shares that core) and, for comparison, on all CPUs; then with ``--threads`` 1 and 2
-(:mod:`motion_model_ros.engine.blocks`) at N = 1e5 and 1e6, the speed-up against the one-thread
-run and against the normal draws' own two-thread speed-up; beside them the two-thread speed-ups
+(:mod:`motion_model_ros.engine.blocks`) at N = 1e5 and 1e6, the speed-up of two threads on 2
+CPUs against the one-core run (the goal's measure) and against ``--threads 1`` on 2 CPUs, each
+beside the normal draws' own two-thread speed-up; beside them the two-thread speed-ups
 of the estimate alone and of a cache-resident arithmetic kernel (what the CPUs give two threads
 in the same run: other processes on the machine lower it). Reports particle-updates per wall
 second (updates x particles / wall time), the bag-time speed-up (bag seconds per wall second)
@@ -35,7 +36,7 @@ from _common import best_seconds, Figure, print_table, REPO_ROOT  # noqa: I100
 
 SECTION = 'offline bag'
 TARGET = 1e8  # particle-updates per wall second on one core
-TARGET_SPEEDUP = 1.8  # two threads against one (issue 18), N >= 1e5
+TARGET_SPEEDUP = 1.8  # 2 cores against one (issue 18), N >= 1e5
 #: seconds of the sample bag for the thread rows, (quick, full): N = 1e6 takes ~0.1 s per
 #: update on one thread; 1 and 2 threads alternate (ALTERNATIONS), best wall time each
 THREAD_BAG = {100_000: (10.0, 20.0), 1_000_000: (2.0, 3.0)}
@@ -263,10 +264,13 @@ def _rate_figures(case: Case, r: Dict[str, float], bound: float) -> List[Figure]
 
 def thread_figures(quick: bool, directory: str) -> List[Figure]:
     """
-    Return the rows of ``--threads``: 1 and 2 threads on all CPUs, at N = 1e5 and 1e6.
+    Return the rows of ``--threads`` at N = 1e5 and 1e6: one core; 1 and 2 threads on 2 CPUs.
 
-    The speed-up (one-thread wall time / two-thread wall time, the same bag and seed) is set
-    against its bound, the speed-up of the normal draws alone on two threads.
+    The goal's speed-up is 2 cores against one: the one-core wall time (``--threads 1``
+    pinned to one CPU) over the two-thread one (all CPUs), the same bag and seed; it is set
+    against its bound, the speed-up of the normal draws alone on two threads. Beside it,
+    ``--threads 2`` against ``--threads 1`` on all CPUs, where the one sampler thread already
+    has its noise drawn ahead on the second CPU.
     """
     figures: List[Figure] = []
     parameters = {'update_min_d': 0.0, 'update_min_a': 0.0, 'max_published_poses': 1000}
@@ -301,38 +305,52 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
             note=f'{estimates[1] * 1e3:.2f} ms -> {estimates[2] * 1e3:.2f} ms; the same bits '
             '(engine.blocks.BlockSampler.each_block); its per-block Python overhead holds '
             'the GIL'))
+        # 0: the one-core run (--threads 1 pinned to one CPU, the noise prefetch sharing it),
+        # the goal's baseline; 1 and 2: --threads 1 and 2 on all CPUs
         best: Dict[int, Tuple[Case, Dict[str, float]]] = {}
-        for threads in (1, 2) * ALTERNATIONS[0 if quick else 1]:  # the same load for both
-            case = Case(f'--threads {threads}, every odom message an update, 1000 poses per '
-                        'cloud', n, parameters, one_core=False, threads=threads)
+        for threads in (0, 1, 2) * ALTERNATIONS[0 if quick else 1]:  # the same load for all
+            label = ('one core, --threads 1' if threads == 0 else f'--threads {threads}')
+            case = Case(f'{label}, every odom message an update, 1000 poses per cloud', n,
+                        parameters, one_core=threads == 0, threads=max(1, threads))
             r = run_case(case, bag, directory)
             if threads not in best or r['wall'] < best[threads][1]['wall']:
                 best[threads] = (case, r)
         for threads, (case, r) in best.items():
-            figures.extend(_rate_figures(case, r, bounds[threads]))
+            figures.extend(_rate_figures(case, r, bounds[max(1, threads)]))
         walls = {threads: r['wall'] for threads, (_, r) in best.items()}
         engines = {threads: r['engine'] for threads, (_, r) in best.items()}
-        speedup = walls[1] / walls[2]
         # Amdahl: the N-independent part F per update stays serial (Python, under the GIL),
         # the rest speeds up as the normal draws do at best
-        updates = best[1][1]['updates']
-        serial = min(1.0, fixed_per_update * updates / walls[1])
+        updates = best[0][1]['updates']
+        serial = min(1.0, fixed_per_update * updates / walls[0])
         amdahl = 1.0 / (serial + (1.0 - serial) / (bounds[2] / bounds[1]))
         figures.append(Figure(
-            SECTION, f'bound: --threads 2 vs 1 with the fixed per-update cost serial, {at}',
+            SECTION, f'bound: 2 cores vs one with the fixed per-update cost serial, {at}',
             amdahl, 'x', note=f'fixed cost {fixed_per_update * 1e3:.2f} ms per update (the same '
             f'bag at N={FIXED_COST_PARTICLES}, its start-up and close included), '
-            f'{100 * serial:.0f}% of the one-thread wall time; the rest at the speed-up of '
+            f'{100 * serial:.0f}% of the one-core wall time; the rest at the speed-up of '
             'the normal draws'))
+        runs = ALTERNATIONS[0 if quick else 1]
+        speedup = walls[0] / walls[2]
         figures.append(Figure(
-            SECTION, f'--threads 2 vs --threads 1, {at}: wall-time speed-up', speedup, 'x',
-            baseline='normal draws on 2 threads', baseline_value=bounds[2] / bounds[1],
+            SECTION, f'--threads 2 on 2 CPUs vs one core, {at}: wall-time speed-up', speedup,
+            'x', baseline='normal draws on 2 threads', baseline_value=bounds[2] / bounds[1],
             ratio_label='of the bound', ratio=speedup / (bounds[2] / bounds[1]),
             target=f'>= {TARGET_SPEEDUP}x', met=speedup >= TARGET_SPEEDUP,
+            note=f'wall {walls[0]:.2f} s -> {walls[2]:.2f} s, engine {engines[0]:.2f} s -> '
+            f'{engines[2]:.2f} s ({engines[0] / engines[2]:.2f} x), arithmetic '
+            f'{arithmetic[2] / arithmetic[1]:.2f} x; the one-core run is --threads 1 pinned to '
+            f'one CPU (the noise prefetch shares it); best of {runs} alternating runs each'))
+        speedup = walls[1] / walls[2]
+        figures.append(Figure(
+            SECTION, f'--threads 2 vs --threads 1, both on 2 CPUs, {at}: wall-time speed-up',
+            speedup, 'x', baseline='normal draws on 2 threads',
+            baseline_value=bounds[2] / bounds[1], ratio_label='of the bound',
+            ratio=speedup / (bounds[2] / bounds[1]),
             note=f'wall {walls[1]:.2f} s -> {walls[2]:.2f} s, engine {engines[1]:.2f} s -> '
-            f'{engines[2]:.2f} s ({engines[1] / engines[2]:.2f} x), arithmetic '
-            f'{arithmetic[2] / arithmetic[1]:.2f} x; best of '
-            f'{ALTERNATIONS[0 if quick else 1]} alternating runs each'))
+            f'{engines[2]:.2f} s ({engines[1] / engines[2]:.2f} x); --threads 1 already uses '
+            'the second CPU: the noise prefetch draws the next update\'s noise there; '
+            f'best of {runs} alternating runs each'))
     return figures
 
 

@@ -29,9 +29,9 @@ from .record import load_message_class
 
 PROG = 'motion_model_replay'
 #: Wall time to keep waiting after the subscriber count is reached (s): the subscriber side
-#: may match our writer a little after our writer matched it, and best-effort samples sent
-#: before that are lost.
-SUBSCRIBER_GRACE = 0.3
+#: may match our writer after our writer matched it, and best-effort samples sent before that
+#: are lost (on a loaded 2-core machine the node's side came more than 0.3 s later).
+SUBSCRIBER_GRACE = 1.0
 #: After the last message, the longest total wait for reliable acknowledgements (s): the tail
 #: of a reliable topic must not be lost because the publisher went away.  Fast DDS often
 #: acknowledges only on its next heartbeat, so this wait usually runs to its end.
