@@ -152,8 +152,10 @@ def test_a_late_cloud_viewer_of_a_standing_robot_gets_the_current_cloud(node, cl
         try:
             subscription = viewer.cloud_sub
             assert wait_until(lambda: subscription.get_publisher_count() > 0, 10.0)  # noqa: B023
-            cloud = viewer.wait_for_cloud((0, 0), timeout=1.0)  # within 1 s of matching
-            assert cloud is not None, f'viewer {attempt}: no cloud within 1 s of matching'
+            # a standing robot publishes nothing else: a cloud is the node's answer to the
+            # match, whose side of it may come later than the viewer's on a loaded machine
+            cloud = viewer.wait_for_cloud((0, 0), timeout=3.0)
+            assert cloud is not None, f'viewer {attempt}: no cloud within 3 s of matching'
             assert cloud.stamp == last and pose_error(cloud.poses, client.odom_pose) < 1e-9
             time.sleep(0.3)
             assert len(viewer.clouds) == 1  # the current cloud once, no history

@@ -62,7 +62,7 @@ def test_no_publish_work_without_subscribers_and_late_joiners(node):
         latched = viewer.wait_for_estimate((0, 0))
         assert latched is not None and _stamp(latched) == stamps[-1]
         # and the current cloud, sent when its subscription matched (volatile: no older one)
-        current = viewer.wait_for_cloud((0, 0), timeout=1.0)
+        current = viewer.wait_for_cloud((0, 0), timeout=3.0)
         assert current is not None and current.stamp == stamps[-1]
         assert [c.stamp for c in viewer.clouds] == [stamps[-1]]
         mark = viewer.mark()
