@@ -2,8 +2,10 @@
 The prediction engine, numpy only: configuration, update gates, and the predictor.
 
 ``config`` names the models (:data:`MODELS`) and holds :class:`PredictorConfig`; ``gates`` says
-when an update happens (shared with the calibration); ``predictor`` runs the updates;
-``history`` keeps the motions applied, for particle sets that come back late.
+when an update happens (shared with the calibration); ``predictor`` runs the updates, with
+``time_grid`` for the models on the time grid (velocity, stationary), ``blocks`` for several
+threads and ``corrections`` for the robot-side input corrections; ``history`` keeps the
+motions applied, for particle sets that come back late.
 """
 
 from .config import (MAX_INPUT_MAGNITUDE, MODELS, MotionModel, motion_model, ODOMETRY, OMNI,

@@ -161,7 +161,7 @@ def test_the_grid_skips_no_interval_the_weight_counts():
 @pytest.mark.parametrize('decay', [2.0, 60.0])
 def test_a_clock_jump_after_a_stop_folds_the_settling_into_one_draw(decay):
     """Bounded work, the same variance: more than MAX_SETTLING_STEPS grid times at once."""
-    from motion_model_ros.engine.predictor import MAX_SETTLING_STEPS
+    from motion_model_ros.engine.time_grid import MAX_SETTLING_STEPS
     count = 100_000
     timely, jumped = _engine(count, decay=decay), _engine(count, decay=decay)
     for engine in (timely, jumped):
