@@ -136,6 +136,7 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         # active state (see _open_inputs / _close_inputs)
         self._active = False
         self._inputs: List[Any] = []
+        self._input_topics: Dict[str, Any] = {}  # input topic -> its subscription (active)
         self._timer: Any = None
         self._period = 0.1
         self._flush_timer: Any = None
@@ -294,6 +295,7 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         for subscription in self._inputs:
             self.destroy_subscription(subscription)
         self._inputs = []
+        self._input_topics = {}
         for timer in (self._timer, self._flush_timer):
             if timer is not None:
                 self.destroy_timer(timer)
@@ -463,6 +465,7 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         except UnsupportedEventTypeError:  # an RMW without the message-lost event
             subscription.append(self.create_subscription(msg_type, topic, on_bytes, qos,
                                                          raw=True))
+        self._input_topics[topic] = subscription[0]  # its publishers go to /diagnostics
         return subscription[0]
 
     def _on_message_lost(self, info: Any) -> None:
@@ -584,6 +587,9 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
             anchored=engine.anchored if engine else True,
             update_rate=update_rate, input_rates=dict(input_rates),
             inputs_received=dict(self._received), inputs_lost=self._stats['inputs_lost'],
+            input_publishers={topic: (subscription.topic_name,
+                                      subscription.get_publisher_count())
+                              for topic, subscription in self._input_topics.items()},
             inputs_rejected=sum(count for kind, count in counts.items()
                                 if kind in diagnostics.REJECTED_INPUT_KINDS),
             clouds_coalesced=self._stats['clouds_coalesced'], updates=updates,

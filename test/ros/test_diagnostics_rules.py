@@ -100,7 +100,9 @@ def test_status_rules():
 
 def test_status_values_name_every_figure():
     snapshot = _active(input_rates={'odom': 50.0, 'cmd_vel': 10.0},
-                       inputs_received={'odom': 500, 'cmd_vel': 100}, inputs_lost=3,
+                       inputs_received={'odom': 500, 'cmd_vel': 100},
+                       input_publishers={'odom': ('/robot/wheel/odom', 1),
+                                         'cmd_vel': ('/robot/cmd_vel', 0)}, inputs_lost=3,
                        inputs_rejected=2, clouds_coalesced=7, inputs_coalesced=4, updates=480,
                        clouds_published=470, estimates_published=480,
                        last_update_latency=0.0021234, warnings={'zero_stamp': 9},
@@ -110,6 +112,8 @@ def test_status_values_name_every_figure():
         'lifecycle state': 'active', 'model': 'odometry', 'particles': '2000',
         'cloud anchored': 'true', 'update rate (Hz)': '12.50', 'cmd_vel rate (Hz)': '10.00',
         'odom rate (Hz)': '50.00', 'cmd_vel received': '100', 'odom received': '500',
+        'cmd_vel topic': '/robot/cmd_vel', 'cmd_vel publishers': '0',
+        'odom topic': '/robot/wheel/odom', 'odom publishers': '1',
         'input messages lost': '3', 'input messages rejected': '2', 'updates coalesced': '7',
         'input messages coalesced': '4', 'updates': '480', 'clouds published': '470',
         'estimates published': '480',

@@ -86,6 +86,11 @@ def test_diagnostics_carry_the_figures(node, client):
     assert float(values['last update latency (ms)']) > 0.0
     assert values['input messages lost'] == '0' and values['input messages rejected'] == '0'
     assert values['updates coalesced'] == '0' and values['active warnings'] == 'none'
+    # each input's resolved name and matched publishers: the client's reliable and
+    # best-effort odometry and particles_in publishers, one for cmd_vel and initialpose
+    assert values['odom topic'] == '/diag/odom' and values['odom publishers'] == '2', values
+    assert values['particles_in publishers'] == '2', values
+    assert values['cmd_vel publishers'] == values['initialpose publishers'] == '1', values
     # the rates cover one report period; over the next ones (no input) they fall to 0
     rates = [float(status_values(s)['odom rate (Hz)']) for s in client.statuses[-3:]]
     assert max(rates) > 5.0, rates
