@@ -49,7 +49,7 @@ setup(
             'motion_model_offline = motion_model_ros.bags.offline:main',
             'motion_model_sample_bag = motion_model_ros.bags.sample_bag:main',
             'motion_model_figures = motion_model_ros.figures.cli:main',
-            'motion_model_calibrate = motion_model_ros.calibration.cli:main',
+            'motion_model_calibrate = motion_model_ros.cli:calibrate_main',
             'motion_model_demo = motion_model_ros.demo:main',
             'motion_model_example_fixes = motion_model_ros.examples.position_fixes:main',
         ],

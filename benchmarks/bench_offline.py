@@ -38,7 +38,7 @@ SECTION = 'offline bag'
 TARGET = 1e8  # particle-updates per wall second on one core
 TARGET_SPEEDUP = 1.8  # 2 cores against one (issue 18), N >= 1e5
 #: seconds of the sample bag for the thread rows, (quick, full): N = 1e6 takes ~0.1 s per
-#: update on one thread; 1 and 2 threads alternate (ALTERNATIONS), best wall time each
+#: update on one thread; one core, 1 and 2 threads alternate (ALTERNATIONS), best wall time each
 THREAD_BAG = {100_000: (10.0, 20.0), 1_000_000: (2.0, 3.0)}
 #: runs of each thread count, (quick, full): the load of a shared machine changes within
 #: seconds, the best of several alternating runs is the one least disturbed

@@ -25,7 +25,7 @@ import os
 import signal
 import sys
 import threading
-from typing import Any, Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 from .errors import one_line, ToolError
 
@@ -63,6 +63,41 @@ def positive_integer(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f'must be an integer >= 1, got {text!r}')
     return value
+
+
+def asks_for_help(argv: Sequence[str]) -> bool:
+    """
+    Whether a ROS node's command line (``sys.argv``: the program first) asks for ``--help``.
+
+    Only the arguments before ``--ros-args`` count: after it they are ROS's.
+    """
+    arguments = list(argv[1:])
+    if '--ros-args' in arguments:
+        arguments = arguments[:arguments.index('--ros-args')]
+    return '-h' in arguments or '--help' in arguments
+
+
+#: The modules of the 'calibration' extra (setup.py) that the calibration imports.
+CALIBRATION_MODULES = ('scipy', 'yaml')
+
+
+def calibrate_main(argv: Optional[Sequence[str]] = None) -> int:
+    """
+    Run ``motion_model_calibrate`` (:mod:`motion_model_ros.calibration.cli`).
+
+    The calibration needs its extra (scipy, PyYAML): without it, one line that names the
+    install command, exit code 2, instead of an import traceback.
+    """
+    try:
+        from .calibration.cli import main
+    except ModuleNotFoundError as error:
+        if error.name not in CALIBRATION_MODULES:
+            raise
+        print(f"motion_model_calibrate: error: the calibration needs {error.name}, which is not "
+              f"installed: install the package with its 'calibration' extra "
+              f"(pip install '.[calibration]' in the clone)", file=sys.stderr)
+        return EXIT_USAGE
+    return main(argv)
 
 
 def debug_variable(prog: str) -> str:

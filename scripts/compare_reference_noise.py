@@ -127,8 +127,10 @@ def compare(name: str, path: Path, settings: cal.CalibrationSettings) -> None:
                                                             fit_problem.residual)
         nll, d2, logdet = negative_log_likelihood(beta, basis_of(form, problem, kinds, motion),
                                                   problem.residual)
-        noise = np.sqrt(beta[4:]) * 1000.0
-        print(f'| {name} | {form} | {", ".join(f"{v:.3g}" for v in noise)} | '
+        noise = [f'{v:.3g}' for v in np.sqrt(beta[4:]) * 1000.0]
+        if form == 'at rest' and not np.any(fit_kinds == ev.JUDGE_KINDS.index('still')):
+            noise[2:] = ['-', '-']  # no still interval to fit them: the start, not a fit
+        print(f'| {name} | {form} | {", ".join(noise)} | '
               f'{-np.mean(train):.4f} | {-np.mean(nll):.3f} | '
               f'{cells(d2, -nll, kinds, lambda x, level: x <= stats.chi2.ppf(level, 3))} |')
         dof, scale = _fit_student(fit_d2, fit_logdet)
@@ -147,7 +149,7 @@ def main() -> int:
                         / 'shared' / 'data')
     args = parser.parse_args()
     settings = cal.CalibrationSettings()
-    print('| log | reference noise | fitted (mm, mrad: one / + growing per m / at rest) | '
+    print('| log | reference noise | fitted (mm, mrad: one / + growing per sqrt(m) / at rest) | '
           'fit half log-lik. | judged log-lik. | judged: kind (n) 50/90/99, log-lik. |')
     print('|---|---|---|---|---|---|')
     for name, relative in LOGS:

@@ -14,5 +14,5 @@ if [ ! -x "$VENV/bin/python" ]; then
   "$PYTHON" -m venv "$VENV"
 fi
 "$VENV/bin/python" -m pip install -q --upgrade pip
-"$VENV/bin/python" -m pip install -q ".[ros,bags,figures]"
+"$VENV/bin/python" -m pip install -q ".[ros,bags,figures,calibration]"
 exec "$VENV/bin/python" -m motion_model_ros.demo "$@"

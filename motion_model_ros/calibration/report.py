@@ -20,6 +20,9 @@ from .systematic import Estimate, ROTATION_MIN_INTERVALS, SYSTEMATIC_MIN_INTERVA
 if TYPE_CHECKING:  # the pipeline imports this module
     from .pipeline import CalibrationResult
 
+#: A held-out log-likelihood (per interval) below this is an interval the model cannot explain.
+HOPELESS_LOG_LIKELIHOOD = -100.0
+
 
 def _interval_text(fit: AlphaFit) -> List[str]:
     low, high = fit.interval(0.95)
@@ -90,6 +93,14 @@ def format_report(result: CalibrationResult) -> str:
                      f'log-likelihood fitted {means[0]} vs Nav2 {means[1]} (median '
                      f'{np.median(fitted):.3f} vs {np.median(nav2):.3f}); fitted better on '
                      f'{np.mean(fitted > nav2):.0%} of intervals')
+        hopeless = int(np.count_nonzero(finite & (fitted < HOPELESS_LOG_LIKELIHOOD)))
+        if hopeless:
+            lines.append(f'  {hopeless} intervals below {HOPELESS_LOG_LIKELIHOOD:g} each '
+                         'dominate the fitted mean (the medians are typical): this stage takes '
+                         'the reference as exact, and a small motion against a reference with '
+                         'noise of its own (turning in place, short keyframe steps) is near '
+                         'impossible under it; the pose-space fit below judges them with that '
+                         'noise')
         impossible = np.count_nonzero(~np.isfinite(fitted)), np.count_nonzero(~np.isfinite(nav2))
         if any(impossible):
             lines.append(f'  impossible under the model (outside the noise support, left out of '

@@ -164,6 +164,11 @@ class PositionFixCorrector:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the example measurement node until Ctrl-C; return the exit code."""
+    from ..cli import asks_for_help
+    if asks_for_help(sys.argv if argv is None else argv):
+        print('usage: motion_model_example_fixes [--ros-args [-p NAME:=VALUE] ...]\n\n'
+              + __doc__.split('The numerical part')[0].strip())
+        return 0
     import rclpy
     from rclpy.executors import ExternalShutdownException
 

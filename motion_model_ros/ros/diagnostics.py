@@ -143,6 +143,8 @@ class Snapshot:
     inputs_received: Dict[str, int] = field(default_factory=dict)  # topic -> total
     # topic -> (the name it resolved to, matched publishers): while active
     input_publishers: Dict[str, Tuple[str, int]] = field(default_factory=dict)
+    # topic -> (the name it resolved to, matched subscriptions): while active
+    output_subscribers: Dict[str, Tuple[str, int]] = field(default_factory=dict)
     inputs_lost: int = 0  # reported lost by the middleware (a gap in a best-effort stream)
     inputs_rejected: int = 0  # messages ignored as invalid (the warnings' input kinds)
     clouds_coalesced: int = 0  # updates merged into a later cloud by max_publish_rate
@@ -204,6 +206,8 @@ def status(snapshot: Snapshot) -> Tuple[int, str, List[Tuple[str, str]]]:
                for topic, count in sorted(snapshot.inputs_received.items())]
     for topic, (resolved, publishers) in sorted(snapshot.input_publishers.items()):
         values += [(f'{topic} topic', resolved), (f'{topic} publishers', str(publishers))]
+    for topic, (resolved, subscribers) in sorted(snapshot.output_subscribers.items()):
+        values += [(f'{topic} topic', resolved), (f'{topic} subscribers', str(subscribers))]
     latency = snapshot.last_update_latency
     values += [
         ('input messages lost', str(snapshot.inputs_lost)),

@@ -64,7 +64,7 @@ from std_srvs.srv import Trigger
 
 from . import diagnostics
 from .. import params
-from ..cli import StopSignals
+from ..cli import asks_for_help, StopSignals
 from ..engine.config import PredictorConfig
 from ..engine.predictor import MotionPredictor
 from . import amcl
@@ -590,6 +590,11 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
             input_publishers={topic: (subscription.topic_name,
                                       subscription.get_publisher_count())
                               for topic, subscription in self._input_topics.items()},
+            output_subscribers={topic: (publisher.topic_name,
+                                        publisher.get_subscription_count())
+                                for topic, publisher in ((CLOUD.name, self._cloud_pub),
+                                                         (POSE_ESTIMATE.name, self._pose_pub))
+                                if publisher is not None and self._active},
             inputs_rejected=sum(count for kind, count in counts.items()
                                 if kind in diagnostics.REJECTED_INPUT_KINDS),
             clouds_coalesced=self._stats['clouds_coalesced'], updates=updates,
@@ -656,8 +661,22 @@ class MotionModelNode(GuardedParameterServices, LifecycleNode):
         self.destroy_node()
 
 
+#: What ``motion_model_node --help`` prints (the node's arguments are ROS's).
+USAGE = """usage: motion_model_node [--ros-args [-p NAME:=VALUE] [--params-file FILE]
+                                     [-r OLD:=NEW] [--log-level LEVEL]]
+
+The prediction step of a particle filter: odometry (odom) and velocity commands (cmd_vel) in,
+particlecloud and pose_estimate out, a lifecycle node (autostart:=false to manage it).
+Parameters: the README's Parameters table, or `ros2 param describe` on the running node;
+config/*.yaml are ready parameter files. Ctrl-C or SIGTERM stops it (exit code 0); invalid
+start-up parameters exit with code 1."""
+
+
 def main(args: Optional[Sequence[str]] = None) -> int:
     """Run the node until Ctrl-C or SIGTERM; return the process exit code."""
+    if asks_for_help(sys.argv if args is None else args):
+        print(USAGE)
+        return 0
     stop = StopSignals()
     rclpy.init(args=args)
     node = None

@@ -113,14 +113,15 @@ class RosClient:
         subscription (the publishers exist either way).
     :param lifecycle: create the ``change_state`` / ``get_state`` clients and record
         ``transition_event``.
-    :param diagnostics: record the node's statuses on ``/diagnostics``.
+    :param diagnostics: record the node's statuses on ``/diagnostics`` (by default; with
+        them :meth:`wait_for_node` waits until the node itself matched this client).
     """
 
     def __init__(self, namespace: str = '', node_name: str = 'motion_model', *,
                  cloud: bool = True, estimate: bool = True, stamped: bool = False,
                  clock: bool = False, odom_topic: str = 'odom',
                  particles_in: bool = False, lifecycle: bool = False,
-                 diagnostics: bool = False) -> None:
+                 diagnostics: bool = True) -> None:
         self.namespace = namespace.rstrip('/')
         self.node_path = f'{self.namespace}/{node_name}'
         self.context = _private_context()
@@ -160,9 +161,9 @@ class RosClient:
             self.get_state_client = node.create_client(GetState, f'{self.node_path}/get_state')
             node.create_subscription(TransitionEvent, f'{self.node_path}/transition_event',
                                      self._on_transition, RELIABLE)
-        if diagnostics:
-            node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
-                                     RELIABLE)
+        self.diagnostics_sub = (node.create_subscription(
+            DiagnosticArray, '/diagnostics', self._on_diagnostics, RELIABLE)
+            if diagnostics else None)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -280,12 +281,18 @@ class RosClient:
     def wait_for_node(self, timeout: float = 20.0, settle: float = 1.0,
                       publishers: Sequence[Any] = ()) -> None:
         """
-        Wait until the node's topics and services matched this client's, then settle.
+        Wait until the node's topics and services matched this client's, on both sides.
 
-        ``settle`` seconds more let the node's side of each match complete too (a match is
-        seen by both ends at different times, the node's side up to some tenths of a second
-        later on a loaded machine; best-effort samples sent before that are lost). Where a
-        test's first message must arrive, :meth:`odometry_until_cloud` re-sends it.
+        A match is seen by both ends at different times, the node's side up to some tenths of
+        a second later on a loaded machine, and best-effort samples sent before it are lost.
+        So, once this client's side matched, the wait goes on until a status the node
+        computed after that (the second one received) counts at least as many publishers on
+        each of the waited-for topics, and subscriptions on the cloud and estimate, as this
+        client's graph holds (:meth:`_node_side_matched`). A node that is not active reports
+        no such counts, and without ``diagnostics`` there are none: then it waits ``settle``
+        seconds instead.
+
+        :raises TimeoutError: not matched within ``timeout`` s.
         """
         deadline = time.monotonic() + timeout
         pubs = list(publishers) or [self.odom_pub, self.odom_best_effort_pub, self.cmd_pub,
@@ -298,10 +305,55 @@ class RosClient:
             if (all(pub.get_subscription_count() > 0 for pub in pubs)
                     and all(sub.get_publisher_count() > 0 for sub in subs)
                     and all(client.service_is_ready() for client in clients)):
-                time.sleep(settle)
-                return
+                break
             time.sleep(0.05)
-        raise TimeoutError(f'node {self.node_path} not matched within {timeout} s')
+        else:
+            raise TimeoutError(f'node {self.node_path} not matched within {timeout} s')
+        if not self._node_side_matched(pubs, subs, deadline):
+            time.sleep(settle)
+
+    def _node_side_matched(self, pubs: Sequence[Any], subs: Sequence[Any],
+                           deadline: float) -> bool:
+        """
+        Wait until the node's own counts cover this client's endpoints; False: it has none.
+
+        The first status received after this client's side matched may have been computed
+        before; the next ones were computed after it. Each counts the node's matched
+        publishers (``<topic> publishers``) and subscriptions (``<topic> subscribers``) by
+        resolved name (``<topic> topic``); they must reach the counts of this client's graph
+        (its own endpoints and every other client's it knows of).
+
+        :raises TimeoutError: the counts did not reach them by ``deadline``.
+        """
+        if self.diagnostics_sub is None:
+            return False
+        with self._lock:
+            index = len(self.statuses) + 1  # skip the first status from now on
+        values: Dict[str, str] = {}
+        while True:
+            with self._lock:
+                while len(self.statuses) <= index:
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        raise TimeoutError(f'node {self.node_path}: its side of the match '
+                                           f'not reported by then; last status {values}')
+                    self._lock.wait(remaining)
+                status = self.statuses[index]
+                index += 1
+            values = status_values(status)
+            if values.get('lifecycle state') != 'active':
+                return False  # an inactive node has no inputs to match
+            counts = {values[key]: values.get(key[:-len('topic')] + kind, '')
+                      for key in values if key.endswith(' topic')
+                      for kind in ('publishers', 'subscribers')
+                      if key[:-len('topic')] + kind in values}
+            wanted = ([(pub.topic_name, self.node.count_publishers(pub.topic_name))
+                       for pub in pubs]
+                      + [(sub.topic_name, self.node.count_subscribers(sub.topic_name))
+                         for sub in subs])
+            if all(counts.get(topic, '').isdigit() and int(counts[topic]) >= count
+                   for topic, count in wanted):
+                return True
 
     def node_names(self) -> List[str]:
         return [ns.rstrip('/') + '/' + name
@@ -379,10 +431,11 @@ class RosClient:
         """
         Publish one odometry message until a cloud with its stamp arrives; return both.
 
-        For a node's first odometry pose (it anchors the cloud and publishes it). The node
-        subscribes best effort, so a message sent before its side of the match is lost; the
-        same message again (same stamp, same pose) is no motion, so a copy that does arrive
-        after the first changes nothing.
+        For a message whose cloud must arrive: a node's first odometry pose (it anchors the
+        cloud and publishes it), or the first motion after an activation. The node subscribes
+        best effort, so a message sent before its side of the match is lost; the same message
+        again (same stamp, same pose) is no motion, so a copy that arrives after the first
+        changes nothing.
 
         :raises TimeoutError: no such cloud after ``attempts`` sends, ``timeout`` s in all.
         """

@@ -222,3 +222,23 @@ def test_the_bag_tools_say_the_same_about_a_missing_bag(tmp_path, capsys):
         assert error.startswith(f'{prog}: error: '), error
         messages.append(error[len(f'{prog}: error: '):])
     assert messages == [f'bag {missing!r} does not exist'] * 3
+
+
+def test_the_command_names_its_missing_extra_in_one_line():
+    """Without scipy (the 'calibration' extra) the console script says so, no traceback."""
+    import subprocess
+    import sys
+    code = ("import sys\nsys.modules['scipy'] = None  # as if not installed\n"
+            "from motion_model_ros.cli import calibrate_main\n"
+            "sys.exit(calibrate_main(['--help']))\n")
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 2, result.stderr
+    assert result.stdout == '' and result.stderr.count('\n') == 1, result.stderr
+    assert result.stderr.startswith('motion_model_calibrate: error: the calibration needs scipy')
+    assert "'calibration' extra" in result.stderr
+    # with it installed, the same entry point is the calibration's own command line
+    code = code.replace("sys.modules['scipy'] = None  # as if not installed\n", '')
+    installed = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                               timeout=120)
+    assert installed.returncode == 0 and '--reference-topic' in installed.stdout

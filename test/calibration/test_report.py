@@ -74,6 +74,15 @@ def test_an_empty_category_says_there_were_none():
     assert line('  still ').split() == ['still', '0', 'none']
 
 
+def test_intervals_the_noise_space_stage_cannot_explain_are_named():
+    """A few hopeless intervals drag the mean: the report says how many and why."""
+    odom, reference = straight_recording()
+    result = cal.calibrate_odometry(odom, reference, cal.CalibrationSettings(folds=2))
+    assert 'dominate the fitted mean' not in result.summary()
+    result.heldout.log_likelihood[:3] = -1e6  # as turning in place against a noisy reference
+    assert '\n  3 intervals below -100 each dominate the fitted mean' in result.summary()
+
+
 def test_an_estimate_without_data_or_error_is_worded():
     """``Estimate`` formats as value +- error, and says so when either is missing."""
     assert str(cal.Estimate(0.01234, 0.0005)) == '0.01234 +- 0.0005'

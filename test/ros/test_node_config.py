@@ -12,6 +12,7 @@ import pytest
 from rcl_interfaces.srv import DescribeParameters
 from ros_harness import NodeProcess, REPO, RosClient
 
+from motion_model_ros.cli import asks_for_help
 from motion_model_ros.params import config_from_parameters, PARAMETERS, read_parameter_file
 from motion_model_ros.core.particles import MAX_PARTICLES
 from motion_model_ros.engine import PredictorConfig
@@ -97,3 +98,19 @@ def _describe(client, names):
                                         f'{client.node_path}/describe_parameters')
     request = DescribeParameters.Request(names=names)
     return list(client._call(service, request).descriptors)
+
+
+@pytest.mark.parametrize('module, first_line', [
+    ('motion_model_ros.ros.node', 'usage: motion_model_node'),
+    ('motion_model_ros.examples.position_fixes', 'usage: motion_model_example_fixes')])
+def test_help_prints_the_usage_and_starts_no_node(module, first_line):
+    """``--help`` before ``--ros-args`` (after it the arguments are ROS's) prints and exits 0."""
+    import subprocess
+    import sys
+    code = (f'import sys\nfrom {module} import main\n'
+            f'sys.exit(main(["prog", "--help", "--ros-args", "-p", "x:=1"]))\n')
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith(first_line) and result.stderr == ''
+    assert not asks_for_help(['prog', '--ros-args', '--help'])  # ROS's argument, not ours

@@ -55,7 +55,7 @@ def node():
 
 @pytest.fixture(scope='module')
 def client(node):
-    ros = RosClient('/diag', diagnostics=True)
+    ros = RosClient('/diag', particles_in=True)
     ros.wait_for_node()
     yield ros
     ros.close()

@@ -35,8 +35,7 @@ def node():
 def client(node):
     ros = RosClient()
     ros.wait_for_node()
-    mark = ros.mark()
-    assert ros.wait_for_stamp(mark, ros.odometry((0.0, 0.0, 0.0))) is not None
+    ros.odometry_until_cloud((0.0, 0.0, 0.0))  # the first pose anchors the cloud
     yield ros
     ros.close()
 

@@ -76,7 +76,9 @@ def test_every_transition_over_the_lifecycle_services():
         client.odometry((1.0, 2.0, 0.5))
         time.sleep(QUIET)
         assert client.clouds == [] and client.estimates == []
-        assert status_values(_status(client, 'inactive'))['model'] == 'odometry'
+        inactive = status_values(_status(client, 'inactive'))
+        assert inactive['model'] == 'odometry'
+        assert not [key for key in inactive if key.endswith((' topic', ' publishers'))]
 
         # activate: subscribed, the first odometry pose anchors the cloud, motion moves it
         assert client.change_state(Transition.TRANSITION_ACTIVATE)
@@ -91,6 +93,9 @@ def test_every_transition_over_the_lifecycle_services():
         assert client.wait_for_estimate(mark, lambda m: _stamp(m) == moved) is not None
         status = _status(client, 'active')
         assert status.level == b'\x00', status.message
+        active = status_values(status)  # each input's resolved name and matched publishers
+        assert active['odom topic'] == '/lifecycle/odom' and active['odom publishers'] == '2'
+        assert active['particlecloud subscribers'] == '1'
 
         # deactivate: unsubscribed, nothing published, the cloud kept
         assert client.change_state(Transition.TRANSITION_DEACTIVATE)
