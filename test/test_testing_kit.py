@@ -147,3 +147,22 @@ def test_the_node_started_inactive_through_the_fixture(motion_model_node, ros_cl
     client.wait_for_node()
     assert client.anchor((1.0, 2.0, 0.5)).poses.shape == (10, 3)  # active: clouds flow
     assert client.get_state() == 'active' and node.alive()
+
+
+@pytest.mark.ros
+def test_wait_for_node_returns_once_the_node_counts_this_client(motion_model_node, ros_client):
+    """The node's own side of the match, from its diagnostics, not a fixed settle."""
+    from motion_model_ros.testing import status_values
+    motion_model_node({'num_particles': 10}, namespace='/kit_wait')
+    client = ros_client('/kit_wait')
+    client.wait_for_node()
+    # the status it returned on: computed after this client's side matched, every input and
+    # output of this client counted by the node itself
+    values = status_values(client.statuses[-1])
+    assert values['lifecycle state'] == 'active', values
+    assert values['odom topic'] == '/kit_wait/odom' and values['odom publishers'] == '2'
+    assert values['cmd_vel publishers'] == values['initialpose publishers'] == '1', values
+    assert values['particlecloud subscribers'] == values['pose_estimate subscribers'] == '1'
+    # without diagnostics there is nothing to read: the fixed settle instead
+    blind = ros_client('/kit_wait', diagnostics=False)
+    assert not blind._node_side_matched([blind.odom_pub], [], float('inf'))

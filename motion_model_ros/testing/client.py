@@ -48,6 +48,11 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+#: Seconds :meth:`RosClient.wait_for_node` waits for the node's own counts (two or three of
+#: its 1 Hz statuses) before it falls back to its fixed settle.
+NODE_SIDE_WAIT = 5.0
+
+
 def now_stamp() -> Stamp:
     """Return the system time (the clock of a node without sim time) as ``(sec, nanosec)``."""
     return divmod(time.time_ns(), 1_000_000_000)
@@ -289,10 +294,10 @@ class RosClient:
         computed after that (the second one received) counts at least as many publishers on
         each of the waited-for topics, and subscriptions on the cloud and estimate, as this
         client's graph holds (:meth:`_node_side_matched`). A node that is not active reports
-        no such counts, and without ``diagnostics`` there are none: then it waits ``settle``
-        seconds instead.
+        no such counts, and without ``diagnostics`` there are none; then, and if the counts
+        are not reached within :data:`NODE_SIDE_WAIT` s, it waits ``settle`` seconds instead.
 
-        :raises TimeoutError: not matched within ``timeout`` s.
+        :raises TimeoutError: this client's side not matched within ``timeout`` s.
         """
         deadline = time.monotonic() + timeout
         pubs = list(publishers) or [self.odom_pub, self.odom_best_effort_pub, self.cmd_pub,
@@ -309,34 +314,32 @@ class RosClient:
             time.sleep(0.05)
         else:
             raise TimeoutError(f'node {self.node_path} not matched within {timeout} s')
-        if not self._node_side_matched(pubs, subs, deadline):
+        if not self._node_side_matched(pubs, subs,
+                                       min(deadline, time.monotonic() + NODE_SIDE_WAIT)):
             time.sleep(settle)
 
     def _node_side_matched(self, pubs: Sequence[Any], subs: Sequence[Any],
                            deadline: float) -> bool:
         """
-        Wait until the node's own counts cover this client's endpoints; False: it has none.
+        Wait until the node's own counts cover this client's endpoints (True).
 
         The first status received after this client's side matched may have been computed
         before; the next ones were computed after it. Each counts the node's matched
         publishers (``<topic> publishers``) and subscriptions (``<topic> subscribers``) by
         resolved name (``<topic> topic``); they must reach the counts of this client's graph
-        (its own endpoints and every other client's it knows of).
-
-        :raises TimeoutError: the counts did not reach them by ``deadline``.
+        (its own endpoints and every other client's it knows of, of the same message type).
+        False: no diagnostics, a node that is not active, or not reached by ``deadline``.
         """
         if self.diagnostics_sub is None:
             return False
         with self._lock:
             index = len(self.statuses) + 1  # skip the first status from now on
-        values: Dict[str, str] = {}
         while True:
             with self._lock:
                 while len(self.statuses) <= index:
                     remaining = deadline - time.monotonic()
                     if remaining <= 0:
-                        raise TimeoutError(f'node {self.node_path}: its side of the match '
-                                           f'not reported by then; last status {values}')
+                        return False
                     self._lock.wait(remaining)
                 status = self.statuses[index]
                 index += 1
@@ -347,9 +350,12 @@ class RosClient:
                       for key in values if key.endswith(' topic')
                       for kind in ('publishers', 'subscribers')
                       if key[:-len('topic')] + kind in values}
-            wanted = ([(pub.topic_name, self.node.count_publishers(pub.topic_name))
+            node = self.node
+            wanted = ([(pub.topic_name, _endpoints(node.get_publishers_info_by_topic,
+                                                   pub.topic_name, pub.msg_type))
                        for pub in pubs]
-                      + [(sub.topic_name, self.node.count_subscribers(sub.topic_name))
+                      + [(sub.topic_name, _endpoints(node.get_subscriptions_info_by_topic,
+                                                     sub.topic_name, sub.msg_type))
                          for sub in subs])
             if all(counts.get(topic, '').isdigit() and int(counts[topic]) >= count
                    for topic, count in wanted):
@@ -529,6 +535,13 @@ def _value(value: Any) -> Any:
             ParameterType.PARAMETER_DOUBLE: lambda v: v.double_value,
             ParameterType.PARAMETER_STRING: lambda v: v.string_value,
             }.get(value.type, lambda v: None)(value)
+
+
+def _endpoints(info_by_topic: Callable[[str], Any], topic: str, msg_type: Any) -> int:
+    """Return how many endpoints of ``msg_type`` this node's graph holds on ``topic``."""
+    package, kind = msg_type.__module__.split('.')[:2]
+    name = f'{package}/{kind}/{msg_type.__name__}'  # e.g. nav_msgs/msg/Odometry
+    return sum(1 for info in info_by_topic(topic) if info.topic_type == name)
 
 
 def status_values(status: DiagnosticStatus) -> Dict[str, str]:
