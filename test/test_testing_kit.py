@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import time
 
 import numpy as np
 import pytest
@@ -153,16 +154,24 @@ def test_the_node_started_inactive_through_the_fixture(motion_model_node, ros_cl
 def test_wait_for_node_returns_once_the_node_counts_this_client(motion_model_node, ros_client):
     """The node's own side of the match, from its diagnostics, not a fixed settle."""
     from motion_model_ros.testing import status_values
+    from motion_model_ros.testing.client import NODE_SIDE_WAIT
     motion_model_node({'num_particles': 10}, namespace='/kit_wait')
     client = ros_client('/kit_wait')
     client.wait_for_node()
-    # the status it returned on: computed after this client's side matched, every input and
-    # output of this client counted by the node itself
+    # the node itself counts every input and output of this client
     values = status_values(client.statuses[-1])
     assert values['lifecycle state'] == 'active', values
     assert values['odom topic'] == '/kit_wait/odom' and values['odom publishers'] == '2'
     assert values['cmd_vel publishers'] == values['initialpose publishers'] == '1', values
     assert values['particlecloud subscribers'] == values['pose_estimate subscribers'] == '1'
+    # the wait itself: met on the node's counts (not the fixed settle) ...
+    endpoints = ([client.odom_pub, client.odom_best_effort_pub, client.cmd_pub],
+                 [client.cloud_sub, client.estimate_sub])
+    assert client._node_side_matched(*endpoints, time.monotonic() + NODE_SIDE_WAIT)
+    # ... and not met for a topic the node does not count (then wait_for_node settles)
+    from nav_msgs.msg import Odometry
+    other = client.node.create_publisher(Odometry, 'wheel/odom', 10)
+    assert not client._node_side_matched([other], [], time.monotonic() + 3.0)
     # without diagnostics there is nothing to read: the fixed settle instead
     blind = ros_client('/kit_wait', diagnostics=False)
     assert not blind._node_side_matched([blind.odom_pub], [], float('inf'))
