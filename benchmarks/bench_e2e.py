@@ -19,7 +19,10 @@ use (user + sys seconds per second, from /proc/PID/stat) and its peak memory (Vm
 an update (its own, or the next one when it queued behind another: ``coalesce_backlog``),
 at least 99% of the clouds arrived and the latency did not grow by more than two
 periods from the first fifth of the run to the last. "DDS alone" scenarios publish the same
-clouds (encoded once) without a node: the transport's share of the latency.
+clouds without a node (each encoded with its stamp, the latency timed from after the encoding):
+the transport's share of the latency. With ``draws`` the publisher first draws the 3 N normal
+numbers of a sampler update (the samplers' floor) and the latency is timed from before them:
+the transport with the least CPU work a node must do per cloud.
 
 All processes run with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the benchmark's
 ``ROS_DOMAIN_ID`` (``MOTION_MODEL_TEST_DOMAIN`` or a fresh one, see ``_common.py``). Usage:
@@ -59,7 +62,10 @@ class Scenario:
     max_published_poses: int = 0  # 0: all
     fast_trig: bool = False
     target_latency: bool = False  # whether the 15 ms median latency target applies
-    dds_only: bool = False  # no node: clouds encoded once, published raw at the rate
+    dds_only: bool = False  # no node: clouds encoded and published raw at the rate
+    # with dds_only: 3 N normal draws (the samplers' floor) before each cloud is encoded, the
+    # latency timed from before them (as a node's from its odometry's receipt)
+    draws: bool = False
     # the subscriber's glibc keeps freed memory (RECEIVER_TUNABLES): no page faults per cloud
     subscriber_keeps_memory: bool = False
 
@@ -68,7 +74,8 @@ class Scenario:
         """Short description for the table."""
         text = f'N={self.particles:.0e} @ {self.rate:g} Hz'.replace('e+0', 'e')
         if self.dds_only:
-            text = 'DDS alone, ' + text.replace('N=', 'clouds of ') + ' (no node)'
+            text = 'DDS alone, ' + text.replace('N=', 'clouds of ') + (
+                ' (no node; 3N normal draws before each)' if self.draws else ' (no node)')
             return text + (', subscriber keeps freed memory' if self.subscriber_keeps_memory
                            else '')
         if self.max_published_poses:
@@ -184,6 +191,8 @@ def cloud_publisher_main(args: argparse.Namespace) -> int:
                      durability=DurabilityPolicy.VOLATILE)
     publisher = node.create_publisher(PoseArray, 'particlecloud', qos)
     poses = np.random.default_rng(0).standard_normal((args.particles, 3))
+    rng = np.random.default_rng(1)
+    noise = np.empty(3 * args.particles) if args.draws else None
     sent = []
     status = 'ok'
     try:
@@ -195,8 +204,12 @@ def cloud_publisher_main(args: argparse.Namespace) -> int:
         for k in range(warm_up + total if status == 'ok' else 0):
             _sleep_until(start + k / args.rate)
             stamp_ns = STAMP_BASE_SEC * 1_000_000_000 + k
+            if noise is not None:  # the samplers' floor, timed as a node's update
+                published_at = time.monotonic_ns()
+                rng.standard_normal(out=noise)
             data = encode_pose_array(poses, 'odom', *divmod(stamp_ns, 1_000_000_000))
-            published_at = time.monotonic_ns()
+            if noise is None:
+                published_at = time.monotonic_ns()
             publisher.publish(data)
             if k >= warm_up:
                 sent.append((stamp_ns, published_at))
@@ -348,6 +361,7 @@ def run_scenario(scenario: Scenario, duration: float, directory: str,
     name = name or (
         f'n{scenario.particles}_r{scenario.rate:g}_p{scenario.max_published_poses}'
         + ('_fast' if scenario.fast_trig else '') + ('_dds' if scenario.dds_only else '')
+        + ('_draws' if scenario.draws else '')
         + ('_keep' if scenario.subscriber_keeps_memory else ''))
     paths = {key: os.path.join(directory, f'{name}_{key}') for key in (
         'ready', 'stop', 'sent.json', 'received.json', 'node.log', 'driver.log',
@@ -369,7 +383,8 @@ def run_scenario(scenario: Scenario, duration: float, directory: str,
         node = _spawn([sys.executable, script, '--role', 'cloud_publisher', '--particles',
                        str(scenario.particles), '--rate', str(scenario.rate), '--duration',
                        str(duration), '--settle', '3.0', '--ready', paths['ready'], '--out',
-                       paths['sent.json']], paths['node.log'])
+                       paths['sent.json']] + (['--draws'] if scenario.draws else []),
+                      paths['node.log'])
     else:
         node = _spawn(node_command or node_arguments, paths['node.log'])
     monitor = ProcessMonitor(node.pid)
@@ -544,6 +559,7 @@ def main(argv=None) -> int:
     parser.add_argument('--ready', help=argparse.SUPPRESS)
     parser.add_argument('--stop', help=argparse.SUPPRESS)
     parser.add_argument('--out', help=argparse.SUPPRESS)
+    parser.add_argument('--draws', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.role == 'driver':
         return driver_main(args)

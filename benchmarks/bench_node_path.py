@@ -29,9 +29,11 @@ Processes and records as in :mod:`bench_e2e` (its driver, raw cloud subscriber a
   backlog), with the odometry messages coalesced. Its floor, in alternating runs: the
   transport alone (:mod:`bench_e2e`'s "DDS alone": the same 5.6 MB clouds published at the
   same rate without a node), p90 / median of publish -> arrival per run; its spread is the
-  transport's, which no node can remove. Both with Fast DDS's default transports, then the
-  node's runs again with ``config/fastdds_single_host.xml`` (large shared-memory segments, the
-  package's profile for single-host stacks).
+  transport's, which no node can remove; and the transport with the least CPU a node needs per
+  cloud (the publisher draws a sampler update's 3 N normal numbers first, timed from before
+  them: the samplers' floor beside the transport). All three with Fast DDS's default
+  transports, then the node's runs again with ``config/fastdds_single_host.xml`` (large
+  shared-memory segments, the package's profile for single-host stacks).
 * **cmd_vel bursts**: velocity model (no noise prefetch change: the defaults), N = 10^5,
   ``update_rate`` 10 Hz, a driver (``--role cmd_driver``) publishing ``geometry_msgs/Twist``
   at 1 kHz; latency from each grid time to its cloud (the node clock is the system clock),
@@ -266,14 +268,15 @@ SINGLE_HOST_PROFILE = os.path.join(os.path.dirname(HERE), '..', 'config',
 def run_overload(duration: float, runs: int, directory: str
                  ) -> Tuple[List[Figure], Dict[str, list]]:
     """
-    N = 10^5 at 50 Hz, ``runs`` times: p90 / median latency of each run; its floor.
+    N = 10^5 at 50 Hz, ``runs`` times: p90 / median latency of each run; its floors.
 
-    With the default transports, node and transport-alone runs alternate; then the node again
-    with the single-host profile.
+    With the default transports, node, transport-alone and transport-with-draws runs
+    alternate; then the node again with the single-host profile.
     """
     scenario = Scenario(OVERLOAD_N, OVERLOAD_RATE)
     alone = Scenario(OVERLOAD_N, OVERLOAD_RATE, dds_only=True)
-    results, floors, single_host = [], [], []
+    with_draws = Scenario(OVERLOAD_N, OVERLOAD_RATE, dds_only=True, draws=True)
+    results, floors, draw_floors, single_host = [], [], [], []
     previous = os.environ.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
     try:
         for k in range(runs):
@@ -281,6 +284,8 @@ def run_overload(duration: float, runs: int, directory: str
                                                   name=f'overload_{k}'))
             floors.append(bench_e2e.run_scenario(alone, duration, directory,
                                                  name=f'overload_dds_{k}'))
+            draw_floors.append(bench_e2e.run_scenario(with_draws, duration, directory,
+                                                      name=f'overload_dds_draws_{k}'))
         os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = os.path.abspath(SINGLE_HOST_PROFILE)
         for k in range(runs):
             single_host.append(bench_e2e.run_scenario(scenario, duration, directory,
@@ -291,14 +296,23 @@ def run_overload(duration: float, runs: int, directory: str
             os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = previous
     label = f'{scenario.label}, odometry model'
     floor = _spread_figure(f'{alone.label}, Fast DDS defaults', floors, '')
-    floor.target, floor.met = '', None
+    draw_floor = _spread_figure(f'{with_draws.label}, Fast DDS defaults', draw_floors, '')
+    for figure in (floor, draw_floor):
+        figure.target, figure.met = '', None
+    worst_floor = max((floor, draw_floor), key=lambda figure: figure.value)
     node = _spread_figure(f'{label}, Fast DDS defaults', results, 'odometry messages coalesced')
-    node.baseline, node.baseline_value = 'transport alone, worst run', floor.value
-    node.ratio_label, node.ratio = 'x its spread', node.value / floor.value
-    return [floor, node,
+    node.baseline = ('transport alone' if worst_floor is floor
+                     else 'transport with the draws') + ', worst run'
+    node.baseline_value = worst_floor.value
+    node.ratio_label, node.ratio = 'x its spread', node.value / worst_floor.value
+    if not node.met and worst_floor.value > SPREAD_TARGET:
+        node.note = (f'the floor {worst_floor.value:.2f} x > {SPREAD_TARGET:g} in a run of '
+                     f'the same series: the transport prevents the target; ') + node.note
+    return [floor, draw_floor, node,
             _spread_figure(f'{label}, config/fastdds_single_host.xml', single_host,
                            'odometry messages coalesced')], {
-        'default': results, 'dds_alone': floors, 'single_host': single_host}
+        'default': results, 'dds_alone': floors, 'dds_with_draws': draw_floors,
+        'single_host': single_host}
 
 
 def run_cmd_vel(duration: float, runs: int, directory: str) -> Tuple[List[Figure], list]:
