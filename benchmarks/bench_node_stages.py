@@ -17,14 +17,19 @@ calling thread's CPU clock (``time.thread_time``):
 
 The stage floor, timed the same way in the same process: the pass-through callback of
 :func:`bench_node_path.floor_main` (the stamp spliced into a pre-encoded cloud and estimate,
-both published). Not in these figures: the executor's wake-up and DDS (the pass-through node
-over DDS measures those, :mod:`bench_node_path`). Usage:
+both published). Beside it a reference, timed the same way: :func:`minimal_callback`, the
+update's work in the fewest numpy calls we found (the odometry model's sampler with libm
+trigonometry, a one-pass estimate, the cloud written into one array), without the node's
+checks, exactness, gates or bookkeeping: a reference for how far trimming the node's own path
+can go (not a floor: another way may be cheaper). Not in these figures: the executor's wake-up
+and DDS (the pass-through node over DDS measures those, :mod:`bench_node_path`). Usage:
 ``python benchmarks/bench_node_stages.py [--sizes N ...] [--rate HZ] [--updates K]``.
 """
 
 import argparse
 import collections
 import math
+import struct
 import os
 import sys
 import time
@@ -34,6 +39,7 @@ import _common  # noqa: F401  (environment and sys.path first)
 from _common import Figure, print_table  # noqa: I100
 
 SECTION = 'node path, CPU per update by stage (in-process)'
+REFERENCE = 'reference: the update in a minimal numpy callback'
 STAGES = ('read odometry bytes', 'engine update', 'encode cloud', 'publish cloud', 'estimate',
           'encode estimate', 'publish estimate')
 
@@ -63,6 +69,76 @@ def _odometry_messages(count: int) -> List[bytes]:
         message.pose.pose.orientation.w = math.cos(0.0005 * k)
         messages.append(serialize_message(message))
     return messages
+
+
+def minimal_callback(particles: int, publish_cloud: Callable[[bytes], None],
+                     publish_estimate: Callable[[bytes], None]) -> Callable[[bytes], None]:
+    """
+    Return the reference callback: an odometry model update of the cloud, in few numpy calls.
+
+    It reads the stamp and pose from the CDR bytes (frame ids of any length), samples Table
+    5.6 with Nav2's default alphas (numpy's ``cos``, ``sin``, a plain ``floor`` wrap), takes
+    the mean (circular in the yaw) and covariance in one product, writes the poses and
+    quaternions into one ``(N, 7)`` array behind a pre-encoded PoseArray header and publishes
+    both messages. Not a floor (another way may be cheaper): a reference for the node's path.
+    """
+    import numpy as np
+    from motion_model_ros.ros import cdr
+
+    rng = np.random.default_rng(1)
+    poses = np.zeros((particles, 3))
+    rows = np.zeros((particles, 7))  # position x y z, orientation x y z w
+    header = bytearray(cdr.encode_pose_array(np.zeros((0, 3)), 'odom', 0, 0))
+    header[-4:] = struct.pack('<I', particles)  # the sequence length
+    estimate = struct.Struct('<4siII5s7d36d')
+    stamp, uint32, pose = struct.Struct('<iI'), struct.Struct('<I'), struct.Struct('<7d')
+    alpha1 = alpha2 = alpha3 = alpha4 = 0.2
+    previous: List[tuple] = []
+
+    def callback(data: bytes) -> None:
+        sec, nanosec = stamp.unpack_from(data, 4)
+        at = (16 + uint32.unpack_from(data, 12)[0] + 3) & ~3  # child_frame_id
+        at += 4 + uint32.unpack_from(data, at)[0]
+        x, y, _, qx, qy, qz, qw = pose.unpack_from(data, 4 + ((at - 4 + 7) & ~7))
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        if not previous:
+            previous.append((x, y, yaw))
+            return
+        x0, y0, yaw0 = previous[0]
+        previous[0] = (x, y, yaw)
+        trans = math.hypot(x - x0, y - y0)
+        rot1 = math.atan2(y - y0, x - x0) - yaw0 if trans > 0.01 else 0.0
+        rot2 = yaw - yaw0 - rot1
+        noise = rng.standard_normal((3, particles))
+        noise *= np.array(((math.sqrt(alpha1 * rot1 ** 2 + alpha2 * trans ** 2),),
+                           (math.sqrt(alpha3 * trans ** 2 + alpha4 * (rot1 ** 2 + rot2 ** 2)),),
+                           (math.sqrt(alpha1 * rot2 ** 2 + alpha2 * trans ** 2),)))
+        noise += np.array(((rot1,), (trans,), (rot2,)))
+        heading, step, turn = noise
+        heading += poses[:, 2]
+        turn += heading
+        poses[:, 0] += step * np.cos(heading)
+        poses[:, 1] += step * np.sin(heading)
+        turn -= (2.0 * math.pi) * np.floor(turn * (0.5 / math.pi) + 0.5)
+        poses[:, 2] = turn
+        half_sin, half_cos = np.sin(0.5 * turn), np.cos(0.5 * turn)
+        mean_x, mean_y = poses[:, :2].mean(axis=0).tolist()
+        mean_yaw = math.atan2(float((2.0 * half_sin * half_cos).sum()),
+                              float((half_cos * half_cos - half_sin * half_sin).sum()))
+        deviations = poses - (mean_x, mean_y, mean_yaw)
+        deviations[:, 2] -= (2.0 * math.pi) * np.floor(deviations[:, 2] * (0.5 / math.pi) + 0.5)
+        (xx, xy, xt), (_, yy, yt), (_, _, tt) = (deviations.T @ deviations / particles).tolist()
+        rows[:, :2] = poses[:, :2]
+        rows[:, 5] = half_sin
+        rows[:, 6] = half_cos
+        header[4:12] = data[4:12]
+        publish_cloud(bytes(header) + rows.tobytes())
+        zeros = (0.0,) * 18
+        publish_estimate(estimate.pack(
+            b'\x00\x01\x00\x00', sec, nanosec, 5, b'odom\x00', mean_x, mean_y, 0.0, 0.0, 0.0,
+            math.sin(0.5 * mean_yaw), math.cos(0.5 * mean_yaw), xx, xy, 0.0, 0.0, 0.0, xt,
+            xy, yy, 0.0, 0.0, 0.0, yt, *zeros, xt, yt, 0.0, 0.0, 0.0, tt))
+    return callback
 
 
 def profile(particles: int, rate: float, updates: int) -> Dict[str, float]:
@@ -132,6 +208,14 @@ def profile(particles: int, rate: float, updates: int) -> Dict[str, float]:
             pose_publish(estimate[:4] + stamp + estimate[12:])
             if index >= warm_up:
                 floor_total += time.thread_time() - start
+        reference = minimal_callback(particles, cloud_publish, pose_publish)
+        reference_total = 0.0
+        for index, data in enumerate(messages):
+            time.sleep(period)
+            start = time.thread_time()
+            reference(data)
+            if index >= warm_up:
+                reference_total += time.thread_time() - start
         node.close()
         listener.destroy_node()
     finally:
@@ -144,6 +228,7 @@ def profile(particles: int, rate: float, updates: int) -> Dict[str, float]:
                                                    - sum(per_update.values()))
     per_update['callback total'] = 1e6 * callback_total / updates
     per_update['floor: pass-through callback'] = 1e6 * floor_total / updates
+    per_update[REFERENCE] = 1e6 * reference_total / updates
     return per_update
 
 
@@ -156,7 +241,7 @@ def run(sizes: Sequence[int] = (500, 2_000, 5_000), rate: float = 50.0, updates:
         label = f'N={particles:.0e} @ {rate:g} Hz'.replace('e+0', 'e')
         floor = result['floor: pass-through callback']
         for stage, value in result.items():
-            if stage.startswith('floor'):
+            if stage.startswith('floor') or stage == REFERENCE:
                 continue
             figures.append(Figure(
                 SECTION, f'{label}: {stage}', value, 'us',
@@ -167,6 +252,12 @@ def run(sizes: Sequence[int] = (500, 2_000, 5_000), rate: float = 50.0, updates:
                 note=(f'the mean over {updates} updates, thread CPU clock; '
                       'not in it: the executor wake-up and DDS') if stage == 'callback total'
                 else ''))
+        reference = result[REFERENCE]
+        figures.append(Figure(
+            SECTION, f'{label}: {REFERENCE}', reference, 'us', baseline='pass-through callback',
+            baseline_value=floor, ratio_label='x floor', ratio=reference / floor,
+            note=(f'minimal_callback: no checks, gates or bookkeeping, libm trigonometry; the '
+                  f'node callback is {result["callback total"] / reference:.2f} x it')))
     return figures
 
 
