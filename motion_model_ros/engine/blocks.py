@@ -76,20 +76,21 @@ class BlockSampler:
         self.rngs = [np.random.default_rng(child) for child in seed.spawn(threads)]
         self._executor: Optional[ThreadPoolExecutor] = None
 
-    def run(self, sample: BlockCall, poses: FloatArray) -> None:
+    def run(self, sample: BlockCall, poses: FloatArray) -> List[object]:
         """
         Call ``sample(poses[block_i], rngs[i])`` for every block, in parallel; wait for all.
 
         Every block finishes before an exception of one is re-raised (the first in block
         order), so no thread still writes into ``poses`` afterwards.
+
+        :return: what each call returned, in block order (one call for a small cloud).
         """
         used = max(1, min(self.threads, poses.shape[0] // MIN_THREAD_PARTICLES))
         if used == 1:
-            sample(poses, self.rngs[0])
-            return
+            return [sample(poses, self.rngs[0])]
         bounds = block_bounds(poses.shape[0], used)
-        self._parallel([functools.partial(sample, poses[bound], rng)
-                        for bound, rng in zip(bounds, self.rngs)])
+        return self._parallel([functools.partial(sample, poses[bound], rng)
+                               for bound, rng in zip(bounds, self.rngs)])
 
     def each_block(self, body: Callable[[int, slice], None], count: int) -> None:
         """
@@ -113,23 +114,30 @@ class BlockSampler:
             self._parallel([functools.partial(visit, run)
                             for run in block_bounds(block_count, used)])
 
-    def _parallel(self, tasks: List[Callable[[], object]]) -> None:
-        """Run ``tasks``, the first on this thread, the others on the pool; wait for all."""
+    def _parallel(self, tasks: List[Callable[[], object]]) -> List[object]:
+        """
+        Run ``tasks``, the first on this thread, the others on the pool; wait for all.
+
+        :return: their results, in order.
+        """
         if self._executor is None:
             self._executor = ThreadPoolExecutor(max_workers=self.threads - 1,
                                                 thread_name_prefix='motion-block')
         futures: List['Future[object]'] = [self._executor.submit(task) for task in tasks[1:]]
         error: Optional[BaseException] = None
+        results: List[object] = [None]
         try:
-            tasks[0]()
+            results[0] = tasks[0]()
         except BaseException as exc:  # noqa: B902 - re-raised once the other tasks are done
             error = exc
         for future in futures:
             exception = future.exception()  # waits
             if error is None and exception is not None:
                 error = exception
+            results.append(None if exception is not None else future.result())
         if error is not None:
             raise error
+        return results
 
     def close(self) -> None:
         """Join the pool's threads (idempotent; a later :meth:`run` starts a new pool)."""

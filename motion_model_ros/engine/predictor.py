@@ -53,6 +53,11 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+def _all_finite(poses: FloatArray) -> bool:
+    """Whether every number of ``poses`` is finite."""
+    return bool(np.logical_and.reduce(np.isfinite(poses), axis=None))
+
+
 class MotionPredictor(TimeGridUpdates):
     """
     Particle prediction from odometry, velocity commands, or time alone.
@@ -105,6 +110,9 @@ class MotionPredictor(TimeGridUpdates):
                                       enabled=config.prefetch_noise and
                                       config.sampler_threads == 1)
         self._blocks: Optional[BlockSampler] = None
+        # since the last _applied: a sampler call's cloud not yet checked for finiteness
+        # (one thread), or a block checked on its thread and found not finite
+        self._unchecked = self._overflowed = False
         self._use_threads(config)
         self._defer_prefetch = False
         # the heading table (35 ms, once per process) now, not in the first update, and
@@ -199,14 +207,30 @@ class MotionPredictor(TimeGridUpdates):
         poses = self.particles.poses
         options.update(check_finite=False, fast_trig=config.fast_trig)
         if self._blocks is not None:
-            self._blocks.run(lambda block, rng: sampler(
-                control, block, *arguments, rng, config.distribution, out=block, **options),
-                poses)
+            def sample_block(block: FloatArray, rng: np.random.Generator) -> bool:
+                sampler(control, block, *arguments, rng, config.distribution, out=block,
+                        **options)
+                return _all_finite(block)  # on the block's thread, not serially after
+            finite = self._blocks.run(sample_block, poses)
+            self._overflowed = self._overflowed or not all(finite)
             return
+        self._unchecked = True
         count = len(self.particles)
         sampler(control, poses, *arguments, self._noise.rng, config.distribution, out=poses,
                 prepared_noise=self._noise.take(count, config.distribution), **options)
         self._prefetch_after_sampler(count, config.distribution)
+
+    def _cloud_overflowed(self) -> bool:
+        """
+        Whether the sampler calls since the last call left a non-finite number in the cloud.
+
+        Blocks sampled on threads were checked there (:meth:`_sample`); a call on one thread
+        is checked here, once for all calls since the last check.
+        """
+        overflowed = self._overflowed or (self._unchecked
+                                          and not _all_finite(self.particles.poses))
+        self._overflowed = self._unchecked = False
+        return overflowed
 
     # --- noise prefetch --------------------------------------------------------------------
 
@@ -445,7 +469,7 @@ class MotionPredictor(TimeGridUpdates):
 
     def _applied(self, stamp: float, outcome: Outcome, motion: AppliedMotion) -> None:
         self.history.append(motion)
-        if not np.logical_and.reduce(np.isfinite(self.particles.poses), axis=None):
+        if self._cloud_overflowed():
             outcome.reset = 'non_finite_cloud'
             outcome.detail = 'the update overflowed: cloud re-drawn'
             self.reset()
@@ -511,7 +535,7 @@ class MotionPredictor(TimeGridUpdates):
                 self._sample_stationary(motion.diffusion)
         outcome.replaced = len(particles)
         outcome.reapplied = len(motions)
-        if not np.isfinite(self.particles.poses).all():
+        if self._cloud_overflowed():
             outcome.reset = 'non_finite_cloud'
             outcome.detail = 're-applying the motion overflowed: cloud re-drawn'
             self.reset()

@@ -27,6 +27,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from motion_model_ros import params
 from motion_model_ros.engine import MotionPredictor, PredictorConfig
+from motion_model_ros.engine.blocks import MIN_THREAD_PARTICLES
 from motion_model_ros.ros import messages
 from motion_model_ros.ros.diagnostics import QUIET_PERIOD, WARNING_TEXTS, WarningLog
 from motion_model_ros.ros.handling import encode_cloud, encode_estimate, MessageHandler
@@ -323,16 +324,26 @@ def test_overflowing_velocity_is_rejected_and_the_engine_keeps_going(fast_trig):
     assert np.isfinite(engine.particles.poses).all()
 
 
-def test_a_non_finite_cloud_is_redrawn():
+@pytest.mark.parametrize('threads, count, row', [
+    (1, 50, 3), (2, 50, 3),  # two threads, one block: the call on this thread
+    (2, 2 * MIN_THREAD_PARTICLES + 9, 3),  # checked on this thread's block
+    (2, 2 * MIN_THREAD_PARTICLES + 9, -1),  # checked on the pool's block
+])
+def test_a_non_finite_cloud_is_redrawn(threads, count, row):
     """The last resort: whatever overflowed, the next update re-draws instead of going on."""
-    engine = MotionPredictor(PredictorConfig(num_particles=50, random_seed=2,
-                                             update_min_d=0.0))
-    engine.handle_odometry(1.0, 0.0, 0.0, 0.0)
-    engine.particles.poses[3, 0] = math.nan  # as if an update had overflowed
-    outcome = engine.handle_odometry(1.1, 0.1, 0.0, 0.0)
-    assert outcome.updated and outcome.reset == 'non_finite_cloud'
-    assert np.isfinite(engine.particles.poses).all()
-    assert outcome.reset in WARNING_TEXTS
+    engine = MotionPredictor(PredictorConfig(num_particles=count, random_seed=2,
+                                             update_min_d=0.0, sampler_threads=threads))
+    try:
+        engine.handle_odometry(1.0, 0.0, 0.0, 0.0)
+        engine.particles.poses[row, 0] = math.nan  # as if an update had overflowed
+        outcome = engine.handle_odometry(1.1, 0.1, 0.0, 0.0)
+        assert outcome.updated and outcome.reset == 'non_finite_cloud'
+        assert np.isfinite(engine.particles.poses).all()
+        assert outcome.reset in WARNING_TEXTS
+        following = engine.handle_odometry(1.2, 0.2, 0.0, 0.0)
+        assert following.updated and following.reset is None  # nothing left over
+    finally:
+        engine.close()
 
 
 def test_fuzzed_parameter_sets_are_refused_whole_or_taken_exactly():
