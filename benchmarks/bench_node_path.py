@@ -21,7 +21,11 @@ Processes and records as in :mod:`bench_e2e` (its driver, raw cloud subscriber a
   what the executor costs any lifecycle node of this shape (the node's ratio to both). Each
   process spins as the node's ``main()`` does (``rclpy.spin``, no timeout timer): the plain
   floor with rclpy's ``SingleThreadedExecutor``, the lifecycle floor with the node's
-  (:mod:`motion_model_ros.ros.executor`).
+  (:mod:`motion_model_ros.ros.executor`). A reference in the same rounds, not a floor
+  (``--minimal``): the lifecycle floor doing the update in
+  :func:`bench_node_stages.minimal_callback` (the odometry model's sampler, estimate and
+  encoding in few numpy calls, without the node's checks, gates or bookkeeping): how close a
+  node can come with numpy if its own path were that short.
 * **Stages**: where the node's CPU per update goes, stage by stage, in-process
   (:mod:`bench_node_stages`), at the small-cloud sizes and the first rate.
 * **Overload**: N = 10^5 at 50 Hz, ``OVERLOAD_RUNS`` runs: p90 / median latency per run
@@ -63,8 +67,12 @@ OVERLOAD = 'node path, overload'
 SMALL_SIZES = (500, 2_000, 5_000)
 SMALL_RATES = (50.0, 100.0)
 RATIO_TARGET = 1.5
-#: Small-cloud runs: the node, the pass-through floor, the lifecycle floor (floor_main).
-KINDS = ('node', 'floor', 'lifecycle floor')
+#: The reference of the small-cloud runs: the lifecycle floor with the update's work done by
+#: bench_node_stages.minimal_callback instead of the pass-through (floor_main --minimal).
+MINIMAL = 'minimal reference'
+#: Small-cloud runs: the node, the pass-through floor, the lifecycle floor (floor_main) and
+#: the minimal reference.
+KINDS = ('node', 'floor', 'lifecycle floor', MINIMAL)
 SPREAD_TARGET = 2.0  # p90 / median latency
 OVERLOAD_N = 100_000
 OVERLOAD_RATE = 50.0
@@ -121,6 +129,15 @@ def floor_main(args: argparse.Namespace) -> int:
         cloud_pub.publish(cloud[:4] + stamp + cloud[12:])
         pose_pub.publish(estimate[:4] + stamp + estimate[12:])
         count[0] += 1
+
+    if args.minimal:  # the reference: the update's work in a minimal numpy callback
+        import bench_node_stages
+        update = bench_node_stages.minimal_callback(args.particles, cloud_pub.publish,
+                                                    pose_pub.publish)
+
+        def on_odometry(data: bytes) -> None:  # noqa: F811 - the reference's instead
+            update(data)
+            count[0] += 1
 
     if args.lifecycle:
         node._inputs[0].callback = on_odometry  # the raw odom subscription (node._open_inputs)
@@ -192,9 +209,11 @@ def cmd_driver_main(args: argparse.Namespace) -> int:
 
 # --- scenarios ------------------------------------------------------------------------------
 
-def _floor_command(particles: int, lifecycle: bool = False) -> List[str]:
+def _floor_command(particles: int, kind: str) -> List[str]:
+    """The command of a floor process: ``kind`` one of :data:`KINDS` but the node."""
     return ([sys.executable, HERE, '--role', 'floor', '--particles', str(particles)]
-            + (['--lifecycle'] if lifecycle else []))
+            + (['--lifecycle'] if kind in ('lifecycle floor', MINIMAL) else [])
+            + (['--minimal'] if kind == MINIMAL else []))
 
 
 def run_small(duration: float, rounds: int, directory: str,
@@ -211,8 +230,8 @@ def run_small(duration: float, rounds: int, directory: str,
                 for kind in KINDS:
                     runs[kind].append(bench_e2e.run_scenario(
                         scenario, duration, directory,
-                        node_command=(None if kind == 'node' else _floor_command(
-                            particles, lifecycle=kind == 'lifecycle floor')),
+                        node_command=(None if kind == 'node'
+                                      else _floor_command(particles, kind)),
                         name=f'small_{kind.replace(" ", "_")}_{particles}_{rate:g}_'
                              f'{round_index}'))
             raw[scenario.label] = runs
@@ -234,7 +253,8 @@ def _small_figures(scenario: Scenario, runs: Dict[str, List[Dict[str, float]]]
     expected = _figure_of(runs['node'], 'updates_expected')
     received = _figure_of(runs['node'], 'received')
     sent = _figure_of(runs['node'], 'sent')
-    note = (f'median of {len(runs["node"])} node / floor / lifecycle-floor runs alternating; '
+    note = (f'median of {len(runs["node"])} node / floor / lifecycle-floor / reference runs '
+            f'alternating; '
             f'node updates {updates:.0f} of {expected:.0f}, clouds received {received:.0f} of '
             f'{sent:.0f}')
     figures = []
@@ -258,6 +278,15 @@ def _small_figures(scenario: Scenario, runs: Dict[str, List[Dict[str, float]]]
                               note=f'the lifecycle floor is {lifecycle / floor:.2f}x the '
                                    'pass-through floor (the executor and entities of a '
                                    'lifecycle node of this shape)'))
+        minimal = values[MINIMAL]
+        figures.append(Figure(SMALL, f'{label}: {MINIMAL} {what}', minimal, 'ms',
+                              baseline='pass-through floor', baseline_value=floor,
+                              ratio_label='x floor',
+                              ratio=minimal / floor if floor > 0 else math.nan,
+                              note=f'the lifecycle floor doing the update in '
+                                   f'bench_node_stages.minimal_callback (no checks, gates or '
+                                   f'bookkeeping; not a floor): the node is '
+                                   f'{value / minimal:.2f}x it'))
     return figures
 
 
@@ -390,6 +419,7 @@ def main(argv=None) -> int:
     parser.add_argument('--role', choices=('floor', 'cmd_driver'), help=argparse.SUPPRESS)
     parser.add_argument('--particles', type=int, help=argparse.SUPPRESS)
     parser.add_argument('--lifecycle', action='store_true', help=argparse.SUPPRESS)
+    parser.add_argument('--minimal', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--rate', type=float, help=argparse.SUPPRESS)
     parser.add_argument('--settle', type=float, default=3.0, help=argparse.SUPPRESS)
     parser.add_argument('--ready', help=argparse.SUPPRESS)
