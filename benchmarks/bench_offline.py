@@ -9,12 +9,15 @@ then shares that core) and, for comparison, on all CPUs; then with ``--threads``
 (:mod:`motion_model_ros.engine.blocks`) at N = 1e5 and 1e6, the speed-up of two threads on 2
 CPUs against the one-core run (the goal's measure) and against ``--threads 1`` on 2 CPUs, each
 beside the normal draws' own two-thread speed-up; beside them the two-thread speed-ups
-of the estimate alone and of a cache-resident arithmetic kernel (what the CPUs give two threads
-in the same run: other processes on the machine lower it). Reports particle-updates per wall
-second (updates x particles / wall time), the bag-time speed-up (bag seconds per wall second)
-and where the time went (engine, cloud and estimate encoding, the rest: reading and writing
-bags). If ``motion_model_ros.bags.offline`` is missing, the engine is driven directly with the
-bag's odometry (rosbags + ``ros.messages.odometry_event``).
+of the estimate alone, of a cache-resident arithmetic kernel (what the CPUs give two threads
+in the same run: other processes on the machine lower it) and of cheap element-wise passes
+(bound by the caches and memory the CPUs share), and the speed-up expected from them: the
+one-core run's fixed cost serial, its normal draws and the rest each at its measured
+speed-up. Reports particle-updates per wall second (updates x particles / wall time), the
+bag-time speed-up (bag seconds per wall second) and where the time went (engine, cloud and
+estimate encoding, the rest: reading and writing bags). If ``motion_model_ros.bags.offline``
+is missing, the engine is driven directly with the bag's odometry (rosbags +
+``ros.messages.odometry_event``).
 
 Usage: ``python benchmarks/bench_offline.py [--quick] [--threads-only]`` (``--threads-only``:
 the ``--threads`` rows alone, with their bounds).
@@ -217,6 +220,47 @@ def arithmetic_rate(threads: int, repeats: int = 15) -> float:
         return threads * calls / best_seconds(run, repeats)
 
 
+#: The element-wise passes of :func:`passes_rate`, what the samplers' arithmetic and the
+#: estimate consist of (besides the normal draws and the heading table's lookups).
+PASSES = ('add', 'multiply', 'floor', 'maximum.reduce', 'add.reduce', 'table take')
+
+
+def passes_rate(threads: int, repeats: int = 15) -> float:
+    """
+    Return the rate of cheap element-wise numpy passes on ``threads`` threads (passes/s).
+
+    Each thread runs :data:`PASSES` on its own arrays of 2^16 float64 (as the estimate's runs
+    of blocks: with their scratch beyond each core's L2, in the shared L3), 20 rounds: unlike
+    :func:`arithmetic_rate` (``np.exp``, compute-bound) these are bound by the caches and
+    memory the two CPUs share, as the samplers' arithmetic and the estimate are.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+    import numpy as np
+    size, rounds = 1 << 16, 20
+    rng = np.random.default_rng(0)
+    table = np.exp(1j * np.linspace(-16.0, 16.0, 1 << 15))
+    arrays = [dict(a=rng.random(size), b=rng.random(size), out=np.empty(size),
+                   index=rng.integers(0, table.size, size),
+                   units=np.empty(size, dtype=np.complex128)) for _ in range(threads)]
+
+    def work(row: int) -> None:
+        a, b, out, index, units = (arrays[row][key]
+                                   for key in ('a', 'b', 'out', 'index', 'units'))
+        for _ in range(rounds):
+            np.add(a, b, out=out)
+            np.multiply(a, b, out=out)
+            np.floor(a, out=out)
+            np.maximum.reduce(a)
+            np.add.reduce(a)
+            table.take(index, out=units, mode='wrap')
+
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        def run() -> None:
+            for future in [pool.submit(work, row) for row in range(threads)]:
+                future.result()
+        return threads * rounds * len(PASSES) / best_seconds(run, repeats)
+
+
 def estimate_seconds(n: int, repeats: int) -> Dict[int, float]:
     """
     Return the best time (s) of one estimate of ``n`` particles on 1 and on 2 threads.
@@ -286,11 +330,18 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
         at = f'N={n:.0e}'.replace('e+0', 'e')
         bounds = {k: floor_rate(n, k, 5 if n >= 1_000_000 else 15) for k in (1, 2)}
         arithmetic = {k: arithmetic_rate(k) for k in (1, 2)}  # just before the runs of this N
+        passes = {k: passes_rate(k) for k in (1, 2)}
         figures.append(Figure(
             SECTION, f'bound: cache-resident arithmetic (np.exp, 0.5 MB), 2 threads, before {at}',
             arithmetic[2], 'calls/s', baseline='one thread', baseline_value=arithmetic[1],
             ratio_label='x one thread', ratio=arithmetic[2] / arithmetic[1],
             note='GIL-free, no memory traffic: what the 2 CPUs give two threads now'))
+        figures.append(Figure(
+            SECTION, f'bound: element-wise passes (2^16 float64, L3), 2 threads, before {at}',
+            passes[2], 'passes/s', baseline='one thread', baseline_value=passes[1],
+            ratio_label='x one thread', ratio=passes[2] / passes[1],
+            note=f'{", ".join(PASSES)}: bound by the caches and memory the CPUs share, as the '
+            'samplers\' arithmetic and the estimate are'))
         figures.append(Figure(
             SECTION, f'bound: 3 normal draws / particle-update, {at}, 2 threads', bounds[2],
             'updates/s', baseline='one thread', baseline_value=bounds[1],
@@ -330,6 +381,19 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
             f'bag at N={FIXED_COST_PARTICLES}, its start-up and close included), '
             f'{100 * serial:.0f}% of the one-core wall time; the rest at the speed-up of '
             'the normal draws'))
+        # the one-core run split into the fixed cost, the normal draws (at the draw bound's
+        # one-thread rate) and the rest (element-wise passes): each part at its own speed-up
+        draws = updates * n / bounds[1]
+        rest = max(0.0, walls[0] - fixed_per_update * updates - draws)
+        expected_wall = (fixed_per_update * updates + draws / (bounds[2] / bounds[1])
+                         + rest / (passes[2] / passes[1]))
+        figures.append(Figure(
+            SECTION, f'expected: 2 cores vs one, each part of the one-core run at its '
+            f'measured speed-up, {at}', walls[0] / expected_wall, 'x',
+            note=f'one core {walls[0]:.2f} s = fixed {fixed_per_update * updates:.2f} s '
+            f'(serial) + normal draws {draws:.2f} s (x {bounds[2] / bounds[1]:.2f}) + the '
+            f'rest {rest:.2f} s (x {passes[2] / passes[1]:.2f}, the element-wise passes) -> '
+            f'{expected_wall:.2f} s; an estimate from this run\'s bounds, not a floor'))
         runs = ALTERNATIONS[0 if quick else 1]
         speedup = walls[0] / walls[2]
         figures.append(Figure(
