@@ -335,8 +335,8 @@ def run_overload(duration: float, runs: int, directory: str
     node.baseline_value = worst_floor.value
     node.ratio_label, node.ratio = 'x its spread', node.value / worst_floor.value
     if not node.met and worst_floor.value > SPREAD_TARGET:
-        node.note = (f'the floor {worst_floor.value:.2f} x > {SPREAD_TARGET:g} in a run of '
-                     f'the same series: the transport prevents the target; ') + node.note
+        node.note = (f'{node.baseline} {worst_floor.value:.2f} x: above {SPREAD_TARGET:g} '
+                     'without a node too; ') + node.note
     return [floor, draw_floor, node,
             _spread_figure(f'{label}, config/fastdds_single_host.xml', single_host,
                            'odometry messages coalesced')], {

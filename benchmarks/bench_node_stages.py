@@ -90,10 +90,13 @@ def minimal_callback(particles: int, publish_cloud: Callable[[bytes], None],
     rows = np.zeros((particles, 7))  # position x y z, orientation x y z w
     header = bytearray(cdr.encode_pose_array(np.zeros((0, 3)), 'odom', 0, 0))
     header[-4:] = struct.pack('<I', particles)  # the sequence length
-    estimate = struct.Struct('<4siII5s7d36d')
+    estimate = struct.Struct('<4siII5s7x7d36d')  # 'odom' and its NUL, padded to 8
     stamp, uint32, pose = struct.Struct('<iI'), struct.Struct('<I'), struct.Struct('<7d')
     alpha1 = alpha2 = alpha3 = alpha4 = 0.2
     previous: List[tuple] = []
+
+    def wrap(angle: float) -> float:
+        return angle - 2.0 * math.pi * math.floor(angle / (2.0 * math.pi) + 0.5)
 
     def callback(data: bytes) -> None:
         sec, nanosec = stamp.unpack_from(data, 4)
@@ -107,8 +110,8 @@ def minimal_callback(particles: int, publish_cloud: Callable[[bytes], None],
         x0, y0, yaw0 = previous[0]
         previous[0] = (x, y, yaw)
         trans = math.hypot(x - x0, y - y0)
-        rot1 = math.atan2(y - y0, x - x0) - yaw0 if trans > 0.01 else 0.0
-        rot2 = yaw - yaw0 - rot1
+        rot1 = wrap(math.atan2(y - y0, x - x0) - yaw0) if trans > 0.01 else 0.0
+        rot2 = wrap(yaw - yaw0 - rot1)
         noise = rng.standard_normal((3, particles))
         noise *= np.array(((math.sqrt(alpha1 * rot1 ** 2 + alpha2 * trans ** 2),),
                            (math.sqrt(alpha3 * trans ** 2 + alpha4 * (rot1 ** 2 + rot2 ** 2)),),

@@ -12,8 +12,8 @@ beside the normal draws' own two-thread speed-up; beside them the two-thread spe
 of the estimate alone, of a cache-resident arithmetic kernel (what the CPUs give two threads
 in the same run: other processes on the machine lower it) and of cheap element-wise passes
 (bound by the caches and memory the CPUs share), and the speed-up expected from them: the
-one-core run's fixed cost serial, its normal draws and the rest each at its measured
-speed-up. Reports particle-updates per wall second (updates x particles / wall time), the
+one-core run's fixed cost serial, its normal draws, its estimates and the rest each at its
+measured speed-up. Reports particle-updates per wall second (updates x particles / wall time), the
 bag-time speed-up (bag seconds per wall second) and where the time went (engine, cloud and
 estimate encoding, the rest: reading and writing bags). If ``motion_model_ros.bags.offline``
 is missing, the engine is driven directly with the bag's odometry (rosbags +
@@ -382,18 +382,23 @@ def thread_figures(quick: bool, directory: str) -> List[Figure]:
             f'{100 * serial:.0f}% of the one-core wall time; the rest at the speed-up of '
             'the normal draws'))
         # the one-core run split into the fixed cost, the normal draws (at the draw bound's
-        # one-thread rate) and the rest (element-wise passes): each part at its own speed-up
+        # one-thread rate), the estimates (at their own one-thread time) and the rest
+        # (element-wise passes): each part at its own speed-up measured in this run
+        fixed_total = fixed_per_update * updates
         draws = updates * n / bounds[1]
-        rest = max(0.0, walls[0] - fixed_per_update * updates - draws)
-        expected_wall = (fixed_per_update * updates + draws / (bounds[2] / bounds[1])
-                         + rest / (passes[2] / passes[1]))
+        clouds = best[0][1].get('clouds', updates)
+        estimating = clouds * estimates[1]
+        rest = max(0.0, walls[0] - fixed_total - draws - estimating)
+        expected_wall = (fixed_total + draws / (bounds[2] / bounds[1])
+                         + clouds * estimates[2] + rest / (passes[2] / passes[1]))
         figures.append(Figure(
             SECTION, f'expected: 2 cores vs one, each part of the one-core run at its '
             f'measured speed-up, {at}', walls[0] / expected_wall, 'x',
-            note=f'one core {walls[0]:.2f} s = fixed {fixed_per_update * updates:.2f} s '
-            f'(serial) + normal draws {draws:.2f} s (x {bounds[2] / bounds[1]:.2f}) + the '
-            f'rest {rest:.2f} s (x {passes[2] / passes[1]:.2f}, the element-wise passes) -> '
-            f'{expected_wall:.2f} s; an estimate from this run\'s bounds, not a floor'))
+            note=f'one core {walls[0]:.2f} s = fixed {fixed_total:.2f} s (serial) + normal '
+            f'draws {draws:.2f} s (x {bounds[2] / bounds[1]:.2f}) + {clouds:.0f} estimates '
+            f'{estimating:.2f} s (x {estimates[1] / estimates[2]:.2f}) + the rest {rest:.2f} s '
+            f'(x {passes[2] / passes[1]:.2f}, the element-wise passes) -> '
+            f'{expected_wall:.2f} s; an estimate from this run\'s parts, not a floor'))
         runs = ALTERNATIONS[0 if quick else 1]
         speedup = walls[0] / walls[2]
         figures.append(Figure(

@@ -211,7 +211,11 @@ class MotionPredictor(TimeGridUpdates):
                 sampler(control, block, *arguments, rng, config.distribution, out=block,
                         **options)
                 return _all_finite(block)  # on the block's thread, not serially after
-            finite = self._blocks.run(sample_block, poses)
+            try:
+                finite = self._blocks.run(sample_block, poses)
+            except BaseException:  # noqa: B902 - the blocks that ran were not all checked
+                self._unchecked = True
+                raise
             self._overflowed = self._overflowed or not all(finite)
             return
         self._unchecked = True
@@ -286,6 +290,7 @@ class MotionPredictor(TimeGridUpdates):
         """Re-draw the cloud from a Gaussian (``mean`` (3,), ``covariance`` 3x3, validated)."""
         self.particles = ParticleSet.from_gaussian(mean, covariance, self.config.num_particles,
                                                    self.rng)
+        self._overflowed = self._unchecked = False  # a new cloud: nothing left to check
         self._cloud_anchored = True
         self._odom_reference = self._odom_last
         self.history.restart(self._last_stamp)  # a set from before the re-draw is stale
@@ -296,6 +301,7 @@ class MotionPredictor(TimeGridUpdates):
             if self._odom_last is None:
                 self._cloud_anchored = False  # wait for the first odometry pose
                 self.particles = self._initial_cloud(self.config.initial_pose)
+                self._overflowed = self._unchecked = False
                 self._commands = []  # nothing moves a cloud that waits
                 self._motion_end = None
                 self._next_tick = None

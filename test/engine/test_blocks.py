@@ -196,3 +196,19 @@ def test_reconfiguring_the_thread_count_keeps_the_engine_working():
         assert np.isfinite(engine.particles.poses).all()
     finally:
         engine.close()
+
+
+def test_a_sampler_error_on_threads_leaves_the_cloud_to_be_checked():
+    """Blocks that ran before another raised were not all checked: the next check looks."""
+    engine = _predictor(2)
+
+    def failing(control, block, rng, distribution, out, **options):
+        block[0, 0] = math.nan  # written, then the call fails before its own check
+        raise ValueError('sampler failed')
+    try:
+        with pytest.raises(ValueError, match='sampler failed'):
+            engine._sample(failing, None)
+        assert engine._cloud_overflowed()
+        assert not engine._cloud_overflowed()  # consumed
+    finally:
+        engine.close()
