@@ -210,7 +210,7 @@ def cmd_driver_main(args: argparse.Namespace) -> int:
 # --- scenarios ------------------------------------------------------------------------------
 
 def _floor_command(particles: int, kind: str) -> List[str]:
-    """The command of a floor process: ``kind`` one of :data:`KINDS` but the node."""
+    """Return the command of a floor process: ``kind`` one of :data:`KINDS` but the node."""
     return ([sys.executable, HERE, '--role', 'floor', '--particles', str(particles)]
             + (['--lifecycle'] if kind in ('lifecycle floor', MINIMAL) else [])
             + (['--minimal'] if kind == MINIMAL else []))
