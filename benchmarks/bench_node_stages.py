@@ -83,6 +83,7 @@ def minimal_callback(particles: int, publish_cloud: Callable[[bytes], None],
     both messages. Not a floor (another way may be cheaper): a reference for the node's path.
     """
     import numpy as np
+    from motion_model_ros.core.angles import wrap_angle, yaw_from_quaternion
     from motion_model_ros.ros import cdr
 
     rng = np.random.default_rng(1)
@@ -90,28 +91,26 @@ def minimal_callback(particles: int, publish_cloud: Callable[[bytes], None],
     rows = np.zeros((particles, 7))  # position x y z, orientation x y z w
     header = bytearray(cdr.encode_pose_array(np.zeros((0, 3)), 'odom', 0, 0))
     header[-4:] = struct.pack('<I', particles)  # the sequence length
-    estimate = struct.Struct('<4siII5s7x7d36d')  # 'odom' and its NUL, padded to 8
+    estimate, frame = cdr._estimate_packer('odom')  # the pose; the covariance after it
+    covariance = struct.Struct('<36d')
     stamp, uint32, pose = struct.Struct('<iI'), struct.Struct('<I'), struct.Struct('<7d')
     alpha1 = alpha2 = alpha3 = alpha4 = 0.2
     previous: List[tuple] = []
-
-    def wrap(angle: float) -> float:
-        return angle - 2.0 * math.pi * math.floor(angle / (2.0 * math.pi) + 0.5)
 
     def callback(data: bytes) -> None:
         sec, nanosec = stamp.unpack_from(data, 4)
         at = (16 + uint32.unpack_from(data, 12)[0] + 3) & ~3  # child_frame_id
         at += 4 + uint32.unpack_from(data, at)[0]
         x, y, _, qx, qy, qz, qw = pose.unpack_from(data, 4 + ((at - 4 + 7) & ~7))
-        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        yaw = yaw_from_quaternion(qx, qy, qz, qw)
         if not previous:
             previous.append((x, y, yaw))
             return
         x0, y0, yaw0 = previous[0]
         previous[0] = (x, y, yaw)
         trans = math.hypot(x - x0, y - y0)
-        rot1 = wrap(math.atan2(y - y0, x - x0) - yaw0) if trans > 0.01 else 0.0
-        rot2 = wrap(yaw - yaw0 - rot1)
+        rot1 = wrap_angle(math.atan2(y - y0, x - x0) - yaw0) if trans > 0.01 else 0.0
+        rot2 = wrap_angle(yaw - yaw0 - rot1)
         noise = rng.standard_normal((3, particles))
         noise *= np.array(((math.sqrt(alpha1 * rot1 ** 2 + alpha2 * trans ** 2),),
                            (math.sqrt(alpha3 * trans ** 2 + alpha4 * (rot1 ** 2 + rot2 ** 2)),),
@@ -122,6 +121,8 @@ def minimal_callback(particles: int, publish_cloud: Callable[[bytes], None],
         turn += heading
         poses[:, 0] += step * np.cos(heading)
         poses[:, 1] += step * np.sin(heading)
+        # the arrays' wrap without wrap_angle's clip to [-pi, pi): the least work, for a
+        # reference (the node's wrap is wrap_angle)
         turn -= (2.0 * math.pi) * np.floor(turn * (0.5 / math.pi) + 0.5)
         poses[:, 2] = turn
         half_sin, half_cos = np.sin(0.5 * turn), np.cos(0.5 * turn)
@@ -136,11 +137,11 @@ def minimal_callback(particles: int, publish_cloud: Callable[[bytes], None],
         rows[:, 6] = half_cos
         header[4:12] = data[4:12]
         publish_cloud(bytes(header) + rows.tobytes())
-        zeros = (0.0,) * 18
         publish_estimate(estimate.pack(
-            b'\x00\x01\x00\x00', sec, nanosec, 5, b'odom\x00', mean_x, mean_y, 0.0, 0.0, 0.0,
-            math.sin(0.5 * mean_yaw), math.cos(0.5 * mean_yaw), xx, xy, 0.0, 0.0, 0.0, xt,
-            xy, yy, 0.0, 0.0, 0.0, yt, *zeros, xt, yt, 0.0, 0.0, 0.0, tt))
+            cdr._ENCAPSULATION_LE, sec, nanosec, len(frame) + 1, frame, mean_x, mean_y, 0.0,
+            0.0, 0.0, math.sin(0.5 * mean_yaw), math.cos(0.5 * mean_yaw))
+            + covariance.pack(xx, xy, 0.0, 0.0, 0.0, xt, xy, yy, 0.0, 0.0, 0.0, yt,
+                              *(0.0,) * 18, xt, yt, 0.0, 0.0, 0.0, tt))
     return callback
 
 
