@@ -320,6 +320,60 @@ def summary_rows(name: str, model: str, outcome: dict) -> list:
     return rows
 
 
+#: Issue 16's targets: (kind, points from nominal allowed at the 50 % and 90 % regions).
+TARGET_TOLERANCES = (('driving', 5.0), ('turning', 10.0), ('still', 10.0))
+#: At least this share of the intervals used by the fit.
+TARGET_USED = 0.9
+#: A kind with fewer judged intervals than this has no coverage worth a target (as the table).
+TARGET_MIN_INTERVALS = 5
+
+
+def target_checks(used: int, total: int, coverage: dict, log_likelihood: dict) -> list:
+    """
+    Return ``(target, measured, met)`` for each of issue 16's targets on one dataset.
+
+    :param coverage: ``{kind: (count, share in the 50 % region, share in the 90 % region)}``
+        of the fitted model; kinds with fewer than :data:`TARGET_MIN_INTERVALS` intervals are
+        not judged.
+    :param log_likelihood: ``{kind: (fitted, nav2)}`` mean held-out log-likelihoods.
+    Percentages are printed to a tenth so that a miss is never rounded into the tolerance.
+    """
+    checks = [(f'intervals used >= {100 * TARGET_USED:.0f} %', f'{used}/{total}',
+               total > 0 and used >= TARGET_USED * total)]
+    for kind, tolerance in TARGET_TOLERANCES:
+        count, half, most = coverage.get(kind, (0, math.nan, math.nan))
+        if count < TARGET_MIN_INTERVALS:
+            continue
+        measured = f'{100 * half:.1f} / {100 * most:.1f} %'
+        met = abs(100 * half - 50.0) <= tolerance and abs(100 * most - 90.0) <= tolerance
+        checks.append((f'{kind} ({count}): 50 / 90 % within {tolerance:.0f} points', measured,
+                       bool(met)))
+    below = [f'{kind} {fitted:.2f} vs {nav2:.2f}' for kind, (fitted, nav2)
+             in log_likelihood.items() if not fitted > nav2]
+    checks.append(('log-likelihood above Nav2 on every kind',
+                   'yes' if not below else 'no: ' + ', '.join(below), not below))
+    return checks
+
+
+def target_rows(name: str, outcome: dict) -> list:
+    """Return one dataset's rows of the targets table (:func:`target_checks`)."""
+    result, fitted, nav2 = outcome['result'], outcome['fitted']['convolved'], \
+        outcome['nav2']['convolved']
+    used = result.pose.fit.n_intervals if result.pose is not None else result.intervals_used
+    counted = [kind for kind in ev.JUDGE_KINDS
+               if fitted.coverage[kind][0.5][1] >= TARGET_MIN_INTERVALS]
+    coverage = {kind: (fitted.coverage[kind][0.5][1], fitted.coverage[kind][0.5][0],
+                       fitted.coverage[kind][0.9][0]) for kind in counted}
+    log_likelihood = {kind: (fitted.mean_log_density[kind], nav2.mean_log_density[kind])
+                      for kind in counted}
+    rows = []
+    for target, measured, met in target_checks(used, outcome['fit_total'], coverage,
+                                               log_likelihood):
+        rows.append(f'| {name if not rows else ""} | {target} | {measured} | '
+                    f'{"met" if met else "NOT met"} |')
+    return rows
+
+
 def main(argv=None) -> int:
     """Run the evaluation; return the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
@@ -328,7 +382,8 @@ def main(argv=None) -> int:
     parser.add_argument('--data', type=Path, default=default, help='the shared data folder')
     parser.add_argument('--only', help='evaluate the datasets whose name contains this')
     parser.add_argument('--summary', action='store_true',
-                        help="also print the README's table (one row per dataset and kind)")
+                        help="also print the README's tables (one row per dataset and kind, and "
+                             "the targets met or not)")
     parser.add_argument('--rotation-center', choices=('auto', 'off'), default='off',
                         help="as motion_model_calibrate's flag (auto: fit the rotation centre "
                              'offset of the odometry model)')
@@ -346,6 +401,7 @@ def main(argv=None) -> int:
           'Coverage in % of the 50/90/99 % regions, convolved with the reference noise '
           '(model alone in brackets); log-likelihood: mean log density of the relative '
           'motion, log 1/(m^2 rad).')
+    targets = ['| dataset | target | measured | |', '|---|---|---|---|']
     summary = [('| dataset (model) | used | noise | reference noise | kind (n) | '
                 'fitted 50/90/99 | Nav2 50/90/99 | log-lik. fitted / Nav2 | '
                 'normal instead: 50/90/99, log-lik. |'), '|---|---|---|---|---|---|---|---|---|']
@@ -366,9 +422,12 @@ def main(argv=None) -> int:
         model = 'odometry' if kind == 'carmen' else 'velocity'
         print_tables(name, model, outcome, sys.stdout)
         summary += summary_rows(name, model, outcome)
+        targets += target_rows(name, outcome)
         print(f'\n({time.perf_counter() - began:.1f} s)')
     if args.summary:
         print('\n' + '\n'.join(summary))
+        print("\nIssue 16's targets (the fitted model, coverage to a tenth of a point):\n\n"
+              + '\n'.join(targets))
     return 0
 
 
