@@ -48,6 +48,9 @@
       v_offset: 0.0
       omega_scale: 1.0
       omega_offset: 0.0
+      # Speed the robot loses while it turns (m/s per rad/s of commanded omega, in [-1, 1]):
+      # turn_slowdown |omega| is taken off |v_scale v + v_offset|, never below 0.
+      turn_slowdown: 0.0
       # Noise after a stop (motion_model_calibrate fits it): a robot settles after its
       # command stops, so the cloud diffuses at these rates (m^2/s along and across the
       # heading, rad^2/s) times exp(-t / decay), t the time since the stop (s), for 14

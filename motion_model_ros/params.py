@@ -22,7 +22,7 @@ from .core.alphas import OdometryAlphas, OmniAlphas, StationaryDiffusion, Veloci
 from .core.noise import STUDENT_T, student_t
 from .core.particles import MAX_PARTICLES
 from .engine.config import MODELS, PredictorConfig, ROTATION_CENTER_OFFSET_MAX, VELOCITY_SOURCES
-from .engine.corrections import InputCorrections, OFFSET_MAX, SCALE_RANGE
+from .engine.corrections import InputCorrections, OFFSET_MAX, SCALE_RANGE, TURN_SLOWDOWN_MAX
 from .errors import one_line, ToolError
 
 PathLike = Union[str, 'os.PathLike[str]']
@@ -171,6 +171,11 @@ PARAMETERS: Tuple[ParameterSpec, ...] = (
     ParameterSpec('velocity.omega_offset', _DEFAULT.input_corrections.omega_offset,
                   'Velocity model: offset added to omega (rad/s) of a command that is not a '
                   'full stop (0 = none).', -OFFSET_MAX, OFFSET_MAX),
+    ParameterSpec('velocity.turn_slowdown', _DEFAULT.input_corrections.turn_slowdown,
+                  'Velocity model: forward speed (m/s) the robot loses per rad/s of commanded '
+                  'turn rate, taken off the magnitude of v_scale v + v_offset (never below 0, '
+                  'so a turn does not reverse the robot; 0 = none).', -TURN_SLOWDOWN_MAX,
+                  TURN_SLOWDOWN_MAX),
     ParameterSpec('odometry.min_translation', _DEFAULT.min_translation,
                   'Odometry model: below this translation (m) a motion counts as rotation in '
                   'place (delta_rot1 = 0).', 0.0, 1.0),
@@ -366,7 +371,8 @@ def config_from_parameters(values: Mapping[str, Any]) -> PredictorConfig:
         fast_trig=v['fast_trig'],
         input_corrections=InputCorrections(
             v['odometry.translation_scale'], v['odometry.rotation_scale'], v['velocity.v_scale'],
-            v['velocity.v_offset'], v['velocity.omega_scale'], v['velocity.omega_offset']),
+            v['velocity.v_offset'], v['velocity.omega_scale'], v['velocity.omega_offset'],
+            v['velocity.turn_slowdown']),
     )
     return config.validate()
 

@@ -173,8 +173,10 @@ def _systematic_text(result: CalibrationResult) -> List[str]:
     if result.model == 'velocity':  # the odometry's are the scales above
         for name, estimate in result.robot_estimates.items():
             label = f'{name} - 1' if name.endswith('scale') else name
-            none = 'not identified (the commands spread too little to tell it from the scale)' \
-                if name.endswith('offset') else 'none'
+            none = {'turn_slowdown': 'not identified (the robot never drives while it turns, '
+                                     'or its turn rates spread too little)'}.get(
+                name, 'not identified (the commands spread too little to tell it from the '
+                      'scale)' if name.endswith('offset') else 'none')
             lines.append(f'  robot side, {label}: '
                          + _flagged(estimate, estimate.significant, none))
     removed = {name: value for name, value in result.robot_corrections.items()
@@ -220,7 +222,8 @@ def parameter_values(results: Sequence[CalibrationResult], model: Optional[str] 
     models in ``results`` (the pose-space fit's alphas if it ran), and the robot-side
     corrections that were applied
     (``odometry.translation_scale``, ``odometry.rotation_scale``, ``velocity.v_scale``,
-    ``velocity.v_offset``, ``velocity.omega_scale``, ``velocity.omega_offset``);
+    ``velocity.v_offset``, ``velocity.omega_scale``, ``velocity.omega_offset``,
+    ``velocity.turn_slowdown``);
     ``model`` defaults to the first result's. The interval settings the alphas belong to are
     in the comments, or with ``write_settings`` also parameters (a ``cmd_vel_timeout`` derived
     from the data other than the node's default always: ``update_min_d``,

@@ -26,7 +26,8 @@ def bag(tmp_path_factory):
 
 
 ROBOT_CORRECTIONS = {'odometry': {'translation_scale', 'rotation_scale'},
-                     'velocity': {'v_scale', 'v_offset', 'omega_scale', 'omega_offset'},
+                     'velocity': {'v_scale', 'v_offset', 'omega_scale', 'omega_offset',
+                                  'turn_slowdown'},
                      'omni': set()}  # the omni model's odometry corrections are odometry.*
 
 

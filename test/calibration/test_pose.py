@@ -190,14 +190,25 @@ def test_robot_corrections_apply_exactly_and_a_stop_stays_a_stop():
     assert robot.decide({'v_scale': robot.Estimate(0.05, 0.001, 0.002),
                          'v_offset': robot.Estimate(0.001, 0.01, 0.002)}, 'auto') == \
         {'v_scale': 1.05}
+    # the turn slowdown, as the node takes it off the speed; beyond the node's range: refused
+    slowed = robot.apply_velocity_corrections([[0.5, 1.0], [-0.5, -1.0], [0.1, 1.0]],
+                                              {'v_scale': 1.0, 'turn_slowdown': 0.25})
+    np.testing.assert_array_equal(slowed, [[0.25, 1.0], [-0.25, -1.0], [0.0, 1.0]])
+    assert robot.decide({'turn_slowdown': robot.Estimate(0.08, 0.001, 0.005),
+                         'v_offset': robot.Estimate(2.0, 0.001, 0.002)}, 'auto') == \
+        {'turn_slowdown': 0.08, 'v_offset': 2.0}
+    assert robot.decide({'turn_slowdown': robot.Estimate(2.0, 0.001, 0.005)}, 'on') == {}
 
 
 def test_velocity_corrections_are_estimated():
     rng = np.random.default_rng(5)
     n, dt = 4000, 0.1
-    # forwards and backwards: the speeds spread enough for an offset (SPREAD_FOR_OFFSET)
-    controls = np.column_stack([rng.uniform(-0.3, 0.6, n), rng.uniform(-1, 1, n)])
-    truth = {'v_scale': 0.95, 'v_offset': 0.0, 'omega_scale': 1.08, 'omega_offset': 0.03}
+    # forwards and backwards: the speeds spread enough for an offset (SPREAD_FOR_OFFSET); at
+    # least 0.1 m/s, so that the slowdown (at most 0.05 m/s) never clamps a speed at 0
+    speed = np.where(rng.random(n) < 0.3, -rng.uniform(0.1, 0.3, n), rng.uniform(0.1, 0.6, n))
+    controls = np.column_stack([speed, rng.uniform(-1, 1, n)])
+    truth = {'v_scale': 0.95, 'v_offset': 0.0, 'omega_scale': 1.08, 'omega_offset': 0.03,
+             'turn_slowdown': 0.05}
     actual = robot.apply_velocity_corrections(controls, truth)
     x_t = sample_motion_model_velocity(actual, np.zeros((n, 3)), dt,
                                        (0.01, 0.001, 0.01, 0.01, 0.001, 0.001), rng)
@@ -208,6 +219,10 @@ def test_velocity_corrections_are_estimated():
         assert abs(estimate.value - expected) < Z4 * estimate.stderr, (name, estimate)
     constant = np.column_stack([np.full(n, 0.3), controls[:, 1]])
     assert math.isnan(robot.estimate_velocity_corrections(constant, x_t, dt)['v_offset'].value)
+    # a robot that only ever turns in place or drives straight: no slowdown to tell
+    apart = controls.copy()
+    apart[::2, 0], apart[1::2, 1] = 0.0, 0.0
+    assert math.isnan(robot.estimate_velocity_corrections(apart, x_t, dt)['turn_slowdown'].value)
 
 
 def test_the_heavy_tail_diagnostic_finds_gaussian_data_gaussian_and_t_data_heavy():

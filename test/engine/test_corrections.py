@@ -29,10 +29,44 @@ def test_velocity_is_scaled_and_offset_but_a_stop_stays_a_stop():
     assert InputCorrections().velocity(0.3, -0.2) == (0.3, -0.2)
 
 
+def test_turning_slows_the_robot_but_never_reverses_it_nor_starts_a_turn_in_place():
+    slowdown = InputCorrections(turn_slowdown=0.25)
+    assert slowdown.velocity(0.5, 1.0) == (0.25, 1.0)
+    assert slowdown.velocity(0.5, -1.0) == (0.25, -1.0)  # either turn direction
+    assert slowdown.velocity(-0.5, 1.0) == (-0.25, 1.0)  # backwards: the speed, not v
+    assert slowdown.velocity(0.1, 1.0) == (0.0, 1.0)  # clamped at 0, not reversed
+    assert slowdown.velocity(0.0, 1.0) == (0.0, 1.0)  # a turn in place stays one
+    assert slowdown.velocity(0.5, 0.0) == (0.5, 0.0)
+    assert slowdown.velocity(0.0, 0.0) == (0.0, 0.0)
+    faster = InputCorrections(v_scale=2.0, v_offset=0.25, turn_slowdown=-0.25)
+    assert faster.velocity(0.5, 1.0) == (1.5, 1.0)  # u = 1.25, plus 0.25
+    assert faster.velocity(-0.125, 1.0) == (0.0, 1.0)  # u = 0: nothing to speed up
+    assert not slowdown.velocity_neutral
+
+
+@pytest.mark.parametrize('corrections', [
+    InputCorrections(),
+    InputCorrections(v_scale=0.95, v_offset=0.01, omega_scale=1.1, omega_offset=-0.02),
+    InputCorrections(v_scale=1.04, turn_slowdown=0.08, omega_scale=0.9),
+    InputCorrections(v_offset=-0.05, turn_slowdown=-0.3),
+])
+def test_the_commands_of_an_array_are_corrected_as_one_by_one(corrections):
+    rng = np.random.default_rng(8)
+    controls = np.column_stack([rng.uniform(-0.6, 0.6, 400), rng.uniform(-2.0, 2.0, 400)])
+    controls[::7, 0] = 0.0  # turns in place
+    controls[::11] = 0.0  # stops
+    controls[::13, 1] = 0.0  # straight
+    expected = np.array([corrections.velocity(float(v), float(omega)) for v, omega in controls])
+    np.testing.assert_array_equal(corrections.velocities(controls), expected)
+    assert corrections.velocities(controls[None]).shape == (1, 400, 2)
+
+
 @pytest.mark.parametrize('field,value,message', [
     ('translation_scale', 0.0, 'translation_scale must be in'),
     ('v_scale', math.nan, 'v_scale must be in'),
     ('omega_offset', 11.0, 'omega_offset must be in'),
+    ('turn_slowdown', 1.5, 'turn_slowdown must be in'),
+    ('turn_slowdown', math.inf, 'turn_slowdown must be in'),
 ])
 def test_illegal_corrections_are_refused(field, value, message):
     with pytest.raises(ValueError, match=message):
@@ -87,20 +121,29 @@ def test_the_velocity_model_samples_the_corrected_command():
     # a stop with an offset configured: no update at all
     _, stopped = _cloud(scaled, feed(0.0, 0.0))
     assert stopped == 0
+    # the turn slowdown: 2 * 0.5 - 0.25 * 0.4 = 0.9 m/s while turning at 0.4 rad/s
+    slowed = PredictorConfig(input_corrections=InputCorrections(v_scale=2.0, turn_slowdown=0.25),
+                             **base)
+    corrected, count = _cloud(slowed, feed(0.5, 0.4))
+    expected, expected_count = _cloud(neutral, feed(0.9, 0.4))
+    assert count == expected_count >= 2
+    np.testing.assert_allclose(corrected, expected, rtol=0, atol=1e-12)
 
 
 def test_parameter_files_carry_the_corrections(tmp_path):
     path = tmp_path / 'robot.yaml'
     path.write_text('/**:\n  ros__parameters:\n    model: velocity\n'
                     '    odometry:\n      translation_scale: 1.03\n'
-                    '    velocity:\n      v_scale: 0.95\n      omega_offset: -0.02\n')
+                    '    velocity:\n      v_scale: 0.95\n      omega_offset: -0.02\n'
+                    '      turn_slowdown: 0.08\n')
     values = params.resolve_parameters(params.parameters_from_sources([('file', str(path))]))
     config = params.config_from_parameters(values)
     assert config.input_corrections == InputCorrections(translation_scale=1.03, v_scale=0.95,
-                                                        omega_offset=-0.02)
-    path.write_text('/**:\n  ros__parameters:\n    velocity:\n      v_offset: 20.0\n')
-    with pytest.raises(params.ParameterError, match='velocity.v_offset must be in'):
-        params.resolve_parameters(params.parameters_from_sources([('file', str(path))]))
+                                                        omega_offset=-0.02, turn_slowdown=0.08)
+    for name, value in (('v_offset', 20.0), ('turn_slowdown', -1.5)):
+        path.write_text(f'/**:\n  ros__parameters:\n    velocity:\n      {name}: {value}\n')
+        with pytest.raises(params.ParameterError, match=f'velocity.{name} must be in'):
+            params.resolve_parameters(params.parameters_from_sources([('file', str(path))]))
 
 
 def test_the_odometry_model_applies_the_rotation_center_offset(tmp_path):
