@@ -345,7 +345,9 @@ def target_checks(used: int, total: int, coverage: dict, log_likelihood: dict) -
         if count < TARGET_MIN_INTERVALS:
             continue
         measured = f'{100 * half:.1f} / {100 * most:.1f} %'
-        met = abs(100 * half - 50.0) <= tolerance and abs(100 * most - 90.0) <= tolerance
+        # in points, with room for the rounding of 100 k / n (11 / 20 is 55.000000000000007)
+        met = (abs(100 * half - 50.0) <= tolerance + 1e-9 and
+               abs(100 * most - 90.0) <= tolerance + 1e-9)
         checks.append((f'{kind} ({count}): 50 / 90 % within {tolerance:.0f} points', measured,
                        bool(met)))
     below = [f'{kind} {fitted:.2f} vs {nav2:.2f}' for kind, (fitted, nav2)

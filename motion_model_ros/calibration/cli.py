@@ -100,8 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
                            '(auto: each when significant; both models)')
     data.add_argument('--robot-correction', choices=('auto', 'on', 'off'), default='auto',
                       help='remove the robot-side errors (odometry translation/rotation scale, '
-                           'velocity scales and offsets) from the control and write them for '
-                           'the node (auto: each when significant)')
+                           'velocity scales and offsets, the turn slowdown) from the control and '
+                           'write them for the node (auto: each when significant)')
     data.add_argument('--correct-scale', action='store_true',
                       help='the same as --robot-correction on')
     data.add_argument('--fit-space', choices=('pose', 'noise'), default='pose',

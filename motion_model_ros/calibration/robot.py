@@ -17,17 +17,16 @@ node applies the same correction to its input:
   (:class:`~motion_model_ros.engine.corrections.InputCorrections`, which the node applies too);
   a full stop ``(0, 0)`` stays a stop (the node applies no update without a command).
 
-The velocity corrections come from a robust linear regression (soft-L1 loss) of the reference's
-forward speed and turn rate on the commanded ones over the intervals with a command: the
+The velocity corrections come from a robust fit (soft-L1 loss) of the node's own command map
+to the reference's forward speed and turn rate over the intervals with a command: the
 reference's speed is its arc length over the interval (chord over ``sinc`` of half its turn),
-its turn rate its heading change over the interval; the speed's regressors are ``v``, ``1`` and
-``-|omega| sign(v)`` (whose coefficient is the slowdown ``k``). An offset is only fitted where
-the commands spread enough to tell it from the scale, the slowdown only where the robot drives
-while it turns and the turn rates spread (:data:`SPREAD_FOR_OFFSET`).
+its turn rate its heading change over the interval. An offset is only fitted where the commands
+spread enough to tell it from the scale, the slowdown only where the robot drives while it
+turns and those turn rates spread (:data:`SPREAD_FOR_OFFSET`).
 """
 
 import math
-from typing import Dict, Optional, Tuple
+from typing import Dict
 
 import numpy as np
 from scipy import optimize
@@ -58,62 +57,75 @@ def _spreads(x: np.ndarray) -> bool:
                 float(np.std(x)) >= SPREAD_FOR_OFFSET * float(np.mean(np.abs(x))))
 
 
-def _line(x: np.ndarray, y: np.ndarray,
-          slowdown: Optional[np.ndarray] = None) -> Tuple[Estimate, Estimate, Estimate]:
+def _command_map(controls: np.ndarray, y: np.ndarray, component: int) -> Dict[str, Estimate]:
     """
-    Robust ``y = a x + b + k s``: ``(a - 1, b, k)`` as estimates (OLS standard errors on inliers).
+    Fit the node's command map to the reference's speed (``component`` 0) or turn rate (1).
 
-    ``b`` is fixed at 0 (reported as NaN, not identified) when ``x`` spreads too little, ``k``
-    when ``s`` (the slowdown regressor ``-|omega| sign(v)``, or None) does.
+    The free parameters are the corrections of that component that the data identify: the
+    scale always; the offset where the commands spread (:func:`_spreads`); for the speed the
+    turn slowdown where the robot drives while it turns and those turn rates spread. They are
+    fitted by least squares with a soft-L1 loss on ``y - f(controls)``, ``f`` the node's own
+    map (:meth:`~motion_model_ros.engine.corrections.InputCorrections.velocities`, its floor at
+    0 and a turn in place included), with ordinary least-squares standard errors on the inliers
+    (within 4 robust standard deviations), from ``f``'s Jacobian at the fit (for a line: its
+    design matrix). The rest are NaN (not identified).
+
+    :return: estimates by name, a scale as its deviation from 1.
     """
-    nan = Estimate(math.nan, math.inf)
+    names = ('v_scale', 'v_offset', 'turn_slowdown') if component == 0 else \
+        ('omega_scale', 'omega_offset')
+    minima = {'v_scale': SCALE_MINIMUM, 'omega_scale': SCALE_MINIMUM, 'v_offset': OFFSET_MINIMUM,
+              'omega_offset': OFFSET_MINIMUM, 'turn_slowdown': TURN_SLOWDOWN_MINIMUM}
+    estimates = {name: Estimate(math.nan, math.inf) for name in names}
+    x = controls[:, component]
     if x.size < 5 or np.ptp(x) == 0.0:
-        return nan, nan, nan
-    columns = [x]
-    with_offset = _spreads(x)
-    if with_offset:
-        columns.append(np.ones(x.size))
-    with_slowdown = slowdown is not None and np.count_nonzero(slowdown) >= 5 and \
-        _spreads(slowdown)
-    if with_slowdown:
-        assert slowdown is not None
-        columns.append(slowdown)
-    design = np.stack(columns, axis=1)
+        return estimates
+    free = [names[0]] + ([names[1]] if _spreads(x) else [])
+    if component == 0:
+        turning = np.abs(controls[controls[:, 0] != 0.0, 1])
+        if np.count_nonzero(turning) >= 5 and _spreads(turning):
+            free.append('turn_slowdown')
+
+    def predict(beta: np.ndarray) -> np.ndarray:
+        corrections = InputCorrections(**dict(zip(free, beta.tolist())))
+        return corrections.velocities(controls)[:, component]
     scale = max(float(1.4826 * np.median(np.abs(y - x))), 1e-9)
-    start = np.zeros(design.shape[1])
+    start = np.zeros(len(free))
     start[0] = 1.0
-    fit = optimize.least_squares(lambda beta: (y - design @ beta) / scale, start,
+    fit = optimize.least_squares(lambda beta: (y - predict(beta)) / scale, start,
                                  loss='soft_l1')
-    r = y - design @ fit.x
+    r = y - predict(fit.x)
     spread = 1.4826 * np.median(np.abs(r))
     inlier = np.abs(r) < 4.0 * max(spread, 1e-12)
     if np.count_nonzero(inlier) < 5:
-        return nan, nan, nan
-    used, ri = design[inlier], r[inlier]
-    sigma2 = float(np.sum(ri ** 2) / max(ri.size - design.shape[1], 1))
+        return estimates
+    # d f / d beta at the fit, by central differences (exact where f is linear in beta, as it
+    # is but at the floor); not least_squares' jac, which the robust loss has reweighted
+    gradient = np.empty((np.count_nonzero(inlier), len(free)))
+    for column in range(len(free)):
+        step = np.zeros(len(free))
+        step[column] = 1e-6 * max(1.0, abs(float(fit.x[column])))
+        gradient[:, column] = ((predict(fit.x + step) - predict(fit.x - step))[inlier]
+                               / (2.0 * step[column]))
+    sigma2 = float(np.sum(r[inlier] ** 2) / max(np.count_nonzero(inlier) - len(free), 1))
     try:
-        cov = np.linalg.inv(used.T @ used) * sigma2
+        cov = np.linalg.inv(gradient.T @ gradient) * sigma2
     except np.linalg.LinAlgError:
-        cov = np.full((design.shape[1],) * 2, np.inf)
+        cov = np.full((len(free),) * 2, np.inf)
     errors = np.sqrt(np.abs(np.diag(cov)))
-
-    def estimate(column: int, minimum: float) -> Estimate:
-        return Estimate(float(fit.x[column]), float(errors[column]), minimum)
-    estimates = [estimate(0, SCALE_MINIMUM)]
-    estimates[0].value -= 1.0
-    column = 1
-    for included, minimum in ((with_offset, OFFSET_MINIMUM),
-                              (with_slowdown, TURN_SLOWDOWN_MINIMUM)):
-        estimates.append(estimate(column, minimum) if included else nan)
-        column += included
-    return estimates[0], estimates[1], estimates[2]
+    for column, name in enumerate(free):
+        value = float(fit.x[column]) - (1.0 if name.endswith('scale') else 0.0)
+        estimates[name] = Estimate(value, float(errors[column]), minima[name])
+    return estimates
 
 
 def estimate_velocity_corrections(controls, reference_delta, dt: float) -> Dict[str, Estimate]:
     """
-    Estimate the velocity corrections of the commands (:func:`_line`).
+    Estimate the velocity corrections of the commands (:func:`_command_map`).
 
-    ``v_scale - 1``, ``v_offset``, ``omega_scale - 1``, ``omega_offset``, ``turn_slowdown``.
+    ``v_scale - 1``, ``v_offset``, ``turn_slowdown``, ``omega_scale - 1``, ``omega_offset``. The
+    slowdown is fitted on each interval's mean command (the node slows each piece by its own
+    ``|omega|``: the same for an interval of one command).
 
     ``controls`` ``(n, 2)``: the mean command of each interval with a command (m/s, rad/s);
     ``reference_delta`` ``(n, 3)``: the reference's relative motion over it; ``dt`` (s).
@@ -126,20 +138,19 @@ def estimate_velocity_corrections(controls, reference_delta, dt: float) -> Dict[
     chord = np.hypot(delta[:, 0], delta[:, 1]) * np.sign(delta[:, 0])
     v_ref = chord / (sinc * dt)
     omega_ref = delta[:, 2] / dt
-    v_scale, v_offset, turn_slowdown = _line(
-        controls[:, 0], v_ref, -np.abs(controls[:, 1]) * np.sign(controls[:, 0]))
-    omega_scale, omega_offset, _ = _line(controls[:, 1], omega_ref)
-    return {'v_scale': v_scale, 'v_offset': v_offset, 'omega_scale': omega_scale,
-            'omega_offset': omega_offset, 'turn_slowdown': turn_slowdown}
+    estimates = _command_map(controls, v_ref, 0)
+    estimates.update(_command_map(controls, omega_ref, 1))
+    return estimates
 
 
 def decide(estimates: Dict[str, Estimate], mode: str) -> Dict[str, float]:
     """
     Return the corrections to apply: the significant ones under ``'auto'``, all under ``'on'``.
 
-    Scales are returned as factors (``1 + estimate``), offsets as they are; a value outside the
-    node's range (:data:`~motion_model_ros.engine.corrections.SCALE_RANGE`, ``OFFSET_MAX``) is
-    never applied.
+    Scales are returned as factors (``1 + estimate``), offsets and the turn slowdown as they are;
+    a value outside the node's range (:data:`~motion_model_ros.engine.corrections.SCALE_RANGE`,
+    ``OFFSET_MAX``, ``TURN_SLOWDOWN_MAX``) is never applied. ``'on'`` applies every identified
+    one, even at noise level.
     """
     chosen: Dict[str, float] = {}
     if mode == 'off':

@@ -54,10 +54,10 @@ class CalibrationSettings:
     correlation peak >= 0.3 beyond two control periods and 20 ms), ``'on'`` (always),
     ``'off'``.
     ``robot_correction``: the robot-side errors (odometry translation and rotation scale;
-    velocity scales and offsets, :mod:`.robot`), removed from the control before the fit and
-    written into the parameter file for the node to apply: ``'auto'`` (each when significant),
-    ``'on'``, ``'off'``. ``correct_scale``: the same as ``robot_correction='on'`` (kept for
-    compatibility).
+    velocity scales and offsets, the turn slowdown, :mod:`.robot`), removed from the control
+    before the fit and written into the parameter file for the node to apply: ``'auto'`` (each
+    when significant), ``'on'`` (each identified one), ``'off'``. ``correct_scale``: the same
+    as ``robot_correction='on'`` (kept for compatibility).
     ``robust``: outlier component of weight at most ``max_outlier_fraction`` (see
     :func:`fit_alphas`). ``ill_conditioned``: ``'drop'`` or ``'floor'`` (keep; the
     outlier component floors them). ``reference_jitter`` (m, ``None`` estimates it).

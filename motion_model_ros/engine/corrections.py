@@ -19,7 +19,7 @@ input before the sampler:
   ``u = v_scale v + v_offset`` and ``omega`` the command's, so turning never reverses the
   robot and a turn in place (``u = 0``) does not start it driving.
 
-The neutral values (scales 1, offsets 0) leave the input untouched, bit for bit.
+The neutral values (scales 1, offsets 0, no slowdown) leave the input untouched, bit for bit.
 """
 
 from dataclasses import dataclass

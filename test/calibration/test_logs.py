@@ -7,6 +7,7 @@ import pytest
 import shared_data
 
 from motion_model_ros.calibration import CalibrationError
+from motion_model_ros.engine.corrections import InputCorrections
 from motion_model_ros.calibration.logs import (detect_format, mrclam_paths, read_carmen,
                                                read_mrclam)
 
@@ -243,12 +244,13 @@ def test_cli_on_a_keyframe_log_uses_every_interval_and_writes_corrections(tmp_pa
 
 
 def synthetic_mrclam(folder, seed=9, duration=240.0, delay=0.15, omega_scale=0.9,
-                     lever=(-0.04, 0.0), heading_offset=0.02, vicon_sd=3e-4):
+                     lever=(-0.04, 0.0), heading_offset=0.02, vicon_sd=3e-4, turn_slowdown=0.0):
     """
     Write an MRCLAM robot with known reference- and robot-side errors.
 
-    Commands at 100 Hz; the robot turns ``omega_scale`` x as commanded, ``delay`` s later;
-    Vicon at 60 Hz on a marker at ``lever`` m with a heading offset (rad).
+    Commands at 100 Hz; the robot turns ``omega_scale`` x as commanded, ``delay`` s later, and
+    drives ``turn_slowdown |omega|`` (m/s) slower than commanded while it turns (the node's map,
+    ``engine.corrections``); Vicon at 60 Hz on a marker at ``lever`` m with a heading offset (rad).
     """
     rng = np.random.default_rng(seed)
     step = 0.001
@@ -258,7 +260,9 @@ def synthetic_mrclam(folder, seed=9, duration=240.0, delay=0.15, omega_scale=0.9
     w_levels = rng.uniform(-0.6, 0.6, hold[-1] + 1) * (v_levels > 0)
     v, w = v_levels[hold], w_levels[hold]
     lag = int(round(delay / step))
-    v_true = np.concatenate([np.zeros(lag), v[:-lag]])
+    driven = InputCorrections(turn_slowdown=turn_slowdown).velocities(
+        np.column_stack([np.round(v, 3), np.round(w, 3)]))[:, 0]  # the logged commands'
+    v_true = np.concatenate([np.zeros(lag), driven[:-lag]])
     w_true = omega_scale * np.concatenate([np.zeros(lag), w[:-lag]])
     heading = np.cumsum(w_true) * step
     x = np.cumsum(v_true * np.cos(heading)) * step
@@ -276,6 +280,36 @@ def synthetic_mrclam(folder, seed=9, duration=240.0, delay=0.15, omega_scale=0.9
         f'{stamp0 + t[k]:.3f} {p[0]:.7f} {p[1]:.7f} {p[2]:.5f}'
         for k, p in zip(vicon_rows, noisy)])
     return folder / 'Robot1_Odometry.dat'
+
+
+def test_a_robot_that_slows_while_turning_gets_the_slowdown_written_and_loaded(tmp_path):
+    """The CLI's defaults find 0.08 m/rad and write it; the node loads and applies it."""
+    import json
+    from motion_model_ros import params
+    from motion_model_ros.calibration import cli as calibration_cli
+    path = synthetic_mrclam(tmp_path, turn_slowdown=0.08)
+    out, summary = tmp_path / 'velocity.yaml', tmp_path / 'summary.json'
+    status = calibration_cli.main(['--log', str(path), '-o', str(out), '--json', str(summary),
+                                   '--folds', '3'])
+    assert status == 0
+    result = json.loads(summary.read_text())[0]  # one per distribution tried: the same control
+    slowdown = result['robot_estimates']['turn_slowdown']
+    assert abs(slowdown['value'] - 0.08) < 4 * slowdown['stderr'] + 0.005, slowdown
+    assert result['robot_corrections']['turn_slowdown'] == slowdown['value']
+    values = params.resolve_parameters(params.parameters_from_sources([('file', str(out))]))
+    corrections = params.config_from_parameters(values).input_corrections
+    assert corrections.turn_slowdown == pytest.approx(slowdown['value'])
+    v, omega = corrections.velocity(0.2, 0.5)
+    assert v == pytest.approx(corrections.v_scale * 0.2 + corrections.v_offset
+                              - slowdown['value'] * 0.5)
+    # without the slowdown in the robot: none is found significant, none written
+    (tmp_path / 'plain').mkdir()
+    plain = synthetic_mrclam(tmp_path / 'plain', turn_slowdown=0.0)
+    status = calibration_cli.main(['--log', str(plain), '-o', str(tmp_path / 'plain.yaml'),
+                                   '--json', str(summary), '--folds', '3'])
+    assert status == 0
+    assert all('turn_slowdown' not in result['robot_corrections']
+               for result in json.loads(summary.read_text()))
 
 
 def test_cli_on_an_mrclam_robot_removes_the_reference_errors_and_writes_omega_scale(tmp_path,

@@ -225,6 +225,32 @@ def test_velocity_corrections_are_estimated():
     assert math.isnan(robot.estimate_velocity_corrections(apart, x_t, dt)['turn_slowdown'].value)
 
 
+@pytest.mark.parametrize('case', ['floored', 'offset and turns in place'])
+def test_the_node_s_own_command_map_is_fitted(case):
+    """Where the floor at 0 binds or an offset meets turns in place, a line would be biased."""
+    rng = np.random.default_rng(6)
+    n, dt = 4000, 0.1
+    if case == 'floored':  # slow speeds, fast turns: k |omega| exceeds the speed in a quarter
+        controls = np.column_stack([rng.uniform(0.02, 0.3, n), rng.uniform(-2.0, 2.0, n)])
+        truth = {'v_scale': 1.0, 'turn_slowdown': 0.1}
+    else:  # three in ten commands turn in place, where the offset is all the speed there is
+        speed = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(0.1, 0.6, n))
+        controls = np.column_stack([speed, rng.uniform(-1.0, 1.0, n)])
+        truth = {'v_scale': 1.0, 'v_offset': 0.03, 'turn_slowdown': 0.1}
+    actual = robot.apply_velocity_corrections(controls, truth)
+    if case == 'floored':
+        assert np.count_nonzero(actual[:, 0] == 0.0) > n // 5
+    x_t = sample_motion_model_velocity(actual, np.zeros((n, 3)), dt,
+                                       (0.01, 0.001, 0.01, 0.01, 0.001, 0.001), rng)
+    estimates = robot.estimate_velocity_corrections(controls, x_t, dt)
+    for name, value in truth.items():
+        estimate = estimates[name]
+        expected = value - 1.0 if name.endswith('scale') else value
+        assert abs(estimate.value - expected) < Z4 * estimate.stderr, (name, estimate)
+    if case == 'floored':  # the speeds spread: an offset is fitted, and found to be none
+        assert not estimates['v_offset'].significant, estimates['v_offset']
+
+
 def test_the_heavy_tail_diagnostic_finds_gaussian_data_gaussian_and_t_data_heavy():
     """Gaussian intervals: the t's dof runs away and gains nothing; scale-mixed: it gains."""
     alphas = (0.02, 0.005, 0.01, 0.002)

@@ -20,6 +20,11 @@ def test_the_tolerances_hold_at_their_bounds():
     coverage = {'driving': (100, 0.45, 0.95), 'turning': (20, 0.60, 0.80),
                 'still': (30, 0.40, 1.00)}
     assert all(met for _, _, met in target_checks(9, 10, coverage, {}))
+    coverage['driving'] = (20, 11 / 20, 17 / 20)  # 55.000000000000007 and 85 %
+    assert all(met for _, _, met in target_checks(9, 10, coverage, {}))
+    coverage['driving'] = (20, 0.5501, 0.85)
+    assert not target_checks(9, 10, coverage, {})[1][2]
+    coverage['driving'] = (100, 0.45, 0.95)
     coverage['still'] = (30, 0.40, 0.7999)
     assert [met for _, _, met in target_checks(9, 10, coverage, {})] == [True, True, True,
                                                                          False, True]
