@@ -200,6 +200,23 @@ def test_robot_corrections_apply_exactly_and_a_stop_stays_a_stop():
     assert robot.decide({'turn_slowdown': robot.Estimate(2.0, 0.001, 0.005)}, 'on') == {}
 
 
+def _driven(controls, truth, dt, rng):
+    """Return the motion of a robot that drives ``controls`` as the corrections ``truth`` say."""
+    actual = robot.apply_velocity_corrections(controls, truth)
+    return sample_motion_model_velocity(actual, np.zeros((len(controls), 3)), dt,
+                                        (0.01, 0.001, 0.01, 0.01, 0.001, 0.001), rng)
+
+
+def _estimates_within_4_errors(controls, x_t, dt, truth):
+    """Estimate the corrections; check each of ``truth`` within 4 standard errors."""
+    estimates = robot.estimate_velocity_corrections(controls, x_t, dt)
+    for name, value in truth.items():
+        estimate = estimates[name]
+        expected = value - 1.0 if name.endswith('scale') else value
+        assert abs(estimate.value - expected) < Z4 * estimate.stderr, (name, estimate)
+    return estimates
+
+
 def test_velocity_corrections_are_estimated():
     rng = np.random.default_rng(5)
     n, dt = 4000, 0.1
@@ -209,14 +226,8 @@ def test_velocity_corrections_are_estimated():
     controls = np.column_stack([speed, rng.uniform(-1, 1, n)])
     truth = {'v_scale': 0.95, 'v_offset': 0.0, 'omega_scale': 1.08, 'omega_offset': 0.03,
              'turn_slowdown': 0.05}
-    actual = robot.apply_velocity_corrections(controls, truth)
-    x_t = sample_motion_model_velocity(actual, np.zeros((n, 3)), dt,
-                                       (0.01, 0.001, 0.01, 0.01, 0.001, 0.001), rng)
-    estimates = robot.estimate_velocity_corrections(controls, x_t, dt)
-    for name, value in truth.items():
-        estimate = estimates[name]
-        expected = value - 1.0 if name.endswith('scale') else value
-        assert abs(estimate.value - expected) < Z4 * estimate.stderr, (name, estimate)
+    x_t = _driven(controls, truth, dt, rng)
+    _estimates_within_4_errors(controls, x_t, dt, truth)
     constant = np.column_stack([np.full(n, 0.3), controls[:, 1]])
     assert math.isnan(robot.estimate_velocity_corrections(constant, x_t, dt)['v_offset'].value)
     # a robot that only ever turns in place or drives straight: no slowdown to tell
@@ -237,16 +248,11 @@ def test_the_node_s_own_command_map_is_fitted(case):
         speed = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(0.1, 0.6, n))
         controls = np.column_stack([speed, rng.uniform(-1.0, 1.0, n)])
         truth = {'v_scale': 1.0, 'v_offset': 0.03, 'turn_slowdown': 0.1}
-    actual = robot.apply_velocity_corrections(controls, truth)
     if case == 'floored':
-        assert np.count_nonzero(actual[:, 0] == 0.0) > n // 5
-    x_t = sample_motion_model_velocity(actual, np.zeros((n, 3)), dt,
-                                       (0.01, 0.001, 0.01, 0.01, 0.001, 0.001), rng)
-    estimates = robot.estimate_velocity_corrections(controls, x_t, dt)
-    for name, value in truth.items():
-        estimate = estimates[name]
-        expected = value - 1.0 if name.endswith('scale') else value
-        assert abs(estimate.value - expected) < Z4 * estimate.stderr, (name, estimate)
+        floored = robot.apply_velocity_corrections(controls, truth)[:, 0] == 0.0
+        assert np.count_nonzero(floored) > n // 5
+    x_t = _driven(controls, truth, dt, rng)
+    estimates = _estimates_within_4_errors(controls, x_t, dt, truth)
     if case == 'floored':  # the speeds spread: an offset is fitted, and found to be none
         assert not estimates['v_offset'].significant, estimates['v_offset']
 
