@@ -101,3 +101,46 @@ def test_kill_releasing_shm_leaves_nothing():
     assert _files(held)
     assert leftovers.kill_releasing_shm(process) == -9
     _assert_gone_or_taken_over(held)
+
+
+LISTENER = r'''
+import fcntl, os, sys
+port = sys.argv[1]
+for name in (port, os.path.join(os.path.dirname(port),
+                                'sem.' + os.path.basename(port) + '_mutex')):
+    open(name, 'wb').close()
+lock = open(port + '_el', 'wb')
+fcntl.flock(lock, fcntl.LOCK_EX)
+print('up', flush=True)
+sys.stdin.read()  # until the test closes it; then exit as Fast DDS does: the lock file goes,
+os.unlink(port + '_el')  # the port and its mutex stay
+'''
+
+
+def test_a_port_whose_listener_exits_cleanly_is_released_without_its_maps():
+    """A port file seen only through its lock (a short-lived listener) is still removed."""
+    token = f'leftovers-test-{os.getpid()}'
+    port = str(leftovers.SHM_DIR / f'fastrtps_port9{os.getpid()}')  # above any UDP port
+    mutex = str(leftovers.SHM_DIR / f'sem.fastrtps_port9{os.getpid()}_mutex')
+    tracker = leftovers.ShmTracker(token)
+    tracker._polls = 1  # a poll that does not read the processes' maps (every fifth does)
+    env = dict(os.environ, **{leftovers.SESSION_VARIABLE: token})
+    listener = subprocess.Popen([sys.executable, '-c', LISTENER, port], env=env, text=True,
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    try:
+        assert listener.stdout.readline().strip() == 'up'
+        tracker.poll()
+        listener.stdin.close()
+        assert listener.wait(10) == 0
+        assert os.path.exists(port) and os.path.exists(mutex)  # what Fast DDS leaves
+        assert not os.path.exists(port + '_el')
+        assert sorted(tracker.release_ports()) == sorted([os.path.basename(port),
+                                                          os.path.basename(mutex)])
+        assert not os.path.exists(port) and not os.path.exists(mutex)
+    finally:
+        if listener.poll() is None:
+            listener.kill()
+            listener.wait(10)
+        for name in (port, mutex, port + '_el'):
+            if os.path.exists(name):
+                os.unlink(name)

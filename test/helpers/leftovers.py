@@ -198,6 +198,23 @@ class ShmTracker:
                 for inode in inodes:
                     if inode in names:
                         self._ours[names[inode]] = inode
+                        self._remember_port(names[inode])
+
+    def _remember_port(self, lock_path: str) -> None:
+        """
+        Record the port file of a port's lock file that a process of this run holds.
+
+        Its listener's clean exit removes the lock file but may leave the port file (see
+        :meth:`release_ports`), and a process that lives less than the maps' polling interval
+        is never seen mapping it: the lock, polled every time, names the port too.
+        """
+        if not os.path.basename(lock_path).startswith('fastrtps_port'):
+            return
+        port = lock_path[:-len(LOCK_SUFFIXES[0])]
+        try:
+            self._ports.setdefault(port, os.stat(port).st_ino)
+        except OSError:
+            return
 
     def orphans(self) -> List[LockFile]:
         """Return the recorded lock files that still exist and that nobody holds."""
