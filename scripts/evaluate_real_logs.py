@@ -336,7 +336,8 @@ def target_checks(used: int, total: int, coverage: dict, log_likelihood: dict) -
         of the fitted model; kinds with fewer than :data:`TARGET_MIN_INTERVALS` intervals are
         not judged.
     :param log_likelihood: ``{kind: (fitted, nav2)}`` mean held-out log-likelihoods.
-    Percentages are printed to a tenth so that a miss is never rounded into the tolerance.
+    Percentages are printed to a tenth so that a miss is never rounded into the tolerance,
+    with the binomial standard errors of a calibrated model's coverage over that many intervals.
     """
     checks = [(f'intervals used >= {100 * TARGET_USED:.0f} %', f'{used}/{total}',
                total > 0 and used >= TARGET_USED * total)]
@@ -344,7 +345,11 @@ def target_checks(used: int, total: int, coverage: dict, log_likelihood: dict) -
         count, half, most = coverage.get(kind, (0, math.nan, math.nan))
         if count < TARGET_MIN_INTERVALS:
             continue
-        measured = f'{100 * half:.1f} / {100 * most:.1f} %'
+        # the sampling noise of a calibrated model's coverage over ``count`` intervals: the
+        # binomial standard errors at 50 % and 90 %, in points (context, not part of the target)
+        errors = (100 * math.sqrt(0.25 / count), 100 * math.sqrt(0.09 / count))
+        measured = (f'{100 * half:.1f} / {100 * most:.1f} % '
+                    f'(s.e. {errors[0]:.1f} / {errors[1]:.1f})')
         # in points, with room for the rounding of 100 k / n (11 / 20 is 55.000000000000007)
         met = (abs(100 * half - 50.0) <= tolerance + 1e-9 and
                abs(100 * most - 90.0) <= tolerance + 1e-9)

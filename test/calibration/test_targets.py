@@ -13,7 +13,7 @@ def test_a_miss_is_not_rounded_into_the_tolerance():
                            {'driving': (14.27, 13.87)})
     assert _verdicts(checks) == [('intervals used >= 90 %', True), ('driving', False),
                                  ('log-likelihood above Nav2 on every kind', True)]
-    assert checks[1][1] == '44.4 / 93.6 %'
+    assert checks[1][1] == '44.4 / 93.6 % (s.e. 0.8 / 0.5)'
 
 
 def test_the_tolerances_hold_at_their_bounds():
