@@ -2,12 +2,13 @@
 """
 Measure how fast the MRCLAM robots drive each command: the figures behind velocity.turn_slowdown.
 
-For each robot of ``../shared/data`` (or ``--data``) and each half of its log, every held
-command (the same value for 0.3 s) of a speed bin is compared with the Vicon's speed over the
-same 0.3 s, ``--latency`` later (the command latency the calibration finds, 0.16-0.18 s): the
-median command, the median executed speed and their ratio, with the median turn rate
-commanded. It also counts, for the held-out half of the README's evaluation, the intervals of
-the still kind with a zero command (the robot at rest) and with a slow one.
+For each robot of ``../shared/data`` (or ``--data``) and each half of its log, every command
+whose speed stays in its bin for 0.3 s (every seventh, apart in time) is compared with the
+Vicon's speed over the same 0.3 s, ``--latency`` later (the command latency the calibration
+finds, 0.16-0.18 s): the median command, the median executed speed and their ratio, with the
+median turn rate commanded. It also counts, for the held-out half of the README's
+evaluation, the intervals of the still kind with a zero command (the robot at rest) and with
+a slow one.
 
 Usage (from the repository)::
 

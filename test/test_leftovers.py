@@ -104,43 +104,62 @@ def test_kill_releasing_shm_leaves_nothing():
 
 
 LISTENER = r'''
-import fcntl, os, sys
+import fcntl, mmap, os, sys
 port = sys.argv[1]
-for name in (port, os.path.join(os.path.dirname(port),
-                                'sem.' + os.path.basename(port) + '_mutex')):
-    open(name, 'wb').close()
-lock = open(port + '_el', 'wb')
+mutex = os.path.join(os.path.dirname(port), 'sem.' + os.path.basename(port) + '_mutex')
+for name in (port, mutex):
+    with open(name, 'xb') as created:  # never over a real file
+        created.write(bytes(4096))
+lock = open(port + '_el', 'xb')
 fcntl.flock(lock, fcntl.LOCK_EX)
+segment = open(port, 'r+b')
+mapped = mmap.mmap(segment.fileno(), 4096) if sys.argv[2] == 'map' else None
 print('up', flush=True)
-sys.stdin.read()  # until the test closes it; then exit as Fast DDS does: the lock file goes,
+sys.stdin.readline()  # then leave as Fast DDS's listener does: the lock file goes,
 os.unlink(port + '_el')  # the port and its mutex stay
+lock.close()
+print('unlocked', flush=True)
+sys.stdin.read()  # a process that maps the port keeps it until it exits
 '''
 
 
-def test_a_port_whose_listener_exits_cleanly_is_released_without_its_maps():
-    """A port file seen only through its lock (a short-lived listener) is still removed."""
+@pytest.mark.parametrize('mapped', [False, True])
+def test_a_port_whose_listener_exits_cleanly_is_released_without_its_maps(mapped):
+    """A port seen only through its lock is removed at the end; one still mapped is not."""
     token = f'leftovers-test-{os.getpid()}'
-    port = str(leftovers.SHM_DIR / f'fastrtps_port9{os.getpid()}')  # above any UDP port
-    mutex = str(leftovers.SHM_DIR / f'sem.fastrtps_port9{os.getpid()}_mutex')
+    name = f'fastrtps_port{100000 + os.getpid()}'  # above any UDP port: no Fast DDS port
+    port, mutex = str(leftovers.SHM_DIR / name), str(leftovers.SHM_DIR / f'sem.{name}_mutex')
     tracker = leftovers.ShmTracker(token)
     tracker._polls = 1  # a poll that does not read the processes' maps (every fifth does)
     env = dict(os.environ, **{leftovers.SESSION_VARIABLE: token})
-    listener = subprocess.Popen([sys.executable, '-c', LISTENER, port], env=env, text=True,
+    listener = subprocess.Popen([sys.executable, '-c', LISTENER, port,
+                                 'map' if mapped else 'none'], env=env, text=True,
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE)
     try:
         assert listener.stdout.readline().strip() == 'up'
         tracker.poll()
-        listener.stdin.close()
-        assert listener.wait(10) == 0
+        listener.stdin.write('\n')
+        listener.stdin.flush()
+        assert listener.stdout.readline().strip() == 'unlocked'
+        if not mapped:
+            listener.stdin.close()
+            assert listener.wait(10) == 0
         assert os.path.exists(port) and os.path.exists(mutex)  # what Fast DDS leaves
         assert not os.path.exists(port + '_el')
-        assert sorted(tracker.release_ports()) == sorted([os.path.basename(port),
-                                                          os.path.basename(mutex)])
-        assert not os.path.exists(port) and not os.path.exists(mutex)
+        removed = tracker.release_ports()
+        if mapped:  # still open in a process: left alone, and no lock file left behind
+            assert removed == [] and os.path.exists(port) and os.path.exists(mutex)
+            assert not os.path.exists(port + '_el')
+        else:
+            assert sorted(removed) == sorted([name, f'sem.{name}_mutex'])
+            assert not os.path.exists(port) and not os.path.exists(mutex)
     finally:
         if listener.poll() is None:
             listener.kill()
             listener.wait(10)
-        for name in (port, mutex, port + '_el'):
-            if os.path.exists(name):
-                os.unlink(name)
+        listener.stdout.close()
+        if listener.stdin and not listener.stdin.closed:
+            listener.stdin.close()
+        for path in (port, mutex, port + '_el'):
+            if os.path.exists(path):
+                os.unlink(path)

@@ -26,7 +26,7 @@ turns and those turn rates spread (:data:`SPREAD_FOR_OFFSET`).
 """
 
 import math
-from typing import Dict
+from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy import optimize
@@ -43,6 +43,8 @@ NEUTRAL = {'translation_scale': 1.0, 'rotation_scale': 1.0, 'v_scale': 1.0, 'v_o
            'omega_scale': 1.0, 'omega_offset': 0.0, 'turn_slowdown': 0.0}
 #: The corrections of the velocity model's commands.
 VELOCITY_CORRECTIONS = ('v_scale', 'v_offset', 'omega_scale', 'omega_offset', 'turn_slowdown')
+#: The corrections fitted together (:func:`_command_map`): applied all or none.
+_FITTED_TOGETHER = (('v_scale', 'v_offset', 'turn_slowdown'), ('omega_scale', 'omega_offset'))
 
 
 #: An offset is fitted beside a scale only if the commands spread enough (their standard
@@ -57,18 +59,69 @@ def _spreads(x: np.ndarray) -> bool:
                 float(np.std(x)) >= SPREAD_FOR_OFFSET * float(np.mean(np.abs(x))))
 
 
+#: The slowdown is identified only if at least this share of the turns it fits (the inliers
+#: that drive while they turn) stays above the floor: floored, any larger slowdown fits as well.
+MIN_TURNS_ABOVE_FLOOR = 0.5
+#: A fit whose Jacobian, its columns scaled to unit length, is worse conditioned than this
+#: cannot tell its parameters apart (e.g. a robot whose turn rate grows with its speed).
+MAX_CONDITION = 1e8
+
+
+def _fit_map(controls: np.ndarray, y: np.ndarray, component: int,
+             free: Sequence[str]) -> Optional[Tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """
+    Fit the corrections ``free`` of the node's map to ``y``; None where they are not identified.
+
+    Least squares with a soft-L1 loss on ``y - f(controls)``, ``f`` the node's own map
+    (:meth:`~motion_model_ros.engine.corrections.InputCorrections.velocities`, its floor at 0
+    and a turn in place included). Standard errors on the inliers (within 4 robust standard
+    deviations) are heteroscedasticity-consistent (sandwich, HC0 with ``n / (n - p)``: the
+    velocity model's noise grows with the command), from ``f``'s Jacobian at the fit by central
+    differences (for a line: its design matrix). None: fewer than 5 inliers, or a Jacobian
+    worse conditioned than :data:`MAX_CONDITION`.
+
+    :return: the fitted values, their standard errors and the inlier mask.
+    """
+    def predict(beta: np.ndarray) -> np.ndarray:
+        corrections = InputCorrections(**dict(zip(free, beta.tolist())))
+        return corrections.velocities(controls)[:, component]
+    scale = max(float(1.4826 * np.median(np.abs(y - controls[:, component]))), 1e-9)
+    start = np.zeros(len(free))
+    start[0] = 1.0
+    fit = optimize.least_squares(lambda beta: (y - predict(beta)) / scale, start,
+                                 loss='soft_l1')
+    r = y - predict(fit.x)
+    inlier = np.abs(r) < 4.0 * max(1.4826 * float(np.median(np.abs(r))), 1e-12)
+    used = np.count_nonzero(inlier)
+    if used < max(5, len(free) + 1):
+        return None
+    # d f / d beta: not least_squares' jac, which the robust loss has reweighted
+    gradient = np.empty((used, len(free)))
+    for column in range(len(free)):
+        step = np.zeros(len(free))
+        step[column] = 1e-6 * max(1.0, abs(float(fit.x[column])))
+        gradient[:, column] = ((predict(fit.x + step) - predict(fit.x - step))[inlier]
+                               / (2.0 * step[column]))
+    lengths = np.linalg.norm(gradient, axis=0)
+    if not np.all(lengths > 0.0) or np.linalg.cond(gradient / lengths) > MAX_CONDITION:
+        return None
+    bread = np.linalg.inv(gradient.T @ gradient)
+    meat = (gradient * np.square(r[inlier])[:, None]).T @ gradient
+    cov = bread @ meat @ bread * (used / (used - len(free)))
+    return fit.x, np.sqrt(np.maximum(np.diag(cov), 0.0)), inlier
+
+
 def _command_map(controls: np.ndarray, y: np.ndarray, component: int) -> Dict[str, Estimate]:
     """
     Fit the node's command map to the reference's speed (``component`` 0) or turn rate (1).
 
     The free parameters are the corrections of that component that the data identify: the
     scale always; the offset where the commands spread (:func:`_spreads`); for the speed the
-    turn slowdown where the robot drives while it turns and those turn rates spread. They are
-    fitted by least squares with a soft-L1 loss on ``y - f(controls)``, ``f`` the node's own
-    map (:meth:`~motion_model_ros.engine.corrections.InputCorrections.velocities`, its floor at
-    0 and a turn in place included), with ordinary least-squares standard errors on the inliers
-    (within 4 robust standard deviations), from ``f``'s Jacobian at the fit (for a line: its
-    design matrix). The rest are NaN (not identified).
+    turn slowdown where the robot drives while it turns and those turn rates spread, and at
+    least 5 and :data:`MIN_TURNS_ABOVE_FLOOR` of the turning inliers stay above the floor at
+    the fit (where turns are floored, any larger slowdown fits as well). A set the data cannot
+    tell apart (:func:`_fit_map` None) or whose slowdown fails the rule after the fit loses
+    the slowdown, then the offset. The rest are NaN (not identified).
 
     :return: estimates by name, a scale as its deviation from 1.
     """
@@ -81,42 +134,32 @@ def _command_map(controls: np.ndarray, y: np.ndarray, component: int) -> Dict[st
     if x.size < 5 or np.ptp(x) == 0.0:
         return estimates
     free = [names[0]] + ([names[1]] if _spreads(x) else [])
-    if component == 0:
-        turning = np.abs(controls[controls[:, 0] != 0.0, 1])
-        if np.count_nonzero(turning) >= 5 and _spreads(turning):
-            free.append('turn_slowdown')
-
-    def predict(beta: np.ndarray) -> np.ndarray:
-        corrections = InputCorrections(**dict(zip(free, beta.tolist())))
-        return corrections.velocities(controls)[:, component]
-    scale = max(float(1.4826 * np.median(np.abs(y - x))), 1e-9)
-    start = np.zeros(len(free))
-    start[0] = 1.0
-    fit = optimize.least_squares(lambda beta: (y - predict(beta)) / scale, start,
-                                 loss='soft_l1')
-    r = y - predict(fit.x)
-    spread = 1.4826 * np.median(np.abs(r))
-    inlier = np.abs(r) < 4.0 * max(spread, 1e-12)
-    if np.count_nonzero(inlier) < 5:
+    if component == 0 and _drives_while_turning(controls, np.ones(x.size, bool)):
+        free.append('turn_slowdown')
+    while free:
+        fitted = _fit_map(controls, y, component, free)
+        if fitted is not None and 'turn_slowdown' in free:
+            corrected = InputCorrections(**dict(zip(free, fitted[0].tolist())))
+            turns = fitted[2] & (controls[:, 0] != 0.0) & (controls[:, 1] != 0.0)
+            above = turns & (corrected.velocities(controls)[:, 0] != 0.0)
+            if np.count_nonzero(above) < max(5, MIN_TURNS_ABOVE_FLOOR * np.count_nonzero(turns)):
+                fitted = None
+        if fitted is not None:
+            break
+        free = free[:-1]  # the slowdown first, then the offset
+    if not free or fitted is None:
         return estimates
-    # d f / d beta at the fit, by central differences (exact where f is linear in beta, as it
-    # is but at the floor); not least_squares' jac, which the robust loss has reweighted
-    gradient = np.empty((np.count_nonzero(inlier), len(free)))
-    for column in range(len(free)):
-        step = np.zeros(len(free))
-        step[column] = 1e-6 * max(1.0, abs(float(fit.x[column])))
-        gradient[:, column] = ((predict(fit.x + step) - predict(fit.x - step))[inlier]
-                               / (2.0 * step[column]))
-    sigma2 = float(np.sum(r[inlier] ** 2) / max(np.count_nonzero(inlier) - len(free), 1))
-    try:
-        cov = np.linalg.inv(gradient.T @ gradient) * sigma2
-    except np.linalg.LinAlgError:
-        cov = np.full((len(free),) * 2, np.inf)
-    errors = np.sqrt(np.abs(np.diag(cov)))
+    values, errors, _ = fitted
     for column, name in enumerate(free):
-        value = float(fit.x[column]) - (1.0 if name.endswith('scale') else 0.0)
+        value = float(values[column]) - (1.0 if name.endswith('scale') else 0.0)
         estimates[name] = Estimate(value, float(errors[column]), minima[name])
     return estimates
+
+
+def _drives_while_turning(controls: np.ndarray, rows: np.ndarray) -> bool:
+    """Whether at least 5 of ``rows`` drive while they turn, with turn rates that spread."""
+    turning = np.abs(controls[rows & (controls[:, 0] != 0.0), 1])
+    return bool(np.count_nonzero(turning) >= 5 and _spreads(turning))
 
 
 def estimate_velocity_corrections(controls, reference_delta, dt: float) -> Dict[str, Estimate]:
@@ -149,22 +192,28 @@ def decide(estimates: Dict[str, Estimate], mode: str) -> Dict[str, float]:
 
     Scales are returned as factors (``1 + estimate``), offsets and the turn slowdown as they are;
     a value outside the node's range (:data:`~motion_model_ros.engine.corrections.SCALE_RANGE`,
-    ``OFFSET_MAX``, ``TURN_SLOWDOWN_MAX``) is never applied. ``'on'`` applies every identified
-    one, even at noise level.
+    ``OFFSET_MAX``, ``TURN_SLOWDOWN_MAX``) is never applied, nor are the others fitted with it
+    (:data:`_FITTED_TOGETHER`). ``'on'`` applies every identified one, even at noise level.
     """
     chosen: Dict[str, float] = {}
     if mode == 'off':
         return chosen
+    legal: Dict[str, bool] = {}
     for name, estimate in estimates.items():
-        if not np.isfinite(estimate.value):
-            continue
+        if not (np.isfinite(estimate.value) and np.isfinite(estimate.stderr)):
+            continue  # not identified: never applied, not even under 'on'
         value = estimate.value + (1.0 if name.endswith('scale') else 0.0)
         if name.endswith('scale'):
-            legal = SCALE_RANGE[0] <= value <= SCALE_RANGE[1]
+            legal[name] = SCALE_RANGE[0] <= value <= SCALE_RANGE[1]
         else:
-            legal = abs(value) <= (TURN_SLOWDOWN_MAX if name == 'turn_slowdown' else OFFSET_MAX)
-        if legal and (mode == 'on' or estimate.significant):  # the node refuses the rest
+            legal[name] = abs(value) <= (TURN_SLOWDOWN_MAX if name == 'turn_slowdown'
+                                         else OFFSET_MAX)
+        if legal[name] and (mode == 'on' or estimate.significant):  # the node refuses the rest
             chosen[name] = value
+    for group in _FITTED_TOGETHER:  # one refused: the others were fitted to make up for it
+        if not all(legal.get(name, True) for name in group):
+            for name in group:
+                chosen.pop(name, None)
     return chosen
 
 

@@ -261,7 +261,7 @@ def synthetic_mrclam(folder, seed=9, duration=240.0, delay=0.15, omega_scale=0.9
     v, w = v_levels[hold], w_levels[hold]
     lag = int(round(delay / step))
     driven = InputCorrections(turn_slowdown=turn_slowdown).velocities(
-        np.column_stack([np.round(v, 3), np.round(w, 3)]))[:, 0]  # the logged commands'
+        np.column_stack([v, w]))[:, 0]  # v itself without a slowdown
     v_true = np.concatenate([np.zeros(lag), driven[:-lag]])
     w_true = omega_scale * np.concatenate([np.zeros(lag), w[:-lag]])
     heading = np.cumsum(w_true) * step
@@ -294,7 +294,7 @@ def test_a_robot_that_slows_while_turning_gets_the_slowdown_written_and_loaded(t
     assert status == 0
     result = json.loads(summary.read_text())[0]  # one per distribution tried: the same control
     slowdown = result['robot_estimates']['turn_slowdown']
-    assert abs(slowdown['value'] - 0.08) < 4 * slowdown['stderr'] + 0.005, slowdown
+    assert abs(slowdown['value'] - 0.08) < 4 * slowdown['stderr'], slowdown
     assert result['robot_corrections']['turn_slowdown'] == slowdown['value']
     values = params.resolve_parameters(params.parameters_from_sources([('file', str(out))]))
     corrections = params.config_from_parameters(values).input_corrections

@@ -257,6 +257,32 @@ def test_the_node_s_own_command_map_is_fitted(case):
         assert not estimates['v_offset'].significant, estimates['v_offset']
 
 
+def test_a_slowdown_the_data_cannot_tell_is_not_reported():
+    """Turn rate tied to speed, or every turn on the floor: no slowdown, a sane scale."""
+    rng = np.random.default_rng(7)
+    n, dt = 3000, 0.1
+    speed = rng.uniform(0.05, 0.5, n)
+    circles = np.column_stack([speed, 2.0 * speed])  # -k |omega| sign(v) is -2 k v: the scale's
+    x_t = _driven(circles, {'v_scale': 0.95}, dt, rng)
+    estimates = _estimates_within_4_errors(circles, x_t, dt, {'v_scale': 0.95})
+    assert math.isnan(estimates['turn_slowdown'].value)
+    assert robot.decide(estimates, 'on').keys() <= {'v_scale', 'v_offset', 'omega_scale',
+                                                    'omega_offset'}
+    # slow drives and fast turns: 0.2 |omega| = 0.4 m/s floors every turn, any k >= 0.1 fits
+    floored = np.column_stack([rng.uniform(0.02, 0.1, n), rng.choice([0.0, 2.0, -2.0], n)])
+    x_t = _driven(floored, {'turn_slowdown': 0.2}, dt, rng)
+    estimates = robot.estimate_velocity_corrections(floored, x_t, dt)
+    assert math.isnan(estimates['turn_slowdown'].value), estimates['turn_slowdown']
+    assert 'turn_slowdown' not in robot.decide(estimates, 'on')
+
+
+def test_a_set_fitted_together_is_applied_whole_or_not_at_all():
+    estimates = {'v_scale': robot.Estimate(0.5, 0.01, 0.002),
+                 'turn_slowdown': robot.Estimate(1.5, 0.01, 0.005),  # beyond the node's range
+                 'omega_scale': robot.Estimate(-0.1, 0.001, 0.002)}
+    assert robot.decide(estimates, 'auto') == {'omega_scale': 0.9}
+
+
 def test_the_heavy_tail_diagnostic_finds_gaussian_data_gaussian_and_t_data_heavy():
     """Gaussian intervals: the t's dof runs away and gains nothing; scale-mixed: it gains."""
     alphas = (0.02, 0.005, 0.01, 0.002)

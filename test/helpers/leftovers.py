@@ -208,11 +208,12 @@ class ShmTracker:
         :meth:`release_ports`), and a process that lives less than the maps' polling interval
         is never seen mapping it: the lock, polled every time, names the port too.
         """
-        if not os.path.basename(lock_path).startswith('fastrtps_port'):
-            return
+        name = os.path.basename(lock_path)
+        if not (name.startswith('fastrtps_port') and name.endswith(LOCK_SUFFIXES[0])):
+            return  # a reader's shared lock (_sl) names a port that others listen on
         port = lock_path[:-len(LOCK_SUFFIXES[0])]
         try:
-            self._ports.setdefault(port, os.stat(port).st_ino)
+            self._ports[port] = os.stat(port).st_ino  # the newest: a port may be re-created
         except OSError:
             return
 
@@ -238,7 +239,9 @@ class ShmTracker:
 
         Fast DDS leaves such files even after clean exits (a port whose listener has gone
         while a writer still had it open keeps its segment and mutex, without a lock file).
-        One whose lock file is held again has a live listener and is left alone.
+        Left alone: a port whose lock file is held again (a live listener), whose readers'
+        shared lock is held, that was re-created since, or that any process still maps (a
+        listener between opening the port and locking it, a writer of another run).
         """
         with self._mutex:
             ports = list(self._ports.items())
@@ -250,6 +253,8 @@ class ShmTracker:
                     continue
             except OSError:
                 continue
+            if _held(path + LOCK_SUFFIXES[1]):
+                continue  # readers of a shared (multicast) port are alive
             lock_path = path + LOCK_SUFFIXES[0]
             had_lock = os.path.exists(lock_path)
             # take the lock first, so that no new listener adopts the port while it goes
@@ -258,8 +263,12 @@ class ShmTracker:
                     fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 except OSError:
                     continue
-                if not os.path.exists(path) or os.stat(path).st_ino != inode:
-                    os.unlink(lock_path)
+                if (not os.path.exists(path) or os.stat(path).st_ino != inode
+                        or _mapped_by_anyone(path, inode)):
+                    # gone, re-created, or open in a process (a listener between opening the
+                    # port and locking it, a writer of any run): not ours to remove
+                    if not had_lock:
+                        os.unlink(lock_path)
                     continue
                 for name in _companions(lock_path) + [lock_path]:
                     try:
@@ -279,6 +288,34 @@ class ShmTracker:
             if self._is_ours(int(entry.name)):
                 pids.add(int(entry.name))
         return pids
+
+
+def _held(lock_path: str) -> bool:
+    """Return whether a process holds a lock on ``lock_path`` (False if it does not exist)."""
+    try:
+        with open(lock_path, 'rb') as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except FileNotFoundError:
+        return False
+    except OSError:
+        return True
+    return False
+
+
+def _mapped_by_anyone(path: str, inode: int) -> bool:
+    """Return whether any process on this machine has the file ``path`` (``inode``) mapped."""
+    for entry in os.scandir('/proc'):
+        if not entry.name.isdigit():
+            continue
+        try:
+            maps = Path(f'/proc/{entry.name}/maps').read_text()
+        except OSError:
+            continue
+        for line in maps.splitlines():
+            fields = line.split()
+            if len(fields) >= 6 and fields[5] == path and int(fields[4]) == inode:
+                return True
+    return False
 
 
 def locks_held_by_others(lock_dir: Path, own: Optional[Path]) -> bool:
