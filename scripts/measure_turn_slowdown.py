@@ -38,18 +38,24 @@ def executed_speeds(commands: cal.VelocityStream, reference: cal.PoseStream, low
     """Return the commanded and executed speeds and commanded turn rates of held commands."""
     v, w, t = commands.velocities[:, 0], commands.velocities[:, 1], commands.stamps
     stamps, poses = reference.stamps, reference.poses
-    commanded, executed, turning = [], [], []
-    for i in np.flatnonzero(mask & (v >= low) & (v < high))[::7]:  # every 7th: apart in time
-        j = np.searchsorted(t, t[i] + WINDOW)
-        if j >= v.size or not np.all((v[i:j] >= low) & (v[i:j] < high)):
-            continue
-        a, b = np.searchsorted(stamps, [t[i] + latency, t[i] + latency + WINDOW])
-        if b - a < 3:
-            continue
-        executed.append(np.hypot(*(poses[b - 1, :2] - poses[a, :2])) / (stamps[b - 1] - stamps[a]))
-        commanded.append(np.mean(v[i:j]))
-        turning.append(np.mean(np.abs(w[i:j])))
-    return np.array(commanded), np.array(executed), np.array(turning)
+    inside = (v >= low) & (v < high)
+    start = np.flatnonzero(mask & inside)[::7]  # every 7th: apart in time
+    end = np.searchsorted(t, t[start] + WINDOW)
+    start, end = start[end < v.size], end[end < v.size]
+    # the speed stays in the bin from start to end: as many in the bin as samples
+    counts = np.concatenate([[0], np.cumsum(inside)])
+    held = counts[end] - counts[start] == end - start
+    first = np.searchsorted(stamps, t[start] + latency)
+    last = np.searchsorted(stamps, t[start] + latency + WINDOW)
+    keep = held & (last - first >= 3)
+    start, end, first, last = start[keep], end[keep], first[keep], last[keep] - 1
+    executed = (np.hypot(*(poses[last, :2] - poses[first, :2]).T)
+                / (stamps[last] - stamps[first]))
+    sums = np.concatenate([[0.0], np.cumsum(v)])
+    turns = np.concatenate([[0.0], np.cumsum(np.abs(w))])
+    length = end - start
+    return ((sums[end] - sums[start]) / length, executed,
+            (turns[end] - turns[start]) / length)
 
 
 def main(argv=None) -> int:

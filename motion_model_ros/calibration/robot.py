@@ -77,8 +77,8 @@ def _fit_map(controls: np.ndarray, y: np.ndarray, component: int,
     and a turn in place included). Standard errors on the inliers (within 4 robust standard
     deviations) are heteroscedasticity-consistent (sandwich, HC0 with ``n / (n - p)``: the
     velocity model's noise grows with the command), from ``f``'s Jacobian at the fit by central
-    differences (for a line: its design matrix). None: fewer than 5 inliers, or a Jacobian
-    worse conditioned than :data:`MAX_CONDITION`.
+    differences (for a line: its design matrix). None: fewer than 5 inliers, a Jacobian worse
+    conditioned than :data:`MAX_CONDITION`, or a variance that is not positive.
 
     :return: the fitted values, their standard errors and the inlier mask.
     """
@@ -107,8 +107,10 @@ def _fit_map(controls: np.ndarray, y: np.ndarray, component: int,
         return None
     bread = np.linalg.inv(gradient.T @ gradient)
     meat = (gradient * np.square(r[inlier])[:, None]).T @ gradient
-    cov = bread @ meat @ bread * (used / (used - len(free)))
-    return fit.x, np.sqrt(np.maximum(np.diag(cov), 0.0)), inlier
+    variances = np.diag(bread @ meat @ bread) * (used / (used - len(free)))
+    if not np.all(variances > 0.0):  # rounding of a numerically singular fit
+        return None
+    return fit.x, np.sqrt(variances), inlier
 
 
 def _command_map(controls: np.ndarray, y: np.ndarray, component: int) -> Dict[str, Estimate]:

@@ -261,7 +261,7 @@ def test_a_slowdown_the_data_cannot_tell_is_not_reported():
     """Turn rate tied to speed, or every turn on the floor: no slowdown, a sane scale."""
     rng = np.random.default_rng(7)
     n, dt = 3000, 0.1
-    speed = rng.uniform(0.05, 0.5, n)
+    speed = rng.uniform(0.001, 0.5, n)  # spread enough for an offset too
     circles = np.column_stack([speed, 2.0 * speed])  # -k |omega| sign(v) is -2 k v: the scale's
     x_t = _driven(circles, {'v_scale': 0.95}, dt, rng)
     estimates = _estimates_within_4_errors(circles, x_t, dt, {'v_scale': 0.95})
